@@ -1,7 +1,8 @@
 """``zentrack controller --robot r1 --law fixed --controller-name fixed``: one controller process.
 
-Pairs every Pose with the Reference that answers it (``reference.pose_seq == pose.seq``), steps
-the law once per pair, in seq order, and publishes ControllerState on ``state/<name>`` then
+Pairs every Pose with the Reference that answers it (``reference.pose_seq == pose.seq``; the
+rules — first reference wins, later duplicates refused and counted, seq order, staleness — are
+:mod:`zentrack.control.pairing`'s), steps the law once per pair, and publishes ControllerState on ``state/<name>`` then
 Twist on ``cmd/<name>`` (``pose_seq`` = the pose answered).  Law parameters come from
 ``--scenario FILE --robot R`` (the controller entry named ``--controller-name``) and/or
 ``--param k=v``; the robot's ``a``, the run's ``T`` and the velocity limits are injected where
@@ -37,6 +38,7 @@ from zentrack.components.common import (
 from zentrack.components.node import Counts, add_scenario_args, load_scenario_arg
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import LAWS, Controller, PoseIn, RefIn
+from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.simulate import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -49,8 +51,6 @@ from zentrack.messages.wire import (
     event_source,
 )
 
-#: poses/references waiting for their partner are kept at most this many ticks
-PAIR_WINDOW = 256
 #: realtime: a pose/reference pair older than this many periods is stale (not answered)
 STALE_TICKS = 3.0
 
@@ -140,10 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     rejections = Rejections(log)
     received = Counts()
     lock = threading.Lock()
-    poses: dict[int, Pose] = {}
-    refs: dict[int, Reference] = {}
-    arrived: dict[int, float] = {}  # seq -> when the first half of its pair arrived
-    stats = {"answered": 0, "unpaired": 0, "nonfinite": 0, "errors": 0, "stale": 0}
+    pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
+    stats = {"answered": 0, "nonfinite": 0, "errors": 0}
 
     with open_session(zenoh_config(args)) as session:
         state_pub = SeqPublisher(session, keys.state(name))
@@ -151,22 +149,12 @@ def main(argv: list[str] | None = None) -> int:
         ev_pub = SeqPublisher(session, keys.event)
         last_stamp = [0.0]
 
-        def answer(k: int) -> None:
-            # under lock: both halves of tick k are here
-            pose, ref = poses.pop(k), refs.pop(k)
-            age = time.monotonic() - arrived.pop(k, math.inf)
-            last_stamp[0] = pose.stamp
-            for old in [s for s in poses if s < k]:
-                del poses[old]
-                stats["unpaired"] += 1
-            for old in [s for s in refs if s < k]:
-                del refs[old]
-                stats["unpaired"] += 1
-            for old in [s for s in arrived if s < k]:
-                del arrived[old]
-            if age > stale_after:
-                stats["stale"] += 1
+        def answer(pair: Pair[Pose, Reference] | None) -> None:
+            # under lock: both halves of one tick are here and not stale
+            if pair is None:
                 return
+            k, pose, ref = pair
+            last_stamp[0] = pose.stamp
             try:
                 out = ctrl.step(
                     PoseIn(pose.x, pose.y, pose.theta, pose.v, pose.w),
@@ -206,24 +194,13 @@ def main(argv: list[str] | None = None) -> int:
             )
             stats["answered"] += 1
 
-        def bound(d: dict[int, Any]) -> None:
-            while len(d) > PAIR_WINDOW:
-                del d[min(d)]
-                stats["unpaired"] += 1
-            while len(arrived) > 2 * PAIR_WINDOW:
-                del arrived[min(arrived)]
-
         def on_pose(sample) -> None:
             received.add(str(sample.key_expr))
             pose = decode_or_reject(Pose, sample, rejections)
             if pose is None:
                 return
             with lock:
-                poses[pose.seq] = pose
-                arrived[pose.seq] = time.monotonic()  # a new pose of this seq: a new tick
-                bound(poses)
-                if pose.seq in refs:
-                    answer(pose.seq)
+                answer(pairing.on_pose(pose.seq, pose, time.monotonic()))
 
         def on_ref(sample) -> None:
             received.add(str(sample.key_expr))
@@ -234,11 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                 rejections.reject(str(sample.key_expr), "Reference without pose_seq")
                 return
             with lock:
-                refs[ref.pose_seq] = ref
-                arrived.setdefault(ref.pose_seq, time.monotonic())
-                bound(refs)
-                if ref.pose_seq in poses:
-                    answer(ref.pose_seq)
+                answer(pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
 
         subs = [
             session.declare_subscriber(keys.pose, on_pose),
@@ -274,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
         received=received.snapshot(),
         rejected=dict(rejections.counts),
         **stats,
+        **{k: v for k, v in pairing.stats.as_dict().items() if k != "paired"},
     )
     return 0
 

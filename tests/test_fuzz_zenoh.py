@@ -178,11 +178,24 @@ class Ledger:
         self.per_family = Counter()
         self._lock = threading.Lock()
         self._ke_cache: dict[str, zenoh.KeyExpr] = {}
+        self.ticks: set[int] = set()  # the pose seqs / reference pose_seqs that were valid
+
+    def unused_tick(self, start: int) -> int:
+        """A seq no valid pose or reference put so far claimed: a marker tick of its own."""
+        with self._lock:
+            while start in self.ticks:
+                start += 1
+            return start
 
     def put(self, key: str, payload: bytes, family: str) -> None:
         ke = self._ke_cache.get(key) or self._ke_cache.setdefault(key, zenoh.KeyExpr(key))
         self.session.put(ke, payload, congestion_control=BLOCK)
         with self._lock:
+            if key in (K.pose, K.reference):
+                m = _decodes(Pose if key == K.pose else Reference, payload)
+                tick = getattr(m, "seq" if key == K.pose else "pose_seq", None)
+                if tick is not None:
+                    self.ticks.add(tick)
             self.sent += 1
             self.per_family[family] += 1
             for s in self.subs:
@@ -516,7 +529,7 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
             ledger.put(K.pose, p, "pose")
         batches(payloads(Pose), lambda p: ledger.put(K.pose, p, "pose"))
         # marker: a valid pose the trajectory answers
-        m1 = 10**12 + 1
+        m1 = ledger.unused_tick(10**12 + 1)
         ledger.put(K.pose, encode(Pose(stamp=2.0, seq=m1, x=0, y=0, theta=0, v=0, w=0)), "marker")
         refs.wait_for(lambda r: r.pose_seq == m1, 30)
 
@@ -525,7 +538,9 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
             ledger.put(K.reference, p, "reference")
         batches(payloads(Reference), lambda p: ledger.put(K.reference, p, "reference"))
         # marker: my reference (x = 7) first, then its pose: each controller answers with it
-        m2 = 10**12 + 2
+        # (the first reference for a tick wins; the trajectory's own answer to this pose comes
+        # later and is refused as a duplicate).  The tick is one no fuzzed input claimed.
+        m2 = ledger.unused_tick(m1 + 1)
         ref = Reference(**{**_base(Reference), "seq": 0, "x": 7.0, "pose_seq": m2})
         ledger.put(K.reference, encode(ref), "marker")
         ledger.put(K.pose, encode(Pose(stamp=3.0, seq=m2, x=0, y=0, theta=0, v=0, w=0)), "marker")
@@ -643,6 +658,8 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
         assert lines <= fuzz_s + 3, f"{name}: {lines} rejection log lines in {fuzz_s:.0f} s"
         warn = sum(" WARNING " in x or " ERROR " in x for x in texts[name].splitlines())
         print(f"{name}: {lines} rejection log lines, {warn} warnings/errors in all")
+    for c in CONTROLLERS:  # at least the trajectory's answer to the marker pose m2
+        assert sums[f"controller/{c}"]["duplicate"] >= 1, sums[f"controller/{c}"]
     lg = sums["logger"]
     assert lg["dropped"] == 0
     assert {k: v for k, v in lg["malformed"].items() if v} == dict(+ledger.malformed)
@@ -672,7 +689,7 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
             {
                 c: {
                     k: sums[f"controller/{c}"][k]
-                    for k in ("answered", "nonfinite", "errors", "unpaired")
+                    for k in ("answered", "nonfinite", "errors", "unpaired", "duplicate")
                 }
                 for c in CONTROLLERS
             }
