@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import faulthandler
 import json
 import logging
 import math
+import os
 import signal
 import sys
 import threading
@@ -123,17 +125,47 @@ def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
 
 
 class StopSignal:
-    """SIGINT/SIGTERM → a threading.Event that loops wait on (no busy loops, no sleeps)."""
+    """SIGINT/SIGTERM → a threading.Event that loops wait on (no busy loops, no sleeps).
 
-    def __init__(self) -> None:
+    Shutdown cannot hang silently: the first signal sets the event and arms a watchdog; if the
+    process is still alive ``grace`` seconds later (a close that never returns, a callback
+    thread that never ends), or when a second signal arrives meanwhile, every thread's Python
+    stack is written to stderr (so the launcher's log shows where it hung) and the process
+    exits at once with status 70 + signal — the launcher reports it as a failed stop instead
+    of having to SIGKILL a process that ignores SIGTERM.  ``grace=None``: neither (the logger,
+    whose shutdown is bounded by its own drain and must finish its file).
+    """
+
+    #: exit status of a stuck shutdown: EXIT_STUCK + the signal number
+    EXIT_STUCK = 70
+
+    def __init__(self, grace: float | None = 4.0) -> None:
         self.event = threading.Event()
         self.signum: int | None = None
+        self.grace = grace
+        self._watchdog: threading.Thread | None = None
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, self._handler)
 
     def _handler(self, signum: int, frame: Any) -> None:
+        if self.grace is not None and self.event.is_set() and self.signum is not None:
+            self._abort(f"signal {signum} while stopping")
         self.signum = signum
         self.event.set()
+        if self.grace is not None and self._watchdog is None:
+            self._watchdog = threading.Thread(
+                target=self._watch, name="zentrack-stop-watchdog", daemon=True
+            )
+            self._watchdog.start()
+
+    def _watch(self) -> None:
+        time.sleep(self.grace or 0.0)  # a one-shot deadline, not a loop
+        self._abort(f"still running {self.grace:g} s after signal {self.signum}")
+
+    def _abort(self, why: str) -> None:
+        os.write(2, f"zentrack: shutdown stuck ({why}); thread stacks:\n".encode())
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        os._exit(self.EXIT_STUCK + (self.signum or 0))
 
     def is_set(self) -> bool:
         return self.event.is_set()

@@ -196,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
 
         def on_pose(sample) -> None:
             received.add(str(sample.key_expr))
+            if stop.is_set():  # stopping: a backlog is not answered (the session is closing)
+                return
             pose = decode_or_reject(Pose, sample, rejections)
             if pose is None:
                 return
@@ -204,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
 
         def on_ref(sample) -> None:
             received.add(str(sample.key_expr))
+            if stop.is_set():  # stopping: a backlog is not answered (the session is closing)
+                return
             ref = decode_or_reject(Reference, sample, rejections)
             if ref is None:
                 return

@@ -666,7 +666,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"zentrack logger: --metadata-json {args.metadata_json}: {e}", file=sys.stderr)
             return 2
     ignore = tuple(args.drain_ignore if args.drain_ignore is not None else ("launcher", "logger"))
-    stop = StopSignal()
+    # no stop watchdog: the drain is bounded by --drain-timeout, a second signal hurries it,
+    # and the MCAP file must be finished, never cut off by a hard exit
+    stop = StopSignal(grace=None)
     meta = run_metadata(args.prefix, name, scenario_json, argv)
     try:
         mlog = McapLog(
