@@ -767,6 +767,9 @@ def blast(args: argparse.Namespace) -> int:
                 pubs[sent % nk].put(payloads[sent])
                 sent += 1
         wall = time.perf_counter() - t0
+        # a put under BLOCK congestion control returns once the sample is queued; closing the
+        # session at once can discard what a slow receiver has not taken yet
+        time.sleep(args.linger)
         for p in pubs:
             p.undeclare()
     emit(
@@ -797,7 +800,9 @@ def count(args: argparse.Namespace) -> int:
         sub = s.declare_subscriber(args.key or f"{args.prefix}/**", cb)
         token = s.liveliness().declare_token(f"{args.prefix}/@run/alive/bench/counter")
         print(READY_TAG, flush=True)
-        stop.wait(args.max_seconds)
+        t_end = time.monotonic() + args.max_seconds
+        while not stop.wait(0.5) and time.monotonic() < t_end:
+            print(f"BENCH_PROGRESS {c[0]}", flush=True)  # lets the parent see it settle
         token.undeclare()
         sub.undeclare()
     span = (c[2] - c[1]) / 1e9
@@ -875,6 +880,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=200_000, help="messages when --rate 0")
     p.add_argument("--keys", type=int, default=10)
     p.add_argument("--wait-token", default=None)
+    p.add_argument(
+        "--linger",
+        type=float,
+        default=5.0,
+        help="seconds to keep the session open after the last put",
+    )
     p = sub.add_parser("count")
     add_common_args(p, robot=False)
     p.add_argument("--key", default=None, help="key expression (default <prefix>/**)")

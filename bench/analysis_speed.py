@@ -2,7 +2,7 @@
 over the same file with the mcap reader.
 
 The log: 10 robots (laws fixed, paper, mit, fl in turn, circle), 3600 s at T = 0.1 s — run in
-lockstep through ``zentrack launch`` when the launcher gets there within ``LOCKSTEP_BUDGET_S``
+lockstep through ``zentrack launch`` when the launcher gets there within ``LOCKSTEP_BUDGET_S`` (600 s)
 (estimated from a 30 s run first); otherwise written by the logger's writer
 (:class:`zentrack.components.logger.McapLog`) from the in-process simulation, which gives the
 same channels, message types and counts (``bench._helpers genlog``).  The JSON says which.
@@ -31,7 +31,7 @@ from bench._topology import analyze_available, launch, launcher_available, loop_
 
 NAME = "analysis"
 TARGET = "≤ 3× raw"
-LOCKSTEP_BUDGET_S = 360.0
+LOCKSTEP_BUDGET_S = 600.0
 REPEAT = 3
 REPEAT_ANALYZE = 2
 LAWS = ("fixed", "paper", "mit", "fl")

@@ -44,6 +44,24 @@ def _recorded_rate(path: Path) -> float | None:
     return round((st.message_count - 1) / span, 1) if span > 0 else None
 
 
+def _settle(rx: Proc, out: Path | None, quiet_s: float = 2.5, bound_s: float = 60.0) -> None:
+    def level() -> int:
+        if out is not None:
+            return out.stat().st_size if out.exists() else 0
+        lines = [x for x in rx.stdout().splitlines() if x.startswith("BENCH_PROGRESS ")]
+        return int(lines[-1].split()[1]) if lines else 0
+
+    t_end = time.monotonic() + bound_s
+    last, since = level(), time.monotonic()
+    while time.monotonic() < t_end:
+        time.sleep(0.25)
+        now = level()
+        if now != last:
+            last, since = now, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+
+
 def one(
     kind: str, rate: float, duration: float, logdir: Path, tag: str, count: int = 0
 ) -> dict[str, Any]:
@@ -81,8 +99,9 @@ def one(
             args += ["--count", str(count)]
         t0 = time.monotonic()
         pub = run_helper(f"blast_{tag}", args, logdir, timeout=duration * 5 + 120)
-        # let the receiver catch up (bounded), then stop it
-        time.sleep(1.0)
+        # let the receiver catch up: wait until what it has (received count, or the file,
+        # which the logger flushes every second) stops growing for 2.5 s (bounded: 60 s)
+        _settle(rx, out if kind != "bare" else None)
         rx.sample_now()
         rc = rx.stop(timeout=120)
         wall = time.monotonic() - t0
