@@ -206,10 +206,6 @@ def ping(args: argparse.Namespace) -> int:
 
 
 def robot(args: argparse.Namespace) -> int:
-    if args.fast_codec:
-        from bench._variants import install_fast_codec
-
-        install_fast_codec()
     keys = Keys(args.robot, args.prefix)
     ev = threading.Event()
     got: list[int] = [-1, 0]
@@ -630,14 +626,8 @@ def rawread(args: argparse.Namespace) -> int:
 
 def readlog(args: argparse.Namespace) -> int:
     """zentrack.analysis.log.read_log (strict decode of every message) and to_result, timed."""
-    from zentrack.analysis import log as alog
     from zentrack.analysis.log import read_log, to_result
 
-    if args.fast_codec:
-        from bench._variants import _selfcheck, fast_decode
-
-        _selfcheck()
-        alog.decode = fast_decode  # read_log's strict decode of every message
     t0 = time.perf_counter()
     log = read_log(args.file)
     t1 = time.perf_counter()
@@ -647,7 +637,6 @@ def readlog(args: argparse.Namespace) -> int:
     emit(
         {
             "role": "readlog",
-            "fast_codec": args.fast_codec,
             "read_log_s": round(t1 - t0, 3),
             "to_result_s": round(t2 - t1, 3),
             "channels": len(log.channels),
@@ -656,15 +645,32 @@ def readlog(args: argparse.Namespace) -> int:
     return 0
 
 
+def _legacy_wire() -> Any | None:
+    """tests/legacy_wire.py (the v1 dataclass codec, kept as the test oracle), or None."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "tests" / "legacy_wire.py"
+    if not path.is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("legacy_wire", path)
+    if spec is None or spec.loader is None:
+        return None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["legacy_wire"] = mod  # its dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def codec(args: argparse.Namespace) -> int:
-    """µs per encode/decode of each message type: wire's codec vs bench._variants' cached one
-    (best of 5 × ``--n``)."""
+    """µs per encode/decode of each message type (best of 5 × ``--n``): the wire codec
+    (``zentrack.messages.wire``), next to the v1 dataclass codec of tests/legacy_wire.py
+    (``*_v1_us``; left out when that file is missing) on the same bytes."""
     import timeit
 
-    from bench._variants import _selfcheck, fast_decode, fast_encode
     from zentrack.messages import wire
 
-    _selfcheck()
+    v1 = _legacy_wire()
     msgs = {
         "Pose": sample_pose(7),
         "Reference": Reference(
@@ -715,15 +721,25 @@ def codec(args: argparse.Namespace) -> int:
     for name, m in msgs.items():
         b = wire.encode(m)
         cls = type(m)
-        out[name] = {
+        r: dict[str, Any] = {
             "bytes": len(b),
             "encode_us": us(lambda m=m: wire.encode(m)),
-            "encode_cached_us": us(lambda m=m: fast_encode(m)),
             "decode_us": us(lambda b=b, c=cls: wire.decode(c, b)),
-            "decode_cached_us": us(lambda b=b, c=cls: fast_decode(c, b)),
-            "msgpack_unpackb_us": us(lambda b=b: msgpack.unpackb(b)),
         }
-    emit({"role": "codec", "per_message": out})
+        if v1 is not None:
+            c1 = v1.MESSAGE_TYPES[cls.KIND]
+            m1 = v1.decode(c1, b)  # the same message as a v1 dataclass
+            r["encode_v1_us"] = us(lambda m1=m1: v1.encode(m1))
+            r["decode_v1_us"] = us(lambda b=b, c1=c1: v1.decode(c1, b))
+        r["msgpack_unpackb_us"] = us(lambda b=b: msgpack.unpackb(b))
+        out[name] = r
+    emit(
+        {
+            "role": "codec",
+            "v1_codec": "tests/legacy_wire.py" if v1 is not None else None,
+            "per_message": out,
+        }
+    )
     return 0
 
 
@@ -846,7 +862,6 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="publish only Pose (a trajectory process answers with the Reference)",
     )
-    p.add_argument("--fast-codec", action="store_true", help="bench._variants' cached codec")
     p = sub.add_parser("ticker")
     p.add_argument("--period", type=float, default=0.1)
     p.add_argument("--duration", type=float, default=60.0)
@@ -872,7 +887,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--unpack", action="store_true")
     p = sub.add_parser("readlog")
     p.add_argument("file")
-    p.add_argument("--fast-codec", action="store_true", help="bench._variants' cached decode")
     p = sub.add_parser("blast")
     add_common_args(p, robot=False)
     p.add_argument("--rate", type=float, default=1000.0, help="msg/s (0: as fast as possible)")

@@ -74,7 +74,8 @@ class Topology:
     overrides: list[str] = field(default_factory=list)
     #: False: no logger; a probe (``bench._helpers count --key <prefix>/*/pose``) instead
     logger_on: bool = True
-    #: run trajectory, controllers and sim through bench/_variants.py with these flags
+    #: run the controllers through ``bench._variants controller`` with these flags
+    #: (e.g. ``["--cmd-first"]``); trajectory, sim and logger always run unchanged
     variant: list[str] | None = None
     procs: list[Proc] = field(default_factory=list)
     sims: list[Proc] = field(default_factory=list)
@@ -93,7 +94,7 @@ class Topology:
         common = ["--scenario", str(self.scenario), *sets, *cf, "--log-level", "WARNING"]
 
         def zentrack_argv(kind: str, *a: str) -> list[str]:
-            if self.variant is None or kind in ("logger", "router"):
+            if self.variant is None or kind != "controller":
                 return _zentrack_argv(kind, *a)
             from bench._common import PY
 

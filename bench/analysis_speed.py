@@ -140,9 +140,6 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         rl = run_helper(f"{name}_readlog", ["readlog", str(f)], logdir, 1800)
         r["read_log_in_process_s"] = rl["read_log_s"]
         r["to_result_in_process_s"] = rl["to_result_s"]
-        # experiment: the same with bench/_variants.py's cached decode (proposed wire fix)
-        rl = run_helper(f"{name}_readlog_fast", ["readlog", str(f), "--fast-codec"], logdir, 1800)
-        r["read_log_fast_codec_in_process_s"] = rl["read_log_s"]
         if analyze_available():
             for tag, extra in (("analyze", []), ("analyze_no_figures", ["--no-figures"])):
                 out = logdir / f"{tag}_{name}"

@@ -12,9 +12,8 @@ Rows (each measured in ``reps`` interleaved blocks, latencies pooled):
   process answers with the Reference — the real loop's hop (pose → trajectory → controller).
 - ``bare_pairs`` (extra): bare, but with the zentrack hop's shape — two samples out (Pose- and
   Reference-sized), both answered with two — to separate message count from Python cost.
-- ``exp_*`` (experiments, see bench/_variants.py): the unchanged controller with its
-  ControllerState put after the Twist (``cmd_first``), with a codec that caches field specs
-  (``fast_codec``, in the controller and the robot harness), and both.
+- ``exp_cmd_first`` (experiment, see bench/_variants.py): the unchanged controller with its
+  ControllerState put after the Twist.
 - ``bare_peer`` / ``zentrack_peer`` (extra): the same without the router (peer mode, one
   explicit tcp link).
 """
@@ -42,6 +41,17 @@ from bench._common import (
 
 NAME = "hop"
 TARGET = "p50 ≤ 2× bare"
+#: the rows this benchmark measures, in order (older results may hold rows since removed:
+#: table() and bench/report.py show only these)
+ROWS = (
+    "bare",
+    "bare_pairs",
+    "zentrack",
+    "zentrack_full",
+    "exp_cmd_first",
+    "bare_peer",
+    "zentrack_peer",
+)
 
 
 def _measure(role_args: list[str], logdir: Path, tag: str, n: int, warmup: int) -> dict[str, Any]:
@@ -94,8 +104,6 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             "zentrack": ("bench", None),
             "zentrack_full": ("bfull", None),
             "exp_cmd_first": ("bcf", ["--cmd-first"]),
-            "exp_fast_codec": ("bfc", ["--fast-codec"]),
-            "exp_both": ("bboth", ["--cmd-first", "--fast-codec"]),
         }
         for row, (robot, variant) in variants.items():
             argv = ctrl_argv(robot, cf, variant)
@@ -110,8 +118,6 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             "zentrack": ["robot", *cf, "--robot", "bench"],
             "zentrack_full": ["robot", *cf, "--robot", "bfull", "--pose-only"],
             "exp_cmd_first": ["robot", *cf, "--robot", "bcf"],
-            "exp_fast_codec": ["robot", *cf, "--robot", "bfc", "--fast-codec"],
-            "exp_both": ["robot", *cf, "--robot", "bboth", "--fast-codec"],
         }
         for rep in range(reps):  # interleaved blocks: drift hits every row alike
             for row, argv in clients.items():
@@ -179,6 +185,8 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
     base = {k: ("bare_peer" if k.endswith("_peer") else "bare") for k in res["rows"]}
     rows = []
     for name, r in res["rows"].items():
+        if name not in ROWS:
+            continue
         lat = r["latency_us"]
         b = res["rows"][base[name]]["latency_us"]
         rows.append(

@@ -1,8 +1,8 @@
 """Hop profile: where the controller's share of a hop goes — the time spent inside each of its
 subscriber callbacks (decode, pairing, the law, encode + put of ControllerState and Twist),
-measured in the unchanged ``zentrack controller`` by wrapping its callbacks
-(``bench._variants controller --time-callbacks``), with wire's codec and with the cached codec.
-The robot harness drives it as in ``hop`` (Pose + Reference, wait for the Twist).
+measured in the unchanged ``zentrack controller`` with the real (msgspec) wire codec, by
+wrapping its callbacks (``bench._variants controller --time-callbacks``).  One row,
+``wire_codec``.  The robot harness drives it as in ``hop`` (Pose + Reference, wait for the Twist).
 """
 
 from __future__ import annotations
@@ -15,6 +15,9 @@ from typing import Any
 from bench._common import PY, Proc, Router, clean_run, run_helper
 
 NAME = "hop_profile"
+#: the rows this benchmark measures (older results may hold rows since removed: table() shows
+#: only these)
+ROWS = ("wire_codec",)
 
 
 def _run(opts: argparse.Namespace) -> dict[str, Any]:
@@ -23,10 +26,7 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {}
     with Router(logdir) as r:
         cf = r.client_flags()
-        for row, extra, robot_extra in (
-            ("wire_codec", [], []),
-            ("cached_codec", ["--fast-codec"], ["--fast-codec"]),
-        ):
+        for row in ROWS:
             robot = f"prof_{row}"
             argv = [
                 PY,
@@ -34,7 +34,6 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
                 "bench._variants",
                 "controller",
                 "--time-callbacks",
-                *extra,
                 "--",
                 "--robot",
                 robot,
@@ -47,7 +46,7 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             ctrl = Proc(f"controller_{row}", argv, logdir)
             hop = run_helper(
                 f"robot_{row}",
-                ["robot", *cf, "--robot", robot, "--n", str(n), *robot_extra],
+                ["robot", *cf, "--robot", robot, "--n", str(n)],
                 logdir,
                 300,
             )
@@ -75,6 +74,8 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
     ]
     rows = []
     for name, r in res["rows"].items():
+        if name not in ROWS:
+            continue
         cb = r["callback_us"]
         pose = next((v for k, v in cb.items() if k.endswith("/pose")), {})
         ref = next((v for k, v in cb.items() if k.endswith("/reference")), {})

@@ -8,8 +8,7 @@
 - ``simulate``: the in-process run of the same scenario (``zentrack simulate``'s core, timed
   inside the process, best of 3).
 - ``one_robot_manual`` / ``one_robot_no_logger`` (attribution): the same topology started by
-  bench/_topology.py, with and without the logger; ``exp_*``: that topology with the
-  components run through bench/_variants.py (cached codec; + Twist before ControllerState).
+  bench/_topology.py, with and without the logger.
 - ``bare bound``: one bare zenoh-python round trip per tick (same payload, same config, through
   the router): T / mean RTT.  A lockstep tick really needs three sequential hops (pose →
   trajectory, reference → controller, command → robot), so 2/3 of this is the tighter bound.
@@ -34,6 +33,9 @@ from bench._topology import (
 
 NAME = "lockstep"
 TARGET = "≥ 100× real time for one robot"
+#: the rows this benchmark measures, in order (older results may hold rows since removed:
+#: table() and bench/report.py show only these)
+ROWS = ("one_robot", "paper_circle", "one_robot_manual", "one_robot_no_logger")
 
 
 def lockstep_run(
@@ -137,16 +139,6 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         lambda: lockstep_run("one_robot_manual", one, [], logdir, False), "manual"
     )
     rows["one_robot_no_logger"] = clean_run(lambda: no_logger_run(one, logdir), "no logger")
-    # experiments (bench/_variants.py): the unchanged components with the cached codec, and
-    # with the controller's Twist put before its ControllerState as well
-    rows["exp_fast_codec"] = clean_run(
-        lambda: lockstep_run("exp_fast_codec", one, [], logdir, False, ["--fast-codec"]),
-        "fast codec",
-    )
-    rows["exp_both"] = clean_run(
-        lambda: lockstep_run("exp_both", one, [], logdir, False, ["--fast-codec", "--cmd-first"]),
-        "both",
-    )
     sim = {
         "one_robot": run_helper("simulate_one", ["simulate", str(one)], logdir, 600),
         "paper_circle": run_helper(
@@ -187,6 +179,8 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
     ]
     rows = []
     for name, r in res["rows"].items():
+        if name not in ROWS:
+            continue
         s = res["simulate"]["paper_circle" if name == "paper_circle" else "one_robot"]
         rows.append(
             [

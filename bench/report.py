@@ -9,6 +9,8 @@ import json
 import sys
 from typing import Any
 
+from bench import hop as _hop
+from bench import lockstep as _lockstep
 from bench._common import REPO, RESULTS
 
 DOC = REPO / "docs" / "performance.md"
@@ -26,6 +28,12 @@ def _row(cells: list[Any]) -> str:
 
 def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
     return [_row(header), _row(["---"] * len(header)), *(_row(r) for r in rows)]
+
+
+def _rows(r: dict[str, Any], known: tuple[str, ...]) -> list[tuple[str, Any]]:
+    """The rows of a result the benchmark still measures (older JSON files may hold rows of
+    experiments since removed: those are left out)."""
+    return [(k, v) for k, v in r["rows"].items() if k in known]
 
 
 def _itf(r: dict[str, Any]) -> str:
@@ -145,7 +153,7 @@ def _ok(v: Any) -> str:
 def hop(r: dict[str, Any]) -> list[str]:
     out = ["### 1. Hop latency", "", _itf(r), ""]
     rows = []
-    for name, x in r["rows"].items():
+    for name, x in _rows(r, _hop.ROWS):
         lat = x["latency_us"]
         base = r["rows"]["bare_peer" if name.endswith("_peer") else "bare"]["latency_us"]
         rows.append(
@@ -165,29 +173,21 @@ def hop(r: dict[str, Any]) -> list[str]:
     )
     c = r.get("codec_us") or {}
     if c:
-        out += ["", "Codec cost per message, in process (µs; `cached` = bench/_variants.py):", ""]
+        # v1 = the dataclass codec of tests/legacy_wire.py (absent from older results, and
+        # when that file is missing); other keys of older results are ignored
+        v1 = any("encode_v1_us" in v for v in c.values())
+        cols = [
+            ("encode", "encode_us"),
+            *([("encode v1", "encode_v1_us")] if v1 else []),
+            ("decode", "decode_us"),
+            *([("decode v1", "decode_v1_us")] if v1 else []),
+            ("msgpack.unpackb alone", "msgpack_unpackb_us"),
+        ]
+        what = "; `v1` = the dataclass codec of tests/legacy_wire.py" if v1 else ""
+        out += ["", f"Codec cost per message, in process (µs{what}):", ""]
         out += _table(
-            [
-                "message",
-                "bytes",
-                "encode",
-                "encode cached",
-                "decode",
-                "decode cached",
-                "msgpack.unpackb alone",
-            ],
-            [
-                [
-                    k,
-                    v["bytes"],
-                    v["encode_us"],
-                    v["encode_cached_us"],
-                    v["decode_us"],
-                    v["decode_cached_us"],
-                    v["msgpack_unpackb_us"],
-                ]
-                for k, v in c.items()
-            ],
+            ["message", "bytes", *(h for h, _ in cols)],
+            [[k, v.get("bytes"), *(v.get(key) for _, key in cols)] for k, v in c.items()],
         )
     return [*out, ""]
 
@@ -264,7 +264,7 @@ def loop(r: dict[str, Any]) -> list[str]:
 def lockstep(r: dict[str, Any]) -> list[str]:
     out = ["### 3. Lockstep speed", "", _itf(r), ""]
     rows = []
-    for name, x in r["rows"].items():
+    for name, x in _rows(r, _lockstep.ROWS):
         sim = r["simulate"]["paper_circle" if name == "paper_circle" else "one_robot"]
         per = ", ".join(f"{p['speed_x']}" for p in x.get("per_robot", []))
         rows.append(

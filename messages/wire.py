@@ -3,20 +3,22 @@
 This is the only module that knows key strings and field names.  Everything else builds keys
 with :class:`Keys` and (de)serialises with :func:`encode` / :func:`decode`.
 
-Messages are msgpack maps with string keys.  Decoding is strict: a wrong type, a missing field
-or a non-finite number raises :class:`WireError` (a ``ValueError``); unknown extra fields are
-allowed and ignored.  See ``docs/wire-contract.md`` for units and frames.
+Messages are msgpack maps with string keys, one typed definition each (msgspec Structs: the
+encoder, the strict decoder and the JSON Schemas all come from it).  Decoding is strict: a wrong
+type, a missing field or a non-finite number raises :class:`WireError` (a ``ValueError``);
+unknown extra fields are allowed and ignored.  See ``docs/wire-contract.md`` for units and
+frames.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import re
-from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, TypeVar
+import sys
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, TypeVar
 
 import msgpack
+import msgspec
 
 WIRE_VERSION = 1
 DEFAULT_PREFIX = "zentrack"
@@ -166,57 +168,54 @@ def parse_key(key: str, prefix: str = DEFAULT_PREFIX) -> ParsedKey:
 
 
 # ---------------------------------------------------------------------------------------------
-# Messages
+# Messages: one typed definition each (msgspec Structs).  Encode, strict decode and the JSON
+# Schema all come from these classes.
 # ---------------------------------------------------------------------------------------------
 
-_FLOAT = "float"
-_INT = "int"
-_STR = "str"
-_BOOL = "bool"
+#: a finite float: NaN and ±inf fail the bounds.  Integers are accepted and converted (other
+#: msgpack writers pack 1.0 as 1)
+Finite = Annotated[float, msgspec.Meta(ge=-sys.float_info.max, le=sys.float_info.max)]
+#: a signed 64-bit integer (msgpack's uint64 range above 2**63 - 1 is refused)
+Int64 = Annotated[int, msgspec.Meta(ge=-(2**63), le=2**63 - 1)]
+#: a string of at most MAX_STRING characters
+Text = Annotated[str, msgspec.Meta(max_length=MAX_STRING)]
+#: law-specific named floats: at most 64, names at most 64 characters
+Extra = Annotated[
+    dict[Annotated[str, msgspec.Meta(max_length=64)], Finite], msgspec.Meta(max_length=64)
+]
 
 
-@dataclass(frozen=True)
-class Message:
-    """Base: every message has ``stamp`` (s, the run's time base) and ``seq`` (per publisher)."""
+class Message(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
+    """Base: every message has ``stamp`` (s, the run's time base) and ``seq`` (per publisher).
 
-    stamp: float
-    seq: int
+    Optional fields default to None and are left out of the map when None.
+    """
 
-    #: field name -> (wire type, unit/description) for the fields this class requires
+    stamp: Finite
+    seq: Int64
+
     KIND: ClassVar[str] = "Message"
     DOC: ClassVar[str] = ""
+    #: field name -> unit/description
     UNITS: ClassVar[dict[str, str]] = {}
-    #: optional fields (not required on decode; None when absent)
+    #: optional fields (not required on decode; None when absent); set from the fields below
     OPTIONAL: ClassVar[frozenset[str]] = frozenset()
 
     def to_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
+        """The message as the map it is on the wire (None optionals left out)."""
+        out = msgspec.structs.asdict(self)
         for k in self.OPTIONAL:
             if out.get(k) is None:
                 out.pop(k, None)
         return out
 
 
-def _wire_type(tp: Any) -> str:
-    s = str(tp)
-    if "float" in s:
-        return _FLOAT
-    if "bool" in s:
-        return _BOOL
-    if "int" in s:
-        return _INT
-    if "str" in s:
-        return _STR
-    raise TypeError(tp)  # pragma: no cover
-
-
-@dataclass(frozen=True)
-class Pose(Message):
-    x: float
-    y: float
-    theta: float
-    v: float
-    w: float
+class Pose(Message, frozen=True, kw_only=True, omit_defaults=True):
+    x: Finite
+    y: Finite
+    theta: Finite
+    v: Finite
+    w: Finite
 
     KIND: ClassVar[str] = "Pose"
     DOC: ClassVar[str] = (
@@ -231,18 +230,17 @@ class Pose(Message):
     }
 
 
-@dataclass(frozen=True)
-class Reference(Message):
-    t: float
-    x: float
-    y: float
-    vx: float
-    vy: float
-    theta: float
-    v: float
-    w: float
-    shape: str
-    pose_seq: int | None = None
+class Reference(Message, frozen=True, kw_only=True, omit_defaults=True):
+    t: Finite
+    x: Finite
+    y: Finite
+    vx: Finite
+    vy: Finite
+    theta: Finite
+    v: Finite
+    w: Finite
+    shape: Text
+    pose_seq: Int64 | None = None
 
     KIND: ClassVar[str] = "Reference"
     DOC: ClassVar[str] = (
@@ -261,15 +259,13 @@ class Reference(Message):
         "shape": "trajectory name",
         "pose_seq": "optional: seq of the pose this sample answers (lockstep pairing)",
     }
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"pose_seq"})
 
 
-@dataclass(frozen=True)
-class Twist(Message):
-    v: float
-    w: float
-    controller: str
-    pose_seq: int
+class Twist(Message, frozen=True, kw_only=True, omit_defaults=True):
+    v: Finite
+    w: Finite
+    controller: Text
+    pose_seq: Int64
 
     KIND: ClassVar[str] = "Twist"
     DOC: ClassVar[str] = "Velocity command of one controller, answering the pose with seq pose_seq."
@@ -281,16 +277,16 @@ class Twist(Message):
     }
 
 
-@dataclass(frozen=True)
-class ControllerState(Message):
-    controller: str
-    ex: float
-    ey: float
-    kx: float
-    ky: float
-    law: str | None = None
-    pose_seq: int | None = None
-    extra: dict[str, float] = field(default_factory=dict)
+class ControllerState(Message, frozen=True, kw_only=True, omit_defaults=True):
+    controller: Text
+    ex: Finite
+    ey: Finite
+    kx: Finite
+    ky: Finite
+    law: Text | None = None
+    pose_seq: Int64 | None = None
+    #: None on the wire (or absent) reads as {}; an empty map is left out when encoding
+    extra: Extra | None = msgspec.field(default_factory=dict)
 
     KIND: ClassVar[str] = "ControllerState"
     DOC: ClassVar[str] = "Internal state of a controller after answering a pose."
@@ -304,17 +300,19 @@ class ControllerState(Message):
         "pose_seq": "optional: seq of the Pose answered",
         "extra": "optional: law-specific named floats (reference-model state, guard counts, ...)",
     }
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"law", "pose_seq"})
+
+    def __post_init__(self) -> None:
+        if self.extra is None:
+            msgspec.structs.force_setattr(self, "extra", {})
 
 
-@dataclass(frozen=True)
-class Applied(Message):
-    v: float
-    w: float
-    controller: str
+class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
+    v: Finite
+    w: Finite
+    controller: Text
     saturated: bool
-    pose_seq: int | None = None
-    selected: str | None = None
+    pose_seq: Int64 | None = None
+    selected: Text | None = None
     sat_v: bool | None = None
     sat_w: bool | None = None
 
@@ -332,23 +330,23 @@ class Applied(Message):
         "sat_v": "optional: true when the v limit changed the command",
         "sat_w": "optional: true when the w limit changed the command",
     }
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"pose_seq", "selected", "sat_v", "sat_w"})
 
 
-@dataclass(frozen=True)
-class Select(Message):
-    controller: str
+class Select(Message, frozen=True, kw_only=True, omit_defaults=True):
+    controller: Text
 
     KIND: ClassVar[str] = "Select"
-    DOC: ClassVar[str] = "Operator request: apply this controller's commands from the next tick."
+    DOC: ClassVar[str] = (
+        "Operator request: apply this controller's commands from the first tick at or after "
+        "its stamp (never before the next tick)."
+    )
     UNITS: ClassVar[dict[str, str]] = {"controller": "controller name to select"}
 
 
-@dataclass(frozen=True)
-class Event(Message):
-    kind: str
-    detail: str
-    source: str
+class Event(Message, frozen=True, kw_only=True, omit_defaults=True):
+    kind: Text
+    detail: Text
+    source: Text
 
     KIND: ClassVar[str] = "Event"
     DOC: ClassVar[str] = (
@@ -380,84 +378,110 @@ TOPIC_TYPES: dict[str, type[Message]] = {
 M = TypeVar("M", bound=Message)
 
 
+def _field_infos(cls: type[Message]) -> tuple[msgspec.inspect.Field, ...]:
+    info = msgspec.inspect.type_info(cls)
+    assert isinstance(info, msgspec.inspect.StructType)
+    return info.fields
+
+
+for _cls in MESSAGE_TYPES.values():  # the optional fields, from the definitions themselves
+    _cls.OPTIONAL = frozenset(f.name for f in _field_infos(_cls) if f.default is None)
+
+_ENCODER = msgspec.msgpack.Encoder()
+_DECODERS: dict[type[Message], msgspec.msgpack.Decoder] = {
+    c: msgspec.msgpack.Decoder(c) for c in MESSAGE_TYPES.values()
+}
+#: the size caps of v1 (as msgpack-python's unpacker limits): any string or binary at most
+#: 64 KiB, arrays at most 1024 items, maps at most 256 entries, map keys str (or bin)
+_CAPS = {
+    "max_str_len": 64 * 1024,
+    "max_bin_len": 64 * 1024,
+    "max_array_len": 1024,
+    "max_map_len": 256,
+}
+#: no payload shorter than this can break a cap (a 257-entry map takes >= 517 bytes)
+_CAPS_MIN_SIZE = 517
+
+
 def encode(msg: Message) -> bytes:
-    """msgpack bytes of a message (a map with string keys)."""
-    return msgpack.packb(msg.to_dict(), use_bin_type=True)
+    """msgpack bytes of a message (a map with string keys; None optionals left out)."""
+    return _ENCODER.encode(msg)
 
 
-def _check_value(kind: str, name: str, wtype: str, value: Any) -> Any:
-    if wtype == _FLOAT:
-        # ints are accepted for floats (msgpack packs 1.0 written by other tools as int)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise WireError(f"{kind}.{name}: expected a number, got {type(value).__name__}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise WireError(f"{kind}.{name}: non-finite number {value!r}")
-        return value
-    if wtype == _INT:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise WireError(f"{kind}.{name}: expected an integer, got {type(value).__name__}")
-        if not -(2**63) <= value < 2**63:
-            raise WireError(f"{kind}.{name}: integer out of range")
-        return value
-    if wtype == _STR:
-        if not isinstance(value, str):
-            raise WireError(f"{kind}.{name}: expected a string, got {type(value).__name__}")
-        if len(value) > MAX_STRING:
-            raise WireError(f"{kind}.{name}: string longer than {MAX_STRING}")
-        return value
-    if wtype == _BOOL:
-        if not isinstance(value, bool):
-            raise WireError(f"{kind}.{name}: expected a boolean, got {type(value).__name__}")
-        return value
-    raise AssertionError(wtype)  # pragma: no cover
+_REASONS = (
+    (re.compile(r"Expected `(?:float|int|str|bool)`, got `(?:None|null)`"), "missing"),
+    (re.compile(r"Expected `float` [<>]=? "), "non-finite number"),
+    (re.compile(r"Expected `int` [<>]=? "), "integer out of range"),
+    (re.compile(r"Expected `float`, got `(\w+)`"), "expected a number, got {0}"),
+    (re.compile(r"Expected `int`, got `(\w+)`"), "expected an integer, got {0}"),
+    (re.compile(r"Expected `bool`, got `(\w+)`"), "expected a boolean, got {0}"),
+    (re.compile(r"Expected `str` of length <= (\d+)"), "string longer than {0}"),
+    (re.compile(r"Expected `object` of length <= (\d+)"), "more than {0} entries"),
+    (re.compile(r"Expected `str`, got `(\w+)`"), "expected a string, got {0}"),
+    (re.compile(r"Expected `object`, got `(\w+)`"), "expected a map, got {0}"),
+)
 
 
-def _check_extra(kind: str, value: Any) -> dict[str, float]:
-    if not isinstance(value, dict) or len(value) > 64:
-        raise WireError(f"{kind}.extra: expected a map of at most 64 named numbers")
-    out: dict[str, float] = {}
-    for k, v in value.items():
-        if not isinstance(k, str) or len(k) > 64:
-            raise WireError(f"{kind}.extra: keys must be short strings")
-        out[k] = _check_value(kind, f"extra.{k}", _FLOAT, v)
-    return out
+def _explain(kind: str, err: msgspec.ValidationError) -> str:
+    """msgspec's validation message in the contract's words: ``Pose.x: non-finite number``."""
+    text = str(err)
+    missing = re.match(r"Object missing required field `(\w+)`", text)
+    if missing:
+        return f"{kind}: missing field {missing.group(1)!r}"
+    what, _, where = text.partition(" - at `")
+    where = where.rstrip("`")
+    path = where[2:] if where.startswith("$.") else ""
+    if where.startswith("`key` in"):
+        return f"{kind}: map keys must be strings ({what})"
+    for rx, reason in _REASONS:
+        m = rx.search(what)
+        if m:
+            if reason == "missing" and "." not in path and path:
+                return f"{kind}: missing field {path!r}"
+            return f"{kind}{'.' + path if path else ''}: {reason.format(*m.groups())}"
+    return f"{kind}{'.' + path if path else ''}: {what}"
 
 
-def from_dict(cls: type[M], data: Any) -> M:
-    """Validate a decoded map into a message of type ``cls`` (strict)."""
-    kind = cls.KIND
-    if not isinstance(data, dict):
-        raise WireError(f"{kind}: expected a map, got {type(data).__name__}")
-    kwargs: dict[str, Any] = {}
-    for f in fields(cls):
-        if f.name == "extra":
-            if "extra" in data and data["extra"] is not None:
-                kwargs["extra"] = _check_extra(kind, data["extra"])
-            continue
-        if f.name not in data or data[f.name] is None:
-            if f.name in cls.OPTIONAL:
-                continue
-            raise WireError(f"{kind}: missing field {f.name!r}")
-        kwargs[f.name] = _check_value(kind, f.name, _wire_type(f.type), data[f.name])
-    return cls(**kwargs)
+def _map_len(payload: bytes | bytearray | memoryview) -> int:
+    """Entries announced by the map header at the start of a payload that decoded as a map."""
+    b0 = payload[0]
+    if b0 & 0xF0 == 0x80:
+        return b0 & 0x0F
+    n = 2 if b0 == 0xDE else 4
+    return int.from_bytes(bytes(payload[1 : 1 + n]), "big")
+
+
+def _present(msg: Message) -> int:
+    """How many map entries a message with only its known fields has."""
+    n = len(msg.__struct_fields__) - len(msg.OPTIONAL)
+    n += sum(getattr(msg, k) is not None for k in msg.OPTIONAL)
+    if isinstance(msg, ControllerState):
+        n -= 0 if msg.extra else 1
+    return n
 
 
 def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
-    """Decode msgpack bytes into a message of type ``cls``; raises :class:`WireError`."""
+    """Decode msgpack bytes into a message of type ``cls``; raises :class:`WireError`.
+
+    One typed, validating decode in C (msgspec).  A payload that carries more than the known
+    fields (unknown extras, explicit nils, duplicates) or is large enough to break a size cap
+    is also checked against the caps (msgpack's C unpacker with v1's limits), so what is
+    refused is exactly what the v1 decoder refused.
+    """
     try:
-        data = msgpack.unpackb(
-            bytes(payload),
-            raw=False,
-            strict_map_key=True,
-            max_str_len=64 * 1024,
-            max_bin_len=64 * 1024,
-            max_array_len=1024,
-            max_map_len=256,
-        )
-    except Exception as exc:  # msgpack raises several unrelated types
-        raise WireError(f"{cls.KIND}: not valid msgpack ({type(exc).__name__}: {exc})") from None
-    return from_dict(cls, data)
+        msg = _DECODERS[cls].decode(payload)
+    except msgspec.ValidationError as e:
+        raise WireError(_explain(cls.KIND, e)) from None
+    except msgspec.DecodeError as e:
+        raise WireError(f"{cls.KIND}: not valid msgpack ({e})") from None
+    if len(payload) >= _CAPS_MIN_SIZE or _map_len(payload) != _present(msg):
+        try:
+            msgpack.unpackb(bytes(payload), raw=False, strict_map_key=True, **_CAPS)
+        except Exception as exc:  # msgpack raises several unrelated types
+            raise WireError(
+                f"{cls.KIND}: not valid msgpack ({type(exc).__name__}: {exc})"
+            ) from None
+    return msg
 
 
 def decode_key(key: str, payload: bytes, prefix: str = DEFAULT_PREFIX) -> tuple[ParsedKey, Message]:
@@ -466,35 +490,51 @@ def decode_key(key: str, payload: bytes, prefix: str = DEFAULT_PREFIX) -> tuple[
     return parsed, decode(TOPIC_TYPES[parsed.topic], payload)
 
 
+def from_dict(cls: type[M], data: Any) -> M:
+    """Validate a decoded map into a message of type ``cls`` (strict, as :func:`decode`)."""
+    if not isinstance(data, dict):
+        raise WireError(f"{cls.KIND}: expected a map, got {type(data).__name__}")
+    try:
+        packed = msgpack.packb(data, use_bin_type=True)
+    except Exception as exc:
+        raise WireError(f"{cls.KIND}: not representable in msgpack ({exc})") from None
+    return decode(cls, packed)
+
+
 # ---------------------------------------------------------------------------------------------
-# JSON Schemas (stored in MCAP by the logger)
+# JSON Schemas (stored in MCAP by the logger), from the same definitions
 # ---------------------------------------------------------------------------------------------
 
-_JSON_TYPES = {_FLOAT: "number", _INT: "integer", _STR: "string", _BOOL: "boolean"}
+
+def _json_type(t: Any) -> str:
+    if isinstance(t, msgspec.inspect.UnionType):  # T | None: the type of T
+        (t,) = [x for x in t.types if not isinstance(x, msgspec.inspect.NoneType)]
+    return {
+        msgspec.inspect.FloatType: "number",
+        msgspec.inspect.IntType: "integer",
+        msgspec.inspect.StrType: "string",
+        msgspec.inspect.BoolType: "boolean",
+        msgspec.inspect.DictType: "object",
+    }[type(t)]
 
 
 def json_schema(cls: type[Message]) -> dict[str, Any]:
     """JSON Schema (draft 2020-12) of a message type."""
-    props: dict[str, Any] = {
-        "stamp": {"type": "number", "description": "s, the run's time base"},
-        "seq": {"type": "integer", "description": "per-publisher sequence number, +1 each message"},
+    props: dict[str, Any] = {}
+    required = []
+    base_doc = {
+        "stamp": "s, the run's time base",
+        "seq": "per-publisher sequence number, +1 each message",
     }
-    required = ["stamp", "seq"]
-    for f in fields(cls):
-        if f.name in ("stamp", "seq"):
-            continue
-        if f.name == "extra":
-            props["extra"] = {
-                "type": "object",
-                "additionalProperties": {"type": "number"},
-                "description": cls.UNITS.get("extra", ""),
-            }
-            continue
-        props[f.name] = {
-            "type": _JSON_TYPES[_wire_type(f.type)],
-            "description": cls.UNITS.get(f.name, ""),
+    for f in _field_infos(cls):
+        prop: dict[str, Any] = {
+            "type": _json_type(f.type),
+            "description": base_doc.get(f.name) or cls.UNITS.get(f.name, ""),
         }
-        if f.name not in cls.OPTIONAL:
+        if prop["type"] == "object":
+            prop = {"type": "object", "additionalProperties": {"type": "number"}, **prop}
+        props[f.name] = prop
+        if f.required:
             required.append(f.name)
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",

@@ -27,7 +27,7 @@ values = st.recursive(
     lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=8), c, max_size=4),
     max_leaves=8,
 )
-FIELDS = sorted({f for cls in MESSAGE_TYPES.values() for f in cls.__dataclass_fields__})
+FIELDS = sorted({f for cls in MESSAGE_TYPES.values() for f in cls.__struct_fields__})
 maps = st.dictionaries(st.sampled_from(FIELDS) | st.text(max_size=10), values, max_size=14)
 
 
