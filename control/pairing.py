@@ -10,15 +10,17 @@ stepped once per pair, in arrival order of the second half.  The rules (docs/run
   the tick was answered — is refused and counted ``duplicate``: a tick is answered at most once,
   and an answered tick is never revised.  (Two references per tick mean two trajectory
   generators, or a replay; neither may steer the robot twice.)
-- **a new pose of seq k is a new tick.** A pose with the seq of an answered tick (a restarted
-  robot counts from 0 again) opens tick ``k`` anew, so its reference is accepted once more; a
-  pose replacing a pose of the same seq that is still waiting replaces it (the older one is
-  counted ``unpaired``).
+- **a new pose of seq k is a new tick.** A pose with the seq of an answered tick opens tick
+  ``k`` anew, so its reference is accepted once more; a pose older than the last answered tick
+  (a restarted robot counts from 0 again) forgets every answered tick.  A pose replacing a pose
+  of the same seq that is still waiting replaces it (the older one is counted ``unpaired``).
 - **seq order.** Answering tick ``k`` drops every half still waiting for a tick older than ``k``
   (counted ``unpaired``): an old tick is never answered after a newer one.
-- **staleness.** A pair whose first half arrived more than ``stale_after`` seconds before the
-  second is consumed but not answered (counted ``stale``): a frozen trajectory's backlog must
-  not become commands for a robot that has moved on.  Lockstep uses ``stale_after = inf``.
+- **staleness.** A pair whose pose arrived more than ``stale_after`` seconds before its
+  reference is consumed but not answered (counted ``stale``): a frozen trajectory's backlog
+  must not become commands for a robot that has moved on.  A reference waiting for its pose is
+  never stale by itself (a generator may publish references ahead, control/lookahead.py: they
+  depend on time only).  Lockstep uses ``stale_after = inf``.
 - **bounded.** At most ``window`` halves wait on each side; beyond that the one that arrived
   first is dropped (counted ``unpaired``) — never the newest, so a flood of references for
   far-future ticks cannot push out the one the next pose needs.  The memory of answered ticks
@@ -66,7 +68,7 @@ class Pairing(Generic[P, R]):
     stats: PairingStats = field(default_factory=PairingStats)
     _poses: dict[int, P] = field(default_factory=dict)
     _refs: dict[int, R] = field(default_factory=dict)
-    _first: dict[int, float] = field(default_factory=dict)  # seq -> first half's arrival
+    _pose_at: dict[int, float] = field(default_factory=dict)  # seq -> its pose's arrival
     _answered: dict[int, None] = field(default_factory=dict)  # ordered set, bounded
 
     def __post_init__(self) -> None:
@@ -79,14 +81,16 @@ class Pairing(Generic[P, R]):
 
     def on_pose(self, seq: int, pose: P, now: float) -> Pair[P, R] | None:
         """A pose of tick ``seq`` arrived: the pair if its reference is already here."""
+        if self._answered and seq < next(reversed(self._answered)):
+            self._answered.clear()  # the pose stream went back: a restarted robot
         self._answered.pop(seq, None)  # a new pose of this seq: a new tick
         if seq in self._poses:
             del self._poses[seq]  # re-insert: the newest arrival goes last
             self.stats.replaced += 1
             self.stats.unpaired += 1
         self._poses[seq] = pose
+        self._pose_at[seq] = now
         if seq not in self._refs:
-            self._first[seq] = now
             self._bound(self._poses)
             return None
         return self._take(seq, now)
@@ -99,7 +103,6 @@ class Pairing(Generic[P, R]):
             return None
         self._refs[seq] = ref
         if seq not in self._poses:
-            self._first[seq] = now
             self._bound(self._refs)
             return None
         return self._take(seq, now)
@@ -115,16 +118,16 @@ class Pairing(Generic[P, R]):
 
     def _take(self, k: int, now: float) -> Pair[P, R] | None:
         pose, ref = self._poses.pop(k), self._refs.pop(k)
-        first = self._first.pop(k, now)
+        pose_at = self._pose_at.pop(k, now)
         for d in (self._poses, self._refs):
             for old in [s for s in d if s < k]:
                 del d[old]
-                self._first.pop(old, None)
+                self._pose_at.pop(old, None)
                 self.stats.unpaired += 1
         self._answered[k] = None
         while len(self._answered) > self.window:
             del self._answered[next(iter(self._answered))]
-        if now - first > self.stale_after:
+        if now - pose_at > self.stale_after:
             self.stats.stale += 1
             return None
         self.stats.paired += 1
@@ -134,6 +137,6 @@ class Pairing(Generic[P, R]):
         while len(d) > self.window:
             oldest = next(iter(d))  # insertion order == arrival order
             del d[oldest]
-            if oldest not in self._poses and oldest not in self._refs:
-                self._first.pop(oldest, None)
+            if oldest not in self._poses:
+                self._pose_at.pop(oldest, None)
             self.stats.unpaired += 1

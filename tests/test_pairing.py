@@ -129,3 +129,24 @@ def test_properties(evs) -> None:
     # each reference: paired (or stale), refused as a duplicate, dropped, or still waiting
     assert n_ref >= s.paired + s.duplicate
     assert s.paired == len(answered)
+
+
+def test_a_reference_ahead_of_its_pose_is_not_stale() -> None:
+    """References may be published ahead (control/lookahead.py): only the pose's age counts."""
+    p: Pairing[str, str] = Pairing(stale_after=0.25)
+    assert p.on_ref(9, "early", 0.0) is None
+    assert p.on_pose(9, "pose", 5.0) == Pair(9, "pose", "early")
+    assert p.stats.stale == 0
+
+
+def test_a_restarted_pose_stream_forgets_answered_ticks() -> None:
+    """After a robot restart (seq back to 0), references for ticks answered before the restart
+    are accepted again — including those a generator publishes ahead."""
+    p: Pairing[str, str] = Pairing()
+    for k in range(5):
+        p.on_pose(k, f"p{k}", 0.0)
+        p.on_ref(k, f"r{k}", 0.0)
+    assert p.on_pose(0, "again", 1.0) is None
+    assert p.on_ref(0, "r0'", 1.0) == Pair(0, "again", "r0'")
+    assert p.on_ref(1, "r1'", 1.0) is None and p.stats.duplicate == 0
+    assert p.on_pose(1, "p1'", 1.1) == Pair(1, "p1'", "r1'")
