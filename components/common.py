@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import faulthandler
+import functools
 import json
 import logging
 import math
@@ -30,7 +31,7 @@ from typing import Any
 
 import zenoh
 
-from zentrack.messages.wire import DEFAULT_PREFIX, NAME_RE, Message, WireError, encode
+from zentrack.messages.wire import DEFAULT_PREFIX, NAME_RE, Message, WireError, decode, encode
 
 SUMMARY_TAG = "ZENTRACK_SUMMARY"
 TIMING_MODES = ("lockstep", "realtime")
@@ -284,14 +285,33 @@ def payload_bytes(sample: zenoh.Sample) -> bytes:
     return sample.payload.to_bytes()
 
 
+def direct(callback: Any) -> zenoh.handlers.Callback:
+    """A subscriber callback Zenoh runs on its receive thread (``indirect=False``).
+
+    zenoh-python's default hands every sample through a bounded channel to one Python thread
+    per subscriber: a thread switch and a GIL hand-off per sample, and a non-daemon thread the
+    interpreter's exit waits for.  The hot path's callbacks (controller, trajectory, the
+    robot's cmd/select) are short — decode, a pure step, a put — so they run where the sample
+    arrives.  No such callback puts on a key whose subscriber's callback puts back to it, so
+    a blocking put here cannot close a cycle.  Not for a process whose other threads hold the
+    GIL for long (the logger's writer): each sample would wait for the GIL on Zenoh's receive
+    thread and back up the link (measured: the logger's drain then missed data in flight).
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
+@functools.lru_cache(maxsize=1024)
+def is_data_key(key: str) -> bool:
+    """Every chunk of a v1 data key (prefix, robot, topic, controller) is [A-Za-z0-9_-]+: a put
+    on a wildcard (which reaches every matching subscriber) or on a bad name is no data key.
+    (Cached: a process sees a handful of keys, each on every sample.)"""
+    return all(NAME_RE.match(c) for c in key.split("/"))
+
+
 def decode_or_reject(cls: type, sample: zenoh.Sample, rejections: Rejections) -> Any | None:
     """Decode a sample strictly; on failure count it and return None (never raise)."""
-    from zentrack.messages.wire import decode
-
     key = str(sample.key_expr)
-    # every chunk of a v1 data key (prefix, robot, topic, controller) is [A-Za-z0-9_-]+: a put
-    # on a wildcard (which reaches every matching subscriber) or on a bad name is no data key
-    if not all(NAME_RE.match(c) for c in key.split("/")):
+    if not is_data_key(key):
         rejections.reject(key, "not a data key (wildcard or invalid name)")
         return None
     try:
