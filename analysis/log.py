@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from operator import attrgetter, methodcaller
 from pathlib import Path
 from typing import Any
 
@@ -57,18 +58,25 @@ class Channel:
     def __len__(self) -> int:
         return len(self.msgs)
 
+    def values(self, name: str) -> list[Any]:
+        """One field of every message (None where an optional field is absent), read by a
+        C-level ``map`` of ``attrgetter`` rather than a Python generator per message."""
+        return list(map(attrgetter(name), self.msgs))
+
     def col(self, name: str, dtype: Any = float, default: Any = math.nan) -> np.ndarray:
         """One field of every message as an array (``default`` where it is None)."""
-        vals = (getattr(m, name) for m in self.msgs)
+        vals = self.values(name)
+        if None in vals:
+            vals = [default if v is None else v for v in vals]
         if dtype is object:
-            return np.array([default if v is None else v for v in vals], dtype=object)
-        return np.fromiter(
-            (default if v is None else v for v in vals), dtype=dtype, count=len(self.msgs)
-        )
+            out = np.empty(len(vals), dtype=object)
+            out[:] = vals
+            return out
+        return np.fromiter(vals, dtype=dtype, count=len(vals))
 
     def has(self, name: str) -> bool:
         """True when every message carries the (optional) field."""
-        return bool(self.msgs) and all(getattr(m, name) is not None for m in self.msgs)
+        return bool(self.msgs) and None not in self.values(name)
 
     def seq_loss(self) -> int:
         """Messages missing by seq (per publisher: Event.source for ``event``)."""
@@ -355,12 +363,10 @@ def to_result(log: RunLog, robot: str) -> SimResult:
         cmd[c] = row
         extra[c] = {}
         if st:
-            ekeys = sorted({k for m in st.msgs for k in m.extra})  # type: ignore[attr-defined]
-            for ek in ekeys:
+            extras = st.values("extra")
+            for ek in sorted(set().union(*extras)):
                 vals = np.fromiter(
-                    (m.extra.get(ek, math.nan) for m in st.msgs),  # type: ignore[attr-defined]
-                    dtype=float,
-                    count=len(st.msgs),
+                    map(methodcaller("get", ek, math.nan), extras), dtype=float, count=len(extras)
                 )
                 extra[c][ek] = _take(vals, si)
 
