@@ -30,7 +30,7 @@ from bench._common import PY, REPO, Proc, clean_run, helper_argv, run_helper, ze
 from bench._topology import analyze_available, launch, launcher_available, loop_metrics, read_log
 
 NAME = "analysis"
-TARGET = "≤ 3× raw"
+TARGET = "≤ 3× raw, metrics alone (--no-figures) ≤ 1.5×"
 LOCKSTEP_BUDGET_S = 600.0
 REPEAT = 3
 REPEAT_ANALYZE = 2
@@ -167,7 +167,12 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "source": source,
         "files": results,
         "ratio_analyze_over_raw": p.get("ratio_analyze_over_raw"),
-        "target_met": (p["ratio_analyze_over_raw"] <= 3.0) if p.get("analyze_s") else None,
+        "target_met": (
+            p["ratio_analyze_over_raw"] <= 3.0
+            and (p.get("ratio_analyze_no_figures_over_raw") or 99.0) <= 1.5
+        )
+        if p.get("analyze_s")
+        else None,
         "python": PY,
         "logs": str(logdir),
     }

@@ -40,7 +40,7 @@ from bench._common import (
 )
 
 NAME = "hop"
-TARGET = "p50 ≤ 2× bare"
+TARGET = "p50 ≤ 1.5× bare"
 #: the rows this benchmark measures, in order (older results may hold rows since removed:
 #: table() and bench/report.py show only these)
 ROWS = (
@@ -170,7 +170,7 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             k: round(rows["zentrack_full"]["latency_us"][k] / b[k], 2) for k in ("p50", "p99")
         },
         "ratio_peer": {k: round(zp[k] / bp[k], 2) for k in ("p50", "p99")},
-        "target_met": ratio["p50"] <= 2.0,
+        "target_met": ratio["p50"] <= 1.5,
         "commands": {
             k: " ".join(v) if v[0] == PY else "python -m bench._helpers " + " ".join(v)
             for k, v in cmds.items()

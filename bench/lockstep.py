@@ -10,8 +10,9 @@
 - ``one_robot_manual`` / ``one_robot_no_logger`` (attribution): the same topology started by
   bench/_topology.py, with and without the logger.
 - ``bare bound``: one bare zenoh-python round trip per tick (same payload, same config, through
-  the router): T / mean RTT.  A lockstep tick really needs three sequential hops (pose →
-  trajectory, reference → controller, command → robot), so 2/3 of this is the tighter bound.
+  the router): T / mean RTT.  With references ahead (``trajectory --lookahead 1``, the lockstep
+  default) a tick is one pose and one command through the router, i.e. this round trip;
+  answering each pose would take three sequential hops (2/3 of it).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from bench._topology import (
 )
 
 NAME = "lockstep"
-TARGET = "≥ 100× real time for one robot"
+TARGET = "≥ 250× real time for one robot and ≥ 0.7 of the bare bound"
 #: the rows this benchmark measures, in order (older results may hold rows since removed:
 #: table() and bench/report.py show only these)
 ROWS = ("one_robot", "paper_circle", "one_robot_manual", "one_robot_no_logger")
@@ -160,7 +161,8 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "bare_round_trip_us": bare["latency_us"],
         "bare_bound_speed_x": bound,
         "bare_bound_three_hops_x": round(bound * 2 / 3, 1),
-        "target_met": rows["one_robot"]["speed_x"] >= 100,
+        "target_met": rows["one_robot"]["speed_x"] >= 250
+        and rows["one_robot"]["speed_x"] >= 0.7 * bound,
         "logs": str(logdir),
         "scenario_one_robot": one.read_text(),
     }

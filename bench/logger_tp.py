@@ -28,7 +28,7 @@ from typing import Any
 from bench._common import PY, Proc, Router, clean_run, helper_argv, run_helper, zentrack_argv
 
 NAME = "logger"
-TARGET = "≥ 50 % of bare"
+TARGET = "≥ 80 % of bare"
 TOKEN_BARE = "zentrack/@run/alive/bench/counter"
 TOKEN_LOGGER = "zentrack/@run/alive/logger/logger"
 
@@ -183,7 +183,7 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "saturated": sat,
         "ratio_saturated": ratio_sat,
         "mcaplog_write_in_process": writer,
-        "target_met": ratio is not None and ratio >= 0.5,
+        "target_met": ratio is not None and ratio >= 0.8,
         "steps": steps,
         "publisher_command": "python -m bench._helpers blast --connect <router> --mode client "
         "--rate R --duration D --wait-token <receiver token>",

@@ -47,7 +47,12 @@ def _itf(r: dict[str, Any]) -> str:
 
 
 def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
-    out = ["### Summary", ""]
+    out = [
+        "### Summary",
+        "",
+        "Targets: the speed issue's (issue 11), judged here from each run's stored numbers.",
+        "",
+    ]
     rows = []
     h = res.get("hop")
     if h:
@@ -58,8 +63,8 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"{z['p50']} µs",
                 f"bare ping-pong {b['p50']} µs",
                 f"{h['ratio_zentrack_over_bare']['p50']}×",
-                "p50 ≤ 2× bare",
-                _ok(h["target_met"]),
+                "p50 ≤ 1.5× bare",
+                _ok(h["ratio_zentrack_over_bare"]["p50"] <= 1.5),
             ]
         )
     lp = res.get("loop")
@@ -86,8 +91,8 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"bare bound {ls['bare_bound_speed_x']}×; simulate "
                 f"{ls['simulate']['one_robot']['speed_x_scenario']}×",
                 f"{round(o['speed_x'] / ls['bare_bound_speed_x'], 2)} of bound",
-                "≥ 100×",
-                _ok(ls["target_met"]),
+                "≥ 250× and ≥ 0.7 of bound",
+                _ok(o["speed_x"] >= 250 and o["speed_x"] / ls["bare_bound_speed_x"] >= 0.7),
             ]
         )
     lg = res.get("logger")
@@ -98,8 +103,10 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"{lg['max_zero_drop_rate']['logger']} msg/s",
                 f"bare subscriber {lg['max_zero_drop_rate']['bare']} msg/s",
                 f"{lg['ratio_logger_over_bare']}",
-                "≥ 0.5",
-                _ok(lg["target_met"]),
+                "≥ 0.8",
+                _ok(
+                    lg["ratio_logger_over_bare"] is not None and lg["ratio_logger_over_bare"] >= 0.8
+                ),
             ]
         )
     an = res.get("analysis")
@@ -108,11 +115,12 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
         rows.append(
             [
                 "5 analyze, 10 robots × 1 h",
-                f"{p.get('analyze_s')} s",
+                f"{p.get('analyze_s')} s ({p.get('analyze_no_figures_s')} s without figures)",
                 f"raw mcap iteration {p['raw_s']} s",
-                f"{p.get('ratio_analyze_over_raw')}×",
-                "≤ 3× raw",
-                _ok(an["target_met"]),
+                f"{p.get('ratio_analyze_over_raw')}× / "
+                f"{p.get('ratio_analyze_no_figures_over_raw')}×",
+                "≤ 3× raw, metrics alone ≤ 1.5×",
+                _ok(_analysis_met(p)),
             ]
         )
     fl = res.get("fleet")
@@ -124,26 +132,34 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"{fl['largest_n_zero_unexplained_miss']} (misses not at a VM pause)",
                 "steps " + ", ".join(map(str, fl["steps"])),
                 "—",
-                "—",
-                "—",
+                "≥ 60 (misses not at a VM pause)",
+                _ok(fl["largest_n_zero_unexplained_miss"] >= 60),
             ]
         )
     mem = res.get("memory")
     if mem:
         run = mem["runs"]["lockstep_paper_circle_250s"]["by_kind"]
         top = max(run.items(), key=lambda kv: kv[1]["max_mb"])
+        floor = next(iter(mem["floor_mb"].values()))
         rows.append(
             [
                 "7 peak RSS, largest component",
                 f"{top[0]} {top[1]['max_mb']} MB",
-                f"bare zenoh-python process {next(iter(mem['floor_mb'].values()))} MB",
-                "—",
-                "—",
-                "—",
+                f"bare zenoh-python process {floor} MB",
+                f"{round(top[1]['max_mb'] / floor, 2)}×",
+                "≤ 1.3× bare",
+                _ok(top[1]["max_mb"] / floor <= 1.3),
             ]
         )
     out += _table(["benchmark", "zentrack", "limit (same run)", "ratio", "target", "met"], rows)
     return [*out, ""]
+
+
+def _analysis_met(p: dict[str, Any]) -> bool | None:
+    full, bare = p.get("ratio_analyze_over_raw"), p.get("ratio_analyze_no_figures_over_raw")
+    if full is None or bare is None:
+        return None
+    return full <= 3.0 and bare <= 1.5
 
 
 def _ok(v: Any) -> str:
@@ -298,7 +314,9 @@ def lockstep(r: dict[str, Any]) -> list[str]:
         "",
         f"Bare bound: one zenoh-python round trip per tick through the router, mean "
         f"{r['bare_round_trip_us']['mean']} µs → {r['bare_bound_speed_x']}× real time "
-        f"(three sequential hops per tick: {r['bare_bound_three_hops_x']}×).",
+        f"(with references ahead a tick is one pose and one command through the router — this "
+        f"round trip; the three sequential hops of answering each pose would bound it at "
+        f"{r['bare_bound_three_hops_x']}×).",
     ]
     return [*out, ""]
 
