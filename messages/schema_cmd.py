@@ -22,7 +22,12 @@ def markdown() -> str:
     k = Keys("<robot>".replace("<robot>", "ROBOT"))
     keys = [
         (k.pose, "Pose", "robot (sim or bridge)", "every tick (10 Hz)"),
-        (k.reference, "Reference", "trajectory generator", "answers each Pose"),
+        (
+            k.reference,
+            "Reference",
+            "trajectory generator",
+            "answers each Pose; in lockstep one tick ahead (`--lookahead`)",
+        ),
         (k.cmd("CONTROLLER"), "Twist", "each controller", "answers each Pose (+ its Reference)"),
         (k.state("CONTROLLER"), "ControllerState", "each controller", "with each Twist"),
         (k.applied, "Applied", "robot: what was actually executed", "once per tick"),
@@ -69,8 +74,16 @@ def markdown() -> str:
     for name, cls in MESSAGE_TYPES.items():
         sch = json_schema(cls)
         topics = [t for t, c in TOPIC_TYPES.items() if c is cls]
-        lines += [f"### {name}", "", cls.DOC, "", f"Key: `{'`, `'.join(topics)}`", "",
-                  "| field | type | required | unit / meaning |", "|---|---|---|---|"]
+        lines += [
+            f"### {name}",
+            "",
+            cls.DOC,
+            "",
+            f"Key: `{'`, `'.join(topics)}`",
+            "",
+            "| field | type | required | unit / meaning |",
+            "|---|---|---|---|",
+        ]
         for f, prop in sch["properties"].items():
             req = "yes" if f in sch["required"] else "optional"
             lines.append(f"| `{f}` | {prop['type']} | {req} | {prop.get('description', '')} |")
