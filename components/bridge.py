@@ -51,7 +51,7 @@ from zentrack.components.bridge_options import (
 from zentrack.components.common import setup_logging
 from zentrack.components.sim import Backend, Outputs, Robot, add_robot_args, run_robot
 from zentrack.control.laws import PoseIn
-from zentrack.control.simulate import initial_pose
+from zentrack.control.spec import initial_pose
 from zentrack.messages import ros2 as cdr
 
 

@@ -40,7 +40,7 @@ from zentrack.components.node import Counts, add_scenario_args, load_scenario_ar
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import LAWS, Controller, PoseIn, RefIn
 from zentrack.control.pairing import Pair, Pairing
-from zentrack.control.simulate import ControllerSpec, RobotSpec, law_params
+from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.wire import (
     EVENT_DONE,
     ControllerState,

@@ -20,7 +20,7 @@ from typing import Any
 
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
-from zentrack.control.simulate import ControllerSpec, RobotSpec
+from zentrack.control.spec import ControllerSpec, RobotSpec
 from zentrack.control.trajectories import SHAPE_DEFAULTS
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, check_name, check_prefix
 
@@ -301,7 +301,7 @@ def validate(sc: Scenario) -> Scenario:
                 raise ScenarioError(f"{p}.controllers[{j}].name: duplicate {c.name!r}")
             names.append(c.name)
             try:
-                from zentrack.control.simulate import law_params
+                from zentrack.control.spec import law_params
 
                 law_params(r, c, sc.T)
             except (ValueError, TypeError) as e:
@@ -366,7 +366,7 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
 
 
 def controller_params(sc: Scenario, robot: RobotScenario, c: ControllerScenario) -> Any:
-    from zentrack.control.simulate import law_params
+    from zentrack.control.spec import law_params
 
     return law_params(robot, c, sc.T)
 

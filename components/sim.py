@@ -56,7 +56,7 @@ from zentrack.components.node import Counts, LivenessWatch, add_scenario_args, l
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
-from zentrack.control.simulate import initial_pose, n_ticks
+from zentrack.control.spec import initial_pose, n_ticks
 from zentrack.messages.wire import (
     EVENT_DONE,
     Applied,

@@ -33,7 +33,7 @@ from zentrack.components.common import (
 from zentrack.components.node import Counts, add_scenario_args, load_scenario_arg
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.lookahead import Ahead, plan
-from zentrack.control.simulate import n_ticks
+from zentrack.control.spec import n_ticks
 from zentrack.control.trajectories import SHAPE_DEFAULTS, SHAPES, TrajectoryParams, sample
 from zentrack.messages.wire import EVENT_DONE, Event, Keys, Pose, Reference, event_source
 

@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
-
-import numpy as np
+from typing import TYPE_CHECKING, NamedTuple
 
 from zentrack.control.kinematics import BasePose, integrate_arc
 from zentrack.control.laws import PoseIn
+
+if TYPE_CHECKING:
+    import numpy as np
 
 PLANT_MODELS = ("kinematic", "dynamic")
 
@@ -171,6 +172,10 @@ class PlantState(NamedTuple):
 
 
 def _rng(seed: int, k: int, stream: int) -> np.random.Generator:
+    # numpy only where a disturbance draws from it: a robot process without noise, slip or
+    # drop-outs (and every process that only reads PlantParams) does not load it (~15 MB RSS)
+    import numpy as np
+
     return np.random.default_rng((seed, k, stream))
 
 

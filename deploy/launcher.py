@@ -56,7 +56,7 @@ from typing import Any
 
 from zentrack.components.common import SUMMARY_TAG, parse_summaries
 from zentrack.components.router import READY_TAG
-from zentrack.control.simulate import n_ticks
+from zentrack.control.spec import n_ticks
 from zentrack.deploy.scenario import Scenario, ScenarioError, load_scenario, scenario_to_dict
 from zentrack.messages.wire import Event, Keys, Pose, Select, alive_all, decode, run_alive
 
