@@ -1,6 +1,6 @@
-"""The v1 decoder as it was before the msgspec types (zentrack 0.1.0, fc93cde): the oracle of
-tests/test_wire_parity.py.  Copied verbatim from messages/wire.py at that commit (messages part
-only); not used by the product."""
+"""The v1 message codec as it was before the msgspec types (zentrack 0.1.0, fc93cde): the oracle
+of tests/test_wire_parity.py.  The messages part of messages/wire.py at that commit, verbatim
+(keys, which did not change, left out); not used by the product."""
 
 from __future__ import annotations
 
@@ -21,142 +21,6 @@ MAX_STRING = 256
 
 class WireError(ValueError):
     """A message or key that does not follow the wire contract."""
-
-
-def check_name(name: str, what: str = "name") -> str:
-    """Validate a robot/controller/component name (``[A-Za-z0-9_-]+``)."""
-    if not isinstance(name, str) or not NAME_RE.match(name):
-        raise WireError(f"invalid {what} {name!r}: must match [A-Za-z0-9_-]+")
-    return name
-
-
-def check_prefix(prefix: str) -> str:
-    if not isinstance(prefix, str) or not PREFIX_RE.match(prefix):
-        raise WireError(f"invalid prefix {prefix!r}: '/'-separated chunks of [A-Za-z0-9_-]+")
-    return prefix
-
-
-# ---------------------------------------------------------------------------------------------
-# Key expressions
-# ---------------------------------------------------------------------------------------------
-
-#: leaf kinds under <prefix>/<robot>/
-TOPIC_POSE = "pose"
-TOPIC_REFERENCE = "reference"
-TOPIC_CMD = "cmd"
-TOPIC_STATE = "state"
-TOPIC_APPLIED = "applied"
-TOPIC_SELECT = "select"
-TOPIC_EVENT = "event"
-#: liveliness tokens live under <prefix>/<robot>/alive/<component>/<name>
-TOPIC_ALIVE = "alive"
-#: run-level keys (not per robot): <prefix>/@run/...
-RUN_CHUNK = "@run"
-
-
-@dataclass(frozen=True)
-class Keys:
-    """Key-expression builder for one robot under one prefix."""
-
-    robot: str
-    prefix: str = DEFAULT_PREFIX
-
-    def __post_init__(self) -> None:
-        check_name(self.robot, "robot name")
-        check_prefix(self.prefix)
-
-    @property
-    def base(self) -> str:
-        return f"{self.prefix}/{self.robot}"
-
-    @property
-    def pose(self) -> str:
-        return f"{self.base}/{TOPIC_POSE}"
-
-    @property
-    def reference(self) -> str:
-        return f"{self.base}/{TOPIC_REFERENCE}"
-
-    def cmd(self, controller: str) -> str:
-        return f"{self.base}/{TOPIC_CMD}/{check_name(controller, 'controller name')}"
-
-    @property
-    def cmd_any(self) -> str:
-        return f"{self.base}/{TOPIC_CMD}/*"
-
-    def state(self, controller: str) -> str:
-        return f"{self.base}/{TOPIC_STATE}/{check_name(controller, 'controller name')}"
-
-    @property
-    def applied(self) -> str:
-        return f"{self.base}/{TOPIC_APPLIED}"
-
-    @property
-    def select(self) -> str:
-        return f"{self.base}/{TOPIC_SELECT}"
-
-    @property
-    def event(self) -> str:
-        return f"{self.base}/{TOPIC_EVENT}"
-
-    def alive(self, component: str, name: str) -> str:
-        return f"{self.base}/{TOPIC_ALIVE}/{check_name(component)}/{check_name(name)}"
-
-    @property
-    def alive_any(self) -> str:
-        return f"{self.base}/{TOPIC_ALIVE}/**"
-
-    def alive_controller(self, controller: str) -> str:
-        return self.alive("controller", controller)
-
-    @property
-    def alive_controllers(self) -> str:
-        return f"{self.base}/{TOPIC_ALIVE}/controller/*"
-
-
-def all_keys(prefix: str = DEFAULT_PREFIX) -> str:
-    """Key expression matching every zentrack data key under ``prefix``."""
-    return f"{check_prefix(prefix)}/**"
-
-
-def alive_all(prefix: str = DEFAULT_PREFIX) -> str:
-    return f"{check_prefix(prefix)}/*/{TOPIC_ALIVE}/**"
-
-
-def run_alive(prefix: str, component: str, name: str) -> str:
-    """Liveliness key of a run-level component (logger, launcher) not tied to one robot."""
-    return f"{check_prefix(prefix)}/{RUN_CHUNK}/{TOPIC_ALIVE}/{check_name(component)}/{check_name(name)}"
-
-
-@dataclass(frozen=True)
-class ParsedKey:
-    prefix: str
-    robot: str
-    topic: str
-    controller: str | None = None
-
-
-def parse_key(key: str, prefix: str = DEFAULT_PREFIX) -> ParsedKey:
-    """Parse a concrete data key ``<prefix>/<robot>/<topic>[/<controller>]``.
-
-    Raises :class:`WireError` for anything that is not a v1 data key.
-    """
-    check_prefix(prefix)
-    if not isinstance(key, str) or not key.startswith(prefix + "/"):
-        raise WireError(f"key {key!r} is not under prefix {prefix!r}")
-    rest = key[len(prefix) + 1 :].split("/")
-    if len(rest) < 2 or not NAME_RE.match(rest[0]):
-        raise WireError(f"key {key!r}: expected {prefix}/<robot>/<topic>")
-    robot, topic, tail = rest[0], rest[1], rest[2:]
-    if topic in (TOPIC_POSE, TOPIC_REFERENCE, TOPIC_APPLIED, TOPIC_SELECT, TOPIC_EVENT):
-        if tail:
-            raise WireError(f"key {key!r}: {topic} takes no sub-key")
-        return ParsedKey(prefix, robot, topic)
-    if topic in (TOPIC_CMD, TOPIC_STATE):
-        if len(tail) != 1 or not NAME_RE.match(tail[0]):
-            raise WireError(f"key {key!r}: expected {prefix}/<robot>/{topic}/<controller>")
-        return ParsedKey(prefix, robot, topic, tail[0])
-    raise WireError(f"key {key!r}: unknown topic {topic!r}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -360,17 +224,6 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     c.KIND: c for c in (Pose, Reference, Twist, ControllerState, Applied, Select, Event)
 }
 
-#: which message type travels on which topic
-TOPIC_TYPES: dict[str, type[Message]] = {
-    TOPIC_POSE: Pose,
-    TOPIC_REFERENCE: Reference,
-    TOPIC_CMD: Twist,
-    TOPIC_STATE: ControllerState,
-    TOPIC_APPLIED: Applied,
-    TOPIC_SELECT: Select,
-    TOPIC_EVENT: Event,
-}
-
 M = TypeVar("M", bound=Message)
 
 
@@ -452,12 +305,3 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     except Exception as exc:  # msgpack raises several unrelated types
         raise WireError(f"{cls.KIND}: not valid msgpack ({type(exc).__name__}: {exc})") from None
     return from_dict(cls, data)
-
-
-def decode_key(key: str, payload: bytes, prefix: str = DEFAULT_PREFIX) -> tuple[ParsedKey, Message]:
-    """Parse a key and decode its payload with the message type of its topic."""
-    parsed = parse_key(key, prefix)
-    return parsed, decode(TOPIC_TYPES[parsed.topic], payload)
-
-
-
