@@ -50,21 +50,53 @@ def add_common_args(ap: argparse.ArgumentParser, robot: bool = True) -> None:
     ap.add_argument("--prefix", default=DEFAULT_PREFIX, help="key-expression prefix")
     ap.add_argument("--name", default=None, help="this component's name (liveliness, logs)")
     z = ap.add_argument_group("zenoh transport")
-    z.add_argument("--mode", choices=("client", "peer", "router"), default=None,
-                   help="Zenoh session mode (default: client if --connect is given, else the "
-                        "--zenoh-config file's mode, else peer)")
-    z.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    z.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                   help="endpoint to listen on (repeatable)")
-    z.add_argument("--zenoh-config", "-c", default=None, metavar="FILE",
-                   help="a Zenoh JSON5 configuration file; the flags above override it")
-    z.add_argument("--scouting", action="store_true",
-                   help="enable multicast scouting (off by default: explicit endpoints)")
-    ap.add_argument("--timing", choices=TIMING_MODES, default="realtime",
-                    help="lockstep: the robot is the clock; realtime: 10 Hz wall clock")
-    ap.add_argument("--log-level", default="INFO",
-                    choices=("DEBUG", "INFO", "WARNING", "ERROR"), help="logging level")
+    z.add_argument(
+        "--mode",
+        choices=("client", "peer", "router"),
+        default=None,
+        help="Zenoh session mode (default: client if --connect is given, else the "
+        "--zenoh-config file's mode, else peer)",
+    )
+    z.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    z.add_argument(
+        "--listen",
+        "-l",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable)",
+    )
+    z.add_argument(
+        "--zenoh-config",
+        "-c",
+        default=None,
+        metavar="FILE",
+        help="a Zenoh JSON5 configuration file; the flags above override it",
+    )
+    z.add_argument(
+        "--scouting",
+        action="store_true",
+        help="enable multicast scouting (off by default: explicit endpoints)",
+    )
+    ap.add_argument(
+        "--timing",
+        choices=TIMING_MODES,
+        default="realtime",
+        help="lockstep: the robot is the clock; realtime: 10 Hz wall clock",
+    )
+    ap.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="logging level",
+    )
 
 
 def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
@@ -128,45 +160,64 @@ def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
 class StopSignal:
     """SIGINT/SIGTERM → a threading.Event that loops wait on (no busy loops, no sleeps).
 
-    Shutdown cannot hang silently: the first signal sets the event and arms a watchdog; if the
-    process is still alive ``grace`` seconds later (a close that never returns, a callback
-    thread that never ends), or when a second signal arrives meanwhile, every thread's Python
-    stack is written to stderr (so the launcher's log shows where it hung) and the process
-    exits at once with status 70 + signal — the launcher reports it as a failed stop instead
-    of having to SIGKILL a process that ignores SIGTERM.  ``grace=None``: neither (the logger,
+    Shutdown cannot hang silently: the first signal sets the event and arms faulthandler's
+    watchdog; if the process is still alive ``grace`` seconds later (a close that never
+    returns, a callback thread that never ends, a GIL held by a blocked thread), every
+    thread's Python stack is written to stderr (so the launcher's log shows where it hung) and
+    the process exits with status 1; a second signal while stopping does the same at once,
+    with status 70 + the first signal — the launcher reports a failed stop instead of having
+    to SIGKILL a process that ignores SIGTERM.  ``grace=None``: neither (the logger,
     whose shutdown is bounded by its own drain and must finish its file).
+
+    The watchdog does not depend on the main thread: a signal the kernel delivers to another
+    thread (Zenoh's, a callback thread) runs the Python handler only once the main thread is
+    back in the interpreter — never, if it is blocked waiting for that thread at exit.  So the
+    watchdog thread reads the signal numbers CPython's C-level handler writes to a wakeup fd
+    (``signal.set_wakeup_fd``), which happens at once, whichever thread took the signal.
     """
 
     #: exit status of a stuck shutdown: EXIT_STUCK + the signal number
     EXIT_STUCK = 70
+    _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self, grace: float | None = 4.0) -> None:
         self.event = threading.Event()
         self.signum: int | None = None
         self.grace = grace
-        self._watchdog: threading.Thread | None = None
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in self._STOP_SIGNALS:
             signal.signal(sig, self._handler)
+        if grace is not None:
+            r, w = os.pipe()
+            os.set_blocking(w, False)
+            signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+            threading.Thread(
+                target=self._watch, args=(r,), name="zentrack-stop-watchdog", daemon=True
+            ).start()
 
     def _handler(self, signum: int, frame: Any) -> None:
-        if self.grace is not None and self.event.is_set() and self.signum is not None:
-            self._abort(f"signal {signum} while stopping")
-        self.signum = signum
+        if self.signum is None:
+            self.signum = signum
         self.event.set()
-        if self.grace is not None and self._watchdog is None:
-            self._watchdog = threading.Thread(
-                target=self._watch, name="zentrack-stop-watchdog", daemon=True
-            )
-            self._watchdog.start()
 
-    def _watch(self) -> None:
-        time.sleep(self.grace or 0.0)  # a one-shot deadline, not a loop
-        self._abort(f"still running {self.grace:g} s after signal {self.signum}")
+    def _watch(self, fd: int) -> None:
+        first: int | None = None
+        while True:
+            for signum in os.read(fd, 64):
+                if signum not in self._STOP_SIGNALS:
+                    continue
+                if first is not None:
+                    self._abort(f"signal {signum} while stopping", first)
+                first = signum
+                self.event.set()  # the main thread may not run the handler soon
+                # faulthandler's own C thread: it dumps every stack and exits (status 1) even
+                # when no Python thread can run any more (a GIL held by a blocked thread)
+                os.write(2, f"zentrack: stopping on signal {signum}\n".encode())
+                faulthandler.dump_traceback_later(self.grace or 0.0, exit=True)
 
-    def _abort(self, why: str) -> None:
+    def _abort(self, why: str, signum: int | None) -> None:
         os.write(2, f"zentrack: shutdown stuck ({why}); thread stacks:\n".encode())
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        os._exit(self.EXIT_STUCK + (self.signum or 0))
+        os._exit(self.EXIT_STUCK + (signum or 0))
 
     def is_set(self) -> bool:
         return self.event.is_set()
@@ -285,21 +336,6 @@ def payload_bytes(sample: zenoh.Sample) -> bytes:
     return sample.payload.to_bytes()
 
 
-def direct(callback: Any) -> zenoh.handlers.Callback:
-    """A subscriber callback Zenoh runs on its receive thread (``indirect=False``).
-
-    zenoh-python's default hands every sample through a bounded channel to one Python thread
-    per subscriber: a thread switch and a GIL hand-off per sample, and a non-daemon thread the
-    interpreter's exit waits for.  The hot path's callbacks (controller, trajectory, the
-    robot's cmd/select) are short — decode, a pure step, a put — so they run where the sample
-    arrives.  No such callback puts on a key whose subscriber's callback puts back to it, so
-    a blocking put here cannot close a cycle.  Not for a process whose other threads hold the
-    GIL for long (the logger's writer): each sample would wait for the GIL on Zenoh's receive
-    thread and back up the link (measured: the logger's drain then missed data in flight).
-    """
-    return zenoh.handlers.Callback(callback, indirect=False)
-
-
 @functools.lru_cache(maxsize=1024)
 def is_data_key(key: str) -> bool:
     """Every chunk of a v1 data key (prefix, robot, topic, controller) is [A-Za-z0-9_-]+: a put
@@ -325,8 +361,9 @@ def decode_or_reject(cls: type, sample: zenoh.Sample, rejections: Rejections) ->
 
 def print_summary(component: str, name: str, **data: Any) -> None:
     """The one machine-readable line a component prints at exit."""
-    print(f"{SUMMARY_TAG} " + json.dumps({"component": component, "name": name, **data}),
-          flush=True)
+    print(
+        f"{SUMMARY_TAG} " + json.dumps({"component": component, "name": name, **data}), flush=True
+    )
 
 
 def parse_summaries(text: str) -> list[dict[str, Any]]:

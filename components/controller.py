@@ -30,7 +30,6 @@ from zentrack.components.common import (
     StopSignal,
     add_common_args,
     decode_or_reject,
-    direct,
     open_session,
     print_summary,
     setup_logging,
@@ -219,8 +218,8 @@ def main(argv: list[str] | None = None) -> int:
                 answer(pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
 
         subs = [
-            session.declare_subscriber(keys.pose, direct(on_pose)),
-            session.declare_subscriber(keys.reference, direct(on_ref)),
+            session.declare_subscriber(keys.pose, on_pose),
+            session.declare_subscriber(keys.reference, on_ref),
         ]
         token = session.liveliness().declare_token(keys.alive_controller(name))
         log.info("controller %s (law %s) for %s: %s", name, law, args.robot, ctrl.params)

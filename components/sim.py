@@ -46,7 +46,6 @@ from zentrack.components.common import (
     Ticker,
     add_common_args,
     decode_or_reject,
-    direct,
     open_session,
     print_summary,
     setup_logging,
@@ -443,8 +442,8 @@ def run_robot(
     with open_session(zenoh_config(args)) as session:
         out = Outputs(session, r)
         subs = [
-            session.declare_subscriber(r.keys.cmd_any, direct(r.on_cmd)),
-            session.declare_subscriber(r.keys.select, direct(r.on_select)),
+            session.declare_subscriber(r.keys.cmd_any, r.on_cmd),
+            session.declare_subscriber(r.keys.select, r.on_select),
         ]
         alive_watch = LivenessWatch(session, r.keys.alive_controllers, r.on_alive)
         waits = LivenessWatch(session, args.wait_for) if args.wait_for else None

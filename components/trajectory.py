@@ -24,7 +24,6 @@ from zentrack.components.common import (
     StopSignal,
     add_common_args,
     decode_or_reject,
-    direct,
     open_session,
     print_summary,
     setup_logging,
@@ -128,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                     t = pose.stamp if j == pose.seq else j * T
                     ref_pub.put(sample_ref(params, t, j, ref_pub.next_seq()))
 
-        sub = session.declare_subscriber(keys.pose, direct(on_pose))
+        sub = session.declare_subscriber(keys.pose, on_pose)
         token = session.liveliness().declare_token(keys.alive("trajectory", name))
         log.info(
             "%s trajectory (period %g s) for %s, answering %s (lookahead %d)",

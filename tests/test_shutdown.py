@@ -16,7 +16,7 @@ import pytest
 
 CHILD = textwrap.dedent(
     """
-    import sys, threading
+    import signal, sys, threading
     from zentrack.components.common import StopSignal
 
     grace = None if sys.argv[1] == "none" else float(sys.argv[1])
@@ -27,6 +27,8 @@ CHILD = textwrap.dedent(
         forever.wait()  # never set: the interpreter's exit waits for this thread
 
     threading.Thread(target=stuck_callback_thread, name="pyo3-closure").start()
+    if sys.argv[2] == "elsewhere":  # the kernel must hand SIGINT/SIGTERM to another thread
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     print("READY", flush=True)
     stop.wait()
     print("STOPPING", flush=True)
@@ -34,9 +36,13 @@ CHILD = textwrap.dedent(
 )
 
 
-def start(grace: str) -> subprocess.Popen:
+def start(grace: str, where: str = "main") -> subprocess.Popen:
+    """``where``: "main" — signals may reach the main thread; "elsewhere" — the main thread
+    blocks them, so the kernel delivers them to another thread and CPython's Python-level
+    handler cannot run in the main thread (the case that used to look like an ignored SIGTERM).
+    """
     p = subprocess.Popen(
-        [sys.executable, "-c", CHILD, grace],
+        [sys.executable, "-c", CHILD, grace, where],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -56,18 +62,23 @@ def finish(p: subprocess.Popen, timeout: float = 30) -> tuple[int, str, str]:
     return p.returncode, out, err
 
 
-def test_stuck_shutdown_exits_after_grace_with_the_stacks() -> None:
-    p = start("0.5")
+WHERE = pytest.mark.parametrize("where", ["main", "elsewhere"])
+
+
+@WHERE
+def test_stuck_shutdown_exits_after_grace_with_the_stacks(where: str) -> None:
+    p = start("0.5", where)
     p.send_signal(signal.SIGINT)
     rc, out, err = finish(p)
     assert "STOPPING" in out
-    assert rc == 70 + signal.SIGINT, err
-    assert "shutdown stuck (still running 0.5 s after signal 2)" in err
+    assert rc == 1, err  # faulthandler's watchdog: dump every stack, exit
+    assert "zentrack: stopping on signal 2" in err and "Timeout (0:00:00.500000)!" in err
     assert "stuck_callback_thread" in err, "the hung thread's stack is in the log"
 
 
-def test_second_signal_while_stopping_exits_at_once() -> None:
-    p = start("600")  # the watchdog alone would wait 10 minutes
+@WHERE
+def test_second_signal_while_stopping_exits_at_once(where: str) -> None:
+    p = start("600", where)  # the watchdog alone would wait 10 minutes
     p.send_signal(signal.SIGINT)
     assert p.stdout is not None and p.stdout.readline().strip() == "STOPPING"
     p.send_signal(signal.SIGTERM)
