@@ -208,7 +208,9 @@ class StopSignal:
                 if first is not None:
                     self._abort(f"signal {signum} while stopping", first)
                 first = signum
-                self.event.set()  # the main thread may not run the handler soon
+                if self.signum is None:  # the main thread may not run the handler soon
+                    self.signum = signum
+                self.event.set()
                 # faulthandler's own C thread: it dumps every stack and exits (status 1) even
                 # when no Python thread can run any more (a GIL held by a blocked thread)
                 os.write(2, f"zentrack: stopping on signal {signum}\n".encode())

@@ -2,16 +2,16 @@
 
 Pairs every Pose with the Reference that answers it (``reference.pose_seq == pose.seq``; the
 rules — first reference wins, later duplicates refused and counted, seq order, staleness — are
-:mod:`zentrack.control.pairing`'s), steps the law once per pair, and publishes ControllerState on ``state/<name>`` then
-Twist on ``cmd/<name>`` (``pose_seq`` = the pose answered).  Law parameters come from
-``--scenario FILE --robot R`` (the controller entry named ``--controller-name``) and/or
-``--param k=v``; the robot's ``a``, the run's ``T`` and the velocity limits are injected where
-the law has such fields (as in the in-process simulation).
+:mod:`zentrack.control.pairing`'s), steps the law once per pair, and publishes ControllerState
+on ``state/<name>`` then Twist on ``cmd/<name>`` (``pose_seq`` = the pose answered).  Law
+parameters come from ``--scenario FILE --robot R`` (the controller entry named
+``--controller-name``) and/or ``--param k=v``; the robot's ``a``, the run's ``T`` and the
+velocity limits are injected where the law has such fields (as in the in-process simulation).
 
-Realtime: a pair whose first half arrived more than ``--stale-ticks`` periods ago is not
-answered (counted ``stale``): after a frozen trajectory comes back, its backlog of references
-for old poses must not turn into commands for a robot that has moved on; the robot's deadman
-covers the gap.  Lockstep never drops a pair (the robot waits for it).
+Realtime: a pair whose pose arrived more than ``--stale-ticks`` periods before its reference
+is not answered (counted ``stale``): after a frozen trajectory comes back, its backlog of
+references for old poses must not turn into commands for a robot that has moved on; the
+robot's deadman covers the gap.  Lockstep never drops a pair (the robot waits for it).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ from zentrack.messages.wire import (
     event_source,
 )
 
-#: realtime: a pose/reference pair older than this many periods is stale (not answered)
+#: realtime: a pair whose pose waited longer than this many periods is stale (not answered)
 STALE_TICKS = 3.0
 
 
@@ -120,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=STALE_TICKS,
         metavar="N",
-        help="realtime: do not answer a pose/reference pair whose first half arrived more "
-        "than N periods ago (default %(default)g)",
+        help="realtime: do not answer a pose whose reference arrived more than N periods "
+        "after it (default %(default)g)",
     )
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")

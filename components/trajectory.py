@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         lookahead = args.lookahead
         if lookahead is None:
             lookahead = 1 if args.timing == "lockstep" else 0
-        plan(Ahead(), 0, lookahead)  # validates it
+        if lookahead < 0:
+            raise ValueError(f"--lookahead: must be >= 0, got {lookahead}")
     except (ValueError, KeyError) as e:
         log.error("%s", e)
         return 2

@@ -44,7 +44,8 @@ def both(kind: str, payload: bytes) -> tuple[Any, Any]:
             out.append("refused")
         else:
             d = msg.to_dict()
-            d.setdefault("extra", {}) if kind == "ControllerState" else None
+            if kind == "ControllerState":
+                d.setdefault("extra", {})
             out.append(d)
     return out[0], out[1]
 
