@@ -132,6 +132,7 @@ def sim_messages(
                 selected=res.selected[k],
                 sat_v=sat_v,
                 sat_w=sat_w,
+                cmd_seq=None if res.source[k] in ("deadman", "timeout", "none") else k,
             ),
         )
         seq_app += 1

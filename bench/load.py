@@ -56,15 +56,15 @@ QOS = {
 
 def _freeze_logger(run_dir: Path, at: float, secs: float, note: dict[str, Any]) -> None:
     """SIGSTOP the run's logger ``at`` s after the launcher's "go", for ``secs`` s."""
-    log = run_dir / "launch.log"
     deadline = time.monotonic() + 900
     pid = None
-    while time.monotonic() < deadline:
-        text = log.read_text() if log.exists() else ""
-        if "go:" in text:
-            for line in text.splitlines():
-                if line.startswith("[launch] started logger (pid "):
-                    pid = int(line.split("(pid ", 1)[1].split(")", 1)[0])
+    while time.monotonic() < deadline:  # result.json appears at "go", with every child's pid
+        try:
+            res = json.loads((run_dir / "result.json").read_text())
+        except (OSError, ValueError):
+            res = {}
+        if res.get("status") == "running":
+            pid = next((c["pid"] for c in res["children"] if c["kind"] == "logger"), None)
             break
         time.sleep(0.5)
     if pid is None:

@@ -39,6 +39,8 @@ class ControllerScenario(ControllerSpec):
     restart: bool = False
     #: start this controller only at this run time (s, realtime) — a mid-run start
     start_at: float | None = None
+    #: the machine it runs on (a ``[hosts]`` name; empty: the scenario's ``default_host``)
+    host: str = ""
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,22 @@ class RobotScenario(RobotSpec):
     switches: tuple[SwitchScenario, ...] = ()
     restart: bool = False
     trajectory_restart: bool = False
+    #: the machine of the robot side (sim or bridge) and of the trajectory generator
+    host: str = ""
+    trajectory_host: str = ""
+
+
+@dataclass(frozen=True)
+class HostScenario:
+    """A machine of the run (``[hosts.<name>]``): its router's endpoints.
+
+    ``listen``: where its router listens for the other hosts' routers (its own components
+    always reach it on a loopback port of the launcher's choosing).  ``connect``: the other
+    routers it dials (default: every other host's ``listen``); Zenoh retries a lost link.
+    """
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -73,6 +91,13 @@ class Scenario:
     lockstep_timeout: float = 2.0
     #: ``zentrack launch --secure``: per-run credentials and a default-deny ACL (docs/security.md)
     secure: bool = False
+    #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
+    hosts: dict[str, HostScenario] = field(default_factory=dict)
+    #: where a component without its own ``host`` runs (empty: the first of ``hosts``)
+    default_host: str = ""
+    logger_host: str = ""
+    #: the operator: the launcher session that starts the robots and puts scheduled switches
+    operator_host: str = ""
     robots: tuple[RobotScenario, ...] = ()
 
     def robot(self, name: str) -> RobotScenario:
@@ -117,6 +142,8 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if origin is dict:
         if not isinstance(value, dict):
             raise ScenarioError(f"{path}: expected a table, got {type(value).__name__}")
+        if len(args) == 2 and dataclasses.is_dataclass(args[1]):
+            return {k: _from_table(args[1], v, f"{path}.{k}") for k, v in value.items()}
         return dict(value)
     if dataclasses.is_dataclass(tp):
         return _from_table(tp, value, path)
@@ -250,11 +277,62 @@ def _expand(doc: dict[str, Any]) -> dict[str, Any]:
     return doc
 
 
+def home(sc: Scenario, host: str) -> str:
+    """The host a component runs on: its own ``host``, else the scenario's default (``""`` on
+    a one-host run)."""
+    if not sc.hosts:
+        return ""
+    return host or sc.default_host or next(iter(sc.hosts))
+
+
+def router_connect(sc: Scenario, name: str) -> tuple[str, ...]:
+    """The endpoints host ``name``'s router dials: its ``connect``, else the others' listen."""
+    h = sc.hosts[name]
+    if h.connect is not None:
+        return h.connect
+    return tuple(e for n, o in sc.hosts.items() if n != name for e in o.listen)
+
+
+def _validate_hosts(sc: Scenario) -> None:
+    for name, h in sc.hosts.items():
+        try:
+            check_name(name, "host name")
+        except WireError as e:
+            raise ScenarioError(f"hosts.{name}: {e}") from None
+        for fld in ("listen", "connect"):
+            for i, ep in enumerate(getattr(h, fld) or ()):
+                proto, _, addr = ep.partition("/")
+                if not proto or not addr:
+                    raise ScenarioError(
+                        f"hosts.{name}.{fld}[{i}]: a Zenoh endpoint like tcp/10.0.0.2:7447, "
+                        f"got {ep!r}"
+                    )
+        if len(sc.hosts) > 1 and not h.listen and not router_connect(sc, name):
+            raise ScenarioError(f"hosts.{name}: its router neither listens nor connects")
+    if sc.hosts and sc.secure:
+        raise ScenarioError("secure: a run across [hosts] has no security plan yet (one host only)")
+    fields = [("default_host", sc.default_host), ("logger_host", sc.logger_host)]
+    fields.append(("operator_host", sc.operator_host))
+    for i, r in enumerate(sc.robots):
+        fields += [
+            (f"robots[{i}].host", r.host),
+            (f"robots[{i}].trajectory_host", r.trajectory_host),
+        ]
+        fields += [
+            (f"robots[{i}].controllers[{j}].host", c.host) for j, c in enumerate(r.controllers)
+        ]
+    for path, value in fields:
+        if value and value not in sc.hosts:
+            known = sorted(sc.hosts) if sc.hosts else "none: the scenario has no [hosts] table"
+            raise ScenarioError(f"{path}: {value!r} is not a host of the scenario (hosts: {known})")
+
+
 def validate(sc: Scenario) -> Scenario:
     try:
         check_prefix(sc.prefix)
     except WireError as e:
         raise ScenarioError(f"prefix: {e}") from None
+    _validate_hosts(sc)
     if sc.timing not in TIMING_MODES:
         raise ScenarioError(f"timing: one of {TIMING_MODES}, got {sc.timing!r}")
     if not sc.T > 0:
@@ -375,13 +453,16 @@ __all__ = [
     "BACKENDS",
     "TIMING_MODES",
     "ControllerScenario",
+    "HostScenario",
     "RobotScenario",
     "Scenario",
     "ScenarioError",
     "SwitchScenario",
     "apply_override",
     "controller_params",
+    "home",
     "load_scenario",
     "make_params",
+    "router_connect",
     "scenario_to_dict",
 ]

@@ -71,6 +71,9 @@ from zentrack.messages.wire import (
 STAMP_EPS = 1e-9
 #: longest the main thread blocks at once (see Robot.wait_until)
 WAIT_SLICE = 0.2
+#: realtime: how many recent poses' publish times a robot keeps (a command answering an
+#: older one is stale by far: 64 ticks is 6.4 s at 10 Hz, cmd_timeout is 0.3 s)
+POSE_TIMES_KEPT = 64
 #: the deadman wakes this long after a command's cmd_timeout (decide() needs age > timeout)
 STALE_EPS = 1e-4
 
@@ -118,7 +121,10 @@ class Robot:
         self.alive: set[str] = set()
         self.rejections = Rejections(log)
         self.received = Counts()
-        self.stats = {"ticks": 0, "dropouts": 0, "late_answers": 0}
+        self.stats = {"ticks": 0, "dropouts": 0, "late_answers": 0, "stale_cmds": 0}
+        #: realtime: when (robot clock) each recent pose went out, by seq — a command's age
+        #: counts from its pose's (one clock, this robot's; see control/supervisor.py)
+        self.pose_times: dict[int, float] = {}
 
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
@@ -133,8 +139,16 @@ class Robot:
             return
         controller = key.rsplit("/", 1)[1]  # the key names the source, not the payload
         with self.cond:
-            stamp = self.now() if self.timing == "realtime" else self.k * self.T
-            self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, stamp)
+            if self.timing == "realtime":
+                since = self.pose_times.get(tw.pose_seq)
+                if since is None or self.now() - since > self.safety.cmd_timeout:
+                    # a pose this robot never published (or long forgotten), or a command
+                    # already older than the deadman's bound: it can never be applied
+                    self.stats["stale_cmds"] += 1
+                    return
+            else:
+                since = self.k * self.T
+            self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, since)
             if controller == self.sv.selected and tw.pose_seq == self.k:
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
@@ -191,17 +205,21 @@ class Robot:
         cmd = self.sv.latest.get(self.sv.selected)
         if cmd is None or self.sv.deadman:
             return math.inf
-        return self.t0 + cmd.received + self.safety.cmd_timeout + STALE_EPS
+        return self.t0 + cmd.since + self.safety.cmd_timeout + STALE_EPS
 
-    def wait_answer(self, k: int, deadline: float, stop: threading.Event) -> None:
+    def wait_answer(self, k: int, deadline: float, stop: threading.Event, after_gap: bool) -> None:
         """Realtime: wait until the selected controller answers tick k, the next tick is due,
         or its latest command goes stale — then the deadman acts at once, not at the next
-        tick (a robot stops at most ``cmd_timeout`` after the last command it received).
-        A command already stale when the pose went out (after ticks without a pose, which
-        nobody could answer) does not cut the wait: the controller gets the tick to answer."""
+        tick (a robot stops at most ``cmd_timeout`` after the pose of the last command it
+        applied, plus the time to its next pose).  A command already stale when the pose went
+        out decides at once too — except right after ticks without a pose (``after_gap``:
+        drop-outs, or a frozen process), which nobody could answer: then the controller gets
+        the tick to answer."""
         t_pose = time.monotonic()
         while True:
             stale = self.stale_at()
+            if stale <= t_pose and not after_gap:
+                return
             until = deadline if stale <= t_pose else min(deadline, stale)
             if self.wait_until(lambda: self.answered(k) or stop.is_set(), until - time.monotonic()):
                 return
@@ -254,6 +272,7 @@ class Outputs:
                 selected=d.selected,
                 sat_v=d.sat_v,
                 sat_w=d.sat_w,
+                cmd_seq=d.cmd_seq,
             )
         )
 
@@ -369,10 +388,13 @@ def run_realtime(
             be.dropout(k)
             continue
         with r.cond:
+            after_gap = r.k >= 0 and k - r.k > 1
             r.k = k
+            r.pose_times[k] = r.now()
+            r.pose_times.pop(k - POSE_TIMES_KEPT, None)
         out.put_pose(k, tk, p)
         with r.cond:
-            r.wait_answer(k, ticker.due(k + 1), stop)
+            r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
             r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k)
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
@@ -540,6 +562,7 @@ def run_robot(
         deadman_events=sv.deadman_events,
         timeouts=sv.timeouts,
         refused_selects=sv.refused_selects,
+        old_cmds=sv.old_cmds,
         **r.stats,
         **extra,
     )

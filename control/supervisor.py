@@ -6,7 +6,11 @@ The supervisor decides, at each tick, which twist reaches the actuator:
   the next tick (bumpless: every running controller answers every pose, so the newly selected
   one already has a fresh command);
 - a select naming a controller that is not alive is refused and the current one is kept;
-- a command older than ``cmd_timeout`` (receive time) → zero twist, reason ``deadman``;
+- a command whose information is older than ``cmd_timeout`` → zero twist, reason ``deadman``.
+  Its age counts from ``since``: in realtime the robot's own clock time of the pose it answers
+  (so a backlog of old commands released by a healed network link is stale on arrival, and no
+  other host's clock is involved); a command answering an older tick than the latest one kept
+  for that controller is ignored (counted ``old_cmds``);
 - in lockstep a missing answer → zero twist, reason ``timeout``;
 - velocity limits always; nothing non-finite is ever returned.
 """
@@ -34,7 +38,9 @@ class Cmd(NamedTuple):
     v: float
     w: float
     pose_seq: int
-    received: float  # receive time (s, the supervisor's clock)
+    #: when the information it acts on was measured (s, the supervisor's clock): the time the
+    #: robot published the pose it answers
+    since: float
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,8 @@ class SupervisorState:
     deadman_events: int = 0
     timeouts: int = 0
     refused_selects: int = 0
+    #: commands ignored because the controller already answered a later tick
+    old_cmds: int = 0
 
 
 class Decision(NamedTuple):
@@ -57,6 +65,8 @@ class Decision(NamedTuple):
     sat_v: bool
     sat_w: bool
     events: tuple[tuple[str, str], ...]  # (kind, detail)
+    #: the tick the applied command answered (None for a zero twist of the safety layer)
+    cmd_seq: int | None = None
 
     @property
     def saturated(self) -> bool:
@@ -68,13 +78,18 @@ def init(selected: str) -> SupervisorState:
 
 
 def on_cmd(
-    s: SupervisorState, controller: str, v: float, w: float, pose_seq: int, now: float
+    s: SupervisorState, controller: str, v: float, w: float, pose_seq: int, since: float
 ) -> SupervisorState:
-    """Record a decoded command.  Non-finite commands are ignored (they never move the robot)."""
+    """Record a decoded command answering tick ``pose_seq``, measured at ``since``.  Non-finite
+    commands are ignored (they never move the robot); so is one answering an older tick than
+    the controller's latest (it would replace newer information with older)."""
     if not (math.isfinite(v) and math.isfinite(w)):
         return s
+    prev = s.latest.get(controller)
+    if prev is not None and pose_seq < prev.pose_seq:
+        return replace(s, old_cmds=s.old_cmds + 1)
     latest = dict(s.latest)
-    latest[controller] = Cmd(v, w, pose_seq, now)
+    latest[controller] = Cmd(v, w, pose_seq, since)
     return replace(s, latest=latest)
 
 
@@ -109,8 +124,8 @@ def decide(
     """
     cmd = s.latest.get(s.selected)
     events: list[tuple[str, str]] = []
-    if cmd is None or now - cmd.received > p.cmd_timeout:
-        age = "never" if cmd is None else f"{now - cmd.received:.3f} s ago"
+    if cmd is None or now - cmd.since > p.cmd_timeout:
+        age = "never" if cmd is None else f"tick {cmd.pose_seq}, {now - cmd.since:.3f} s old"
         if not s.deadman:
             events.append(("deadman", f"no valid command from {s.selected!r} (last {age})"))
             s = replace(s, deadman=True, deadman_events=s.deadman_events + 1)
@@ -119,7 +134,9 @@ def decide(
         events.append(("deadman_clear", f"commands from {s.selected!r} resumed"))
         s = replace(s, deadman=False)
     lim = limit(cmd.v, cmd.w, p.limits)
-    return s, Decision(lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, tuple(events))
+    return s, Decision(
+        lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, tuple(events), cmd.pose_seq
+    )
 
 
 def decide_lockstep(
@@ -132,4 +149,4 @@ def decide_lockstep(
         ev = (("timeout", f"no answer from {s.selected!r} to tick {pose_seq}"),)
         return s, Decision(0.0, 0.0, "timeout", s.selected, False, False, ev)
     lim = limit(cmd.v, cmd.w, p.limits)
-    return s, Decision(lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, ())
+    return s, Decision(lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, (), pose_seq)

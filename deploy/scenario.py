@@ -8,14 +8,17 @@ from zentrack.components.scenario import (  # noqa: F401
     BACKENDS,
     TIMING_MODES,
     ControllerScenario,
+    HostScenario,
     RobotScenario,
     Scenario,
     ScenarioError,
     SwitchScenario,
     apply_override,
     controller_params,
+    home,
     load_scenario,
     make_params,
+    router_connect,
     scenario_to_dict,
 )
 from zentrack.components.scenario import __all__ as __all__

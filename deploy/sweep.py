@@ -657,28 +657,14 @@ def _mmss(s: float) -> str:
     return f"{int(s // 60):02d}:{int(s % 60):02d}"
 
 
-_SIM_EXITED = re.compile(r"^\[launch\] (\S+)/(?:sim|bridge) exited")
-_DONE_IN = re.compile(r"^\[launch\] all robots done in ([0-9.]+) s")
-_FAILURE = re.compile(r"^\[launch\] failure: (.*)$")
-
-
-def parse_launch_log(path: Path) -> tuple[int, float | None, list[str]]:
-    """(robots whose sim exited, seconds of ticking, failure lines) from a launch.log."""
-    exited = 0
-    ticks = None
-    failures = []
+def read_result(run_dir: Path) -> tuple[int, float | None, list[str]]:
+    """(robots done, seconds of ticking, failures) from a launch's ``result.json`` (written by
+    the launcher at "go", as robots finish and at the end; zeros before it exists)."""
     try:
-        text = path.read_text(errors="replace")
-    except OSError:
+        res = json.loads((run_dir / "result.json").read_text())
+    except (OSError, ValueError):
         return 0, None, []
-    for line in text.splitlines():
-        if _SIM_EXITED.match(line):
-            exited += 1
-        elif m := _DONE_IN.match(line):
-            ticks = float(m.group(1))
-        elif m := _FAILURE.match(line):
-            failures.append(m.group(1))
-    return exited, ticks, failures
+    return len(res.get("robots_done", [])), res.get("run_s"), list(res.get("failures", []))
 
 
 class Runner:
@@ -750,18 +736,17 @@ class Runner:
                 self._procs[lc.id] = proc
             if self.stopping.is_set():
                 self._interrupt(proc)
-            log = rd / "launch.log"
             while True:
                 try:
                     rc = proc.wait(timeout=0.5)
                     break
                 except subprocess.TimeoutExpired:
-                    n, _, _ = parse_launch_log(log)
+                    n, _, _ = read_result(rd)
                     self.progress.set(lc.id, n)
                     self.progress.draw()
             with self._lock:
                 self._procs.pop(lc.id, None)
-        _, oc.ticks_s, oc.failures = parse_launch_log(rd / "launch.log")
+        _, oc.ticks_s, oc.failures = read_result(rd)
         return rc
 
     def do_launch(self, lc: Launch) -> LaunchOutcome:

@@ -315,6 +315,7 @@ class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
     selected: Text | None = None
     sat_v: bool | None = None
     sat_w: bool | None = None
+    cmd_seq: Int64 | None = None
 
     KIND: ClassVar[str] = "Applied"
     DOC: ClassVar[str] = (
@@ -329,6 +330,8 @@ class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
         "selected": "optional: controller selected at this tick",
         "sat_v": "optional: true when the v limit changed the command",
         "sat_w": "optional: true when the w limit changed the command",
+        "cmd_seq": "optional: pose_seq of the command applied (its information is "
+        "pose_seq - cmd_seq ticks old); absent for a zero twist of the safety layer",
     }
 
 

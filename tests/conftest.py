@@ -11,6 +11,7 @@ import contextlib
 import json
 import os
 import queue
+import shutil
 import signal
 import socket
 import subprocess
@@ -345,6 +346,109 @@ class Canary:
         return max(self.lateness, default=0.0)
 
 
+# ---------------------------------------------------------------------------------------------
+# lockstep runs against the in-process simulation
+# ---------------------------------------------------------------------------------------------
+
+POSE_FIELDS = ("x", "y", "theta", "v", "w")
+
+
+def check_robot(log: Any, sc: Any, robot: str, tol: float = 1e-9) -> dict[str, Any]:
+    """The robot's logged poses and applied commands equal the in-process run's (a pose
+    drop-out tick publishes nothing, in both)."""
+    import numpy as np
+
+    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.messages.wire import Applied, Pose
+
+    res = simulate_one(sc, sc.robot(robot))
+    base = f"{sc.prefix}/{robot}"
+    poses = log.msgs(f"{base}/pose")
+    ticks = [k for k in range(len(res.t)) if res.source[k] != "dropout"]
+    assert all(isinstance(p, Pose) for p in poses)
+    assert [p.seq for p in poses] == ticks, "one pose per tick (but drop-outs), seq = k"
+    assert [p.stamp for p in poses] == [k * sc.T for k in ticks], "stamp = k·T"
+    got = {f: np.array([getattr(p, f) for p in poses]) for f in POSE_FIELDS}
+    for f in POSE_FIELDS:
+        err = np.max(np.abs(got[f] - res.pose[f][ticks]))
+        assert err <= tol, f"{robot}: pose.{f} differs from simulate by {err:g}"
+    applied = log.msgs(f"{base}/applied")
+    assert all(isinstance(a, Applied) for a in applied)
+    assert [a.pose_seq for a in applied] == ticks, "exactly one Applied per tick with a pose"
+    assert [a.controller for a in applied] == [res.source[k] for k in ticks]
+    assert [a.selected for a in applied] == [res.selected[k] for k in ticks]
+    assert np.max(np.abs(np.array([a.v for a in applied]) - res.applied["v"][ticks])) <= tol
+    assert np.max(np.abs(np.array([a.w for a in applied]) - res.applied["w"][ticks])) <= tol
+    return got
+
+
+# ---------------------------------------------------------------------------------------------
+# two "hosts" on one machine: network namespaces joined by a veth pair
+# ---------------------------------------------------------------------------------------------
+# Needs root (CI and the dev machine run as root); skips with the reason otherwise.  Everything
+# is torn down in ``finally`` (deleting a namespace deletes its end of the pair).  Names carry
+# the test process's pid, so parallel runs do not collide; the addresses may be the same in
+# every run, since each pair of namespaces has its own network stack.
+
+#: the two ends of the link, as written in deploy/two_hosts.toml
+ADDRESSES = {"robot": "10.231.0.1", "ws": "10.231.0.2"}
+PREFIX_LEN = 30
+
+
+def skip_unless_root() -> None:
+    if os.geteuid() != 0:
+        pytest.skip("needs root to create network namespaces (ip netns)")
+    if shutil.which("ip") is None:
+        pytest.skip("needs iproute2's ip command")
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
+
+
+@dataclass
+class Hosts:
+    """The namespaces (``ns[host]``) and veth ends (``dev[host]``) of the two hosts."""
+
+    ns: dict[str, str]
+    dev: dict[str, str]
+
+    def argv(self, host: str, argv: list[str]) -> list[str]:
+        """``argv`` run inside ``host``'s namespace (``ip netns exec`` execs it in place)."""
+        return ["ip", "netns", "exec", self.ns[host], *argv]
+
+    def link(self, up: bool) -> None:
+        """Take the link between the hosts down (a partition) or up again (the heal)."""
+        for h in self.ns:
+            _ip("-n", self.ns[h], "link", "set", self.dev[h], "up" if up else "down")
+
+
+@contextlib.contextmanager
+def two_hosts(tag: str = "") -> Iterator[Hosts]:
+    skip_unless_root()
+    uid = f"{os.getpid() % 100000}{tag}"[:8]
+    ns = {h: f"zt{uid}{h[0]}" for h in ADDRESSES}
+    dev = {h: f"ztv{uid}{h[0]}" for h in ADDRESSES}
+    made: list[str] = []
+    try:
+        for h in ADDRESSES:
+            _ip("netns", "add", ns[h])
+            made.append(ns[h])
+        _ip("link", "add", dev["robot"], "type", "veth", "peer", "name", dev["ws"])
+        for h, addr in ADDRESSES.items():
+            _ip("link", "set", dev[h], "netns", ns[h])
+            _ip("-n", ns[h], "addr", "add", f"{addr}/{PREFIX_LEN}", "dev", dev[h])
+            _ip("-n", ns[h], "link", "set", "lo", "up")
+            _ip("-n", ns[h], "link", "set", dev[h], "up")
+        yield Hosts(ns, dev)
+    finally:
+        for name in made:
+            with contextlib.suppress(subprocess.SubprocessError, OSError):
+                _ip("netns", "del", name)
+        with contextlib.suppress(subprocess.SubprocessError, OSError):
+            _ip("link", "del", dev["robot"])  # if it never moved into a namespace
+
+
 @pytest.fixture
 def rt() -> Any:
     """The helpers above as one namespace (test modules cannot import conftest in
@@ -362,4 +466,7 @@ def rt() -> Any:
         Canary=Canary,
         DEPLOY=DEPLOY,
         REPO=REPO,
+        check_robot=check_robot,
+        two_hosts=two_hosts,
+        ADDRESSES=ADDRESSES,
     )

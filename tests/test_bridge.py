@@ -316,7 +316,7 @@ class FakeCdrRobot:
 
 def deadman_lateness(detail: str, cmd_timeout: float = 0.3) -> float:
     """How late the robot component decided the deadman (from the Event's detail)."""
-    m = re.search(r"last ([0-9.]+) s ago", detail)
+    m = re.search(r"last (?:tick \d+, )?([0-9.]+) s (?:ago|old)", detail)
     assert m, detail
     return float(m.group(1)) - cmd_timeout
 

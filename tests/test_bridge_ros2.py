@@ -335,7 +335,7 @@ def test_rclpy_robot_drives_the_circle_and_stops_on_a_dead_controller(tmp_path, 
     # woke at most 50 ms late around the kill, and the bridge ran the deadman at most 50 ms
     # after it was due
     latency = zero - t_kill
-    m = re.search(r"last ([0-9.]+) s ago", evs[-2].detail)
+    m = re.search(r"last (?:tick \d+, )?([0-9.]+) s (?:ago|old)", evs[-2].detail)
     late = float(m.group(1)) - 0.3 if m else math.inf
     stall = res["stall"]
     timing = f"zero Twist {latency:.3f} s after the kill"

@@ -239,8 +239,8 @@ def test_limits_clip_and_scale():
 def test_supervisor_selection_deadman_and_refusal():
     p = sup.SafetyParams()
     s = sup.init("a")
-    s = sup.on_cmd(s, "a", 0.5, 0.1, 0, now=0.0)
-    s = sup.on_cmd(s, "b", 0.2, 0.0, 0, now=0.0)
+    s = sup.on_cmd(s, "a", 0.5, 0.1, 0, since=0.0)
+    s = sup.on_cmd(s, "b", 0.2, 0.0, 0, since=0.0)
     s, d = sup.decide(s, p, now=0.05)
     assert (d.v, d.source) == (0.5, "a")
     s, ok, _ = sup.on_select(s, "c", alive={"a", "b"})
@@ -254,8 +254,29 @@ def test_supervisor_selection_deadman_and_refusal():
     assert (d.v, d.source) == (0.2, "b")
     s, d = sup.decide(s, p, now=0.31)
     assert (d.v, d.w, d.source) == (0.0, 0.0, "deadman") and d.events[0][0] == "deadman"
-    s = sup.on_cmd(s, "b", math.nan, 0.0, 1, now=0.32)  # non-finite never moves the robot
+    s = sup.on_cmd(s, "b", math.nan, 0.0, 1, since=0.32)  # non-finite never moves the robot
     s, d = sup.decide(s, p, now=0.33)
     assert (d.v, d.source) == (0.0, "deadman")
     s, d = sup.decide_lockstep(s, p, pose_seq=5)
     assert d.source == "timeout" and s.timeouts == 1
+
+
+def test_supervisor_ages_a_command_by_its_pose_not_its_arrival():
+    """A backlog released by a healed link: commands answering poses of 2 s ago arrive now;
+    their age is their pose's, so they never move the robot; an older tick never replaces a
+    newer one."""
+    p = sup.SafetyParams(cmd_timeout=0.3)
+    s = sup.init("a")
+    s = sup.on_cmd(s, "a", 0.5, 0.0, 10, since=1.0)  # pose 10 published at t = 1.0
+    s, d = sup.decide(s, p, now=1.1)
+    assert (d.v, d.source) == (0.5, "a")
+    s, d = sup.decide(s, p, now=3.2)  # the link was cut at 1.05
+    assert d.source == "deadman"
+    s = sup.on_cmd(s, "a", 0.9, 0.0, 12, since=1.2)  # arrives at 3.21: 2 s old
+    s, d = sup.decide(s, p, now=3.25)
+    assert (d.v, d.source) == (0.0, "deadman") and s.latest["a"].pose_seq == 12
+    s = sup.on_cmd(s, "a", 0.7, 0.0, 32, since=3.2)  # the first fresh answer
+    s, d = sup.decide(s, p, now=3.3)
+    assert (d.v, d.source) == (0.7, "a") and d.events[0][0] == "deadman_clear"
+    s = sup.on_cmd(s, "a", 0.1, 0.0, 31, since=3.1)  # late, and older than what is kept
+    assert s.latest["a"].pose_seq == 32 and s.old_cmds == 1

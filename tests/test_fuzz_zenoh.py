@@ -560,19 +560,31 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
             ledger.put(
                 key, encode(Twist(stamp=0, seq=0, v=9.0, w=9.0, controller="x", pose_seq=0)), "cmd"
             )
-        for v, w in ((1e308, -1e308), (5.0, 0.0), (0.0, -50.0), (-2.0, 3.0)):  # valid, huge
+        # valid, huge, answering the robot's latest tick (so they are fresh)
+        _, last = applied.wait_for(lambda a: a.pose_seq is not None, 30, after=time.monotonic())
+        for v, w in ((1e308, -1e308), (5.0, 0.0), (0.0, -50.0), (-2.0, 3.0)):
             ledger.put(
                 K.cmd(GHOST),
-                encode(Twist(stamp=0, seq=1, v=v, w=w, controller=GHOST, pose_seq=0)),
+                encode(Twist(stamp=0, seq=1, v=v, w=w, controller=GHOST, pose_seq=last.pose_seq)),
                 "cmd",
             )
         cmd_key = st.sampled_from(cmd_keys + bad_cmd_keys)
         batches(st.tuples(cmd_key, payloads(Twist)), lambda kp: ledger.put(kp[0], kp[1], "cmd"))
-        # marker: a valid command from ghost is applied as is
+        # marker: a valid command from ghost answering the robot's latest tick (the robot
+        # refuses a command whose pose is older than cmd_timeout) is applied as is; answered
+        # again at each new tick until it shows, so a slow test process cannot make it stale
         t_m = time.monotonic()
-        marker = Twist(stamp=0.0, seq=9, v=0.31415, w=-0.2718, controller=GHOST, pose_seq=0)
-        ledger.put(K.cmd(GHOST), encode(marker), "marker")
-        applied.wait_for(lambda a: a.controller == GHOST and a.v == 0.31415, 30, after=t_m)
+        for _ in range(100):
+            t_m, last = applied.wait_for(lambda a: a.pose_seq is not None, 30, after=t_m)
+            marker = Twist(
+                stamp=0.0, seq=9, v=0.31415, w=-0.2718, controller=GHOST, pose_seq=last.pose_seq
+            )
+            ledger.put(K.cmd(GHOST), encode(marker), "marker")
+            with contextlib.suppress(AssertionError):
+                applied.wait_for(lambda a: a.controller == GHOST and a.v == 0.31415, 0.5, t_m)
+                break
+        else:
+            raise AssertionError("the ghost's marker command was never applied")
 
         # -- select: the sim (+ logger) ---------------------------------------------------------
         for p in hand_made(Select, _base(Select)):

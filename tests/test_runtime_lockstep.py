@@ -23,30 +23,6 @@ pytestmark = pytest.mark.integration
 POSE_FIELDS = ("x", "y", "theta", "v", "w")
 
 
-def check_robot(log, sc, robot: str, tol: float = 1e-9) -> dict[str, np.ndarray]:
-    """The robot's logged poses and applied commands equal the in-process run's (a pose
-    drop-out tick publishes nothing, in both)."""
-    res = simulate_one(sc, sc.robot(robot))
-    base = f"{sc.prefix}/{robot}"
-    poses = log.msgs(f"{base}/pose")
-    ticks = [k for k in range(len(res.t)) if res.source[k] != "dropout"]
-    assert all(isinstance(p, Pose) for p in poses)
-    assert [p.seq for p in poses] == ticks, "one pose per tick (but drop-outs), seq = k"
-    assert [p.stamp for p in poses] == [k * sc.T for k in ticks], "stamp = k·T"
-    got = {f: np.array([getattr(p, f) for p in poses]) for f in POSE_FIELDS}
-    for f in POSE_FIELDS:
-        err = np.max(np.abs(got[f] - res.pose[f][ticks]))
-        assert err <= tol, f"{robot}: pose.{f} differs from simulate by {err:g}"
-    applied = log.msgs(f"{base}/applied")
-    assert all(isinstance(a, Applied) for a in applied)
-    assert [a.pose_seq for a in applied] == ticks, "exactly one Applied per tick with a pose"
-    assert [a.controller for a in applied] == [res.source[k] for k in ticks]
-    assert [a.selected for a in applied] == [res.selected[k] for k in ticks]
-    assert np.max(np.abs(np.array([a.v for a in applied]) - res.applied["v"][ticks])) <= tol
-    assert np.max(np.abs(np.array([a.w for a in applied]) - res.applied["w"][ticks])) <= tol
-    return got
-
-
 def finished(lc, timeout: float = 120.0) -> None:
     rc = lc.child.wait(timeout)
     assert rc == 0, lc.child.text[-6000:]
@@ -65,7 +41,7 @@ def test_launched_circle_equals_simulate_twice(launch, rt) -> None:
         text = (lc.out / "launch.log").read_text()
         assert "[fixed/sim]" in text and "[logger]" in text, "prefixed child output"
         log = rt.read_log(lc.mcap)
-        runs.append({r.name: check_robot(log, sc, r.name) for r in sc.robots})
+        runs.append({r.name: rt.check_robot(log, sc, r.name) for r in sc.robots})
         sims = [s for s in parse_summaries(lc.child.text) if s["component"] == "sim"]
         assert len(sims) == 3 and all(s["completed"] and s["timeouts"] == 0 for s in sims)
         for r in sc.robots:
@@ -95,7 +71,7 @@ def test_plant_realism_and_pose_dropouts_equal_simulate(launch, rt) -> None:
     finished(lc)
     log = rt.read_log(lc.mcap)
     for r in sc.robots:
-        check_robot(log, sc, r.name)
+        rt.check_robot(log, sc, r.name)
         assert len(log.msgs(f"zentrack/{r.name}/pose")) < n_ticks(sc.duration, sc.T)
 
 
@@ -153,7 +129,7 @@ def test_three_robots_three_controllers_hot_swap(launch, rt, tmp_path) -> None:
     finished(lc)
     log = rt.read_log(lc.mcap)
     for r in sc.robots:
-        check_robot(log, sc, r.name)
+        rt.check_robot(log, sc, r.name)
         applied = log.msgs(f"zentrack/{r.name}/applied")
         assert all(a.controller == a.selected for a in applied)
         events = log.msgs(f"zentrack/{r.name}/event")

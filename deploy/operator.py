@@ -1,0 +1,182 @@
+"""The launcher's own Zenoh session: readiness, the go token, switches, launcher Events.
+
+Every ``zentrack launch`` (one per host on a run across hosts) opens one client session to its
+host's router.  Through it the launcher
+
+- watches liveliness (:class:`~zentrack.deploy.supervise.Alive` events): readiness of every
+  component the run needs, wherever it runs;
+- sees a robot on another host end (its ``done`` Event: :class:`~zentrack.deploy.supervise.RobotDone`);
+- as the run's **operator** (one host), puts the scheduled switches (lockstep: all at once,
+  pre-stamped; realtime: when the robot's pose stamp passes the tick before ``t``), posts the
+  mid-run starts of its own children (:class:`~zentrack.deploy.supervise.StartDue`) and
+  declares the go token, the robots' start signal;
+- records launcher Events (``failed``, ``restarted``; source ``launcher/<name>``) on the
+  robots' ``event`` keys, held until a logger is alive to record them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from zentrack.components.common import SeqPublisher
+from zentrack.components.node import LivenessWatch
+from zentrack.components.scenario import Scenario
+from zentrack.deploy.supervise import Alive, Child, RobotDone, RunEvent, StartDue
+from zentrack.messages.wire import (
+    EVENT_DONE,
+    Event,
+    Keys,
+    Pose,
+    Select,
+    alive_all,
+    decode,
+    run_alive,
+)
+
+LAUNCHER_NAME = "launcher"
+LOGGER_NAME = "logger"
+
+
+class OperatorSession:
+    def __init__(
+        self,
+        sc: Scenario,
+        endpoint: str,
+        post: Callable[[RunEvent], None],
+        config_file: str | None = None,
+        name: str = LAUNCHER_NAME,
+    ) -> None:
+        import zenoh
+
+        self.sc = sc
+        self.prefix = sc.prefix
+        self.name = name
+        self._post = post
+        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps("client"))
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        self.session = zenoh.open(conf)
+        self.logger_key = run_alive(self.prefix, "logger", LOGGER_NAME)
+        self.go_key = run_alive(self.prefix, "launcher", LAUNCHER_NAME)
+        self.watch = LivenessWatch(
+            self.session,
+            [alive_all(self.prefix), self.logger_key, self.go_key],
+            lambda key, alive: post(Alive(key, alive)),
+        )
+        self._subs: list[Any] = []
+        self._event_pubs: dict[str, SeqPublisher] = {}
+        self._select_pubs: dict[str, SeqPublisher] = {}
+        self._pending_switches: dict[str, list[tuple[float, str]]] = {}
+        self._pending_starts: dict[str, list[Child]] = {}
+        self._lock = threading.Lock()
+        self._token: Any = None
+
+    def alive(self, key: str) -> bool:
+        return key in self.watch
+
+    # -- robots on other hosts -------------------------------------------------------------
+
+    def watch_done(self, robots: list[str]) -> None:
+        """:class:`RobotDone` when one of ``robots`` publishes its ``done`` Event."""
+        for robot in robots:
+
+            def on_event(sample: Any, robot: str = robot) -> None:
+                try:
+                    ev = decode(Event, sample.payload.to_bytes())
+                except ValueError:
+                    return
+                if ev.kind == EVENT_DONE and ev.source.startswith(("sim/", "bridge/")):
+                    self._post(RobotDone(robot))
+
+            keys = Keys(robot, self.prefix)
+            self._subs.append(self.session.declare_subscriber(keys.event, on_event))
+
+    # -- the operator's schedule -------------------------------------------------------------
+
+    def arm_schedule(self, workers: list[Child], say: Callable[[str], None]) -> None:
+        """Scheduled switches of every robot and the mid-run starts of ``workers``."""
+        T = self.sc.T
+        for r in self.sc.robots:
+            keys = Keys(r.name, self.prefix)
+            pub = SeqPublisher(self.session, keys.select)
+            self._select_pubs[r.name] = pub
+            sw = sorted((s.t, s.controller) for s in r.switches)
+            if self.sc.timing == "lockstep":
+                for t, name in sw:  # pre-stamped: the robot applies each at its tick
+                    pub.put(Select(stamp=t, seq=pub.next_seq(), controller=name))
+                if sw:
+                    say(f"{r.name}: {len(sw)} switches scheduled (pre-stamped)")
+                sw = []
+            starts = [c for c in workers if c.robot == r.name and c.start_at is not None]
+            self._pending_switches[r.name] = sw
+            self._pending_starts[r.name] = sorted(starts, key=lambda c: c.start_at or 0.0)
+            if not (sw or starts):
+                continue
+
+            def on_pose(sample: Any, robot: str = r.name) -> None:
+                try:
+                    stamp = decode(Pose, sample.payload.to_bytes()).stamp
+                except ValueError:
+                    return
+                with self._lock:
+                    sw = self._pending_switches[robot]
+                    while sw and stamp >= sw[0][0] - T - 1e-9:
+                        t, name = sw.pop(0)
+                        p = self._select_pubs[robot]
+                        p.put(Select(stamp=t, seq=p.next_seq(), controller=name))
+                    st = self._pending_starts[robot]
+                    while st and stamp >= (st[0].start_at or 0.0) - 1e-9:
+                        self._post(StartDue(st.pop(0)))
+
+            self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
+
+    def declare_go(self) -> None:
+        self._token = self.session.liveliness().declare_token(self.go_key)
+
+    def undeclare_go(self) -> None:
+        if self._token is not None:
+            with contextlib.suppress(Exception):
+                self._token.undeclare()
+            self._token = None
+
+    # -- launcher Events ---------------------------------------------------------------------
+
+    def put_events(self, pending: list[tuple[str, str, str, float]]) -> bool:
+        """Put (robot, kind, detail, stamp) Events; False (nothing put) while no logger is
+        alive to record them."""
+        if not self.alive(self.logger_key):
+            return False
+        for robot, kind, detail, stamp in pending:
+            pub = self._event_pubs.get(robot)
+            if pub is None:
+                pub = self._event_pubs[robot] = SeqPublisher(
+                    self.session, Keys(robot, self.prefix).event
+                )
+            with contextlib.suppress(Exception):
+                pub.put(
+                    Event(
+                        stamp=stamp,
+                        seq=pub.next_seq(),
+                        kind=kind,
+                        detail=detail,
+                        source=f"launcher/{self.name}",
+                    )
+                )
+        return True
+
+    def close(self) -> None:
+        for s in self._subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        self.undeclare_go()
+        self.watch.undeclare()
+        with contextlib.suppress(Exception):
+            self.session.close()
+
+
+__all__ = ["LAUNCHER_NAME", "LOGGER_NAME", "OperatorSession"]

@@ -1,0 +1,51 @@
+"""A probe the across-hosts tests run inside a host's namespace: it prints every Applied of
+one robot, with the probe's monotonic receive time (CLOCK_MONOTONIC is the machine's, shared by
+every namespace, so the test can set the cut and heal times against it).
+
+``python tests/hostprobe.py ENDPOINT PREFIX ROBOT``: a client of ENDPOINT; prints ``READY``
+once subscribed, then ``A <t> <pose_seq> <controller> <cmd_seq or -> <v> <w>`` per message;
+closes its session on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+
+import zenoh
+
+from zentrack.messages.wire import Applied, Keys, WireError, decode
+
+
+def main(endpoint: str, prefix: str, robot: str) -> int:
+    stop = threading.Event()
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: stop.set())
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("client"))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+
+    def on_applied(sample: zenoh.Sample) -> None:
+        t = time.monotonic()
+        try:
+            a = decode(Applied, sample.payload.to_bytes())
+        except WireError:
+            return
+        cs = "-" if a.cmd_seq is None else a.cmd_seq
+        print(f"A {t:.6f} {a.pose_seq} {a.controller} {cs} {a.v:.6f} {a.w:.6f}", flush=True)
+
+    with zenoh.open(conf) as session:
+        sub = session.declare_subscriber(Keys(robot, prefix).applied, on_applied)
+        print("READY", flush=True)
+        while not stop.wait(0.2):
+            pass
+        sub.undeclare()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(*sys.argv[1:4]))

@@ -1,0 +1,228 @@
+"""Runs across hosts: two network namespaces joined by a veth pair stand for the robot's
+computer and a workstation; one ``zentrack launch --host NAME`` in each, each with its own
+router dialling the other's (Zenoh router-to-router), every component a client of its local
+router.  Needs root (skips with the reason otherwise); the namespaces are removed at the end.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from zentrack.deploy.scenario import ScenarioError, load_scenario
+
+pytestmark = pytest.mark.integration
+
+SCENARIO = Path(__file__).resolve().parents[1] / "deploy" / "two_hosts.toml"
+
+
+@dataclass
+class HostRun:
+    host: str
+    child: Any
+    out: Path
+    port: int
+
+    def result(self) -> dict[str, Any]:
+        return json.loads((self.out / "result.json").read_text())
+
+
+@pytest.fixture
+def across(procs, rt, tmp_path):
+    """``across(hosts, host, scenario, *flags)`` starts ``zentrack launch --host`` inside the
+    host's namespace; afterwards nothing of either run may be left."""
+    runs: list[HostRun] = []
+
+    def start(hosts: Any, host: str, scenario: Path, *flags: str) -> HostRun:
+        port = rt.free_port()
+        out = tmp_path / host
+        argv = rt.zentrack_argv(
+            "launch", str(scenario), "--host", host, "--out", str(out), "--port", str(port)
+        )
+        run = HostRun(host, procs.start(hosts.argv(host, [*argv, *flags]), cwd=tmp_path), out, port)
+        runs.append(run)
+        return run
+
+    try:
+        yield start
+    finally:
+        left = []
+        for r in runs:
+            if r.child.proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(r.child.proc.pid, signal.SIGTERM)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    r.child.proc.wait(timeout=40)
+            left += rt.pids_with(str(r.out)) + rt.pids_with(f"127.0.0.1:{r.port}")
+        for pid in left:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        assert not left, f"processes left behind: {left}"
+
+
+def test_scenario_hosts_are_checked() -> None:
+    with pytest.raises(ScenarioError, match=r"hosts\.robot: expected a table"):
+        load_scenario(SCENARIO, ["hosts.robot=false"])
+    doc = tomllib.loads(SCENARIO.read_text())
+    del doc["hosts"]["robot"]
+    with pytest.raises(ScenarioError, match=r"robots\[0\]\.host: 'robot' is not a host"):
+        load_scenario(doc)
+    with pytest.raises(ScenarioError, match=r"robots\[0\]\.controllers\[0\]\.host: 'lab'"):
+        load_scenario(SCENARIO, ["robots.0.controllers.0.host=lab"])
+    with pytest.raises(ScenarioError, match=r"hosts\.ws\.listen\[0\]: a Zenoh endpoint"):
+        load_scenario(SCENARIO, ['hosts.ws.listen=["10.231.0.2"]'])
+    with pytest.raises(
+        ScenarioError, match=r"robots\[0\]\.host: 'robot' is not a host.*no \[hosts\]"
+    ):
+        load_scenario(
+            Path(__file__).resolve().parents[1] / "deploy" / "sim_circle.toml",
+            ["robots.0.host=robot"],
+        )
+    sc = load_scenario(SCENARIO)
+    from zentrack.deploy.scenario import home, router_connect
+
+    assert home(sc, sc.robots[0].host) == "robot"
+    assert home(sc, sc.robots[0].controllers[0].host) == "ws"  # default_host
+    assert home(sc, sc.robots[0].controllers[1].host) == "robot"
+    assert router_connect(sc, "robot") == ("tcp/10.231.0.2:7447",)
+
+
+@pytest.mark.parametrize("flags", [(), ("--host", "lab")])
+def test_launch_needs_a_known_host(procs, rt, tmp_path, flags) -> None:
+    child = procs.start(
+        rt.zentrack_argv("launch", str(SCENARIO), "--out", str(tmp_path / "x"), *flags)
+    )
+    assert child.wait(60) == 2
+    assert "--host" in child.text and ("say which one" in child.text or "not a host" in child.text)
+
+
+def test_two_hosts_lockstep_equals_simulate_with_hot_swap(across, rt) -> None:
+    """The robot and one controller on the robot host; the trajectory, the other controller
+    and the logger on the workstation: the log equals the in-process run to 1e-9, the hot swap
+    at t = 10 s included, and each host ran exactly its own components."""
+    sc = load_scenario(SCENARIO)
+    with rt.two_hosts("l") as hosts:
+        robot = across(hosts, "robot", SCENARIO)  # either may start first
+        ws = across(hosts, "ws", SCENARIO)
+        assert ws.child.wait(180) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+    log = rt.read_log(ws.out / "run.mcap")
+    got = rt.check_robot(log, sc, "r1")
+    assert len(got["x"]) == 201
+    applied = log.msgs("zentrack/r1/applied")
+    assert {a.controller for a in applied} == {"mit", "fl"}, "the switch crossed hosts"
+    for run, mine in (
+        (robot, {"router", "r1/sim", "r1/fl"}),
+        (ws, {"router", "logger", "r1/trajectory", "r1/mit"}),
+    ):
+        res = run.result()
+        assert res["status"] == "finished" and res["rc"] == 0 and res["failures"] == []
+        assert res["robots_done"] == ["r1"]
+        local = {c["label"] for c in res["children"] if not c["remote"]}
+        assert local == mine, (run.host, local)
+        assert all(c["rc"] == 0 for c in res["children"] if not c["remote"]), res
+    assert not (robot.out / "run.mcap").exists(), "one logger, on the workstation"
+
+
+@dataclass(frozen=True)
+class Tick:
+    t: float  # probe's monotonic receive time
+    k: int
+    source: str
+    cmd_seq: int | None
+    v: float
+    w: float
+
+
+def probe_ticks(lines: list[str]) -> list[Tick]:
+    out = []
+    for line in lines:
+        if line.startswith("A "):
+            _, t, k, src, cs, v, w = line.split()
+            out.append(
+                Tick(float(t), int(k), src, None if cs == "-" else int(cs), float(v), float(w))
+            )
+    return out
+
+
+def summary_of(run: HostRun, label: str) -> dict[str, Any]:
+    rows = json.loads((run.out / "summaries.json").read_text())
+    return next(r for r in rows if r["label"] == label)
+
+
+def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -> None:
+    """Realtime across two hosts; the link is taken down for 2 s mid-run.  On the robot host
+    (a probe beside the robot, one clock): a zero twist within 0.4 s of the cut, nothing but
+    zero until the heal, tracking again within 1 s of it; no applied command is older than
+    the deadman's bound (cmd_seq); the backlog the heal releases is refused as stale; and the
+    workstation's log holds every message the robot published (TCP kept them, inside the
+    lease)."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=16"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    flags = ("--set", "timing=realtime", "--set", "duration=16")
+    with rt.two_hosts("p") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags)
+        robot.child.wait_line(lambda s: "router ready on" in s, 60)
+        probe = procs.start(
+            hosts.argv(
+                "robot",
+                [
+                    sys.executable,
+                    str(Path(__file__).with_name("hostprobe.py")),
+                    f"tcp/127.0.0.1:{robot.port}",
+                    sc.prefix,
+                    "r1",
+                ],
+            )
+        )
+        probe.wait_line(lambda s: s.startswith("READY"), 30)
+        ws = across(hosts, "ws", SCENARIO, *flags)
+
+        def tracking_at(k: int):
+            return lambda s: s.startswith("A ") and int(s.split()[2]) >= k
+
+        probe.wait_line(tracking_at(40), 120)  # 4 s of run time
+        hosts.link(False)
+        t_cut = time.monotonic()
+        probe.wait_line(tracking_at(probe_ticks(probe.lines)[-1].k + round(2.0 / T)), 30)
+        hosts.link(True)
+        t_heal = time.monotonic()
+        assert ws.child.wait(120) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+        probe.proc.send_signal(signal.SIGINT)
+        probe.wait(20)
+    ticks = probe_ticks(probe.lines)
+    before = [a for a in ticks if a.t < t_cut]
+    assert before and before[-1].source in ("mit", "fl"), "tracking before the cut"
+    zero = next(a for a in ticks if a.t >= t_cut and a.source == "deadman")
+    during = [a for a in ticks if zero.t <= a.t < t_heal]
+    resumed = next(a for a in ticks if a.t >= t_heal and a.source in ("mit", "fl"))
+    stop_s, resume_s = zero.t - t_cut, resumed.t - t_heal
+    print(
+        f"partition 2 s: zero twist {stop_s:.3f} s after the cut, tracking {resume_s:.3f} s after the heal"
+    )
+    assert stop_s <= 0.4, f"zero twist {stop_s:.3f} s after the cut"
+    assert all((a.v, a.w) == (0.0, 0.0) and a.source == "deadman" for a in during)
+    assert resume_s <= 1.0, f"tracking resumed {resume_s:.3f} s after the heal"
+    applied_cmds = [a for a in ticks if a.cmd_seq is not None]
+    worst = max(a.k - a.cmd_seq for a in applied_cmds)
+    assert worst * T <= bound + 1e-9, f"a command {worst} ticks old was applied"
+    sim = summary_of(robot, "r1/sim")
+    assert sim["stale_cmds"] >= 1, "the backlog released at the heal was refused as stale"
+    assert sim["completed"] and sim["deadman_events"] >= 1
+    log = rt.read_log(ws.out / "run.mcap")
+    for key, n in sim["published"].items():  # the event key also carries others' Events
+        got = [m for m in log.msgs(key) if not key.endswith("/event") or m.source == "sim/r1"]
+        assert len(got) == n, f"{key}: {len(got)} logged of {n} published"
+    assert len(ticks) == sim["published"]["zentrack/r1/applied"], "the probe saw every tick"
