@@ -26,8 +26,9 @@ and runs it to the end:
 
 A crashed component whose scenario entry says ``restart = true`` is restarted (at most
 ``MAX_RESTARTS`` times); one that is not restarted is reported and the run goes on (the
-robot's safety layer handles a missing controller), except the router, without which the run
-stops.  The logger is always restarted, into ``run.<n>.mcap`` (its loss never stops the
+robot's safety layer handles a missing controller).  The router, once it was ready, is always
+restarted, on the same endpoints (its clients and the other hosts' routers reconnect by
+themselves); if it cannot be, the run stops.  The logger is always restarted, into ``run.<n>.mcap`` (its loss never stops the
 robots).  Every unexpected exit and every restart is also an Event in the log (``failed``,
 ``restarted``; source ``launcher/launcher``, on the robot's ``event`` key, or every robot's).
 
@@ -428,6 +429,9 @@ class Launcher:
             if self.wait_ready([router], self.args.ready_timeout):
                 where = [self.endpoint, *(self.sc.hosts[self.host].listen if self.host else ())]
                 self.say(f"router ready on {', '.join(where)}")
+                # from now on a lost router is restarted on the same endpoints: its clients
+                # (and the other hosts' routers) reconnect to it by themselves
+                router.restart = True
                 return router
             if self.sup.stop_signum is not None:
                 return None

@@ -10,6 +10,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -161,6 +162,56 @@ def summary_of(run: HostRun, label: str) -> dict[str, Any]:
     return next(r for r in rows if r["label"] == label)
 
 
+def start_realtime(across, procs, hosts, *flags: str) -> tuple[HostRun, HostRun, Any]:
+    """Both hosts' launchers in realtime, and a probe beside the robot (on its host's router),
+    started before the robot so it sees every tick."""
+    robot = across(hosts, "robot", SCENARIO, *flags)
+    robot.child.wait_line(lambda s: "router ready on" in s, 60)
+    probe = procs.start(
+        hosts.argv(
+            "robot",
+            [
+                sys.executable,
+                str(Path(__file__).with_name("hostprobe.py")),
+                f"tcp/127.0.0.1:{robot.port}",
+                "zentrack",
+                "r1",
+            ],
+        )
+    )
+    probe.wait_line(lambda s: s.startswith("READY"), 30)
+    ws = across(hosts, "ws", SCENARIO, *flags)
+    return robot, ws, probe
+
+
+def at_tick(k: int):
+    return lambda s: s.startswith("A ") and int(s.split()[2]) >= k
+
+
+def finish(robot: HostRun, ws: HostRun, probe: Any) -> list[Tick]:
+    assert ws.child.wait(120) == 0, ws.child.text[-6000:]
+    assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+    probe.proc.send_signal(signal.SIGINT)
+    probe.wait(20)
+    return probe_ticks(probe.lines)
+
+
+def outage(
+    ticks: list[Tick], t_lost: float, t_back: float, T: float, bound: float
+) -> tuple[float, float]:
+    """(zero twist after t_lost, tracking again after t_back), with what must hold between:
+    tracking before, nothing but zero during, no applied command older than the bound."""
+    before = [a for a in ticks if a.t < t_lost]
+    assert before and before[-1].source in ("mit", "fl"), "tracking before the fault"
+    zero = next(a for a in ticks if a.t >= t_lost and a.source == "deadman")
+    during = [a for a in ticks if zero.t <= a.t < t_back]
+    assert all((a.v, a.w) == (0.0, 0.0) and a.source == "deadman" for a in during)
+    resumed = next(a for a in ticks if a.t >= t_back and a.source in ("mit", "fl"))
+    worst = max(a.k - a.cmd_seq for a in ticks if a.cmd_seq is not None)
+    assert worst * T <= bound + 1e-9, f"a command {worst} ticks old was applied"
+    return zero.t - t_lost, resumed.t - t_back
+
+
 def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -> None:
     """Realtime across two hosts; the link is taken down for 2 s mid-run.  On the robot host
     (a probe beside the robot, one clock): a zero twist within 0.4 s of the cut, nothing but
@@ -172,52 +223,20 @@ def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -
     T, bound = sc.T, sc.robots[0].safety.cmd_timeout
     flags = ("--set", "timing=realtime", "--set", "duration=16")
     with rt.two_hosts("p") as hosts:
-        robot = across(hosts, "robot", SCENARIO, *flags)
-        robot.child.wait_line(lambda s: "router ready on" in s, 60)
-        probe = procs.start(
-            hosts.argv(
-                "robot",
-                [
-                    sys.executable,
-                    str(Path(__file__).with_name("hostprobe.py")),
-                    f"tcp/127.0.0.1:{robot.port}",
-                    sc.prefix,
-                    "r1",
-                ],
-            )
-        )
-        probe.wait_line(lambda s: s.startswith("READY"), 30)
-        ws = across(hosts, "ws", SCENARIO, *flags)
-
-        def tracking_at(k: int):
-            return lambda s: s.startswith("A ") and int(s.split()[2]) >= k
-
-        probe.wait_line(tracking_at(40), 120)  # 4 s of run time
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        probe.wait_line(at_tick(40), 120)  # 4 s of run time
         hosts.link(False)
         t_cut = time.monotonic()
-        probe.wait_line(tracking_at(probe_ticks(probe.lines)[-1].k + round(2.0 / T)), 30)
+        probe.wait_line(at_tick(probe_ticks(probe.lines)[-1].k + round(2.0 / T)), 30)
         hosts.link(True)
         t_heal = time.monotonic()
-        assert ws.child.wait(120) == 0, ws.child.text[-6000:]
-        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
-        probe.proc.send_signal(signal.SIGINT)
-        probe.wait(20)
-    ticks = probe_ticks(probe.lines)
-    before = [a for a in ticks if a.t < t_cut]
-    assert before and before[-1].source in ("mit", "fl"), "tracking before the cut"
-    zero = next(a for a in ticks if a.t >= t_cut and a.source == "deadman")
-    during = [a for a in ticks if zero.t <= a.t < t_heal]
-    resumed = next(a for a in ticks if a.t >= t_heal and a.source in ("mit", "fl"))
-    stop_s, resume_s = zero.t - t_cut, resumed.t - t_heal
+        ticks = finish(robot, ws, probe)
+    stop_s, resume_s = outage(ticks, t_cut, t_heal, T, bound)
     print(
         f"partition 2 s: zero twist {stop_s:.3f} s after the cut, tracking {resume_s:.3f} s after the heal"
     )
     assert stop_s <= 0.4, f"zero twist {stop_s:.3f} s after the cut"
-    assert all((a.v, a.w) == (0.0, 0.0) and a.source == "deadman" for a in during)
     assert resume_s <= 1.0, f"tracking resumed {resume_s:.3f} s after the heal"
-    applied_cmds = [a for a in ticks if a.cmd_seq is not None]
-    worst = max(a.k - a.cmd_seq for a in applied_cmds)
-    assert worst * T <= bound + 1e-9, f"a command {worst} ticks old was applied"
     sim = summary_of(robot, "r1/sim")
     assert sim["stale_cmds"] >= 1, "the backlog released at the heal was refused as stale"
     assert sim["completed"] and sim["deadman_events"] >= 1
@@ -226,3 +245,104 @@ def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -
         got = [m for m in log.msgs(key) if not key.endswith("/event") or m.source == "sim/r1"]
         assert len(got) == n, f"{key}: {len(got)} logged of {n} published"
     assert len(ticks) == sim["published"]["zentrack/r1/applied"], "the probe saw every tick"
+
+
+def test_workstation_router_killed_and_restarted(across, procs, rt) -> None:
+    """SIGKILL of the workstation's router mid-run: its launcher restarts it on the same
+    endpoints, the workstation's clients and the robot host's router reconnect by themselves.
+    The robot: zero twist within 0.4 s of the kill, tracking within 1 s of the new router."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=14"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    flags = ("--set", "timing=realtime", "--set", "duration=14")
+    with rt.two_hosts("k") as hosts:
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        probe.wait_line(at_tick(40), 120)
+        router = next(c for c in ws.result()["children"] if c["kind"] == "router")
+        os.kill(router["pid"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        ready = "[router] ZENTRACK_READY"
+        ws.child.wait_line(  # the second router's line (the first one's is still queued)
+            lambda s: s.startswith(ready) and sum(x.startswith(ready) for x in ws.child.lines) > 1,
+            30,
+        )
+        t_up = time.monotonic()
+        ticks = finish(robot, ws, probe)
+    stop_s, resume_s = outage(ticks, t_kill, t_up, T, bound)
+    print(
+        f"workstation router killed: zero twist {stop_s:.3f} s after the kill, router back "
+        f"{t_up - t_kill:.3f} s later, tracking {resume_s:.3f} s after that"
+    )
+    assert stop_s <= 0.4, f"zero twist {stop_s:.3f} s after the kill"
+    assert resume_s <= 1.0, f"tracking resumed {resume_s:.3f} s after the router was back"
+    res = ws.result()
+    assert [c["restarts"] for c in res["children"] if c["kind"] == "router"] == [1]
+    assert res["rc"] == 0 and res["failures"] == []
+    assert summary_of(robot, "r1/sim")["completed"]
+
+
+def relay_command(path: Path, cmd: str) -> dict[str, Any]:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(10)
+        s.connect(str(path))
+        s.sendall((cmd + "\n").encode())
+        with s.makefile("r") as f:
+            return json.loads(f.readline())
+
+
+def start_relay(procs, rt, hosts, tmp_path: Path) -> tuple[list[str], Path]:
+    """A relay in the workstation's namespace toward the robot host's router; the scenario
+    flags that make the workstation's router dial it (and the robot's dial nobody)."""
+    port = rt.free_port()
+    ctl = tmp_path / "relay.sock"
+    relay = procs.start(
+        hosts.argv(
+            "ws",
+            [
+                sys.executable,
+                str(Path(__file__).with_name("relay.py")),
+                str(port),
+                f"{rt.ADDRESSES['robot']}:7447",
+                str(ctl),
+                "--lifetime",
+                "240",
+            ],
+        )
+    )
+    relay.wait_line(lambda s: s.startswith("READY"), 30)
+    flags = [
+        "--set",
+        "hosts.robot.connect=[]",
+        "--set",
+        f'hosts.ws.connect=["tcp/127.0.0.1:{port}"]',
+    ]
+    return flags, ctl
+
+
+def test_delay_and_jitter_through_a_relay(across, procs, rt, tmp_path) -> None:
+    """50 ms ± 20 ms added each way between the routers: the loop runs (the selected
+    controller's commands are applied on most ticks, one period late), late answers are
+    counted, and no command older than the deadman's bound is ever applied."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=12"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    with rt.two_hosts("d") as hosts:
+        relay_flags, ctl = start_relay(procs, rt, hosts, tmp_path)
+        assert relay_command(ctl, "delay 50 20")["delay_ms"] == 50.0
+        flags = ("--set", "timing=realtime", "--set", "duration=12", *relay_flags)
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        ticks = finish(robot, ws, probe)
+        stats = relay_command(ctl, "stats")
+    assert stats["forwarded"] > 0 and stats["chunks"] > 100, "traffic went through the relay"
+    steady = [a for a in ticks if a.k >= round(1.0 / T)]
+    tracked = [a for a in steady if a.source in ("mit", "fl")]
+    ages = [a.k - a.cmd_seq for a in tracked if a.cmd_seq is not None]
+    sim = summary_of(robot, "r1/sim")
+    print(
+        f"delay 50 ± 20 ms each way: {len(tracked)}/{len(steady)} ticks tracked, command age "
+        f"{min(ages)}–{max(ages)} ticks, late answers {sim['late_answers']}, stale refused "
+        f"{sim['stale_cmds']}, deadman events {sim['deadman_events']}"
+    )
+    assert len(tracked) >= 0.8 * len(steady), "the loop runs"
+    assert max(ages) * T <= bound + 1e-9, "no command older than the bound was applied"
+    # a round trip of 100 ± 40 ms plus the work is mostly more than a period: one tick late
+    assert sum(ages) / len(ages) >= 0.5, "the delay was in the loop"
+    assert sim["late_answers"] >= 1 and sim["completed"]

@@ -34,9 +34,16 @@ def test_paper_scenarios_follow_the_spec():
 
 
 def test_overrides():
-    sc = load_scenario(DEPLOY / "paper_circle.toml",
-                       ["duration=5", "timing=realtime", "robots.0.trajectory.period=30",
-                        "robots.paper.controllers.0.params.gamma_x=0.5", "seed=7"])
+    sc = load_scenario(
+        DEPLOY / "paper_circle.toml",
+        [
+            "duration=5",
+            "timing=realtime",
+            "robots.0.trajectory.period=30",
+            "robots.paper.controllers.0.params.gamma_x=0.5",
+            "seed=7",
+        ],
+    )
     assert sc.duration == 5.0 and sc.timing == "realtime" and sc.seed == 7
     assert sc.robots[0].trajectory.period == 30.0
     assert sc.robot("paper").controllers[0].params == {"gamma_x": 0.5}
@@ -101,22 +108,56 @@ def test_simulate_metrics_are_computed_from_the_arrays():
 
 def test_simulate_cli_json():
     out = subprocess.run(
-        [sys.executable, "-m", "zentrack", "simulate", str(DEPLOY / "paper_circle.toml"),
-         "--set", "duration=5", "--json"],
-        capture_output=True, text=True, timeout=60, check=True,
+        [
+            sys.executable,
+            "-m",
+            "zentrack",
+            "simulate",
+            str(DEPLOY / "paper_circle.toml"),
+            "--set",
+            "duration=5",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
     )
     rows = json.loads(out.stdout)
     assert [r["robot"] for r in rows] == ["fixed", "paper", "fl"]
     for r in rows:
-        assert set(r) >= {"robot", "controller", "trajectory", "iae", "ise", "rms", "max", "final",
-                          "tv_v", "tv_w", "sat_v", "sat_w", "kx", "ky"}
+        assert set(r) >= {
+            "robot",
+            "controller",
+            "trajectory",
+            "iae",
+            "ise",
+            "rms",
+            "max",
+            "final",
+            "tv_v",
+            "tv_w",
+            "sat_v",
+            "sat_w",
+            "kx",
+            "ky",
+        }
         assert r["trajectory"] == "circle"
 
 
 def test_simulate_cli_bad_override_fails_with_the_field():
     out = subprocess.run(
-        [sys.executable, "-m", "zentrack", "simulate", str(DEPLOY / "paper_circle.toml"),
-         "--set", "robots.0.trajectory.shape=spiral"],
-        capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "zentrack",
+            "simulate",
+            str(DEPLOY / "paper_circle.toml"),
+            "--set",
+            "robots.0.trajectory.shape=spiral",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert out.returncode == 2 and "robots[0].trajectory" in out.stderr
