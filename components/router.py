@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 
 import zenoh
@@ -24,6 +25,9 @@ from zentrack.components.common import (
 )
 
 READY_TAG = "ZENTRACK_READY"
+#: a router dialling other routers retries a lost link every 0.25 s, backing off to 1 s (Zenoh's
+#: default backs off to 4 s: up to 4 s without the other host after a partition heals)
+CONNECT_RETRY = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 
@@ -38,8 +42,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args.listen = args.listen or [DEFAULT_LISTEN]
     stop = StopSignal()
+    conf = zenoh_config(args)
+    if args.connect and json.loads(conf.get_json("connect/retry")) is None:
+        conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     try:
-        session = zenoh.open(zenoh_config(args))
+        session = zenoh.open(conf)
     except Exception as e:  # e.g. the port is taken
         log.error("cannot open the router on %s: %s", args.listen, e)
         return 1

@@ -286,11 +286,14 @@ def home(sc: Scenario, host: str) -> str:
 
 
 def router_connect(sc: Scenario, name: str) -> tuple[str, ...]:
-    """The endpoints host ``name``'s router dials: its ``connect``, else the others' listen."""
+    """The endpoints host ``name``'s router dials: its ``connect``, else the listen endpoints
+    of the hosts listed before it — one dialler per pair of hosts (two routers dialling each
+    other at once after a partition may fail to reconnect at all: measured, docs/hosts.md)."""
     h = sc.hosts[name]
     if h.connect is not None:
         return h.connect
-    return tuple(e for n, o in sc.hosts.items() if n != name for e in o.listen)
+    names = list(sc.hosts)
+    return tuple(e for n in names[: names.index(name)] for e in sc.hosts[n].listen)
 
 
 def _validate_hosts(sc: Scenario) -> None:

@@ -96,7 +96,8 @@ def test_scenario_hosts_are_checked() -> None:
     assert home(sc, sc.robots[0].host) == "robot"
     assert home(sc, sc.robots[0].controllers[0].host) == "ws"  # default_host
     assert home(sc, sc.robots[0].controllers[1].host) == "robot"
-    assert router_connect(sc, "robot") == ("tcp/10.231.0.2:7447",)
+    assert router_connect(sc, "robot") == ()  # listed first: the workstation dials it
+    assert router_connect(sc, "ws") == ("tcp/10.231.0.1:7447",)
 
 
 @pytest.mark.parametrize("flags", [(), ("--host", "lab")])
@@ -346,3 +347,40 @@ def test_delay_and_jitter_through_a_relay(across, procs, rt, tmp_path) -> None:
     # a round trip of 100 ± 40 ms plus the work is mostly more than a period: one tick late
     assert sum(ages) / len(ages) >= 0.5, "the delay was in the loop"
     assert sim["late_answers"] >= 1 and sim["completed"]
+
+
+def test_ten_second_partition_counts_exactly_what_the_record_misses(across, procs, rt) -> None:
+    """A 10 s partition outlasts Zenoh's lease (10 s): the routers' session closes, what the
+    robot published meanwhile never reaches the workstation.  The record says exactly how
+    much per key: for every key the robot published on, logged + the logger's seq gaps =
+    the robot's published count.  The robot stops at the cut, and tracks again once the
+    routers have reconnected (retry every ≤ 1 s)."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=20"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    flags = ("--set", "timing=realtime", "--set", "duration=20")
+    with rt.two_hosts("t") as hosts:
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        probe.wait_line(at_tick(40), 120)
+        hosts.link(False)
+        t_cut = time.monotonic()
+        probe.wait_line(at_tick(probe_ticks(probe.lines)[-1].k + round(10.0 / T)), 60)
+        hosts.link(True)
+        t_heal = time.monotonic()
+        ticks = finish(robot, ws, probe)
+    stop_s, resume_s = outage(ticks, t_cut, t_heal, T, bound)
+    sim = summary_of(robot, "r1/sim")
+    gaps = summary_of(ws, "logger")["seq_gaps"]
+    log = rt.read_log(ws.out / "run.mcap")
+    rows = []
+    for key, n in sim["published"].items():
+        got = [m for m in log.msgs(key) if not key.endswith("/event") or m.source == "sim/r1"]
+        rows.append(
+            f"{key.rsplit('/', 1)[1]} {len(got)} logged + {gaps.get(key, 0)} counted missing = {n}"
+        )
+        assert len(got) + gaps.get(key, 0) == n, rows[-1]
+    assert gaps.get("zentrack/r1/pose", 0) > 0, "the partition outlasted the lease"
+    print(
+        f"partition {t_heal - t_cut:.1f} s: zero twist {stop_s:.3f} s after the cut, tracking "
+        f"{resume_s:.3f} s after the heal; " + "; ".join(rows)
+    )
+    assert stop_s <= 0.4
