@@ -384,3 +384,76 @@ def test_ten_second_partition_counts_exactly_what_the_record_misses(across, proc
         f"{resume_s:.3f} s after the heal; " + "; ".join(rows)
     )
     assert stop_s <= 0.4
+
+
+def test_stalled_link_held_then_released(across, procs, rt, tmp_path) -> None:
+    """The relay holds every byte for 2 s, then releases them all at once (a stalled Wi-Fi
+    link): the robot stops within 0.4 s of the stall, refuses the released backlog as stale,
+    tracks again within 1 s of the release, and nothing is lost."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=12"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    with rt.two_hosts("s") as hosts:
+        relay_flags, ctl = start_relay(procs, rt, hosts, tmp_path)
+        flags = ("--set", "timing=realtime", "--set", "duration=12", *relay_flags)
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        probe.wait_line(at_tick(40), 120)
+        assert relay_command(ctl, "stall")["stalled"]
+        t_stall = time.monotonic()
+        probe.wait_line(at_tick(probe_ticks(probe.lines)[-1].k + round(2.0 / T)), 30)
+        assert not relay_command(ctl, "release")["stalled"]
+        t_release = time.monotonic()
+        ticks = finish(robot, ws, probe)
+    stop_s, resume_s = outage(ticks, t_stall, t_release, T, bound)
+    sim = summary_of(robot, "r1/sim")
+    print(
+        f"stall 2 s: zero twist {stop_s:.3f} s after the stall, tracking {resume_s:.3f} s after "
+        f"the release, {sim['stale_cmds']} stale commands refused"
+    )
+    assert stop_s <= 0.4 and resume_s <= 1.0
+    assert sim["stale_cmds"] >= 1, "the released backlog was refused as stale"
+    log = rt.read_log(ws.out / "run.mcap")
+    for key, n in sim["published"].items():
+        got = [m for m in log.msgs(key) if not key.endswith("/event") or m.source == "sim/r1"]
+        assert len(got) == n, f"{key}: {len(got)} logged of {n} published"
+
+
+def test_robot_host_router_killed_and_restarted(across, procs, rt) -> None:
+    """SIGKILL of the robot host's router: the robot's own launcher restarts it, the robot's
+    session and the workstation's router reconnect; the robot, cut from its controllers,
+    applies the deadman (its summary), never a stale command, and tracks again within 1 s of
+    the new router (seen by the probe, which reconnects to it too)."""
+    sc = load_scenario(SCENARIO, ["timing=realtime", "duration=14"])
+    T, bound = sc.T, sc.robots[0].safety.cmd_timeout
+    flags = ("--set", "timing=realtime", "--set", "duration=14")
+    with rt.two_hosts("r") as hosts:
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        probe.wait_line(at_tick(40), 120)
+        router = next(c for c in robot.result()["children"] if c["kind"] == "router")
+        os.kill(router["pid"], signal.SIGKILL)
+        t_kill = time.monotonic()
+        ready = "[router] ZENTRACK_READY"
+        robot.child.wait_line(
+            lambda s: (
+                s.startswith(ready) and sum(x.startswith(ready) for x in robot.child.lines) > 1
+            ),
+            30,
+        )
+        t_up = time.monotonic()
+        ticks = finish(robot, ws, probe)
+    after = [a for a in ticks if a.t >= t_up]
+    resumed = next(a for a in after if a.source in ("mit", "fl"))
+    worst = max(a.k - a.cmd_seq for a in ticks if a.cmd_seq is not None)
+    sim = summary_of(robot, "r1/sim")
+    print(
+        f"robot host router killed: back {t_up - t_kill:.3f} s later, tracking "
+        f"{resumed.t - t_up:.3f} s after that; deadman events {sim['deadman_events']}"
+    )
+    assert resumed.t - t_up <= 1.0
+    assert worst * T <= bound + 1e-9
+    # the outage's deadman: the probe saw none of it (it was cut off too), so the robot's
+    # count is compared with the deadman episodes the probe saw before the kill
+    seen = [a.source == "deadman" for a in ticks if a.t < t_kill]
+    episodes = sum(1 for i, d in enumerate(seen) if d and (i == 0 or not seen[i - 1]))
+    assert sim["completed"] and sim["deadman_events"] >= episodes + 1
+    res = robot.result()
+    assert [c["restarts"] for c in res["children"] if c["kind"] == "router"] == [1]
