@@ -457,3 +457,39 @@ def test_robot_host_router_killed_and_restarted(across, procs, rt) -> None:
     assert sim["completed"] and sim["deadman_events"] >= episodes + 1
     res = robot.result()
     assert [c["restarts"] for c in res["children"] if c["kind"] == "router"] == [1]
+
+
+def one_host_variant(path: Path) -> str:
+    """The scenario's text without its placement: the same run on one host."""
+    out, skip = [], False
+    for line in SCENARIO.read_text().splitlines():
+        if line.startswith("["):
+            skip = line.startswith("[hosts.")
+        if skip or line.startswith(("host =", "default_host =")):
+            continue
+        out.append(line)
+    path.write_text("\n".join(out) + "\n")
+    return path
+
+
+def iae(mcap: Path) -> float:
+    from zentrack.analysis.log import read_log, to_result
+    from zentrack.analysis.metrics import result_row
+
+    return float(result_row(to_result(read_log(mcap), "r1"))["iae"])
+
+
+def test_realtime_across_hosts_tracks_like_one_host(across, launch, rt, tmp_path) -> None:
+    """The same realtime run (the hot swap at 10 s included) on one host and across two:
+    IAE within 10 %."""
+    flags = ("--set", "timing=realtime", "--set", "duration=20")
+    one = launch(one_host_variant(tmp_path / "one_host.toml"), *flags, name="one")
+    assert one.child.wait(120) == 0, one.child.text[-4000:]
+    with rt.two_hosts("i") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags)
+        ws = across(hosts, "ws", SCENARIO, *flags)
+        assert ws.child.wait(120) == 0, ws.child.text[-4000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-4000:]
+    a, b = iae(one.mcap), iae(ws.out / "run.mcap")
+    print(f"realtime IAE: one host {a:.4f}, two hosts {b:.4f} ({(b - a) / a:+.1%})")
+    assert abs(b - a) <= 0.10 * a
