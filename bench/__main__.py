@@ -24,6 +24,7 @@ BENCHMARKS = {
     "analysis": "bench.analysis_speed",
     "fleet": "bench.fleet",
     "memory": "bench.memory",
+    "hosts": "bench.hosts",
 }
 
 

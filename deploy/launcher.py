@@ -51,6 +51,7 @@ import shutil
 import signal
 import socket
 import sys
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
@@ -70,6 +71,7 @@ from zentrack.deploy.supervise import (
     Alive,
     Child,
     Exited,
+    LinkEvent,
     Output,
     RobotDone,
     RunEvent,
@@ -131,6 +133,8 @@ class Launcher:
         #: set when the logger process exits: its token may still look alive for a moment, so
         #: Events wait until a (restarted) logger declares its token again
         self._logger_down = False
+        #: ends the link watch (deploy/operator.py) when the run ends
+        self._links_stop = threading.Event()
 
     @property
     def children(self) -> list[Child]:
@@ -215,6 +219,8 @@ class Launcher:
     def _robot_done(self, robot: str) -> None:
         if robot not in self.robots_done:
             self.robots_done.add(robot)
+            if self.ops is not None:
+                self.ops.link_done(robot)
             if self._t_go is not None:
                 self.write_result()
 
@@ -231,6 +237,10 @@ class Launcher:
             if robot.remote:  # this host's robots are done when their process ends
                 self.say(f"{ev.robot} (on host {robot.host}) is done", detail=True)
                 self._robot_done(ev.robot)
+        elif isinstance(ev, LinkEvent):
+            self.say(f"{ev.robot}: {ev.kind}: {ev.detail}")
+            self._pending_events.append((ev.robot, ev.kind, ev.detail, ev.stamp))
+            self._flush_events()
         elif isinstance(ev, Alive) and ev.alive and self.ops is not None:
             if ev.key == self.ops.logger_key:
                 self._logger_down = False
@@ -489,6 +499,9 @@ class Launcher:
         elif not self.wait_go():
             return self.finish([*workers, *robots], logger, router)
         t_go = self._t_go = time.monotonic()
+        remote = [c.robot for c in robots if c.remote and c.robot]
+        if sc.timing == "realtime":
+            self.ops.watch_links(remote, sc.T, self._links_stop)
         self.status = "running"
         self.write_result()
         self.say(f"go: {len(robots)} robots running")
@@ -539,6 +552,7 @@ class Launcher:
             self.say(f"{signal.Signals(stop).name}: stopping every process")
         self._stop([c for c in others if c.kind in ROBOT_KINDS], GRACE)
         self._stop([c for c in others if c.kind not in ROBOT_KINDS], GRACE)
+        self._links_stop.set()
         if self.ops is not None:
             self.ops.undeclare_go()
         if logger is not None and not logger.remote:

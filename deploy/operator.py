@@ -11,7 +11,11 @@ host's router.  Through it the launcher
   mid-run starts of its own children (:class:`~zentrack.deploy.supervise.StartDue`) and
   declares the go token, the robots' start signal;
 - records launcher Events (``failed``, ``restarted``; source ``launcher/<name>``) on the
-  robots' ``event`` keys, held until a logger is alive to record them.
+  robots' ``event`` keys, held until a logger is alive to record them;
+- on a realtime run across hosts, watches the poses of the robots on other hosts: a robot
+  silent for ``SILENT_AFTER`` is an Event ``robot_silent`` (stamp: its last pose's), its
+  poses coming back one ``robot_heard`` (how long, how many ticks never arrived) — this side's
+  record of a partition, a stall or a lost router, next to the robot's own ``deadman``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import Any
 from zentrack.components.common import SeqPublisher
 from zentrack.components.node import LivenessWatch
 from zentrack.components.scenario import Scenario
-from zentrack.deploy.supervise import Alive, Child, RobotDone, RunEvent, StartDue
+from zentrack.deploy.supervise import Alive, Child, LinkEvent, RobotDone, RunEvent, StartDue
 from zentrack.messages.wire import (
     EVENT_DONE,
     Event,
@@ -39,6 +43,54 @@ from zentrack.messages.wire import (
 
 LAUNCHER_NAME = "launcher"
 LOGGER_NAME = "logger"
+#: a robot on another host whose poses stop for this long is reported silent (s)
+SILENT_AFTER = 0.5
+
+
+class PoseWatch:
+    """Last pose arrival per robot (pure but for the clock passed in): which robots went
+    silent, which came back.  Used by :meth:`OperatorSession.watch_links`."""
+
+    def __init__(self, robots: list[str], silent_after: float) -> None:
+        self.silent_after = silent_after
+        self.last: dict[str, tuple[float, float, int]] = {}  # robot -> (arrival, stamp, seq)
+        self.silent: dict[str, tuple[float, float, int]] = {}
+        self.ended: set[str] = set()
+        self.robots = list(robots)
+
+    def on_pose(
+        self, robot: str, now: float, stamp: float, seq: int
+    ) -> tuple[str, str, float] | None:
+        """A pose arrived: ``("robot_heard", detail, stamp)`` if the robot was silent."""
+        if robot in self.ended:
+            return None
+        prev = self.silent.pop(robot, None)
+        last = self.last.get(robot)
+        if last is None or seq > last[2]:
+            self.last[robot] = (now, stamp, seq)
+        if prev is None:
+            return None
+        missing = max(0, seq - prev[2] - 1)
+        detail = (
+            f"poses from {robot} again after {now - prev[0]:.2f} s silent "
+            f"(tick {prev[2]} -> {seq}; {missing} ticks between not seen here yet)"
+        )
+        return ("robot_heard", detail, stamp)
+
+    def done(self, robot: str) -> None:
+        self.last.pop(robot, None)
+        self.silent.pop(robot, None)
+        self.ended.add(robot)
+
+    def check(self, now: float) -> list[tuple[str, str, str, float]]:
+        """(robot, "robot_silent", detail, stamp) for each robot that just went silent."""
+        out = []
+        for robot, (t, stamp, seq) in self.last.items():
+            if robot not in self.silent and now - t > self.silent_after:
+                self.silent[robot] = (t, stamp, seq)
+                detail = f"no pose from {robot} for {now - t:.2f} s (last tick {seq})"
+                out.append((robot, "robot_silent", detail, stamp))
+        return out
 
 
 class OperatorSession:
@@ -75,6 +127,8 @@ class OperatorSession:
         self._pending_starts: dict[str, list[Child]] = {}
         self._lock = threading.Lock()
         self._token: Any = None
+        self._links: PoseWatch | None = None
+        self._links_lock = threading.Lock()
 
     def alive(self, key: str) -> bool:
         return key in self.watch
@@ -135,6 +189,48 @@ class OperatorSession:
 
             self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
 
+    def watch_links(self, robots: list[str], T: float, stop: threading.Event) -> None:
+        """Realtime, robots on other hosts: ``robot_silent`` / ``robot_heard`` Events."""
+        import time
+
+        if not robots:
+            return
+        watch = self._links = PoseWatch(robots, SILENT_AFTER)
+        lock = self._links_lock
+
+        def on_pose(sample: Any, robot: str) -> None:
+            try:
+                p = decode(Pose, sample.payload.to_bytes())
+            except ValueError:
+                return
+            with lock:
+                ev = watch.on_pose(robot, time.monotonic(), p.stamp, p.seq)
+            if ev is not None:
+                self._queue_event(robot, *ev)
+
+        for robot in robots:
+            keys = Keys(robot, self.prefix)
+            cb = (lambda r: lambda sample: on_pose(sample, r))(robot)
+            self._subs.append(self.session.declare_subscriber(keys.pose, cb))
+
+        def loop() -> None:
+            while not stop.wait(T):
+                with lock:
+                    events = watch.check(time.monotonic())
+                for robot, kind, detail, stamp in events:
+                    self._queue_event(robot, kind, detail, stamp)
+
+        threading.Thread(target=loop, daemon=True, name="link-watch").start()
+
+    def _queue_event(self, robot: str, kind: str, detail: str, stamp: float) -> None:
+        self._post(LinkEvent(robot, kind, detail, stamp))
+
+    def link_done(self, robot: str) -> None:
+        """The robot ended: its poses stopping is not a lost link."""
+        if self._links is not None:
+            with self._links_lock:
+                self._links.done(robot)
+
     def declare_go(self) -> None:
         self._token = self.session.liveliness().declare_token(self.go_key)
 
@@ -179,4 +275,4 @@ class OperatorSession:
             self.session.close()
 
 
-__all__ = ["LAUNCHER_NAME", "LOGGER_NAME", "OperatorSession"]
+__all__ = ["LAUNCHER_NAME", "LOGGER_NAME", "SILENT_AFTER", "OperatorSession", "PoseWatch"]

@@ -131,7 +131,17 @@ class RobotDone:
     robot: str
 
 
-RunEvent = Ready | Exited | Signalled | Alive | StartDue | RobotDone
+@dataclass(frozen=True)
+class LinkEvent:
+    """A robot on another host went silent or was heard again (an Event for the log)."""
+
+    robot: str
+    kind: str
+    detail: str
+    stamp: float
+
+
+RunEvent = Ready | Exited | Signalled | Alive | StartDue | RobotDone | LinkEvent
 
 
 class Output:
@@ -323,6 +333,7 @@ __all__ = [
     "Alive",
     "Child",
     "Exited",
+    "LinkEvent",
     "Output",
     "Ready",
     "RobotDone",

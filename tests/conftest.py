@@ -8,10 +8,10 @@ liveliness tokens or samples).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import queue
-import shutil
 import signal
 import socket
 import subprocess
@@ -383,70 +383,26 @@ def check_robot(log: Any, sc: Any, robot: str, tol: float = 1e-9) -> dict[str, A
 
 
 # ---------------------------------------------------------------------------------------------
-# two "hosts" on one machine: network namespaces joined by a veth pair
+# two "hosts" on one machine (tests/netlab.py, shared with the benchmarks)
 # ---------------------------------------------------------------------------------------------
-# Needs root (CI and the dev machine run as root); skips with the reason otherwise.  Everything
-# is torn down in ``finally`` (deleting a namespace deletes its end of the pair).  Names carry
-# the test process's pid, so parallel runs do not collide; the addresses may be the same in
-# every run, since each pair of namespaces has its own network stack.
 
-#: the two ends of the link, as written in deploy/two_hosts.toml
-ADDRESSES = {"robot": "10.231.0.1", "ws": "10.231.0.2"}
-PREFIX_LEN = 30
-
-
-def skip_unless_root() -> None:
-    if os.geteuid() != 0:
-        pytest.skip("needs root to create network namespaces (ip netns)")
-    if shutil.which("ip") is None:
-        pytest.skip("needs iproute2's ip command")
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
-
-
-@dataclass
-class Hosts:
-    """The namespaces (``ns[host]``) and veth ends (``dev[host]``) of the two hosts."""
-
-    ns: dict[str, str]
-    dev: dict[str, str]
-
-    def argv(self, host: str, argv: list[str]) -> list[str]:
-        """``argv`` run inside ``host``'s namespace (``ip netns exec`` execs it in place)."""
-        return ["ip", "netns", "exec", self.ns[host], *argv]
-
-    def link(self, up: bool) -> None:
-        """Take the link between the hosts down (a partition) or up again (the heal)."""
-        for h in self.ns:
-            _ip("-n", self.ns[h], "link", "set", self.dev[h], "up" if up else "down")
+_spec = importlib.util.spec_from_file_location(
+    "zentrack_netlab", Path(__file__).with_name("netlab.py")
+)
+assert _spec is not None and _spec.loader is not None
+netlab = importlib.util.module_from_spec(_spec)
+sys.modules["zentrack_netlab"] = netlab  # its dataclasses look their module up there
+_spec.loader.exec_module(netlab)
 
 
 @contextlib.contextmanager
-def two_hosts(tag: str = "") -> Iterator[Hosts]:
-    skip_unless_root()
-    uid = f"{os.getpid() % 100000}{tag}"[:8]
-    ns = {h: f"zt{uid}{h[0]}" for h in ADDRESSES}
-    dev = {h: f"ztv{uid}{h[0]}" for h in ADDRESSES}
-    made: list[str] = []
-    try:
-        for h in ADDRESSES:
-            _ip("netns", "add", ns[h])
-            made.append(ns[h])
-        _ip("link", "add", dev["robot"], "type", "veth", "peer", "name", dev["ws"])
-        for h, addr in ADDRESSES.items():
-            _ip("link", "set", dev[h], "netns", ns[h])
-            _ip("-n", ns[h], "addr", "add", f"{addr}/{PREFIX_LEN}", "dev", dev[h])
-            _ip("-n", ns[h], "link", "set", "lo", "up")
-            _ip("-n", ns[h], "link", "set", dev[h], "up")
-        yield Hosts(ns, dev)
-    finally:
-        for name in made:
-            with contextlib.suppress(subprocess.SubprocessError, OSError):
-                _ip("netns", "del", name)
-        with contextlib.suppress(subprocess.SubprocessError, OSError):
-            _ip("link", "del", dev["robot"])  # if it never moved into a namespace
+def two_hosts(tag: str = "") -> Iterator[Any]:
+    """:func:`netlab.two_hosts`, skipping the test with the reason where it cannot run."""
+    why = netlab.why_not()
+    if why is not None:
+        pytest.skip(why)
+    with netlab.two_hosts(tag) as hosts:
+        yield hosts
 
 
 @pytest.fixture
@@ -468,5 +424,5 @@ def rt() -> Any:
         REPO=REPO,
         check_robot=check_robot,
         two_hosts=two_hosts,
-        ADDRESSES=ADDRESSES,
+        netlab=netlab,
     )

@@ -10,7 +10,6 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -246,6 +245,11 @@ def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -
         got = [m for m in log.msgs(key) if not key.endswith("/event") or m.source == "sim/r1"]
         assert len(got) == n, f"{key}: {len(got)} logged of {n} published"
     assert len(ticks) == sim["published"]["zentrack/r1/applied"], "the probe saw every tick"
+    # both sides logged it: the robot its deadman, the workstation the silence and its end
+    events = log.msgs("zentrack/r1/event")
+    assert any(e.kind == "deadman" and e.source == "sim/r1" for e in events)
+    ws_side = [e.kind for e in events if e.source == "launcher/launcher"]
+    assert "robot_silent" in ws_side and "robot_heard" in ws_side[ws_side.index("robot_silent") :]
 
 
 def test_workstation_router_killed_and_restarted(across, procs, rt) -> None:
@@ -281,42 +285,14 @@ def test_workstation_router_killed_and_restarted(across, procs, rt) -> None:
     assert summary_of(robot, "r1/sim")["completed"]
 
 
-def relay_command(path: Path, cmd: str) -> dict[str, Any]:
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-        s.settimeout(10)
-        s.connect(str(path))
-        s.sendall((cmd + "\n").encode())
-        with s.makefile("r") as f:
-            return json.loads(f.readline())
-
-
 def start_relay(procs, rt, hosts, tmp_path: Path) -> tuple[list[str], Path]:
     """A relay in the workstation's namespace toward the robot host's router; the scenario
-    flags that make the workstation's router dial it (and the robot's dial nobody)."""
+    flags that make the workstation's router dial it (the robot's dials nobody)."""
     port = rt.free_port()
     ctl = tmp_path / "relay.sock"
-    relay = procs.start(
-        hosts.argv(
-            "ws",
-            [
-                sys.executable,
-                str(Path(__file__).with_name("relay.py")),
-                str(port),
-                f"{rt.ADDRESSES['robot']}:7447",
-                str(ctl),
-                "--lifetime",
-                "240",
-            ],
-        )
-    )
+    relay = procs.start(hosts.argv("ws", rt.netlab.relay_argv(sys.executable, port, ctl)))
     relay.wait_line(lambda s: s.startswith("READY"), 30)
-    flags = [
-        "--set",
-        "hosts.robot.connect=[]",
-        "--set",
-        f'hosts.ws.connect=["tcp/127.0.0.1:{port}"]',
-    ]
-    return flags, ctl
+    return rt.netlab.relay_flags(port), ctl
 
 
 def test_delay_and_jitter_through_a_relay(across, procs, rt, tmp_path) -> None:
@@ -327,11 +303,11 @@ def test_delay_and_jitter_through_a_relay(across, procs, rt, tmp_path) -> None:
     T, bound = sc.T, sc.robots[0].safety.cmd_timeout
     with rt.two_hosts("d") as hosts:
         relay_flags, ctl = start_relay(procs, rt, hosts, tmp_path)
-        assert relay_command(ctl, "delay 50 20")["delay_ms"] == 50.0
+        assert rt.netlab.relay_command(ctl, "delay 50 20")["delay_ms"] == 50.0
         flags = ("--set", "timing=realtime", "--set", "duration=12", *relay_flags)
         robot, ws, probe = start_realtime(across, procs, hosts, *flags)
         ticks = finish(robot, ws, probe)
-        stats = relay_command(ctl, "stats")
+        stats = rt.netlab.relay_command(ctl, "stats")
     assert stats["forwarded"] > 0 and stats["chunks"] > 100, "traffic went through the relay"
     steady = [a for a in ticks if a.k >= round(1.0 / T)]
     tracked = [a for a in steady if a.source in ("mit", "fl")]
@@ -397,10 +373,10 @@ def test_stalled_link_held_then_released(across, procs, rt, tmp_path) -> None:
         flags = ("--set", "timing=realtime", "--set", "duration=12", *relay_flags)
         robot, ws, probe = start_realtime(across, procs, hosts, *flags)
         probe.wait_line(at_tick(40), 120)
-        assert relay_command(ctl, "stall")["stalled"]
+        assert rt.netlab.relay_command(ctl, "stall")["stalled"]
         t_stall = time.monotonic()
         probe.wait_line(at_tick(probe_ticks(probe.lines)[-1].k + round(2.0 / T)), 30)
-        assert not relay_command(ctl, "release")["stalled"]
+        assert not rt.netlab.relay_command(ctl, "release")["stalled"]
         t_release = time.monotonic()
         ticks = finish(robot, ws, probe)
     stop_s, resume_s = outage(ticks, t_stall, t_release, T, bound)
@@ -493,3 +469,18 @@ def test_realtime_across_hosts_tracks_like_one_host(across, launch, rt, tmp_path
     a, b = iae(one.mcap), iae(ws.out / "run.mcap")
     print(f"realtime IAE: one host {a:.4f}, two hosts {b:.4f} ({(b - a) / a:+.1%})")
     assert abs(b - a) <= 0.10 * a
+
+
+def test_pose_watch_reports_silence_and_its_end() -> None:
+    from zentrack.deploy.operator import PoseWatch
+
+    w = PoseWatch(["r1"], silent_after=0.5)
+    assert w.on_pose("r1", 10.0, 4.0, 40) is None
+    assert w.check(10.4) == []
+    ((robot, kind, detail, stamp),) = w.check(10.6)
+    assert (robot, kind, stamp) == ("r1", "robot_silent", 4.0) and "last tick 40" in detail
+    assert w.check(11.0) == [], "one Event per silence"
+    kind, detail, stamp = w.on_pose("r1", 12.5, 6.0, 60)
+    assert (kind, stamp) == ("robot_heard", 6.0) and "19 ticks" in detail and "2.50 s" in detail
+    w.done("r1")
+    assert w.check(20.0) == [] and w.on_pose("r1", 20.0, 7.0, 70) is None, "ended: not a lost link"
