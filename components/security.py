@@ -69,6 +69,7 @@ __all__ = [
     "ROLES",
     "Credential",
     "Identity",
+    "PeerRouters",
     "SecurityPlan",
     "TlsFiles",
     "acl_config",
@@ -199,6 +200,9 @@ class TlsFiles:
     listen_certificate: Path | None = None
     listen_private_key: Path | None = None
     enable_mtls: bool = False
+    #: what a router presents when it dials another one (mutual TLS between hosts' routers)
+    connect_certificate: Path | None = None
+    connect_private_key: Path | None = None
 
     def router_section(self) -> dict[str, Any]:
         if self.listen_certificate is None or self.listen_private_key is None:
@@ -210,6 +214,9 @@ class TlsFiles:
         }
         if self.enable_mtls:
             out["enable_mtls"] = True
+        if self.connect_certificate is not None and self.connect_private_key is not None:
+            out["connect_certificate"] = str(self.connect_certificate)
+            out["connect_private_key"] = str(self.connect_private_key)
         return out
 
     def client_section(self) -> dict[str, Any]:
@@ -217,6 +224,21 @@ class TlsFiles:
         client config file is self-contained and can be copied to another host as is."""
         pem = Path(self.root_ca_certificate).read_bytes()
         return {"root_ca_certificate_base64": base64.b64encode(pem).decode("ascii")}
+
+
+@dataclass(frozen=True)
+class PeerRouters:
+    """A run across hosts (docs/hosts.md): how this host's router and the other hosts' routers
+    authenticate each other.  Every router holds a certificate of the site's CA and asks the
+    other for one (mutual TLS on the ``tls/…`` endpoints between hosts), and they share one
+    router user (usrpwd: in each router's dictionary, and what a router presents when it
+    dials).  ``connect``: the other routers this one dials."""
+
+    credential: Credential
+    connect: tuple[str, ...] = ()
+    #: the other routers' certificate common names: their ACL subject (a router that dials
+    #: presents the password, so only the listening side could match it by user name)
+    common_names: tuple[str, ...] = ()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,8 +298,17 @@ def _rule(rid: str, messages: Sequence[str], flows: Sequence[str], keys: Sequenc
     }
 
 
-def acl_config(prefix: str, identities: Sequence[Identity], robots: Sequence[str]) -> dict:
-    """The router's ``access_control`` block: default deny, one subject per user name."""
+def acl_config(
+    prefix: str,
+    identities: Sequence[Identity],
+    robots: Sequence[str],
+    peer_names: Sequence[str] = (),
+) -> dict:
+    """The router's ``access_control`` block: default deny, one subject per user name.
+
+    ``peer_names``: the certificate common names of the other hosts' routers (a run across
+    hosts) — they forward what their own clients were allowed to put (their ACL checked it), so
+    they may subscribe, put and declare tokens on every key of the run."""
     if not identities:
         raise ValueError("no identities")
     reads = read_keys(prefix)
@@ -290,6 +321,16 @@ def acl_config(prefix: str, identities: Sequence[Identity], robots: Sequence[str
     policies: list[dict[str, Any]] = [
         {"id": "authenticated-read", "rules": ["read", "receive"], "subjects": ["authenticated"]}
     ]
+    if peer_names:
+        rules.append(_rule("peer-router", RECEIVE_MESSAGES, ("ingress",), reads))
+        subjects.append({"id": "peer-router", "cert_common_names": list(peer_names)})
+        policies.append(
+            {
+                "id": "peer-router",
+                "rules": ["read", "receive", "peer-router"],
+                "subjects": ["peer-router"],
+            }
+        )
     for ident in identities:
         own: list[str] = []
         pub = publish_keys(prefix, ident, robots)
@@ -323,18 +364,27 @@ def router_config(
     dictionary_file: Path | str,
     acl: Mapping[str, Any],
     tls: TlsFiles | None = None,
+    peer: PeerRouters | None = None,
 ) -> dict[str, Any]:
-    """The run router's Zenoh config (holds no password: those are in the dictionary file)."""
-    transport: dict[str, Any] = {"auth": {"usrpwd": {"dictionary_file": str(dictionary_file)}}}
+    """The run router's Zenoh config.  It holds no client password (those are in the
+    dictionary file); with ``peer`` (a run across hosts) it holds the routers' shared one,
+    which it presents when it dials another host's router."""
+    usrpwd: dict[str, Any] = {"dictionary_file": str(dictionary_file)}
+    if peer is not None:
+        usrpwd |= {"user": peer.credential.user, "password": peer.credential.password}
+    transport: dict[str, Any] = {"auth": {"usrpwd": usrpwd}}
     if tls is not None:
         transport["link"] = {"tls": tls.router_section()}
-    return {
+    out: dict[str, Any] = {
         "mode": "router",
         "listen": {"endpoints": list(listen)},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": transport,
         "access_control": dict(acl),
     }
+    if peer is not None and peer.connect:
+        out["connect"] = {"endpoints": list(peer.connect)}
+    return out
 
 
 def client_config(
@@ -431,6 +481,10 @@ class SecurityPlan:
     listen: tuple[str, ...]
     directory: Path
     tls: TlsFiles | None = None
+    #: a run across hosts: the other hosts' routers (docs/hosts.md)
+    peer: PeerRouters | None = field(default=None, compare=False)
+    #: clients connect without TLS (loopback on their own host) while the router uses it
+    clients_tls: bool = True
     _creds: Mapping[Identity, Credential] = field(default_factory=dict, compare=False)
 
     @classmethod
@@ -443,6 +497,7 @@ class SecurityPlan:
         *,
         listen: str | Sequence[str] | None = None,
         tls: TlsFiles | None = None,
+        peer: PeerRouters | None = None,
     ) -> SecurityPlan:
         """Generate credentials for every process of a run and write the config files.
 
@@ -451,7 +506,9 @@ class SecurityPlan:
         here).  ``endpoint``: what clients connect to (e.g. ``tcp/127.0.0.1:7447`` or
         ``tls/host:7447``); ``listen``: what the router listens on (default: ``endpoint``).
         Files go to ``<run_dir>/security/`` (a fresh private temporary folder if ``run_dir``
-        is None).
+        is None).  ``peer``: a run across hosts — the routers' shared credential and whom this
+        host's router dials; ``tls`` then holds this host's router certificate (its clients
+        reach it on a plain loopback endpoint, so their configs carry no TLS).
         """
         check_prefix(prefix)
         if not robots:
@@ -471,6 +528,8 @@ class SecurityPlan:
             listen=tuple(_as_list(listen) if listen is not None else connect),
             directory=directory,
             tls=tls,
+            peer=peer,
+            clients_tls=peer is None,
             _creds=MappingProxyType(creds),
         )
         plan.write()
@@ -517,16 +576,21 @@ class SecurityPlan:
         return self.directory / "clients" / f"{ident.user}.json5"
 
     def acl(self) -> dict[str, Any]:
-        return acl_config(self.prefix, self.identities, list(self.robots))
+        peers = self.peer.common_names if self.peer is not None else ()
+        return acl_config(self.prefix, self.identities, list(self.robots), peers)
 
     def router_config(self) -> dict[str, Any]:
-        return router_config(self.listen, self.dictionary_path, self.acl(), self.tls)
+        return router_config(self.listen, self.dictionary_path, self.acl(), self.tls, self.peer)
+
+    @property
+    def _client_tls(self) -> TlsFiles | None:
+        return self.tls if self.clients_tls else None
 
     def client_config(
         self, role: str, robot: str | None = None, name: str | None = None
     ) -> dict[str, Any]:
         """The client config dict of one identity (contains its password)."""
-        return client_config(self.connect, self.credential(role, robot, name), self.tls)
+        return client_config(self.connect, self.credential(role, robot, name), self._client_tls)
 
     def component_args(
         self, role: str, robot: str | None = None, name: str | None = None
@@ -553,10 +617,11 @@ class SecurityPlan:
         """(Re)write every file of the plan: directory 0700, files 0600."""
         _private_dir(self.directory)
         clients = _private_dir(self.directory / "clients")
-        write_private(self.dictionary_path, dictionary_text(self._creds.values()))
+        creds = list(self._creds.values()) + ([self.peer.credential] if self.peer else [])
+        write_private(self.dictionary_path, dictionary_text(creds))
         write_private(self.router_config_path, json.dumps(self.router_config(), indent=2) + "\n")
         for ident, cred in self._creds.items():
-            text = json.dumps(client_config(self.connect, cred, self.tls), indent=2) + "\n"
+            text = json.dumps(client_config(self.connect, cred, self._client_tls), indent=2) + "\n"
             write_private(clients / f"{ident.user}.json5", text)
 
     def remove(self) -> None:

@@ -280,7 +280,10 @@ class Launcher:
             if dead or self.sup.stop_signum is not None:
                 return False
             if time.monotonic() >= deadline:
-                self.say(f"not ready after {timeout:.0f} s: {[c.label for c in waiting]}")
+                self.failures.append(
+                    f"not ready after {timeout:.0f} s: {[c.label for c in waiting]}"
+                )
+                self.say(f"FAILED: {self.failures[-1]}")
                 return False
             # liveliness changes and child exits both post to the queue
             ev = self.sup.next_event(min(deadline, time.monotonic() + 1.0))
@@ -435,6 +438,7 @@ class Launcher:
             if self.secure:
                 self.make_plan()
             router = self.router_child()
+            n_failures = len(self.failures)
             self.sup.spawn(router)
             if self.wait_ready([router], self.args.ready_timeout):
                 where = [self.endpoint, *(self.sc.hosts[self.host].listen if self.host else ())]
@@ -446,18 +450,28 @@ class Launcher:
             if self.sup.stop_signum is not None:
                 return None
             self.sup.stop_children([router], 1.0, lambda ev: self.handle_exit(ev, "stop"))
-            self.failures = [f for f in self.failures if not f.startswith("router")]
+            del self.failures[n_failures:]  # another port is tried
         self.failures.append("router did not start")
         return None
 
     def make_plan(self) -> None:
-        """Fresh credentials and ACL for this endpoint, in ``<run>/security`` (0700/0600)."""
+        """Fresh credentials and ACL for this endpoint, in ``<run>/security`` (0700/0600);
+        across hosts also the site's router certificate and shared secret (deploy/site.py)."""
         from zentrack.components.security import SecurityPlan
+        from zentrack.deploy.site import load_site
 
         if self.plan is not None:
             self.plan.remove()
         robots = {r.name: [c.name for c in r.controllers] for r in self.sc.robots}
-        self.plan = SecurityPlan.for_scenario(self.prefix, robots, self.endpoint, self.run_dir)
+        if self.host:
+            site = load_site(self.args.site, self.sc, self.host)
+            listen = [self.endpoint, *self.sc.hosts[self.host].listen]
+            self.plan = SecurityPlan.for_scenario(
+                self.prefix, robots, self.endpoint, self.run_dir,
+                listen=listen, tls=site.tls, peer=site.peer,
+            )  # fmt: skip
+        else:
+            self.plan = SecurityPlan.for_scenario(self.prefix, robots, self.endpoint, self.run_dir)
         for line in self.plan.describe():  # who may put what: no password in it
             self.say(line, detail=True)
 
@@ -695,6 +709,12 @@ def build_parser() -> argparse.ArgumentParser:
         "its router and the components placed on it; docs/hosts.md)",
     )
     ap.add_argument(
+        "--site",
+        default=None,
+        metavar="DIR",
+        help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
+    )
+    ap.add_argument(
         "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
     )
     ap.add_argument(
@@ -742,6 +762,17 @@ def prepare(args: argparse.Namespace) -> tuple[Scenario, Path]:
     if args.host and args.host not in sc.hosts:
         known = sorted(sc.hosts) if sc.hosts else "none: the scenario has no [hosts] table"
         raise ScenarioError(f"--host {args.host}: not a host of the scenario (hosts: {known})")
+    if sc.hosts and (args.secure or sc.secure):
+        from zentrack.deploy.site import SiteError, check_secure_hosts, load_site
+
+        check_secure_hosts(sc)
+        if not args.site:
+            raise ScenarioError("--site: a secure run across hosts needs the site folder "
+                                "(zentrack site init DIR --scenario …, copied to each host)")  # fmt: skip
+        try:
+            load_site(args.site, sc, args.host)
+        except SiteError as e:
+            raise ScenarioError(str(e)) from None
     if args.out:
         run_dir = Path(args.out)
     else:

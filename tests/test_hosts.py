@@ -484,3 +484,112 @@ def test_pose_watch_reports_silence_and_its_end() -> None:
     assert (kind, stamp) == ("robot_heard", 6.0) and "19 ticks" in detail and "2.50 s" in detail
     w.done("r1")
     assert w.check(20.0) == [] and w.on_pose("r1", 20.0, 7.0, 70) is None, "ended: not a lost link"
+
+
+TLS_SETS = (
+    "--set",
+    'hosts.robot.listen=["tls/10.231.0.1:7447"]',
+    "--set",
+    'hosts.ws.listen=["tls/10.231.0.2:7447"]',
+)
+
+#: a session made from a JSON spec {"endpoint", "ca"?, "user"?, "password"?, "config"?};
+#: prints OPENED (after a put) or REFUSED
+INTRUDER = """
+import json, sys, zenoh
+spec = json.loads(sys.argv[1])
+conf = zenoh.Config.from_file(spec["config"]) if "config" in spec else zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([spec["endpoint"]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+if "ca" in spec:
+    conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(spec["ca"]))
+if "user" in spec:
+    conf.insert_json5("transport/auth/usrpwd/user", json.dumps(spec["user"]))
+    conf.insert_json5("transport/auth/usrpwd/password", json.dumps(spec["password"]))
+try:
+    s = zenoh.open(conf)
+except Exception as e:
+    print("REFUSED", type(e).__name__, flush=True)
+else:
+    s.put("zentrack/r1/cmd/mit", b"intruder")
+    print("OPENED", flush=True)
+    s.close()
+"""
+
+
+def make_site(rt, procs, tmp_path: Path) -> Path:
+    site = tmp_path / "site"
+    child = procs.start(
+        rt.zentrack_argv("site", "init", str(site), "--scenario", str(SCENARIO), *TLS_SETS)
+    )
+    assert child.wait(60) == 0, child.text
+    return site
+
+
+def test_secure_two_hosts_lockstep_equals_simulate(across, procs, rt, tmp_path) -> None:
+    """--secure across hosts: the routers link over mutual TLS (certificates of the site's
+    CA, zentrack site init) and a shared router secret; each host's components are clients of
+    their own router with per-run credentials and its ACL; the run still equals simulate."""
+    site = make_site(rt, procs, tmp_path)
+    flags = ("--secure", "--site", str(site), *TLS_SETS)
+    with rt.two_hosts("c") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags)
+        ws = across(hosts, "ws", SCENARIO, *flags)
+        assert ws.child.wait(180) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+    sc = load_scenario(SCENARIO)
+    rt.check_robot(rt.read_log(ws.out / "run.mcap"), sc, "r1")
+    for run in (robot, ws):
+        assert not (run.out / "security").exists(), "the run's credentials are gone"
+
+
+def test_secure_two_hosts_refuse_unauthenticated_sessions(across, procs, rt, tmp_path) -> None:
+    """During a secure realtime run across hosts, in either namespace, a session without
+    credentials cannot connect: not to its host's router on loopback (no user), not to a
+    router's TLS endpoint (no certificate of the site's CA, even with the CA to trust); the
+    robot tracks on, and none of the intruders' bytes reached the log."""
+    site = make_site(rt, procs, tmp_path)
+    flags = ("--set", "timing=realtime", "--set", "duration=10", "--secure", "--site", str(site))
+    with rt.two_hosts("u") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags, *TLS_SETS)
+        ws = across(hosts, "ws", SCENARIO, *flags, *TLS_SETS)
+        ws.child.wait_line(lambda s: "go:" in s, 120)
+        ca = str(site / "ca.pem")
+        user, _, password = (site / "router.secret").read_text().strip().partition(":")
+        secret = {"user": user, "password": password}
+        attempts = {
+            "robot loopback": ("robot", {"endpoint": f"tcp/127.0.0.1:{robot.port}"}),
+            "robot tls, from the robot host": (
+                "robot",
+                {"endpoint": "tls/10.231.0.1:7447", "ca": ca},
+            ),
+            "ws loopback": ("ws", {"endpoint": f"tcp/127.0.0.1:{ws.port}"}),
+            "ws tls, from the ws host": ("ws", {"endpoint": "tls/10.231.0.2:7447", "ca": ca}),
+            "robot tls, from the ws host": ("ws", {"endpoint": "tls/10.231.0.1:7447", "ca": ca}),
+            # the routers' own password, but no certificate: mutual TLS alone refuses it
+            "robot tls, the routers' password, no certificate": (
+                "ws",
+                {"endpoint": "tls/10.231.0.1:7447", "ca": ca, **secret},
+            ),
+        }
+        said = {}
+        for what, (host, spec) in attempts.items():
+            c = procs.start(hosts.argv(host, [sys.executable, "-c", INTRUDER, json.dumps(spec)]))
+            assert c.wait(60) == 0, c.text
+            said[what] = c.text.strip().splitlines()[-1]
+        # the control: the same code with a credential of the run connects
+        logger_conf = ws.out / "security" / "clients" / "logger.json5"
+        spec = {"endpoint": f"tcp/127.0.0.1:{ws.port}", "config": str(logger_conf)}
+        c = procs.start(hosts.argv("ws", [sys.executable, "-c", INTRUDER, json.dumps(spec)]))
+        assert c.wait(60) == 0 and c.text.strip().endswith("OPENED"), c.text
+        assert ws.child.wait(120) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+    print("intruders:", said)
+    assert all(v.startswith("REFUSED") for v in said.values()), said
+    log = rt.read_log(ws.out / "run.mcap")
+    cmds = log.msgs("zentrack/r1/cmd/mit")
+    assert cmds and all(not isinstance(m, bytes) for m in cmds)
+    applied = log.msgs("zentrack/r1/applied")
+    tracked = [a for a in applied if a.pose_seq >= 10 and a.controller in ("mit", "fl")]
+    assert len(tracked) >= 0.9 * len([a for a in applied if a.pose_seq >= 10])
