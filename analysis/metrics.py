@@ -149,6 +149,11 @@ def result_row(res: Any) -> dict[str, Any]:
     ey = res.ref["y"] - res.h["y"]
     v, w = res.applied["v"], res.applied["w"]
     ok = _finite(v, w)  # ticks of a log without an Applied message have no command
+    # a controller selected but never heard from (e.g. starved of references) has no gains
+    gains = res.cmd.get(last) or {
+        "kx": np.full(len(res.t), np.nan),
+        "ky": np.full(len(res.t), np.nan),
+    }
     m = tracking_metrics(
         res.t,
         ex,
@@ -157,8 +162,8 @@ def result_row(res: Any) -> dict[str, Any]:
         w[ok],
         res.applied["sat_v"],
         res.applied["sat_w"],
-        res.cmd[last]["kx"],
-        res.cmd[last]["ky"],
+        gains["kx"],
+        gains["ky"],
     )
     return {
         "robot": res.robot,

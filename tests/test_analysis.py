@@ -271,3 +271,21 @@ def test_log_that_starts_late(tmp_path: Path) -> None:
     back = to_result(read_log(tmp_path / "late.mcap"), res.robot)
     assert back.t[0] == pytest.approx(1.0) and len(back.t) == len(res.t) - 10
     assert np.isfinite(back.pose["x"]).all()
+
+
+def test_metrics_of_a_run_whose_selected_controller_never_answered() -> None:
+    """A controller selected but never heard from (starved of references across hosts): the
+    tracking metrics still come out, its gains are NaN."""
+    import math
+
+    from zentrack.analysis.metrics import result_row
+    from zentrack.deploy.scenario import load_scenario
+    from zentrack.deploy.simulate_cmd import simulate_one
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "deploy" / "hotswap.toml")
+    res = simulate_one(sc, sc.robots[0])
+    full = result_row(res)
+    del res.cmd[res.selected[-1]]
+    row = result_row(res)
+    assert math.isnan(row["kx"]) and math.isnan(row["ky"])
+    assert row["iae"] == full["iae"] and math.isfinite(row["iae"])
