@@ -11,7 +11,9 @@ the robot's summary:
 - late ticks: ticks (after the first second) whose applied command did not answer that tick's
   pose (``Applied.cmd_seq`` < ``pose_seq``, or a deadman zero), and deadman ticks alone;
 - the age of the applied commands (``pose_seq − cmd_seq``, ticks) and the stale commands the
-  robot refused.
+  robot refused;
+- the round trip pose → the workstation controller's answer, on the robot's clock alone
+  (``answer_rtt_ms`` of the robot's summary).
 
 Writes bench/results/hosts.json and docs/hosts-delay.png (IAE and late-tick rate vs delay).
 """
@@ -131,6 +133,7 @@ def one_delay(net: Any, delay_ms: float, duration: float, work: Path) -> dict[st
         "deadman_ticks": sum(a.controller == "deadman" for a in steady),
         "age_ticks": {str(k): ages.count(k) for k in sorted(set(ages))},
         "stale_cmds": sim["stale_cmds"],
+        "answer_rtt_ms": sim.get("answer_rtt_ms", {}),
         "late_answers": sim["late_answers"],
         "relay_chunks": relay["chunks"],
     }
@@ -210,6 +213,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
         "deadman ticks %",
         "ages (ticks: n)",
         "stale refused",
+        "round trip p50 ms (mit)",
     ]
     rows = []
     for r in res["rows"]:
@@ -222,6 +226,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
                 round(100 * r["deadman_ticks"] / max(1, r["ticks"]), 1),
                 ", ".join(f"{k}: {v}" for k, v in r["age_ticks"].items()),
                 r["stale_cmds"],
+                r.get("answer_rtt_ms", {}).get("mit", {}).get("p50", "-"),
             ]
         )
     return "across hosts: added delay between the routers (realtime, 10 Hz)", header, rows

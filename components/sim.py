@@ -125,6 +125,9 @@ class Robot:
         #: realtime: when (robot clock) each recent pose went out, by seq — a command's age
         #: counts from its pose's (one clock, this robot's; see control/supervisor.py)
         self.pose_times: dict[int, float] = {}
+        #: realtime: pose out → its answer in, per controller (s, this robot's clock only: the
+        #: round trip through every host on the way, whatever their clocks say)
+        self.answer_rtt: dict[str, list[float]] = {}
 
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
@@ -141,6 +144,8 @@ class Robot:
         with self.cond:
             if self.timing == "realtime":
                 since = self.pose_times.get(tw.pose_seq)
+                if since is not None:
+                    self.answer_rtt.setdefault(controller, []).append(self.now() - since)
                 if since is None or self.now() - since > self.safety.cmd_timeout:
                     # a pose this robot never published (or long forgotten), or a command
                     # already older than the deadman's bound: it can never be applied
@@ -226,6 +231,16 @@ class Robot:
             now = time.monotonic()
             if now >= deadline or t_pose < self.stale_at() <= now:
                 return
+
+
+def rtt_stats(values: list[float]) -> dict[str, float]:
+    """p50 / p99 / max of round trips, in ms (nearest rank)."""
+    v = sorted(values)
+
+    def rank(q: float) -> float:
+        return round(1e3 * v[min(len(v) - 1, max(0, math.ceil(q * len(v)) - 1))], 3)
+
+    return {"n": len(v), "p50": rank(0.5), "p99": rank(0.99), "max": round(1e3 * v[-1], 3)}
 
 
 def load_scenario_arg_dict(doc: dict[str, Any], overrides: list[str]) -> Any:
@@ -543,6 +558,8 @@ def run_robot(
             "missed_ticks": ticker.missed,
             "late_p99_ms": round(1e3 * lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)], 3),
         }
+    if r.answer_rtt:
+        extra["answer_rtt_ms"] = {c: rtt_stats(v) for c, v in sorted(r.answer_rtt.items())}
     if backend is not None:
         extra.update(backend.summary())
     print_summary(

@@ -323,6 +323,10 @@ def test_delay_and_jitter_through_a_relay(across, procs, rt, tmp_path) -> None:
     # a round trip of 100 ± 40 ms plus the work is mostly more than a period: one tick late
     assert sum(ages) / len(ages) >= 0.5, "the delay was in the loop"
     assert sim["late_answers"] >= 1 and sim["completed"]
+    # the round trip, measured on the robot's clock alone: pose out -> the workstation's answer in
+    rtt = sim["answer_rtt_ms"]["mit"]
+    print(f"round trip to the workstation's controller: p50 {rtt['p50']} ms, p99 {rtt['p99']} ms")
+    assert 2 * (50 - 20) <= rtt["p50"] <= 2 * (50 + 20) + 50, rtt
 
 
 def test_ten_second_partition_counts_exactly_what_the_record_misses(across, procs, rt) -> None:
