@@ -512,6 +512,8 @@ class Launcher:
             self.ops.declare_go()
         elif not self.wait_go():
             return self.finish([*workers, *robots], logger, router)
+        else:  # this host's mid-run starts (start_at), on the robots' poses too
+            self.ops.arm_schedule(self.local(workers), self.say, switches=False)
         t_go = self._t_go = time.monotonic()
         remote = [c.robot for c in robots if c.remote and c.robot]
         if sc.timing == "realtime":

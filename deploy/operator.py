@@ -152,14 +152,17 @@ class OperatorSession:
 
     # -- the operator's schedule -------------------------------------------------------------
 
-    def arm_schedule(self, workers: list[Child], say: Callable[[str], None]) -> None:
-        """Scheduled switches of every robot and the mid-run starts of ``workers``."""
+    def arm_schedule(
+        self, workers: list[Child], say: Callable[[str], None], switches: bool = True
+    ) -> None:
+        """Scheduled switches of every robot (``switches``: the operator's host only) and the
+        mid-run starts of ``workers`` (this host's)."""
         T = self.sc.T
         for r in self.sc.robots:
             keys = Keys(r.name, self.prefix)
             pub = SeqPublisher(self.session, keys.select)
             self._select_pubs[r.name] = pub
-            sw = sorted((s.t, s.controller) for s in r.switches)
+            sw = sorted((s.t, s.controller) for s in r.switches) if switches else []
             if self.sc.timing == "lockstep":
                 for t, name in sw:  # pre-stamped: the robot applies each at its tick
                     pub.put(Select(stamp=t, seq=pub.next_seq(), controller=name))

@@ -597,3 +597,24 @@ def test_secure_two_hosts_refuse_unauthenticated_sessions(across, procs, rt, tmp
     applied = log.msgs("zentrack/r1/applied")
     tracked = [a for a in applied if a.pose_seq >= 10 and a.controller in ("mit", "fl")]
     assert len(tracked) >= 0.9 * len([a for a in applied if a.pose_seq >= 10])
+
+
+def test_mid_run_start_on_the_robot_host(across, rt) -> None:
+    """A controller placed on the robot host with ``start_at``: the robot host's launcher
+    (not the operator's) starts it when the robot's pose stamp passes it, and the operator's
+    switch to it at 5 s takes effect."""
+    flags = (
+        "--set", "timing=realtime", "--set", "duration=8",
+        "--set", "robots.0.controllers.1.start_at=3.0", "--set", "robots.0.switches.0.t=5.0",
+    )  # fmt: skip
+    with rt.two_hosts("m") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags)
+        ws = across(hosts, "ws", SCENARIO, *flags)
+        assert ws.child.wait(120) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+    assert "mid-run start of r1/fl" in robot.child.text
+    log = rt.read_log(ws.out / "run.mcap")
+    fl = log.msgs("zentrack/r1/cmd/fl")
+    assert fl and min(c.pose_seq for c in fl) >= 30, "fl answered only after its start"
+    applied = log.msgs("zentrack/r1/applied")
+    assert {a.controller for a in applied if a.pose_seq >= 55} == {"fl"}
