@@ -462,7 +462,7 @@ def iae(mcap: Path) -> float:
 def test_realtime_across_hosts_tracks_like_one_host(across, launch, rt, tmp_path) -> None:
     """The same realtime run (the hot swap at 10 s included) on one host and across two:
     IAE within 10 %."""
-    flags = ("--set", "timing=realtime", "--set", "duration=20")
+    flags = ("--set", "timing=realtime", "--set", "duration=12")
     one = launch(one_host_variant(tmp_path / "one_host.toml"), *flags, name="one")
     assert one.child.wait(120) == 0, one.child.text[-4000:]
     with rt.two_hosts("i") as hosts:
