@@ -288,7 +288,7 @@ def home(sc: Scenario, host: str) -> str:
 def router_connect(sc: Scenario, name: str) -> tuple[str, ...]:
     """The endpoints host ``name``'s router dials: its ``connect``, else the listen endpoints
     of the hosts listed before it — one dialler per pair of hosts (two routers dialling each
-    other at once after a partition may fail to reconnect at all: measured, docs/hosts.md)."""
+    other at once after a partition may fail to reconnect at all: measured, docs/deployment.md)."""
     h = sc.hosts[name]
     if h.connect is not None:
         return h.connect

@@ -228,7 +228,7 @@ class TlsFiles:
 
 @dataclass(frozen=True)
 class PeerRouters:
-    """A run across hosts (docs/hosts.md): how this host's router and the other hosts' routers
+    """A run across hosts (docs/deployment.md): how this host's router and the other hosts' routers
     authenticate each other.  Every router holds a certificate of the site's CA and asks the
     other for one (mutual TLS on the ``tls/…`` endpoints between hosts), and they share one
     router user (usrpwd: in each router's dictionary, and what a router presents when it
@@ -481,7 +481,7 @@ class SecurityPlan:
     listen: tuple[str, ...]
     directory: Path
     tls: TlsFiles | None = None
-    #: a run across hosts: the other hosts' routers (docs/hosts.md)
+    #: a run across hosts: the other hosts' routers (docs/deployment.md)
     peer: PeerRouters | None = field(default=None, compare=False)
     #: clients connect without TLS (loopback on their own host) while the router uses it
     clients_tls: bool = True

@@ -708,7 +708,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="NAME",
         help="a run across machines: which of the scenario's [hosts] this machine is (starts "
-        "its router and the components placed on it; docs/hosts.md)",
+        "its router and the components placed on it; docs/deployment.md)",
     )
     ap.add_argument(
         "--site",

@@ -1,5 +1,5 @@
 """``zentrack site init DIR --scenario S [--set k=v …]``: the credentials the hosts' routers of a
-secure run across machines authenticate each other with (docs/hosts.md, docs/security.md).
+secure run across machines authenticate each other with (docs/deployment.md, docs/security.md).
 
 Made once for a set of machines and copied to each of them (scp); ``zentrack launch S --secure
 --host NAME --site DIR`` reads it.  DIR (mode 0700, every file 0600) holds:

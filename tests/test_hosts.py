@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -437,6 +438,11 @@ def test_robot_host_router_killed_and_restarted(across, procs, rt) -> None:
     assert sim["completed"] and sim["deadman_events"] >= episodes + 1
     res = robot.result()
     assert [c["restarts"] for c in res["children"] if c["kind"] == "router"] == [1]
+    # what the probe could not see, the robot's own log says: each deadman acted when its
+    # last command's pose was at most cmd_timeout + one period old
+    ages = [float(m) for m in re.findall(r"deadman: .*, ([0-9.]+) s old\)", robot.child.text)]
+    print(f"robot host's deadman acted at command ages {ages} s")
+    assert ages and max(ages) <= bound + T
 
 
 def one_host_variant(path: Path) -> str:
@@ -544,8 +550,16 @@ def test_secure_two_hosts_lockstep_equals_simulate(across, procs, rt, tmp_path) 
         assert robot.child.wait(60) == 0, robot.child.text[-6000:]
     sc = load_scenario(SCENARIO)
     rt.check_robot(rt.read_log(ws.out / "run.mcap"), sc, "r1")
+    secret = (site / "router.secret").read_text().strip().partition(":")[2].encode()
+    keys = [k.read_text().splitlines()[1].encode() for k in (site / "hosts").glob("*.key")]
     for run in (robot, ws):
         assert not (run.out / "security").exists(), "the run's credentials are gone"
+        for f in run.out.rglob("*"):  # logs, summaries, result, metadata, the MCAP
+            if f.is_file():
+                data = f.read_bytes()
+                assert secret not in data and not any(k in data for k in keys), f
+        for text in (run.child.text,):
+            assert secret.decode() not in text
 
 
 def test_secure_two_hosts_refuse_unauthenticated_sessions(across, procs, rt, tmp_path) -> None:
@@ -562,6 +576,12 @@ def test_secure_two_hosts_refuse_unauthenticated_sessions(across, procs, rt, tmp
         ca = str(site / "ca.pem")
         user, _, password = (site / "router.secret").read_text().strip().partition(":")
         secret = {"user": user, "password": password}
+        pids = rt.pids_with(str(robot.out)) + rt.pids_with(str(ws.out))
+        assert len(pids) >= 6  # two launchers, two routers, the components
+        for pid in pids:  # no secret on a command line or in an environment
+            for part in ("cmdline", "environ"):
+                with contextlib.suppress(OSError):
+                    assert password.encode() not in Path(f"/proc/{pid}/{part}").read_bytes()
         attempts = {
             "robot loopback": ("robot", {"endpoint": f"tcp/127.0.0.1:{robot.port}"}),
             "robot tls, from the robot host": (
