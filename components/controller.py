@@ -37,7 +37,7 @@ from zentrack.components.common import (
 )
 from zentrack.components.node import Counts, add_scenario_args, load_scenario_arg
 from zentrack.control.kinematics import T_DEFAULT
-from zentrack.control.laws import LAWS, Controller, PoseIn, RefIn
+from zentrack.control.laws import Controller, PoseIn, RefIn, laws
 from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.wire import (
@@ -90,7 +90,7 @@ def build_controller(args: argparse.Namespace) -> tuple[str, str, Controller]:
     spec = ControllerSpec(name=name, law=law, params={**params, **overrides})
     p = law_params(robot, spec, T)
     args.T = T  # the period in use (the staleness bound is counted in periods)
-    return name, law, Controller(LAWS[law], p)
+    return name, law, Controller(laws()[law], p)
 
 
 def _finite_extra(extra: dict[str, float]) -> dict[str, float]:
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack controller", description=__doc__)
     add_common_args(ap)
     add_scenario_args(ap)
-    ap.add_argument("--law", choices=sorted(LAWS), default=None, help="registered control law")
+    ap.add_argument("--law", choices=sorted(laws()), default=None, help="registered control law")
     ap.add_argument(
         "--controller-name",
         default=None,

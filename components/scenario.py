@@ -21,7 +21,7 @@ from typing import Any
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
 from zentrack.control.spec import ControllerSpec, RobotSpec
-from zentrack.control.trajectories import SHAPE_DEFAULTS
+from zentrack.control.trajectories import shapes
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, check_name, check_prefix
 
 TIMING_MODES = ("lockstep", "realtime")
@@ -270,8 +270,9 @@ def _expand(doc: dict[str, Any]) -> dict[str, Any]:
         tr = r.get("trajectory")
         if isinstance(tr, dict):
             shape = tr.get("shape", "circle")
-            if isinstance(shape, str) and shape in SHAPE_DEFAULTS:
-                r["trajectory"] = {**SHAPE_DEFAULTS[shape], **tr}
+            known = shapes()
+            if isinstance(shape, str) and shape in known:
+                r["trajectory"] = {**known[shape].defaults, **tr}
         out.append(r)
     doc["robots"] = out
     return doc

@@ -33,10 +33,15 @@ from zentrack.components.node import Counts, add_scenario_args, load_scenario_ar
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.lookahead import Ahead, plan
 from zentrack.control.spec import n_ticks
-from zentrack.control.trajectories import SHAPE_DEFAULTS, SHAPES, TrajectoryParams, sample
+from zentrack.control.trajectories import TrajectoryParams, sample, shapes
 from zentrack.messages.wire import EVENT_DONE, Event, Keys, Pose, Reference, event_source
 
 _NUM_FIELDS = {f.name: f.type for f in dataclasses.fields(TrajectoryParams) if f.name != "shape"}
+
+
+def _defaults(shape: str) -> dict[str, float]:
+    known = shapes()
+    return dict(known[shape].defaults) if shape in known else {}
 
 
 def trajectory_params(args: argparse.Namespace) -> TrajectoryParams:
@@ -52,10 +57,10 @@ def trajectory_params(args: argparse.Namespace) -> TrajectoryParams:
         values = dataclasses.asdict(base)
     else:
         shape = args.shape or "circle"
-        values = {"shape": shape, **SHAPE_DEFAULTS.get(shape, {})}
+        values = {"shape": shape, **_defaults(shape)}
     args.T = T_DEFAULT if args.T is None else args.T
     if args.shape and args.shape != values["shape"]:
-        values = {"shape": args.shape, **SHAPE_DEFAULTS.get(args.shape, {})}
+        values = {"shape": args.shape, **_defaults(args.shape)}
     for name in _NUM_FIELDS:
         v = getattr(args, name)
         if v is not None:
@@ -67,7 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack trajectory", description=__doc__)
     add_common_args(ap)
     add_scenario_args(ap)
-    ap.add_argument("--shape", choices=sorted(SHAPES), default=None, help="curve (default circle)")
+    ap.add_argument(
+        "--shape", choices=sorted(shapes()), default=None, help="curve (default circle)"
+    )
     for name, tp in _NUM_FIELDS.items():
         ap.add_argument(
             f"--{name.replace('_', '-')}",

@@ -15,10 +15,11 @@ Laws (see ``docs/control.md`` for the equations and the derivation of ``mit``):
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
@@ -403,6 +404,7 @@ class Law:
     doc: str = ""
 
 
+#: the built-in laws; :func:`laws` adds the installed plugins' (entry points ``zentrack.laws``)
 LAWS: dict[str, Law] = {
     "fixed": Law("fixed", FixedParams, fixed_init, fixed_step, "eq. (6), constant gains"),
     "paper": Law("paper", PaperParams, paper_init, paper_step, "eq. (6) + MIT rule as printed"),
@@ -411,11 +413,21 @@ LAWS: dict[str, Law] = {
 }
 
 
+@functools.cache
+def laws() -> Mapping[str, Law]:
+    """Every law by name: the built-in ones and those of installed plugins
+    (control/registry.py, docs/extending.md; read once per process, on first use)."""
+    from zentrack.control.registry import LAWS_GROUP, merged
+
+    return types.MappingProxyType(merged(LAWS_GROUP, LAWS, Law, "law"))
+
+
 def get_law(name: str) -> Law:
+    known = laws()
     try:
-        return LAWS[name]
+        return known[name]
     except KeyError:
-        raise ValueError(f"unknown control law {name!r}; registered: {sorted(LAWS)}") from None
+        raise ValueError(f"unknown control law {name!r}; registered: {sorted(known)}") from None
 
 
 def make_params(law: str, values: dict[str, Any] | None = None) -> Any:

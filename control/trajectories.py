@@ -12,9 +12,11 @@ vd = ‖ḣd‖, ωd = (ẋd ÿd − ẏd ẍd)/‖ḣd‖² (0 where the curve 
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import NamedTuple
 
 
@@ -55,9 +57,10 @@ class TrajectoryParams:
     t0: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.shape not in SHAPES:
+        known = shapes()
+        if self.shape not in known:
             raise ValueError(
-                f"trajectory.shape: unknown shape {self.shape!r}; one of {sorted(SHAPES)}"
+                f"trajectory.shape: unknown shape {self.shape!r}; one of {sorted(known)}"
             )
         if not self.period > 0:
             raise ValueError(f"trajectory.period: must be > 0, got {self.period}")
@@ -76,9 +79,10 @@ SHAPE_DEFAULTS: dict[str, dict[str, float]] = {
 
 def default_trajectory(shape: str, **overrides: float) -> TrajectoryParams:
     """The spec's default trajectory of a shape, with overrides."""
-    if shape not in SHAPE_DEFAULTS:
-        raise ValueError(f"trajectory.shape: unknown shape {shape!r}; one of {sorted(SHAPES)}")
-    return TrajectoryParams(shape=shape, **{**SHAPE_DEFAULTS[shape], **overrides})
+    known = shapes()
+    if shape not in known:
+        raise ValueError(f"trajectory.shape: unknown shape {shape!r}; one of {sorted(known)}")
+    return TrajectoryParams(shape=shape, **{**known[shape].defaults, **overrides})
 
 
 _Pva = tuple[float, float, float, float, float, float]
@@ -115,10 +119,40 @@ def _lissajous(p: TrajectoryParams, phi: float, om: float) -> _Pva:
     )
 
 
-SHAPES: dict[str, Callable[[TrajectoryParams, float, float], _Pva]] = {
+#: a curve: (params, φ, ω) → (x, y, ẋ, ẏ, ẍ, ÿ) of h relative to (cx, cy)
+CurveFn = Callable[[TrajectoryParams, float, float], _Pva]
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A trajectory shape: its curve and the defaults of :class:`TrajectoryParams` it wants
+    (what a plugin's ``zentrack.trajectories`` entry point gives; docs/extending.md)."""
+
+    name: str
+    curve: CurveFn
+    defaults: dict[str, float]
+    doc: str = ""
+
+
+#: the built-in curves (:func:`shapes` adds the installed plugins')
+SHAPES: dict[str, CurveFn] = {
     "circle": _circle,
     "lemniscate": _lemniscate,
     "lissajous": _lissajous,
+}
+
+
+@functools.cache
+def shapes() -> Mapping[str, Shape]:
+    """Every shape by name: the built-in ones and those of installed plugins (read once per
+    process, on first use)."""
+    from zentrack.control.registry import TRAJECTORIES_GROUP, merged
+
+    return MappingProxyType(merged(TRAJECTORIES_GROUP, _BUILTIN, Shape, "shape"))
+
+
+_BUILTIN: dict[str, Shape] = {
+    name: Shape(name, fn, SHAPE_DEFAULTS[name]) for name, fn in SHAPES.items()
 }
 
 
@@ -126,7 +160,7 @@ def sample(p: TrajectoryParams, t: float) -> RefSample:
     """The reference at time t (pure)."""
     om = 2.0 * math.pi / p.period
     phi = om * (t - p.t0) + p.phase
-    x, y, vx, vy, ax, ay = SHAPES[p.shape](p, phi, om)
+    x, y, vx, vy, ax, ay = shapes()[p.shape].curve(p, phi, om)
     sp2 = vx * vx + vy * vy
     v = math.sqrt(sp2)
     if v > 1e-9:

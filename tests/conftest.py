@@ -90,8 +90,10 @@ class Procs:
     def __init__(self) -> None:
         self.children: list[Child] = []
 
-    def start(self, argv: list[str], cwd: Path | None = None) -> Child:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    def start(
+        self, argv: list[str], cwd: Path | None = None, env: dict[str, str] | None = None
+    ) -> Child:
+        env = {**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"}
         proc = subprocess.Popen(
             argv,
             stdin=subprocess.DEVNULL,

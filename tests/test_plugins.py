@@ -1,0 +1,139 @@
+"""Extension points: a tiny third-party package adds a law and a trajectory through entry points
+(``zentrack.laws``, ``zentrack.trajectories``), and a scenario uses both — in process and
+through every launched process — without a change to zentrack's files.
+
+The package is installed the way pip lays one out (the module plus a ``.dist-info`` with its
+``entry_points.txt``) into a folder on ``PYTHONPATH`` of the child processes only, so the
+test's own process (and every other test) never sees it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.integration
+
+PLUGIN = '''
+"""zt_demo: a law whose gain grows with the error, and an ellipse."""
+import math
+from dataclasses import dataclass
+
+from zentrack.control.kinematics import A_DEFAULT, BasePose, point_h
+from zentrack.control.laws import Law, LawOutput, eq6
+from zentrack.control.trajectories import Shape
+
+
+@dataclass(frozen=True)
+class GentleParams:
+    k0: float = 0.5
+    k1: float = 1.0
+    ix: float = 25.0
+    iy: float = 25.0
+    a: float = A_DEFAULT
+
+
+@dataclass(frozen=True)
+class NoState:
+    pass
+
+
+def gentle_init(p):
+    return NoState()
+
+
+def gentle_step(p, s, pose, ref):
+    hx, hy = point_h(BasePose(pose.x, pose.y, pose.theta), p.a)
+    ex, ey = ref.x - hx, ref.y - hy
+    k = p.k0 + p.k1 * math.hypot(ex, ey)
+    v, w = eq6(pose.theta, ex, ey, ref.vx, ref.vy, k, k, p.ix, p.iy, p.a)
+    return LawOutput(v, w, ex, ey, k, k, {"k": k}), s
+
+
+GENTLE = Law("gentle", GentleParams, gentle_init, gentle_step, "gain k0 + k1 |e|")
+
+
+def ellipse(p, phi, om):
+    c, s = math.cos(phi), math.sin(phi)
+    return (p.ax * c, p.ay * s, -p.ax * om * s, p.ay * om * c, -p.ax * om * om * c, -p.ay * om * om * s)
+
+
+ELLIPSE = Shape("ellipse", ellipse, {"period": 30.0, "ax": 1.2, "ay": 0.8})
+NOT_A_LAW = 42
+'''
+
+ENTRY_POINTS = """
+[zentrack.laws]
+gentle = zt_demo:GENTLE
+
+[zentrack.trajectories]
+ellipse = zt_demo:ELLIPSE
+"""
+
+SCENARIO = """
+name = "plugin_demo"
+duration = 12.0
+timing = "lockstep"
+
+[[robots]]
+name = "r1"
+trajectory = { shape = "ellipse" }
+[[robots.controllers]]
+name = "g"
+law = "gentle"
+params = { k0 = 0.4, k1 = 0.8 }
+"""
+
+
+def install(site: Path, entry_points: str = ENTRY_POINTS) -> dict[str, str]:
+    """The plugin, laid out as pip installs it, in ``site``; the environment that sees it."""
+    (site / "zt_demo").mkdir(parents=True)
+    (site / "zt_demo" / "__init__.py").write_text(PLUGIN)
+    info = site / "zt_demo-0.1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: zt-demo\nVersion: 0.1.0\n")
+    (info / "entry_points.txt").write_text(entry_points)
+    return {**os.environ, "PYTHONPATH": str(site)}
+
+
+def test_a_plugin_law_and_trajectory_run_everywhere(procs, rt, tmp_path) -> None:
+    env = install(tmp_path / "site")
+    sc = rt.write_scenario(tmp_path / "plugin_demo.toml", SCENARIO)
+    sim = procs.start(rt.zentrack_argv("simulate", str(sc), "--json"), env=env)
+    assert sim.wait(60) == 0, sim.text
+    want = json.loads(sim.text)[0]
+    assert (want["controller"], want["trajectory"]) == ("g", "ellipse")
+    assert math.isfinite(want["iae"]) and want["iae"] > 0
+    out = tmp_path / "run"
+    lc = procs.start(
+        rt.zentrack_argv(
+            "launch", str(sc), "--lockstep", "--out", str(out), "--port", str(rt.free_port())
+        ),
+        env=env,
+    )
+    assert lc.wait(120) == 0, lc.text[-4000:]
+    assert "law gentle" in lc.text or "--law gentle" in lc.text, "the launcher started it"
+    an = procs.start(rt.zentrack_argv("analyze", str(out / "run.mcap"), "--json"), env=env)
+    assert an.wait(120) == 0, an.text
+    got = next(r for r in json.loads(an.text[an.text.index("[") :]) if r["robot"] == "r1")
+    for m in ("iae", "ise", "rms", "max", "final", "tv_v", "tv_w"):
+        assert abs(got[m] - want[m]) <= 1e-9 * max(1.0, abs(want[m])), (m, got[m], want[m])
+    assert got["kx"] == pytest.approx(want["kx"], abs=1e-9), "the plugin's gains in the log"
+
+
+def test_a_broken_plugin_is_an_error_naming_it(procs, rt, tmp_path) -> None:
+    env = install(tmp_path / "site", "[zentrack.laws]\ngentle = zt_demo:NOT_A_LAW\n")
+    sc = rt.write_scenario(tmp_path / "plugin_demo.toml", SCENARIO.replace('"ellipse"', '"circle"'))
+    sim = procs.start(rt.zentrack_argv("simulate", str(sc)), env=env)
+    assert sim.wait(60) == 2, sim.text
+    assert "entry point zentrack.laws:gentle (from zt-demo 0.1.0): expected a Law" in sim.text
+
+
+def test_without_the_plugin_its_names_are_unknown(procs, rt, tmp_path) -> None:
+    sc = rt.write_scenario(tmp_path / "plugin_demo.toml", SCENARIO)
+    sim = procs.start(rt.zentrack_argv("simulate", str(sc)))
+    assert sim.wait(60) == 2 and "unknown shape 'ellipse'" in sim.text, sim.text
