@@ -190,11 +190,11 @@ def read_log(path: str | Path) -> RunLog:
                 else:
                     try:
                         pk = parse_key(ch.topic, prefix)
-                        c = channels.get(ch.topic) or Channel(
+                        new = channels.get(ch.topic) or Channel(
                             ch.topic, pk.robot, pk.topic, pk.controller
                         )
-                        channels[ch.topic] = c
-                        entry = (c, TOPIC_TYPES[pk.topic])
+                        channels[ch.topic] = new
+                        entry = (new, TOPIC_TYPES[pk.topic])
                     except WireError:
                         pass
                 by_id[ch.id] = entry
@@ -203,7 +203,7 @@ def read_log(path: str | Path) -> RunLog:
                 malformed[ch.topic] = malformed.get(ch.topic, 0) + 1
                 continue
             try:
-                m = decode(cls, msg.data)
+                m: Message = decode(cls, msg.data)
             except WireError:
                 c.rejected += 1
                 continue
@@ -376,21 +376,23 @@ def to_result(log: RunLog, robot: str) -> SimResult:
     applied: dict[str, np.ndarray] = {}
     for k in ("v", "w"):
         applied[k] = _ffill(_take(ap.col(k), ai), have, 0.0) if ap else np.zeros(n)
-    for k in ("sat_v", "sat_w"):
-        applied[k] = _take(ap.col(k, bool, False), ai, False) if ap else np.zeros(n, dtype=bool)
+    for flag in ("sat_v", "sat_w"):
+        applied[flag] = (
+            _take(ap.col(flag, bool, False), ai, False) if ap else np.zeros(n, dtype=bool)
+        )
     src = ap.col("controller", object) if ap else np.empty(0, dtype=object)
     sel = ap.col("selected", object, None) if ap else np.empty(0, dtype=object)
     source: list[str] = []
     selected: list[str] = []
     first_sel = next((str(sel[i] if sel[i] is not None else src[i]) for i in ai if i >= 0), None)
     current = first_sel or (names[0] if names else "")
-    for k in range(n):
-        i = ai[k]
+    for tick in range(n):
+        i = ai[tick]
         if i >= 0:
             source.append(str(src[i]))
             current = str(sel[i] if sel[i] is not None else src[i])
         else:
-            source.append("dropout" if not has_pose[k] else "missing")
+            source.append("dropout" if not has_pose[tick] else "missing")
         selected.append(current)
     res = SimResult(
         robot=robot,

@@ -189,7 +189,7 @@ class RosRobot(Backend):
             s = self.latest
         age = None if s is None else time.monotonic() - s.received
         tk = k * self.r.T
-        if age is None or age > self.opts.odom_timeout:
+        if s is None or age is None or age > self.opts.odom_timeout:
             self.counts["stale_ticks"] += 1
             if not self.stale:
                 self.stale = True

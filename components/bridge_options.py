@@ -157,7 +157,7 @@ def parse_origin_flag(text: str) -> str | tuple[float, float, float]:
         raise ValueError(f"--origin: odom, start or x,y,theta, got {text!r}") from None
     if len(parts) != 3:
         raise ValueError(f"--origin: odom, start or x,y,theta, got {text!r}")
-    return parts  # type: ignore[return-value]
+    return parts[0], parts[1], parts[2]
 
 
 def resolve_topic(namespace: str, topic: str) -> str:

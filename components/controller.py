@@ -80,7 +80,7 @@ def build_controller(args: argparse.Namespace) -> tuple[str, str, Controller]:
                 f"robot {args.robot!r} has no controller {name!r} (has {sorted(by_name)})"
             )
         entry = by_name.get(name)
-        law = args.law or entry.law
+        law = args.law or (entry.law if entry is not None else "")
         params = dict(entry.params) if entry is not None and entry.law == law else {}
     else:
         if args.law is None:

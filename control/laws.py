@@ -15,6 +15,7 @@ Laws (see ``docs/control.md`` for the equations and the derivation of ``mit``):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import types
@@ -434,7 +435,7 @@ def make_params(law: str, values: dict[str, Any] | None = None) -> Any:
     """Build a law's parameter dataclass from a plain dict, naming any unknown field."""
     lw = get_law(law)
     values = dict(values or {})
-    known = set(lw.params_type.__dataclass_fields__)
+    known = {f.name for f in dataclasses.fields(lw.params_type)}
     unknown = sorted(set(values) - known)
     if unknown:
         raise ValueError(f"{law}: unknown parameter(s) {unknown}; known: {sorted(known)}")

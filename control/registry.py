@@ -57,8 +57,9 @@ def merged(group: str, builtin: dict[str, Any], kind: type, what: str) -> dict[s
         where = f"entry point {group}:{name} (from {dist})"
         if not isinstance(obj, kind):
             raise PluginError(f"{where}: expected a {kind.__name__}, got {type(obj).__name__}")
-        if getattr(obj, "name", name) != name:
-            raise PluginError(f"{where}: its {what} is named {obj.name!r}, not {name!r}")
+        own = getattr(obj, "name", name)
+        if own != name:
+            raise PluginError(f"{where}: its {what} is named {own!r}, not {name!r}")
         if name in out:
             raise PluginError(f"{where}: {what} {name!r} exists already")
         out[name] = obj

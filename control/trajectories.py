@@ -17,7 +17,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 
 class RefSample(NamedTuple):
@@ -82,7 +82,8 @@ def default_trajectory(shape: str, **overrides: float) -> TrajectoryParams:
     known = shapes()
     if shape not in known:
         raise ValueError(f"trajectory.shape: unknown shape {shape!r}; one of {sorted(known)}")
-    return TrajectoryParams(shape=shape, **{**known[shape].defaults, **overrides})
+    values: dict[str, Any] = {**known[shape].defaults, **overrides}
+    return TrajectoryParams(shape=shape, **values)
 
 
 _Pva = tuple[float, float, float, float, float, float]

@@ -449,7 +449,8 @@ class Report:
         self.w(md_table(["plant", "fields", "depends on seed"], prow, left=3), "")
 
     def relaunch_text(self) -> str:
-        why, lines = [], []
+        why: list[str] = []
+        lines: list[str] = []
         for name in SWEEPS:
             for st in self.sw[name].meta.get("launch_stats", []):
                 for a in st.get("retried", []):
@@ -991,7 +992,9 @@ class Report:
         return out
 
     def mit_vs_best(self) -> dict[str, Any]:
-        res = {"n": 0, "mit_iae": 0, "mit_final": 0, "mitk1_iae": 0, "mitk1_final": 0, "rows": []}
+        res: dict[str, Any] = {
+            "n": 0, "mit_iae": 0, "mit_final": 0, "mitk1_iae": 0, "mitk1_final": 0, "rows": [],
+        }  # fmt: skip
         s0 = self.f.seeds[0]
         for t in self.p.trajectories:
             for pl in self.p.plants:
@@ -1167,14 +1170,14 @@ class Report:
             "",
         )
         bad = [r for r in p.rows if r["controller"] != PAPER and r["status"] != "ok"]
-        cells = sorted({(r["controller"], r["trajectory"], r["plant"]) for r in bad})
+        bad_cells = sorted({(r["controller"], r["trajectory"], r["plant"]) for r in bad})
         self.w(
             f"**Other controllers**: none diverged or failed; {len(bad)} runs are unconverged "
             "(final ρ > 1 m, error bounded):",
             "",
         )
         rows = []
-        for c, t, pl in cells:
+        for c, t, pl in bad_cells:
             rr = p.sel(controller=c, trajectory=t, plant=pl)
             n_ticks = 251
             rows.append(
@@ -1199,7 +1202,7 @@ class Report:
         mit_bad = sorted({(r["trajectory"], r["plant"]) for r in bad if r["controller"] == MIT})
         self.w(
             "",
-            "`mit` never diverged. Its unconverged cells are "
+            "`mit` never diverged. Its unconverged bad_cells are "
             + (self.cell_list(mit_bad) if mit_bad else "none")
             + ". With actuator gain 0.5 the robot executes at most 0.5 × 0.6 = 0.3 rad/s, while "
             "the feed-forward alone asks for up to "

@@ -488,8 +488,8 @@ def plan(sw: SweepDef) -> list[Launch]:
             if not chunk:
                 continue
             lid = f"s{seed}-{j + 1:02d}" if n_l > 1 else f"s{seed}"
-            for c in chunk:
-                c.launch = lid
+            for case in chunk:
+                case.launch = lid
             launches.append(Launch(lid, seed, chunk))
     return launches
 

@@ -323,14 +323,14 @@ class _Reader:
         self._need(4, name)
         (v,) = struct.unpack_from("<i", self.data, self.pos)
         self.pos += 4
-        return v
+        return int(v)
 
     def uint32(self, name: str) -> int:
         self.align(4, name)
         self._need(4, name)
         (v,) = struct.unpack_from("<I", self.data, self.pos)
         self.pos += 4
-        return v
+        return int(v)
 
     def string(self, name: str) -> str:
         n = self.uint32(f"{name} length")
@@ -361,7 +361,15 @@ class _Reader:
         for i, v in enumerate(values):
             if not math.isfinite(v):
                 raise CdrError(f"{self.what}: {name}[{i}] is {v!r}")
-        return values
+        return tuple(float(v) for v in values)
+
+    def vec3(self, name: str) -> tuple[float, float, float]:
+        x, y, z = self.float64s(3, name)
+        return x, y, z
+
+    def quat(self, name: str) -> tuple[float, float, float, float]:
+        x, y, z, w = self.float64s(4, name)
+        return x, y, z, w
 
     def finish(self) -> None:
         left = len(self.data) - self.pos
@@ -386,8 +394,8 @@ def encode_twist(t: Twist) -> bytes:
 def decode_twist(data: bytes | bytearray | memoryview) -> Twist:
     """Parse CDR bytes of a ``geometry_msgs/msg/Twist``; raises :class:`CdrError`."""
     r = _Reader(data, "Twist")
-    linear = r.float64s(3, "linear")
-    angular = r.float64s(3, "angular")
+    linear = r.vec3("linear")
+    angular = r.vec3("angular")
     r.finish()
     return Twist(linear, angular)
 
@@ -428,11 +436,11 @@ def decode_odometry(data: bytes | bytearray | memoryview) -> Odometry:
     nanosec = r.uint32("stamp_nanosec")
     frame_id = r.string("frame_id")
     child_frame_id = r.string("child_frame_id")
-    position = r.float64s(3, "position")
-    orientation = r.float64s(4, "orientation")
+    position = r.vec3("position")
+    orientation = r.quat("orientation")
     pose_cov = r.float64s(36, "pose_covariance")
-    linear = r.float64s(3, "linear")
-    angular = r.float64s(3, "angular")
+    linear = r.vec3("linear")
+    angular = r.vec3("angular")
     twist_cov = r.float64s(36, "twist_covariance")
     r.finish()
     return Odometry(

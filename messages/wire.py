@@ -391,7 +391,7 @@ for _cls in MESSAGE_TYPES.values():  # the optional fields, from the definitions
     _cls.OPTIONAL = frozenset(f.name for f in _field_infos(_cls) if f.default is None)
 
 _ENCODER = msgspec.msgpack.Encoder()
-_DECODERS: dict[type[Message], msgspec.msgpack.Decoder] = {
+_DECODERS: dict[type[Message], msgspec.msgpack.Decoder[Any]] = {
     c: msgspec.msgpack.Decoder(c) for c in MESSAGE_TYPES.values()
 }
 #: the size caps of v1 (as msgpack-python's unpacker limits): any string or binary at most
@@ -472,7 +472,7 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
     refused is exactly what the v1 decoder refused.
     """
     try:
-        msg = _DECODERS[cls].decode(payload)
+        msg: M = _DECODERS[cls].decode(payload)
     except msgspec.ValidationError as e:
         raise WireError(_explain(cls.KIND, e)) from None
     except msgspec.DecodeError as e:
@@ -512,13 +512,14 @@ def from_dict(cls: type[M], data: Any) -> M:
 def _json_type(t: Any) -> str:
     if isinstance(t, msgspec.inspect.UnionType):  # T | None: the type of T
         (t,) = [x for x in t.types if not isinstance(x, msgspec.inspect.NoneType)]
-    return {
+    names: dict[type, str] = {
         msgspec.inspect.FloatType: "number",
         msgspec.inspect.IntType: "integer",
         msgspec.inspect.StrType: "string",
         msgspec.inspect.BoolType: "boolean",
         msgspec.inspect.DictType: "object",
-    }[type(t)]
+    }
+    return names[type(t)]
 
 
 def json_schema(cls: type[Message]) -> dict[str, Any]:
