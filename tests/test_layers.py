@@ -15,6 +15,8 @@ ALLOWED = {
     "components": {"messages", "control", "components"},
     "analysis": {"messages", "control", "analysis"},
     "deploy": {"messages", "control", "components", "analysis", "deploy"},
+    # the benchmarks measure every floor (and never import the tests)
+    "bench": {"messages", "control", "components", "analysis", "deploy"},
 }
 
 
@@ -50,3 +52,12 @@ def test_core_imports_no_zenoh():
         mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         assert not any(m.split(".")[0] in ("zenoh", "mcap", "msgpack") for m in mods), path
+
+
+def test_bench_does_not_import_the_tests():
+    """bench/ loads tests/netlab.py by path (a shared lab, not a dependency on pytest)."""
+    for path in sorted((ROOT / "bench").rglob("*.py")):
+        tree = ast.parse(path.read_text())
+        mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not any(m.split(".")[0] in ("tests", "pytest", "conftest") for m in mods), path
