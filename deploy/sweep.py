@@ -61,12 +61,13 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from zentrack.deploy.scenario import ScenarioError, apply_override, load_scenario
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 #: the metric columns of every row (names of ``zentrack analyze --json``)
 METRICS = (
     "iae",
@@ -524,51 +525,25 @@ def check_plan(sw: SweepDef, launches: list[Launch]) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _toml_key(k: str) -> str:
-    return k if _BARE_KEY.match(k) else json.dumps(k)
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise SweepError(f"cannot write a non-finite number ({v}) to a scenario")
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+def _check_finite(v: Any) -> None:
+    if isinstance(v, float) and not math.isfinite(v):
+        raise SweepError(f"cannot write a non-finite number ({v}) to a scenario")
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    raise SweepError(f"cannot write {type(v).__name__} to a scenario")
-
-
-def _is_aot(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, dict) for x in v)
+        for x in v.values():
+            _check_finite(x)
+    elif isinstance(v, list | tuple):
+        for x in v:
+            _check_finite(x)
 
 
 def to_toml(doc: dict[str, Any]) -> str:
-    """A table as TOML: scalars and inline tables first, then every array of tables
-    (``[[robots]]``, with ``[[robots.controllers]]`` inside) as sections.  ``tomllib`` reads
-    it back to the same table."""
-    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in doc.items() if not _is_aot(v)]
-    for k, items in doc.items():
-        if not _is_aot(items):
-            continue
-        for item in items:
-            lines += ["", f"[[{_toml_key(k)}]]"]
-            lines += [
-                f"{_toml_key(ik)} = {_toml_value(iv)}" for ik, iv in item.items() if not _is_aot(iv)
-            ]
-            for ik, sub in item.items():
-                if _is_aot(sub):
-                    for s in sub:
-                        lines.append(f"[[{_toml_key(k)}.{_toml_key(ik)}]]")
-                        lines += [f"{_toml_key(sk)} = {_toml_value(sv)}" for sk, sv in s.items()]
-    return "\n".join(lines) + "\n"
+    """A table as TOML (``tomli-w``; ``tomllib`` reads it back to the same table).  A scenario
+    never holds a non-finite number: refused here, with the sweep's own error."""
+    _check_finite(doc)
+    try:
+        return tomli_w.dumps(doc)
+    except TypeError as e:
+        raise SweepError(f"cannot write to a scenario: {e}") from None
 
 
 # ---------------------------------------------------------------------------------------------
