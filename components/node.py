@@ -26,14 +26,9 @@ def add_scenario_args(ap: Any) -> None:
     ap.add_argument(
         "--scenario", default=None, metavar="FILE", help="scenario file (.toml, or .json)"
     )
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (repeatable), e.g. duration=10",
-    )
+    from zentrack.components.scenario import add_set_flag
+
+    add_set_flag(ap, "a scenario field", "duration=10")
 
 
 def load_scenario_arg(path: str | Path, overrides: Iterable[str] = ()) -> Any:

@@ -231,6 +231,19 @@ def apply_override(doc: dict[str, Any], assignment: str) -> None:
         raise ScenarioError(f"--set {key}: {'.'.join(parts[:-1])} is not a table")
 
 
+def add_set_flag(ap: Any, what: str = "a scenario field", example: str = "duration=10") -> None:
+    """The one ``--set KEY=VALUE`` flag (repeatable; into ``args.overrides``) every command
+    that loads a scenario or a sweep takes; :func:`apply_override` is what it means."""
+    ap.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override {what} (repeatable), e.g. {example}",
+    )
+
+
 def _robot_index(items: list[Any], name: str, key: str) -> int:
     for i, it in enumerate(items):
         if isinstance(it, dict) and it.get("name") == name:
@@ -462,6 +475,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SwitchScenario",
+    "add_set_flag",
     "apply_override",
     "controller_params",
     "home",

@@ -15,6 +15,7 @@ from datetime import datetime
 from pathlib import Path
 
 from zentrack.deploy import launcher
+from zentrack.deploy.scenario import add_set_flag
 
 SCENARIOS = ("paper_circle", "paper_lemniscate", "paper_lissajous")
 
@@ -40,14 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="demo folder (default runs/demo-<YYYYmmdd-HHMMSS>/)",
     )
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field of every scenario, e.g. duration=10",
-    )
+    add_set_flag(ap, "a field of every scenario", "duration=10")
     ap.add_argument("--verbose", action="store_true", help="every process's output on stdout")
     args = ap.parse_args(argv)
     out = Path(args.out or f"runs/demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}")

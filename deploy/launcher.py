@@ -62,6 +62,7 @@ from zentrack.deploy.operator import LAUNCHER_NAME, LOGGER_NAME, OperatorSession
 from zentrack.deploy.scenario import (
     Scenario,
     ScenarioError,
+    add_set_flag,
     home,
     load_scenario,
     router_connect,
@@ -695,14 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/)",
     )
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field (repeatable), e.g. duration=10",
-    )
+    add_set_flag(ap, "a scenario field", "duration=10")
     ap.add_argument(
         "--host",
         default=None,

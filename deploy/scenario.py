@@ -13,6 +13,7 @@ from zentrack.components.scenario import (  # noqa: F401
     Scenario,
     ScenarioError,
     SwitchScenario,
+    add_set_flag,
     apply_override,
     controller_params,
     home,

@@ -9,7 +9,13 @@ from typing import Any
 
 from zentrack.analysis.metrics import format_table, tracking_metrics
 from zentrack.control.simulate import SimResult, simulate_robot
-from zentrack.deploy.scenario import RobotScenario, Scenario, ScenarioError, load_scenario
+from zentrack.deploy.scenario import (
+    RobotScenario,
+    Scenario,
+    ScenarioError,
+    add_set_flag,
+    load_scenario,
+)
 
 COLUMNS = [
     "robot",
@@ -76,14 +82,7 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack simulate", description=__doc__)
     ap.add_argument("scenario", help="scenario TOML file (e.g. deploy/paper_circle.toml)")
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a scenario field, e.g. duration=10 or robots.0.trajectory.period=30",
-    )
+    add_set_flag(ap, "a scenario field", "duration=10 or robots.0.trajectory.period=30")
     ap.add_argument("--json", action="store_true", help="print the metrics as a JSON list")
     args = ap.parse_args(argv)
     try:

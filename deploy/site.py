@@ -33,7 +33,13 @@ from zentrack.components.security import (
     new_password,
     write_private,
 )
-from zentrack.deploy.scenario import Scenario, ScenarioError, load_scenario, router_connect
+from zentrack.deploy.scenario import (
+    Scenario,
+    ScenarioError,
+    add_set_flag,
+    load_scenario,
+    router_connect,
+)
 
 ROUTER_USER = "zentrack-router"
 DAYS = 825
@@ -155,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     init = sub.add_parser("init", help="make the CA, each host's router certificate, the secret")
     init.add_argument("directory", type=Path)
     init.add_argument("--scenario", required=True, help="the scenario whose [hosts] to cover")
-    init.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    add_set_flag(init, "a scenario field", "'hosts.ws.listen=[\"tls/10.0.0.2:7447\"]'")
     args = ap.parse_args(argv)
     try:
         sc = load_scenario(args.scenario, args.overrides)

@@ -63,7 +63,7 @@ from typing import Any
 
 import tomli_w
 
-from zentrack.deploy.scenario import ScenarioError, apply_override, load_scenario
+from zentrack.deploy.scenario import ScenarioError, add_set_flag, apply_override, load_scenario
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
@@ -1307,14 +1307,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="sweep folder (default runs/sweep-<name>-<YYYYmmdd-HHMMSS>/)",
     )
-    ap.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field of the sweep file, e.g. duration=10 or seeds=[0]",
-    )
+    add_set_flag(ap, "a field of the sweep file", "duration=10 or seeds=[0]")
     ap.add_argument(
         "--no-verify",
         action="store_true",
