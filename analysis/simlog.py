@@ -4,7 +4,7 @@
 messages the distributed lockstep run publishes, tick by tick and in causal order — Pose
 (seq k, stamp k·T) after the robot's ``start`` Event, Reference (pose_seq k), every controller's Twist and ControllerState
 (pose_seq k), the robot's Applied (pose_seq k) — with a synthetic receive time.  Feeding them
-to the logger's writer (``zentrack.components.logger.McapLog``) gives the log the logger would
+to the logger's writer (``zentrack.messages.logfile.McapLog``) gives the log the logger would
 have written, so ``zentrack analyze`` can be checked against ``zentrack simulate``.
 """
 

@@ -402,7 +402,7 @@ def writer(args: argparse.Namespace) -> int:
     """The logger's writer alone: ``McapLog.write`` of ``--n`` Pose payloads on 10 keys."""
     import tempfile
 
-    from zentrack.components.logger import McapLog
+    from zentrack.messages.logfile import McapLog
 
     payloads = [(f"zentrack/b{j % 10}/pose", _pose_bytes(j // 10)) for j in range(args.n)]
     with tempfile.TemporaryDirectory() as d:
@@ -431,9 +431,9 @@ def genlog(args: argparse.Namespace) -> int:
     from the in-process simulation: per tick and robot Pose, Reference, ControllerState, Twist,
     Applied (with ``pose_seq``) in the order a lockstep run logs them, robots interleaved,
     payloads encoded by the wire codec, plus start/done Events and the run metadata."""
-    from zentrack.components.logger import McapLog, run_metadata
     from zentrack.deploy.scenario import load_scenario, scenario_to_dict
     from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.messages.logfile import McapLog, run_metadata
     from zentrack.messages.wire import Applied, ControllerState, Event, Keys
 
     t_begin = time.perf_counter()

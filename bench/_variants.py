@@ -103,7 +103,7 @@ def logger_drain(argv: list[str]) -> int:
         print_summary,
         zenoh_config,
     )
-    from zentrack.components.logger import McapLog
+    from zentrack.messages.logfile import McapLog
     from zentrack.messages.wire import all_keys, run_alive
 
     ap = argparse.ArgumentParser(prog="python -m bench._variants logger-drain")

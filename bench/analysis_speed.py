@@ -4,7 +4,7 @@ over the same file with the mcap reader.
 The log: 10 robots (laws fixed, paper, mit, fl in turn, circle), 3600 s at T = 0.1 s — run in
 lockstep through ``zentrack launch`` when the launcher gets there within ``LOCKSTEP_BUDGET_S`` (600 s)
 (estimated from a 30 s run first); otherwise written by the logger's writer
-(:class:`zentrack.components.logger.McapLog`) from the in-process simulation, which gives the
+(:class:`zentrack.messages.logfile.McapLog`) from the in-process simulation, which gives the
 same channels, message types and counts (``bench._helpers genlog``).  The JSON says which.
 
 Timed as whole processes (interpreter start-up and imports included on both sides), best of

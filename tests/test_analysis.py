@@ -18,9 +18,9 @@ from zentrack.analysis.log import align_seq, align_stamp, read_log, to_result
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_metrics
 from zentrack.analysis.report import analyze_run
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.logger import McapLog
 from zentrack.deploy.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
+from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import LOG_METADATA_RUN, MESSAGE_TYPES, encode, json_schema
 
 REPO = Path(__file__).resolve().parent.parent

@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from zentrack.analysis.recover import recover, scan
-from zentrack.components.logger import McapLog
+from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import LOG_METADATA_RUN, Keys, Pose, encode
 
 ZENTRACK = str(Path(sys.executable).with_name("zentrack"))

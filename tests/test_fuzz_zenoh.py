@@ -54,8 +54,8 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from zentrack.components.common import parse_summaries
-from zentrack.components.logger import stamp_seq
 from zentrack.components.node import LivenessWatch
+from zentrack.messages.logfile import stamp_seq
 from zentrack.messages.wire import (
     NAME_RE,
     Applied,

@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from zentrack.components.common import parse_summaries
-from zentrack.components.logger import McapLog, stamp_ns, stamp_seq
+from zentrack.messages.logfile import McapLog, stamp_ns, stamp_seq
 from zentrack.messages.wire import (
     EVENT_DONE,
     LOG_MALFORMED_PREFIX,
