@@ -55,6 +55,7 @@ from zentrack.components.node import Counts, LivenessWatch, add_scenario_args, l
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
+from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
 from zentrack.control.spec import initial_pose, n_ticks
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -293,7 +294,8 @@ class Outputs:
 
 
 def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
-    """The robot is the clock.  Returns True when all ticks ran."""
+    """The robot is the clock.  Returns True when all ticks ran.  Each tick is
+    ``control/robot.py``'s, as in ``zentrack simulate``: only the answers come over Zenoh."""
     held = (0.0, 0.0)
     for k in range(r.n):
         if stop.is_set():
@@ -301,13 +303,13 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
         tk = k * r.T
         with r.cond:
             ev = r.due_selects(k)
-            r.sv, ev2 = sup.begin_tick(r.sv)
+            rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, held))
+            r.sv, r.plant = rs.sv, rs.plant
         out.events(tk, [*ev, *ev2])
-        p = plant_measure(r.spec.plant, r.plant)
         r.stats["ticks"] += 1
         if p is None:  # drop-out: nothing published, the last command is held
             r.stats["dropouts"] += 1
-            r.plant = plant_step(r.spec.plant, r.plant, held[0], held[1], r.T)
+            r.plant = dropout_tick(r.spec, rs, r.T).plant
             continue
         with r.cond:
             r.k = k
@@ -316,11 +318,10 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
             if stop.is_set():
                 return False
-            r.sv, dec = sup.decide_lockstep(r.sv, r.safety, k)
+            rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, held), k, r.T)
+            r.sv, r.plant, held = rs.sv, rs.plant, rs.held
         out.put_applied(k, tk, dec)
         out.events(tk, dec.events)
-        held = (dec.v, dec.w)
-        r.plant = plant_step(r.spec.plant, r.plant, dec.v, dec.w, r.T)
     return True
 
 

@@ -20,7 +20,8 @@ import numpy as np
 from zentrack.control import supervisor as sup
 from zentrack.control.kinematics import T_DEFAULT, BasePose, point_h
 from zentrack.control.laws import PoseIn, RefIn
-from zentrack.control.plant import plant_init, plant_measure, plant_step
+from zentrack.control.plant import plant_init
+from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
 from zentrack.control.spec import (  # re-exported: the run's specification lives there
     ControllerSpec,
     RobotSpec,
@@ -82,8 +83,7 @@ def simulate_robot(
         raise ValueError(f"robots.{robot.name}.selected: {selected!r} is not one of {names}")
     ctrls = {c.name: make_controller(robot, c, T) for c in robot.controllers}
     n = n_ticks(duration, T)
-    state = plant_init(robot.plant, initial_pose(robot), seed)
-    sv = sup.init(selected)
+    rs = RobotState(plant_init(robot.plant, initial_pose(robot), seed), sup.init(selected))
     pending = sorted(switches)
     alive = frozenset(names)
 
@@ -101,26 +101,26 @@ def simulate_robot(
 
     for k in range(n):
         tk = k * T
+        sv = rs.sv
         while pending and pending[0][0] <= tk + 1e-12:
             sv, _, _ = sup.on_select(sv, pending.pop(0)[1], alive)
-        sv, _ = sup.begin_tick(sv)
-        p = plant_measure(robot.plant, state)
+        rs, p, _ = start_tick(robot, replace(rs, sv=sv))
         r = RefIn.from_sample(sample(robot.trajectory, tk))
         t[k] = tk
         if p is None:
             # pose drop-out: nothing is published this tick, so nobody answers; the robot
             # holds the command it applied last (as a real base holds its last cmd_vel)
-            held = (applied["v"][k - 1], applied["w"][k - 1]) if k else (0.0, 0.0)
-            _record_dropout(k, pose, h, ref, r, cmd, names, applied, held)
+            _record_dropout(k, pose, h, ref, r, cmd, names, applied, rs.held)
             source.append("dropout")
-            selected_at.append(sv.selected)
-            state = plant_step(robot.plant, state, held[0], held[1], T)
+            selected_at.append(rs.sv.selected)
+            rs = dropout_tick(robot, rs, T)
             continue
         for key, val in zip(("x", "y", "theta", "v", "w"), p, strict=True):
             pose[key][k] = val
         h["x"][k], h["y"][k] = point_h(BasePose(p.x, p.y, p.theta), robot.a)
         for key, val in zip(("t", "x", "y", "vx", "vy", "theta", "v", "w"), r, strict=True):
             ref[key][k] = val
+        sv = rs.sv
         for c, ctrl in ctrls.items():
             out = ctrl.step(PoseIn(*p), r)
             row = cmd[c]
@@ -129,12 +129,11 @@ def simulate_robot(
             for ek, ev in out.extra.items():
                 extra[c].setdefault(ek, np.full(n, math.nan))[k] = ev
             sv = sup.on_cmd(sv, c, out.v, out.w, k, tk)
-        sv, dec = sup.decide_lockstep(sv, robot.safety, k)
+        rs, dec = end_tick(robot, replace(rs, sv=sv), k, T)
         applied["v"][k], applied["w"][k] = dec.v, dec.w
         applied["sat_v"][k], applied["sat_w"][k] = dec.sat_v, dec.sat_w
         source.append(dec.source)
         selected_at.append(dec.selected)
-        state = plant_step(robot.plant, state, dec.v, dec.w, T)
 
     return SimResult(
         robot=robot.name,
@@ -148,7 +147,7 @@ def simulate_robot(
         source=source,
         selected=selected_at,
         trajectory=robot.trajectory.shape,
-        supervisor=sv,
+        supervisor=rs.sv,
         final_states={c: ctrl.state for c, ctrl in ctrls.items()},
     )
 

@@ -1,0 +1,54 @@
+"""One lockstep robot tick, pure: the robot side of a tick that ``zentrack simulate``
+(:func:`zentrack.control.simulate.simulate_robot`) and the robot process in lockstep
+(``components/sim.py``) both run, so a launched lockstep run equals the in-process one by
+construction, not only by test.
+
+A tick k: :func:`start_tick` (a select that is due takes effect, the plant is measured: a
+pose, or ``None`` for a drop-out); then either :func:`dropout_tick` (nothing was published:
+the base holds the command it applied last, over the tick) or, once the controllers answered,
+:func:`end_tick` (the supervisor decides on tick k's answers, the plant moves under the
+decision for one period).  Where the answers come from — in-process calls or Zenoh — is the
+caller's business; so are the selects (they need the set of live controllers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+from zentrack.control import supervisor as sup
+from zentrack.control.plant import plant_measure, plant_step
+from zentrack.control.spec import RobotSpec
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """The robot between ticks: its plant, its supervisor, the command its base holds."""
+
+    plant: Any
+    sv: sup.SupervisorState
+    held: tuple[float, float] = (0.0, 0.0)
+
+
+def start_tick(
+    spec: RobotSpec, s: RobotState
+) -> tuple[RobotState, Any, tuple[tuple[str, str], ...]]:
+    """(state, measured pose or None for a drop-out, the supervisor's events)."""
+    sv, events = sup.begin_tick(s.sv)
+    return replace(s, sv=sv), plant_measure(spec.plant, s.plant), events
+
+
+def dropout_tick(spec: RobotSpec, s: RobotState, T: float) -> RobotState:
+    """A tick without a pose: nobody could answer, the base holds its last command."""
+    return replace(s, plant=plant_step(spec.plant, s.plant, s.held[0], s.held[1], T))
+
+
+def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
+    """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``) and move
+    the plant under the decision for one period."""
+    sv, dec = sup.decide_lockstep(s.sv, spec.safety, k)
+    plant = plant_step(spec.plant, s.plant, dec.v, dec.w, T)
+    return RobotState(plant, sv, (dec.v, dec.w)), dec
+
+
+__all__ = ["RobotState", "dropout_tick", "end_tick", "start_tick"]
