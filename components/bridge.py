@@ -37,6 +37,7 @@ from typing import Any
 
 import zenoh
 
+from zentrack.components.backend import Backend
 from zentrack.components.bridge_options import (
     RELIABILITIES,
     TRANSPORTS,
@@ -49,7 +50,7 @@ from zentrack.components.bridge_options import (
     resolve_topic,
 )
 from zentrack.components.common import setup_logging
-from zentrack.components.sim import Backend, Outputs, Robot, add_robot_args, run_robot
+from zentrack.components.sim import Outputs, Robot, add_robot_args, run_robot
 from zentrack.control.laws import PoseIn
 from zentrack.control.spec import initial_pose
 from zentrack.messages import ros2 as cdr

@@ -39,6 +39,7 @@ from typing import Any
 
 import zenoh
 
+from zentrack.components.backend import Backend
 from zentrack.components.common import (
     Rejections,
     SeqPublisher,
@@ -323,33 +324,6 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
         out.put_applied(k, tk, dec)
         out.events(tk, dec.events)
     return True
-
-
-class Backend:
-    """The plant side of the realtime loop: what is measured at a tick and where the decided
-    command goes.  :class:`PlantBackend` is the simulated robot; the ROS 2 bridge's backend is
-    a real one (components/bridge.py).  The loop, safety layer and selection are the same."""
-
-    def prepare(self, stop: threading.Event, timeout: float) -> str | None:
-        """Before the liveliness token (alive = ready): None, or why the robot is not ready."""
-        return None
-
-    def measure(self, k: int) -> PoseIn | None:
-        """The robot's pose at tick k (None: no pose this tick)."""
-        raise NotImplementedError
-
-    def actuate(self, k: int, v: float, w: float) -> None:
-        """Apply the command decided for tick k."""
-
-    def dropout(self, k: int) -> None:
-        """Tick k had no pose (no decision is made)."""
-
-    def close(self) -> None:
-        """At exit, before the final events."""
-
-    def summary(self) -> dict[str, Any]:
-        """Extra fields for the summary line."""
-        return {}
 
 
 class PlantBackend(Backend):
