@@ -91,18 +91,9 @@ def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
             return f"{x:.4g}"
         return str(x)
 
-    cells = [[fmt(r.get(c, "")) for c in columns] for r in rows]
-    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
-    line = "  ".join(c.ljust(widths[i]) for i, c in enumerate(columns))
-    sep = "  ".join("-" * w for w in widths)
-    body = [
-        "  ".join(
-            row[i].rjust(widths[i]) if i >= 3 else row[i].ljust(widths[i])
-            for i in range(len(columns))
-        )
-        for row in cells
-    ]
-    return "\n".join([line, sep, *body])
+    from zentrack.analysis.table import left_of, text
+
+    return text(columns, [[fmt(r.get(c, "")) for c in columns] for r in rows], left_of(3))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from zentrack.analysis.metrics import (
     format_table,
     result_row,
 )
+from zentrack.analysis.table import left_in, markdown
 
 ID_COLUMNS = ["robot", "controller", "trajectory"]
 #: the main table (same columns as ``zentrack simulate``)
@@ -94,10 +95,8 @@ def _md_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
             return "–" if not math.isfinite(v) else f"{v:.4g}"
         return str(v)
 
-    head = "| " + " | ".join(columns) + " |"
-    sep = "|" + "|".join("---" if c in ID_COLUMNS else "---:" for c in columns) + "|"
-    body = ["| " + " | ".join(fmt(r.get(c, "")) for c in columns) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
+    cells = [[fmt(r.get(c, "")) for c in columns] for r in rows]
+    return markdown(columns, cells, left_in(columns, set(ID_COLUMNS)))
 
 
 FIG_CAPTIONS = {

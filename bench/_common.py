@@ -377,19 +377,10 @@ def fmt(x: Any, digits: int = 1) -> str:
 
 
 def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    cells = [[str(h) for h in header]] + [[fmt(c) for c in r] for r in rows]
-    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    from zentrack.analysis.table import left_of, text
+
     print(f"\n{title}")
-    for j, r in enumerate(cells):
-        print(
-            "  "
-            + "  ".join(
-                c.rjust(w) if j and i else c.ljust(w)
-                for i, (c, w) in enumerate(zip(r, widths, strict=True))
-            )
-        )
-        if j == 0:
-            print("  " + "  ".join("-" * w for w in widths))
+    print(text([str(h) for h in header], [[fmt(c) for c in r] for r in rows], left_of(1), "  "))
 
 
 # ---------------------------------------------------------------------------------------------

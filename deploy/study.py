@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from zentrack.analysis.table import left_of, markdown
 from zentrack.deploy import sweep as sweepmod
 
 SWEEPS = ("paper", "translation", "fixed_gains")
@@ -134,11 +135,8 @@ MARK = {"ok": "", "unconverged": " ~", "diverged": " ✗", "failed": " ⚠", "mi
 
 def md_table(head: list[str], rows: list[list[str]], left: int | set[int] = 1) -> str:
     """A Markdown table; columns ``< left`` (or in the set ``left``) are left-aligned."""
-    is_left = (lambda i: i in left) if isinstance(left, set) else (lambda i: i < left)
-    lines = ["| " + " | ".join(head) + " |"]
-    lines.append("|" + "|".join("---" if is_left(i) else "---:" for i in range(len(head))) + "|")
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
+    is_left = (lambda i: i in left) if isinstance(left, set) else left_of(left)
+    return markdown(head, rows, is_left)
 
 
 # ---------------------------------------------------------------------------------------------

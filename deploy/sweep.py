@@ -63,6 +63,7 @@ from typing import Any
 
 import tomli_w
 
+from zentrack.analysis.table import left_in, markdown
 from zentrack.deploy.scenario import ScenarioError, add_set_flag, apply_override, load_scenario
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
@@ -1051,10 +1052,9 @@ def md_table(rows: list[dict[str, Any]], columns: list[str] | tuple[str, ...]) -
     def cell(v: Any) -> str:
         return fmt(v).replace("|", "\\|")
 
-    head = "| " + " | ".join(columns) + " |"
-    sep = "|" + "|".join("---" if c in text_cols else "---:" for c in columns) + "|"
-    body = ["| " + " | ".join(cell(r.get(c)) for c in columns) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
+    cols = list(columns)
+    cells = [[cell(r.get(c)) for c in cols] for r in rows]
+    return markdown(cols, cells, left_in(cols, text_cols))
 
 
 def status_counts(rows: list[dict[str, Any]]) -> dict[str, int]:

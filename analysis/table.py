@@ -1,0 +1,48 @@
+"""The one table renderer: plain text (terminal) and Markdown (reports, docs), for every table
+zentrack prints or writes — ``simulate``/``analyze``, the analysis report, sweeps, the study,
+the benchmarks.  Callers format their cells (each has its own number style); this lays them out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+#: which columns are left-aligned, by index (the others are right-aligned: numbers)
+Align = Callable[[int], bool]
+
+
+def left_of(n: int) -> Align:
+    """The first ``n`` columns left-aligned."""
+    return lambda i: i < n
+
+
+def left_in(columns: Sequence[str], text_columns: set[str] | frozenset[str]) -> Align:
+    """The columns named in ``text_columns`` left-aligned."""
+    return lambda i: columns[i] in text_columns
+
+
+def text(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align, indent: str = "") -> str:
+    """A plain-text table: a header, a rule of dashes, the rows; columns two spaces apart."""
+    cells = [list(head), *[list(r) for r in rows]]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(head))]
+
+    def line(r: Sequence[str], align: bool = True) -> str:
+        parts = [
+            c.ljust(w) if not align or left(i) else c.rjust(w)
+            for i, (c, w) in enumerate(zip(r, widths, strict=True))
+        ]
+        return indent + "  ".join(parts)
+
+    rule = indent + "  ".join("-" * w for w in widths)
+    return "\n".join([line(head, align=False), rule, *(line(r) for r in cells[1:])])
+
+
+def markdown(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align) -> str:
+    """A Markdown table (``|`` in a cell is escaped by the caller when it can occur)."""
+    sep = "|" + "|".join("---" if left(i) else "---:" for i in range(len(head))) + "|"
+    lines = ["| " + " | ".join(head) + " |", sep]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+__all__ = ["Align", "left_in", "left_of", "markdown", "text"]
