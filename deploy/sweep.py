@@ -63,27 +63,15 @@ from typing import Any
 
 import tomli_w
 
+from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.analysis.table import left_in, markdown
 from zentrack.deploy.scenario import ScenarioError, add_set_flag, apply_override, load_scenario
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
-#: the metric columns of every row (names of ``zentrack analyze --json``)
-METRICS = (
-    "iae",
-    "ise",
-    "itae",
-    "rms",
-    "max",
-    "final",
-    "tv_v",
-    "tv_w",
-    "sat_v",
-    "sat_w",
-    "kx",
-    "ky",
-)
+#: the metric columns of every row: the names of ``zentrack analyze --json`` (one registry)
+METRICS = METRIC_NAMES
 ID_COLUMNS = (
     "run",
     "controller",
