@@ -15,7 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "zentrack.deploy.simulate_cmd",
         "run a scenario in process (no Zenoh) and print metrics",
     ),
-    "launch": ("zentrack.deploy.launcher", "start every process of a scenario and run it"),
+    "launch": ("zentrack.deploy.launch_cmd", "start every process of a scenario and run it"),
     "site": ("zentrack.deploy.site", "credentials for a secure run across machines (routers' TLS)"),
     "demo": ("zentrack.deploy.demo", "the main job: paper comparison end to end, log + figures"),
     "select": ("zentrack.deploy.select_cmd", "hot swap: select a robot's controller by key"),

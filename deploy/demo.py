@@ -14,7 +14,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from zentrack.deploy import launcher
+from zentrack.deploy import launch_cmd
 from zentrack.deploy.scenario import add_set_flag
 
 SCENARIOS = ("paper_circle", "paper_lemniscate", "paper_lissajous")
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.verbose:
             largv.append("--quiet")
         print(f"== {name}", flush=True)
-        rc = launcher.main(largv)
+        rc = launch_cmd.main(largv)
         figs: Path | None = None
         if rc == 0 and analyze is not None:
             figs = run_dir / "report"

@@ -1,0 +1,148 @@
+"""``zentrack launch``: the command line of the launcher (deploy/launcher.py runs the run).
+
+Parses the flags, loads and checks the scenario (a run across hosts needs ``--host``, a secure
+one also ``--site``), makes the run folder and hands over to :class:`Launcher`.  The run itself
+— phases, files, exit status — is described in deploy/launcher.py and docs/runtime.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from datetime import datetime
+from pathlib import Path
+
+from zentrack.deploy.launcher import Launcher
+from zentrack.deploy.launcher import __doc__ as LAUNCH_DOC
+from zentrack.deploy.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="zentrack launch",
+        description=LAUNCH_DOC,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--realtime",
+        dest="timing",
+        action="store_const",
+        const="realtime",
+        help="10 Hz wall clock (default: the scenario's timing)",
+    )
+    mode.add_argument(
+        "--lockstep",
+        dest="timing",
+        action="store_const",
+        const="lockstep",
+        help="the robot is the clock: deterministic, as fast as messages go",
+    )
+    ap.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/)",
+    )
+    add_set_flag(ap, "a scenario field", "duration=10")
+    ap.add_argument(
+        "--host",
+        default=None,
+        metavar="NAME",
+        help="a run across machines: which of the scenario's [hosts] this machine is (starts "
+        "its router and the components placed on it; docs/deployment.md)",
+    )
+    ap.add_argument(
+        "--site",
+        default=None,
+        metavar="DIR",
+        help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
+    )
+    ap.add_argument(
+        "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
+    )
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="fail the run if the robots are not done after this many seconds",
+    )
+    ap.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=60.0,
+        help="bound on each wait for components to be alive (s)",
+    )
+    ap.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="the children's logging level",
+    )
+    ap.add_argument(
+        "--quiet",
+        action="store_true",
+        help="only the launcher's own lines on stdout (everything in launch.log)",
+    )
+    ap.add_argument(
+        "--secure",
+        action="store_true",
+        help="per-run credentials and a default-deny ACL for every process (also: secure = "
+        "true in the scenario; docs/security.md)",
+    )
+    return ap
+
+
+def prepare(args: argparse.Namespace) -> tuple[Scenario, Path]:
+    overrides = list(args.overrides)
+    if args.timing:
+        overrides.append(f"timing={args.timing}")
+    sc = load_scenario(args.scenario, overrides)
+    if sc.hosts and not args.host:
+        raise ScenarioError(
+            f"--host: the scenario places its components on hosts {sorted(sc.hosts)}; "
+            "say which one this machine is"
+        )
+    if args.host and args.host not in sc.hosts:
+        known = sorted(sc.hosts) if sc.hosts else "none: the scenario has no [hosts] table"
+        raise ScenarioError(f"--host {args.host}: not a host of the scenario (hosts: {known})")
+    if sc.hosts and (args.secure or sc.secure):
+        from zentrack.deploy.site import SiteError, check_secure_hosts, load_site
+
+        check_secure_hosts(sc)
+        if not args.site:
+            raise ScenarioError("--site: a secure run across hosts needs the site folder "
+                                "(zentrack site init DIR --scenario …, copied to each host)")  # fmt: skip
+        try:
+            load_site(args.site, sc, args.host)
+        except SiteError as e:
+            raise ScenarioError(str(e)) from None
+    if args.out:
+        run_dir = Path(args.out)
+    else:
+        run_dir = Path("runs") / f"{sc.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return sc, run_dir
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    args.argv = argv
+    try:
+        sc, run_dir = prepare(args)
+    except ScenarioError as e:
+        print(f"zentrack launch: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"zentrack launch: {e}", file=sys.stderr)
+        return 2
+    return Launcher(sc, run_dir, args, Path(args.scenario)).run()
+
+
+__all__ = ["build_parser", "main", "prepare"]
