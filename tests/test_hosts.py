@@ -255,6 +255,21 @@ def test_partition_of_two_seconds_stops_the_robot_and_heals(across, procs, rt) -
     assert "robot_silent" in ws_side and "robot_heard" in ws_side[ws_side.index("robot_silent") :]
 
 
+def kill_router(run: HostRun, rt: Any) -> tuple[Any, float, float]:
+    """SIGKILL a host's router; (a canary started just before, the kill time, the time its
+    launcher's new router printed its ready line)."""
+    router = next(c for c in run.result()["children"] if c["kind"] == "router")
+    canary = rt.Canary()
+    os.kill(router["pid"], signal.SIGKILL)
+    t_kill = time.monotonic()
+    ready = "[router] ZENTRACK_READY"
+    run.child.wait_line(  # the second router's line (the first one's is still queued)
+        lambda s: s.startswith(ready) and sum(x.startswith(ready) for x in run.child.lines) > 1,
+        30,
+    )
+    return canary, t_kill, time.monotonic()
+
+
 def test_workstation_router_killed_and_restarted(across, procs, rt) -> None:
     """SIGKILL of the workstation's router mid-run: its launcher restarts it on the same
     endpoints, the workstation's clients and the robot host's router reconnect by themselves.
@@ -265,16 +280,7 @@ def test_workstation_router_killed_and_restarted(across, procs, rt) -> None:
     with rt.two_hosts("k") as hosts:
         robot, ws, probe = start_realtime(across, procs, hosts, *flags)
         probe.wait_line(at_tick(40), 120)
-        router = next(c for c in ws.result()["children"] if c["kind"] == "router")
-        canary = rt.Canary()
-        os.kill(router["pid"], signal.SIGKILL)
-        t_kill = time.monotonic()
-        ready = "[router] ZENTRACK_READY"
-        ws.child.wait_line(  # the second router's line (the first one's is still queued)
-            lambda s: s.startswith(ready) and sum(x.startswith(ready) for x in ws.child.lines) > 1,
-            30,
-        )
-        t_up = time.monotonic()
+        canary, t_kill, t_up = kill_router(ws, rt)
         ticks = finish(robot, ws, probe)
         stall = canary.stop()  # a machine stall is added to the bounds
     stop_s, resume_s = outage(ticks, t_kill, t_up, T, bound)
@@ -417,18 +423,7 @@ def test_robot_host_router_killed_and_restarted(across, procs, rt) -> None:
     with rt.two_hosts("r") as hosts:
         robot, ws, probe = start_realtime(across, procs, hosts, *flags)
         probe.wait_line(at_tick(40), 120)
-        router = next(c for c in robot.result()["children"] if c["kind"] == "router")
-        canary = rt.Canary()
-        os.kill(router["pid"], signal.SIGKILL)
-        t_kill = time.monotonic()
-        ready = "[router] ZENTRACK_READY"
-        robot.child.wait_line(
-            lambda s: (
-                s.startswith(ready) and sum(x.startswith(ready) for x in robot.child.lines) > 1
-            ),
-            30,
-        )
-        t_up = time.monotonic()
+        canary, t_kill, t_up = kill_router(robot, rt)
         ticks = finish(robot, ws, probe)
         stall = canary.stop()  # a machine stall is added to the bounds
     after = [a for a in ticks if a.t >= t_up]
