@@ -63,6 +63,10 @@ class RobotScenario(RobotSpec):
     #: the machine of the robot side (sim or bridge) and of the trajectory generator
     host: str = ""
     trajectory_host: str = ""
+    #: on pose k the generator also publishes the references up to k + N (default: 1 in
+    #: lockstep, 0 in realtime); across a slow link, controllers beside the robot need N ≥ the
+    #: round trip in ticks (docs/deployment.md)
+    trajectory_lookahead: int | None = None
 
 
 @dataclass(frozen=True)
@@ -370,6 +374,10 @@ def validate(sc: Scenario) -> Scenario:
         if r.name in seen:
             raise ScenarioError(f"{p}.name: duplicate robot name {r.name!r}")
         seen.add(r.name)
+        if r.trajectory_lookahead is not None and r.trajectory_lookahead < 0:
+            raise ScenarioError(
+                f"{p}.trajectory_lookahead: must be >= 0, got {r.trajectory_lookahead}"
+            )
         if r.backend not in BACKENDS:
             raise ScenarioError(f"{p}.backend: one of {BACKENDS}, got {r.backend!r}")
         if r.backend == "ros2":  # a real robot (the sim ignores backend_options)

@@ -49,9 +49,11 @@ def trajectory_params(args: argparse.Namespace) -> TrajectoryParams:
     Also settles ``args.T`` (flag, else the scenario's, else the default period) and
     ``args.last_tick`` (the scenario's last tick; None without a scenario)."""
     args.last_tick = None
+    args.scenario_lookahead = None
     if args.scenario:
         sc = load_scenario_arg(args.scenario, args.overrides)
         base = sc.robot(args.robot).trajectory
+        args.scenario_lookahead = sc.robot(args.robot).trajectory_lookahead
         args.T = sc.T if args.T is None else args.T
         args.last_tick = n_ticks(sc.duration, sc.T) - 1  # no reference beyond the run
         values = dataclasses.asdict(base)
@@ -89,8 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=None,
         metavar="N",
-        help="on pose k also publish the references of ticks up to k+N (default: 1 in "
-        "lockstep, 0 in realtime)",
+        help="on pose k also publish the references of ticks up to k+N (default: the "
+        "scenario's trajectory_lookahead, else 1 in lockstep, 0 in realtime)",
     )
     args = ap.parse_args(argv)
     name = args.name or args.robot
@@ -100,7 +102,9 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(args.robot, args.prefix)
         if not args.T > 0:
             raise ValueError(f"--T: must be > 0, got {args.T}")
-        lookahead = args.lookahead
+        lookahead = args.lookahead  # the flag, else the scenario's, else the timing's default
+        if lookahead is None:
+            lookahead = args.scenario_lookahead
         if lookahead is None:
             lookahead = 1 if args.timing == "lockstep" else 0
         if lookahead < 0:

@@ -643,3 +643,32 @@ def test_mid_run_start_on_the_robot_host(across, rt) -> None:
     assert fl and min(c.pose_seq for c in fl) >= 30, "fl answered only after its start"
     applied = log.msgs("zentrack/r1/applied")
     assert {a.controller for a in applied if a.pose_seq >= 55} == {"fl"}
+
+
+def test_trajectory_lookahead_feeds_a_robot_side_controller_across_a_slow_link(
+    across, procs, rt, tmp_path
+) -> None:
+    """100 ms added each way: a controller beside the robot gets its reference from the
+    workstation a round trip (2 periods) late — it starves at the deadman's bound without a
+    lookahead (bench hosts: 51 % deadman ticks).  With ``trajectory_lookahead = 3`` the
+    references arrive before their poses: every tick of ``fl`` (on the robot host, selected
+    from 2 s) answers its own pose at once and nothing is ever stale."""
+    with rt.two_hosts("a") as hosts:
+        relay_flags, ctl = start_relay(procs, rt, hosts, tmp_path)
+        assert rt.netlab.relay_command(ctl, "delay 100 0")["delay_ms"] == 100.0
+        flags = (
+            "--set", "timing=realtime", "--set", "duration=8",
+            "--set", "robots.0.switches.0.t=2.0", "--set", "robots.0.trajectory_lookahead=3",
+            *relay_flags,
+        )  # fmt: skip
+        robot, ws, probe = start_realtime(across, procs, hosts, *flags)
+        ticks = finish(robot, ws, probe)
+    late = [a for a in ticks if a.k >= 30]
+    by_fl = [a for a in late if a.source == "fl"]
+    print(
+        f"100 ms each way, lookahead 3: {len(by_fl)}/{len(late)} ticks from fl after 3 s, "
+        f"{sum(a.cmd_seq == a.k for a in by_fl)} answering their own pose"
+    )
+    assert len(by_fl) == len(late), [a.source for a in late if a.source != "fl"][:10]
+    assert sum(a.cmd_seq == a.k for a in by_fl) >= 0.9 * len(by_fl)
+    assert summary_of(robot, "r1/sim")["stale_cmds"] == 0
