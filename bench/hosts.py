@@ -91,7 +91,6 @@ def one_delay(net: Any, delay_ms: float, duration: float, work: Path) -> dict[st
 
     from zentrack.analysis.log import read_log, to_result
     from zentrack.analysis.metrics import result_row
-    from zentrack.messages.wire import Applied
 
     work.mkdir(parents=True, exist_ok=True)
     flags = ["--set", "timing=realtime", "--set", f"duration={duration:g}", "--quiet"]
@@ -120,7 +119,8 @@ def one_delay(net: Any, delay_ms: float, duration: float, work: Path) -> dict[st
     row = result_row(to_result(log, "r1"))
     sims = json.loads((work / "robot" / "summaries.json").read_text())
     sim = next(r for r in sims if r["label"] == "r1/sim")
-    applied = [m for _, m in _applied(work / "ws" / "run.mcap", Applied)]
+    channel = log.robots["r1"].applied
+    applied = list(channel.msgs) if channel is not None else []
     steady = [a for a in applied if a.pose_seq is not None and a.pose_seq >= 10]
     late = [a for a in steady if a.cmd_seq is None or a.cmd_seq < a.pose_seq]
     ages = [a.pose_seq - a.cmd_seq for a in steady if a.cmd_seq is not None]
@@ -137,18 +137,6 @@ def one_delay(net: Any, delay_ms: float, duration: float, work: Path) -> dict[st
         "late_answers": sim["late_answers"],
         "relay_chunks": relay["chunks"],
     }
-
-
-def _applied(path: Path, cls: type) -> list[tuple[int, Any]]:
-    from mcap.reader import make_reader
-
-    from zentrack.messages.wire import decode
-
-    out = []
-    with open(path, "rb") as f:
-        for _, _ch, m in make_reader(f).iter_messages(topics=["zentrack/r1/applied"]):
-            out.append((m.log_time, decode(cls, m.data)))
-    return out
 
 
 def figure(rows: list[dict[str, Any]], iae_sim: float) -> Path:

@@ -483,8 +483,6 @@ class SecurityPlan:
     tls: TlsFiles | None = None
     #: a run across hosts: the other hosts' routers (docs/deployment.md)
     peer: PeerRouters | None = field(default=None, compare=False)
-    #: clients connect without TLS (loopback on their own host) while the router uses it
-    clients_tls: bool = True
     _creds: Mapping[Identity, Credential] = field(default_factory=dict, compare=False)
 
     @classmethod
@@ -529,7 +527,6 @@ class SecurityPlan:
             directory=directory,
             tls=tls,
             peer=peer,
-            clients_tls=peer is None,
             _creds=MappingProxyType(creds),
         )
         plan.write()
@@ -584,7 +581,8 @@ class SecurityPlan:
 
     @property
     def _client_tls(self) -> TlsFiles | None:
-        return self.tls if self.clients_tls else None
+        """Across hosts the clients reach their router on loopback: no TLS for them."""
+        return self.tls if self.peer is None else None
 
     def client_config(
         self, role: str, robot: str | None = None, name: str | None = None

@@ -34,7 +34,8 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import zenoh
@@ -76,6 +77,8 @@ WAIT_SLICE = 0.2
 #: realtime: how many recent poses' publish times a robot keeps (a command answering an
 #: older one is stale by far: 64 ticks is 6.4 s at 10 Hz, cmd_timeout is 0.3 s)
 POSE_TIMES_KEPT = 64
+#: realtime: how many answer round trips per controller the summary's percentiles cover
+RTT_KEPT = 10_000
 #: the deadman wakes this long after a command's cmd_timeout (decide() needs age > timeout)
 STALE_EPS = 1e-4
 
@@ -128,8 +131,9 @@ class Robot:
         #: counts from its pose's (one clock, this robot's; see control/supervisor.py)
         self.pose_times: dict[int, float] = {}
         #: realtime: pose out → its answer in, per controller (s, this robot's clock only: the
-        #: round trip through every host on the way, whatever their clocks say)
-        self.answer_rtt: dict[str, list[float]] = {}
+        #: round trip through every host on the way, whatever their clocks say); the last
+        #: RTT_KEPT of each, so an hours-long session does not grow without bound
+        self.answer_rtt: dict[str, deque[float]] = {}
 
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
@@ -146,9 +150,13 @@ class Robot:
         with self.cond:
             if self.timing == "realtime":
                 since = self.pose_times.get(tw.pose_seq)
+                age = math.inf if since is None else self.now() - since
                 if since is not None:
-                    self.answer_rtt.setdefault(controller, []).append(self.now() - since)
-                if since is None or self.now() - since > self.safety.cmd_timeout:
+                    rtts = self.answer_rtt.get(controller)
+                    if rtts is None:
+                        rtts = self.answer_rtt[controller] = deque(maxlen=RTT_KEPT)
+                    rtts.append(age)
+                if since is None or age > self.safety.cmd_timeout:
                     # a pose this robot never published (or long forgotten), or a command
                     # already older than the deadman's bound: it can never be applied
                     self.stats["stale_cmds"] += 1
@@ -235,7 +243,7 @@ class Robot:
                 return
 
 
-def rtt_stats(values: list[float]) -> dict[str, float]:
+def rtt_stats(values: Iterable[float]) -> dict[str, float]:
     """p50 / p99 / max of round trips, in ms (nearest rank)."""
     v = sorted(values)
 

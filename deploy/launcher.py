@@ -494,7 +494,8 @@ class Launcher:
         self.children.extend([logger, *workers, *robots])
         self.open_session()
         assert self.ops is not None
-        self.ops.watch_done([c.robot for c in robots if c.remote and c.robot])
+        remote = [c.robot for c in robots if c.remote and c.robot]
+        self.ops.watch_done(remote)
         if not self.start_phase("the logger", [logger]):
             return self.finish([*workers, *robots], logger, router)
         first = [c for c in workers if c.start_at is None]
@@ -512,7 +513,6 @@ class Launcher:
         else:  # this host's mid-run starts (start_at), on the robots' poses too
             self.ops.arm_schedule(self.local(workers), self.say, switches=False)
         t_go = self._t_go = time.monotonic()
-        remote = [c.robot for c in robots if c.remote and c.robot]
         if sc.timing == "realtime":
             self.ops.watch_links(remote, sc.T, self._links_stop)
         self.status = "running"

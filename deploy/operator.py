@@ -21,8 +21,10 @@ host's router.  Through it the launcher
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -51,12 +53,11 @@ class PoseWatch:
     """Last pose arrival per robot (pure but for the clock passed in): which robots went
     silent, which came back.  Used by :meth:`OperatorSession.watch_links`."""
 
-    def __init__(self, robots: list[str], silent_after: float) -> None:
+    def __init__(self, silent_after: float) -> None:
         self.silent_after = silent_after
         self.last: dict[str, tuple[float, float, int]] = {}  # robot -> (arrival, stamp, seq)
         self.silent: dict[str, tuple[float, float, int]] = {}
         self.ended: set[str] = set()
-        self.robots = list(robots)
 
     def on_pose(
         self, robot: str, now: float, stamp: float, seq: int
@@ -129,9 +130,30 @@ class OperatorSession:
         self._token: Any = None
         self._links: PoseWatch | None = None
         self._links_lock = threading.Lock()
+        #: robot -> what each of its poses is handed to (one subscriber per robot)
+        self._pose_handlers: dict[str, list[Callable[[Pose], None]]] = {}
 
     def alive(self, key: str) -> bool:
         return key in self.watch
+
+    def on_poses(self, robot: str, handler: Callable[[Pose], None]) -> None:
+        """Hand every valid pose of ``robot`` to ``handler`` (Zenoh's thread); the robot's
+        pose key is subscribed once, whoever needs its poses."""
+        handlers = self._pose_handlers.get(robot)
+        if handlers is None:
+            handlers = self._pose_handlers[robot] = []
+
+            def on_pose(sample: Any) -> None:
+                try:
+                    pose = decode(Pose, sample.payload.to_bytes())
+                except ValueError:
+                    return
+                for h in handlers:
+                    h(pose)
+
+            keys = Keys(robot, self.prefix)
+            self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
+        handlers.append(handler)
 
     # -- robots on other hosts -------------------------------------------------------------
 
@@ -159,10 +181,10 @@ class OperatorSession:
         mid-run starts of ``workers`` (this host's)."""
         T = self.sc.T
         for r in self.sc.robots:
-            keys = Keys(r.name, self.prefix)
-            pub = SeqPublisher(self.session, keys.select)
-            self._select_pubs[r.name] = pub
             sw = sorted((s.t, s.controller) for s in r.switches) if switches else []
+            if sw:
+                pub = SeqPublisher(self.session, Keys(r.name, self.prefix).select)
+                self._select_pubs[r.name] = pub
             if self.sc.timing == "lockstep":
                 for t, name in sw:  # pre-stamped: the robot applies each at its tick
                     pub.put(Select(stamp=t, seq=pub.next_seq(), controller=name))
@@ -175,11 +197,8 @@ class OperatorSession:
             if not (sw or starts):
                 continue
 
-            def on_pose(sample: Any, robot: str = r.name) -> None:
-                try:
-                    stamp = decode(Pose, sample.payload.to_bytes()).stamp
-                except ValueError:
-                    return
+            def on_pose(pose: Pose, robot: str = r.name) -> None:
+                stamp = pose.stamp
                 with self._lock:
                     sw = self._pending_switches[robot]
                     while sw and stamp >= sw[0][0] - T - 1e-9:
@@ -190,43 +209,32 @@ class OperatorSession:
                     while st and stamp >= (st[0].start_at or 0.0) - 1e-9:
                         self._post(StartDue(st.pop(0)))
 
-            self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
+            self.on_poses(r.name, on_pose)
 
     def watch_links(self, robots: list[str], T: float, stop: threading.Event) -> None:
         """Realtime, robots on other hosts: ``robot_silent`` / ``robot_heard`` Events."""
-        import time
-
         if not robots:
             return
-        watch = self._links = PoseWatch(robots, SILENT_AFTER)
+        watch = self._links = PoseWatch(SILENT_AFTER)
         lock = self._links_lock
 
-        def on_pose(sample: Any, robot: str) -> None:
-            try:
-                p = decode(Pose, sample.payload.to_bytes())
-            except ValueError:
-                return
+        def on_pose(pose: Pose, robot: str) -> None:
             with lock:
-                ev = watch.on_pose(robot, time.monotonic(), p.stamp, p.seq)
+                ev = watch.on_pose(robot, time.monotonic(), pose.stamp, pose.seq)
             if ev is not None:
-                self._queue_event(robot, *ev)
+                self._post(LinkEvent(robot, *ev))
 
         for robot in robots:
-            keys = Keys(robot, self.prefix)
-            cb = (lambda r: lambda sample: on_pose(sample, r))(robot)
-            self._subs.append(self.session.declare_subscriber(keys.pose, cb))
+            self.on_poses(robot, functools.partial(on_pose, robot=robot))
 
         def loop() -> None:
             while not stop.wait(T):
                 with lock:
                     events = watch.check(time.monotonic())
                 for robot, kind, detail, stamp in events:
-                    self._queue_event(robot, kind, detail, stamp)
+                    self._post(LinkEvent(robot, kind, detail, stamp))
 
         threading.Thread(target=loop, daemon=True, name="link-watch").start()
-
-    def _queue_event(self, robot: str, kind: str, detail: str, stamp: float) -> None:
-        self._post(LinkEvent(robot, kind, detail, stamp))
 
     def link_done(self, robot: str) -> None:
         """The robot ended: its poses stopping is not a lost link."""

@@ -489,7 +489,7 @@ def test_realtime_across_hosts_tracks_like_one_host(across, launch, rt, tmp_path
 def test_pose_watch_reports_silence_and_its_end() -> None:
     from zentrack.deploy.operator import PoseWatch
 
-    w = PoseWatch(["r1"], silent_after=0.5)
+    w = PoseWatch(silent_after=0.5)
     assert w.on_pose("r1", 10.0, 4.0, 40) is None
     assert w.check(10.4) == []
     ((robot, kind, detail, stamp),) = w.check(10.6)
