@@ -43,6 +43,7 @@ def scenario_toml(
     timing: str = "lockstep",
     laws: tuple[str, ...] = ("fixed",),
     shape: str = "circle",
+    robots_per_process: int = 1,
 ) -> str:
     """A scenario with ``n_robots`` robots (``r0`` …), each with one controller per law."""
     lines = [
@@ -51,6 +52,7 @@ def scenario_toml(
         f"T = {T!r}",
         f'timing = "{timing}"',
         "seed = 0",
+        f"robots_per_process = {robots_per_process}",
         "",
         "[defaults.trajectory]",
         f'shape = "{shape}"',

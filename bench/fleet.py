@@ -1,6 +1,9 @@
 """Fleet scale: N robots at 10 Hz in realtime (trajectory + controller + sim each, one logger,
 one router), through ``zentrack launch --realtime``: the largest N with zero missed deadlines,
-in coarse steps 1, 5, 10, 20, 30 (stops after the first N with a miss).
+in coarse steps — 1, 5, 10, 20, 30 with a process per component per robot, then 20, 40, 60,
+80, 100 with ``robots_per_process = 20`` (one sim, one trajectory and one controller process
+per 20 robots; every key, token and summary still per robot).  Each series stops after the
+first N with a miss a machine pause does not explain.
 
 A missed deadline is a tick the sim's Ticker skipped (summary ``missed_ticks``) or a command
 answering pose k logged after pose k+1 or never (deadman events, their consequence, are
@@ -30,14 +33,21 @@ from bench._topology import (
 )
 
 NAME = "fleet"
-STEPS = (1, 5, 10, 20, 30)
+#: robots_per_process -> steps of N: a process per component per robot, then 20 robots per
+#: process (one sim, one trajectory, one controller process for each 20 robots)
+SERIES: dict[int, tuple[int, ...]] = {1: (1, 5, 10, 20, 30), 20: (20, 40, 60, 80, 100)}
+STEPS = tuple(sorted({n for steps in SERIES.values() for n in steps}))
 
 
-def fleet_run(n: int, duration: float, logdir: Path, via_launcher: bool) -> dict[str, Any]:
-    d = logdir / f"fleet_{n}"
+def fleet_run(
+    n: int, duration: float, logdir: Path, via_launcher: bool, per_process: int = 1
+) -> dict[str, Any]:
+    d = logdir / f"fleet_{n}_{per_process}"
     d.mkdir(parents=True, exist_ok=True)
     sc = d / f"fleet_{n}.toml"
-    sc.write_text(scenario_toml(f"fleet_{n}", n, duration, timing="realtime"))
+    sc.write_text(
+        scenario_toml(f"fleet_{n}", n, duration, timing="realtime", robots_per_process=per_process)
+    )
     mon = StallMonitor(d)
     if via_launcher:
         lr = launch(sc, "realtime", d / "run", [], timeout=duration + 600)
@@ -89,6 +99,8 @@ def fleet_run(n: int, duration: float, logdir: Path, via_launcher: bool) -> dict
         k["hwm_kb_max"] = max(k.pop("hwm_kb"))
     return {
         "robots": n,
+        "robots_per_process": per_process,
+        "processes": sum(k["n"] for k in by_kind.values()),
         "duration_s": duration,
         "how": how,
         "rc": rc,
@@ -112,26 +124,9 @@ def fleet_run(n: int, duration: float, logdir: Path, via_launcher: bool) -> dict
     }
 
 
-def run(opts: argparse.Namespace) -> dict[str, Any]:
-    logdir = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
-    duration = 10.0 if opts.quick else 30.0
-    via = launcher_available()
-    runs = []
-    for n in STEPS:
-        r = clean_run(lambda n=n: fleet_run(n, duration, logdir, via), f"N={n}")
-        runs.append(r)
-        a = r["attribution"]
-        print(
-            f"  N={n}: misses {r['misses']} ({a['coincide_with_stall']} of {a['events']} logged "
-            f"ones coincide with a machine-wide stall), pose→cmd p50 "
-            f"{r['pose_to_cmd_us'].get('p50')} µs p99 {r['pose_to_cmd_us'].get('p99')} µs, "
-            f"logger drops {r['logger']['dropped']}",
-            flush=True,
-        )
-        # misses that a machine-wide pause explains do not say the fleet is too big; go on
-        # until there are misses the pauses do not explain
-        if a["unexplained"] or r["rc"] != 0 or r["logger"]["dropped"]:
-            break
+def _largest(runs: list[dict[str, Any]]) -> tuple[int, int]:
+    """(largest N with zero misses, largest N with zero misses a machine pause does not
+    explain) of one series, in step order."""
     strict = 0
     for r in runs:
         if r["misses"] or r["rc"] != 0:
@@ -142,12 +137,52 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         if r["attribution"]["unexplained"] or r["rc"] != 0 or r["logger"]["dropped"]:
             break
         loose = r["robots"]
+    return strict, loose
+
+
+def run(opts: argparse.Namespace) -> dict[str, Any]:
+    logdir = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
+    duration = 10.0 if opts.quick else 30.0
+    via = launcher_available()
+    runs = []
+    series: dict[str, dict[str, Any]] = {}
+    for per, steps in SERIES.items():
+        mine = []
+        for n in steps:
+            r = clean_run(
+                lambda n=n, per=per: fleet_run(n, duration, logdir, via, per),
+                f"N={n} per process {per}",
+            )
+            mine.append(r)
+            a = r["attribution"]
+            print(
+                f"  N={n} ({per} per process, {r['processes']} processes): misses "
+                f"{r['misses']} ({a['coincide_with_stall']} of {a['events']} logged ones "
+                f"coincide with a machine-wide stall), pose→cmd p50 "
+                f"{r['pose_to_cmd_us'].get('p50')} µs p99 {r['pose_to_cmd_us'].get('p99')} µs, "
+                f"logger drops {r['logger']['dropped']}",
+                flush=True,
+            )
+            # misses that a machine-wide pause explains do not say the fleet is too big; go
+            # on until there are misses the pauses do not explain
+            if a["unexplained"] or r["rc"] != 0 or r["logger"]["dropped"]:
+                break
+        strict, loose = _largest(mine)
+        series[str(per)] = {
+            "steps": list(steps),
+            "largest_n_zero_miss": strict,
+            "largest_n_zero_unexplained_miss": loose,
+        }
+        runs += mine
     return {
         "steps": list(STEPS),
+        "series": series,
         "duration_s": duration,
         "runs": runs,
-        "largest_n_zero_miss": strict,
-        "largest_n_zero_unexplained_miss": loose,
+        "largest_n_zero_miss": max(s["largest_n_zero_miss"] for s in series.values()),
+        "largest_n_zero_unexplained_miss": max(
+            s["largest_n_zero_unexplained_miss"] for s in series.values()
+        ),
         "logs": str(logdir),
     }
 
@@ -155,6 +190,7 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
 def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
     header = [
         "N",
+        "per process",
         "misses",
         "skip/late/missing/deadman",
         "at a VM stall",
@@ -170,6 +206,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
         rows.append(
             [
                 r["robots"],
+                r.get("robots_per_process", 1),
                 r["misses"],
                 f"{r['missed_ticks']}/{r['late_cmds']}/{r['missing_cmds']}/{r['deadman_events']}",
                 f"{a['coincide_with_stall']}/{a['events']}",

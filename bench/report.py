@@ -129,7 +129,16 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
             [
                 "6 fleet, largest N at 10 Hz with zero misses",
                 f"{fl['largest_n_zero_miss']} (strict); "
-                f"{fl['largest_n_zero_unexplained_miss']} (misses not at a VM pause)",
+                f"{fl['largest_n_zero_unexplained_miss']} (misses not at a VM pause)"
+                + (
+                    "; per series (robots per process): "
+                    + ", ".join(
+                        f"{k}: {v['largest_n_zero_miss']}/{v['largest_n_zero_unexplained_miss']}"
+                        for k, v in fl["series"].items()
+                    )
+                    if fl.get("series")
+                    else ""
+                ),
                 "steps " + ", ".join(map(str, fl["steps"])),
                 "—",
                 "≥ 60 (misses not at a VM pause)",
@@ -418,6 +427,8 @@ def fleet(r: dict[str, Any]) -> list[str]:
         rows.append(
             [
                 x["robots"],
+                x.get("robots_per_process", 1),
+                x.get("processes"),
                 x["misses"],
                 x["missed_ticks"],
                 x["late_cmds"],
@@ -433,6 +444,8 @@ def fleet(r: dict[str, Any]) -> list[str]:
     out += _table(
         [
             "N",
+            "robots per process",
+            "processes",
             "misses",
             "skipped ticks",
             "late cmds",

@@ -43,10 +43,16 @@ log = logging.getLogger("zentrack")
 # ---------------------------------------------------------------------------------------------
 
 
-def add_common_args(ap: argparse.ArgumentParser, robot: bool = True) -> None:
-    """The flags every component takes (robot name, prefix, Zenoh transport, timing, logging)."""
+def add_common_args(ap: argparse.ArgumentParser, robot: bool = True, several: bool = False) -> None:
+    """The flags every component takes (robot name, prefix, Zenoh transport, timing, logging).
+    ``several``: ``--robot`` may name several robots (``r1,r2``), one process serving them all."""
     if robot:
-        ap.add_argument("--robot", default="robot", help="robot name ([A-Za-z0-9_-]+)")
+        ap.add_argument(
+            "--robot",
+            default="robot",
+            help="robot name ([A-Za-z0-9_-]+)"
+            + (", or several separated by commas (this process serves each)" if several else ""),
+        )
     ap.add_argument("--prefix", default=DEFAULT_PREFIX, help="key-expression prefix")
     ap.add_argument("--name", default=None, help="this component's name (liveliness, logs)")
     z = ap.add_argument_group("zenoh transport")
@@ -361,11 +367,16 @@ def decode_or_reject(cls: type, sample: zenoh.Sample, rejections: Rejections) ->
     return None
 
 
+_SUMMARY_LOCK = threading.Lock()
+
+
 def print_summary(component: str, name: str, **data: Any) -> None:
-    """The one machine-readable line a component prints at exit."""
-    print(
-        f"{SUMMARY_TAG} " + json.dumps({"component": component, "name": name, **data}), flush=True
-    )
+    """The one machine-readable line a component prints at exit (one per robot it served;
+    whole lines even when several robots' threads finish at once)."""
+    line = f"{SUMMARY_TAG} " + json.dumps({"component": component, "name": name, **data})
+    with _SUMMARY_LOCK:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
 
 
 def parse_summaries(text: str) -> list[dict[str, Any]]:

@@ -12,6 +12,9 @@ Realtime: a pair whose pose arrived more than ``--stale-ticks`` periods before i
 is not answered (counted ``stale``): after a frozen trajectory comes back, its backlog of
 references for old poses must not turn into commands for a robot that has moved on; the
 robot's deadman covers the gap.  Lockstep never drops a pair (the robot waits for it).
+
+``--robot r1,r2,…``: one process runs this controller for each robot (a
+:class:`ControllerNode` each: its own law state, pairing, keys, token and summary line).
 """
 
 from __future__ import annotations
@@ -35,13 +38,21 @@ from zentrack.components.common import (
     setup_logging,
     zenoh_config,
 )
-from zentrack.components.node import Counts, add_scenario_args, load_scenario_arg
+from zentrack.components.node import (
+    ByRobot,
+    Counts,
+    add_scenario_args,
+    load_scenario_arg,
+    robot_names,
+)
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import Controller, PoseIn, RefIn, laws
 from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.wire import (
     EVENT_DONE,
+    TOPIC_POSE,
+    TOPIC_REFERENCE,
     ControllerState,
     Event,
     Keys,
@@ -49,6 +60,7 @@ from zentrack.messages.wire import (
     Reference,
     Twist,
     event_source,
+    every_robot,
 )
 
 #: realtime: a pair whose pose waited longer than this many periods is stale (not answered)
@@ -66,18 +78,18 @@ def parse_param(text: str) -> tuple[str, Any]:
     return k.strip(), value
 
 
-def build_controller(args: argparse.Namespace) -> tuple[str, str, Controller]:
-    """(name, law, Controller) from the scenario entry and/or the flags."""
+def build_controller(args: argparse.Namespace, robot_name: str) -> tuple[str, str, Controller]:
+    """(name, law, Controller) of ``robot_name`` from the scenario entry and/or the flags."""
     overrides = dict(parse_param(p) for p in args.param)
     if args.scenario:
         sc = load_scenario_arg(args.scenario, args.overrides)
-        robot = sc.robot(args.robot)
+        robot = sc.robot(robot_name)
         T = sc.T if args.T is None else args.T
         by_name = {c.name: c for c in robot.controllers}
         name = args.controller_name or args.law
         if name not in by_name and args.law is None:
             raise ValueError(
-                f"robot {args.robot!r} has no controller {name!r} (has {sorted(by_name)})"
+                f"robot {robot_name!r} has no controller {name!r} (has {sorted(by_name)})"
             )
         entry = by_name.get(name)
         law = args.law or (entry.law if entry is not None else "")
@@ -85,7 +97,7 @@ def build_controller(args: argparse.Namespace) -> tuple[str, str, Controller]:
     else:
         if args.law is None:
             raise ValueError("--law is required without --scenario")
-        robot, T = RobotSpec(name=args.robot), args.T or T_DEFAULT
+        robot, T = RobotSpec(name=robot_name), args.T or T_DEFAULT
         law, name, params = args.law, args.controller_name or args.law, {}
     spec = ControllerSpec(name=name, law=law, params={**params, **overrides})
     p = law_params(robot, spec, T)
@@ -97,9 +109,147 @@ def _finite_extra(extra: dict[str, float]) -> dict[str, float]:
     return {k: float(v) for k, v in extra.items() if math.isfinite(float(v))}
 
 
+class ControllerNode:
+    """One robot's controller in a process: its law, pairing, publishers and callbacks (a
+    process serves one robot, or several with ``--robot r1,r2``: one node each, one session)."""
+
+    def __init__(
+        self, session: Any, args: argparse.Namespace, robot: str, stop: StopSignal, log: Any
+    ) -> None:
+        self.robot = robot
+        self.log = log
+        self.stop = stop
+        self.name, self.law, self.ctrl = build_controller(args, robot)
+        self.keys = Keys(robot, args.prefix)
+        stale_after = args.stale_ticks * args.T if args.timing == "realtime" else math.inf
+        self.rejections = Rejections(log)
+        self.received = Counts()
+        self.lock = threading.Lock()
+        self.pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
+        self.stats = {"answered": 0, "nonfinite": 0, "errors": 0}
+        self.state_pub = SeqPublisher(session, self.keys.state(self.name))
+        self.cmd_pub = SeqPublisher(session, self.keys.cmd(self.name))
+        self.ev_pub = SeqPublisher(session, self.keys.event)
+        self.last_stamp = 0.0
+        self.subs: list[Any] = []
+        self.token: Any = None
+
+    def answer(self, pair: Pair[Pose, Reference] | None) -> None:
+        # under lock: both halves of one tick are here and not stale
+        if pair is None:
+            return
+        k, pose, ref = pair
+        self.last_stamp = pose.stamp
+        try:
+            out = self.ctrl.step(
+                PoseIn(pose.x, pose.y, pose.theta, pose.v, pose.w),
+                RefIn(ref.t, ref.x, ref.y, ref.vx, ref.vy, ref.theta, ref.v, ref.w),
+            )
+        except Exception as e:  # a law error must not kill the process
+            self.stats["errors"] += 1
+            self.log.error("law %s failed on pose %d: %s", self.law, k, e)
+            return
+        if not all(math.isfinite(x) for x in (out.v, out.w, out.ex, out.ey, out.kx, out.ky)):
+            self.stats["nonfinite"] += 1
+            self.log.warning("non-finite output on pose %d: not published", k)
+            return
+        self.state_pub.put(
+            ControllerState(
+                stamp=pose.stamp,
+                seq=self.state_pub.next_seq(),
+                controller=self.name,
+                ex=out.ex,
+                ey=out.ey,
+                kx=out.kx,
+                ky=out.ky,
+                law=self.law,
+                pose_seq=k,
+                extra=_finite_extra(out.extra),
+            )
+        )
+        self.cmd_pub.put(
+            Twist(
+                stamp=pose.stamp,
+                seq=self.cmd_pub.next_seq(),
+                v=out.v,
+                w=out.w,
+                controller=self.name,
+                pose_seq=k,
+            )
+        )
+        self.stats["answered"] += 1
+
+    def on_pose(self, sample: Any) -> None:
+        self.received.add(str(sample.key_expr))
+        if self.stop.is_set():  # stopping: a backlog is not answered (the session is closing)
+            return
+        pose = decode_or_reject(Pose, sample, self.rejections)
+        if pose is None:
+            return
+        with self.lock:
+            self.answer(self.pairing.on_pose(pose.seq, pose, time.monotonic()))
+
+    def on_ref(self, sample: Any) -> None:
+        self.received.add(str(sample.key_expr))
+        if self.stop.is_set():  # stopping: a backlog is not answered (the session is closing)
+            return
+        ref = decode_or_reject(Reference, sample, self.rejections)
+        if ref is None:
+            return
+        if ref.pose_seq is None:
+            self.rejections.reject(str(sample.key_expr), "Reference without pose_seq")
+            return
+        with self.lock:
+            self.answer(self.pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
+
+    def subscribe(self, session: Any) -> None:
+        self.subs = [
+            session.declare_subscriber(self.keys.pose, self.on_pose),
+            session.declare_subscriber(self.keys.reference, self.on_ref),
+        ]
+
+    def announce(self, session: Any) -> None:
+        """The token, after the subscribers: alive means answering."""
+        self.token = session.liveliness().declare_token(self.keys.alive_controller(self.name))
+        self.log.info(
+            "controller %s (law %s) for %s: %s", self.name, self.law, self.robot, self.ctrl.params
+        )
+
+    def close(self) -> None:
+        """Undeclare the subscribers, say done (the very last message: the logger's drain
+        waits for it), then drop the token."""
+        for s in self.subs:
+            s.undeclare()
+        with self.lock:
+            self.ev_pub.put(
+                Event(
+                    stamp=self.last_stamp,
+                    seq=self.ev_pub.next_seq(),
+                    kind=EVENT_DONE,
+                    detail=f"answered {self.stats['answered']} poses",
+                    source=event_source("controller", self.name),
+                )
+            )
+        if self.token is not None:
+            self.token.undeclare()
+
+    def summary(self) -> None:
+        print_summary(
+            "controller",
+            self.name,
+            robot=self.robot,
+            law=self.law,
+            published={p.key: p.count for p in (self.state_pub, self.cmd_pub, self.ev_pub)},
+            received=self.received.snapshot(),
+            rejected=dict(self.rejections.counts),
+            **self.stats,
+            **{k: v for k, v in self.pairing.stats.as_dict().items() if k != "paired"},
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack controller", description=__doc__)
-    add_common_args(ap)
+    add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument("--law", choices=sorted(laws()), default=None, help="registered control law")
     ap.add_argument(
@@ -126,133 +276,38 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
     try:
-        name, law, ctrl = build_controller(args)
-        keys = Keys(args.robot, args.prefix)
-        keys.cmd(name)
+        robots = robot_names(args.robot)
+        for robot in robots:  # every robot's configuration checked before anything starts
+            build_controller(args, robot)
         if not args.stale_ticks > 0:
             raise ValueError(f"--stale-ticks: must be > 0, got {args.stale_ticks}")
     except (ValueError, KeyError, TypeError) as e:
         log.error("%s", e)
         return 2
-    stale_after = args.stale_ticks * args.T if args.timing == "realtime" else math.inf
-
     stop = StopSignal()
-    rejections = Rejections(log)
-    received = Counts()
-    lock = threading.Lock()
-    pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
-    stats = {"answered": 0, "nonfinite": 0, "errors": 0}
-
     with open_session(zenoh_config(args)) as session:
-        state_pub = SeqPublisher(session, keys.state(name))
-        cmd_pub = SeqPublisher(session, keys.cmd(name))
-        ev_pub = SeqPublisher(session, keys.event)
-        last_stamp = [0.0]
-
-        def answer(pair: Pair[Pose, Reference] | None) -> None:
-            # under lock: both halves of one tick are here and not stale
-            if pair is None:
-                return
-            k, pose, ref = pair
-            last_stamp[0] = pose.stamp
-            try:
-                out = ctrl.step(
-                    PoseIn(pose.x, pose.y, pose.theta, pose.v, pose.w),
-                    RefIn(ref.t, ref.x, ref.y, ref.vx, ref.vy, ref.theta, ref.v, ref.w),
+        nodes = [ControllerNode(session, args, r, stop, log) for r in robots]
+        shared: list[ByRobot] = []
+        if len(nodes) == 1:
+            nodes[0].subscribe(session)
+        else:  # one subscriber per topic for all the robots served
+            shared = [
+                ByRobot(session, args.prefix, every_robot(args.prefix, topic), handlers)
+                for topic, handlers in (
+                    (TOPIC_POSE, {n.robot: n.on_pose for n in nodes}),
+                    (TOPIC_REFERENCE, {n.robot: n.on_ref for n in nodes}),
                 )
-            except Exception as e:  # a law error must not kill the process
-                stats["errors"] += 1
-                log.error("law %s failed on pose %d: %s", law, k, e)
-                return
-            if not all(math.isfinite(x) for x in (out.v, out.w, out.ex, out.ey, out.kx, out.ky)):
-                stats["nonfinite"] += 1
-                log.warning("non-finite output on pose %d: not published", k)
-                return
-            state_pub.put(
-                ControllerState(
-                    stamp=pose.stamp,
-                    seq=state_pub.next_seq(),
-                    controller=name,
-                    ex=out.ex,
-                    ey=out.ey,
-                    kx=out.kx,
-                    ky=out.ky,
-                    law=law,
-                    pose_seq=k,
-                    extra=_finite_extra(out.extra),
-                )
-            )
-            cmd_pub.put(
-                Twist(
-                    stamp=pose.stamp,
-                    seq=cmd_pub.next_seq(),
-                    v=out.v,
-                    w=out.w,
-                    controller=name,
-                    pose_seq=k,
-                )
-            )
-            stats["answered"] += 1
-
-        def on_pose(sample) -> None:
-            received.add(str(sample.key_expr))
-            if stop.is_set():  # stopping: a backlog is not answered (the session is closing)
-                return
-            pose = decode_or_reject(Pose, sample, rejections)
-            if pose is None:
-                return
-            with lock:
-                answer(pairing.on_pose(pose.seq, pose, time.monotonic()))
-
-        def on_ref(sample) -> None:
-            received.add(str(sample.key_expr))
-            if stop.is_set():  # stopping: a backlog is not answered (the session is closing)
-                return
-            ref = decode_or_reject(Reference, sample, rejections)
-            if ref is None:
-                return
-            if ref.pose_seq is None:
-                rejections.reject(str(sample.key_expr), "Reference without pose_seq")
-                return
-            with lock:
-                answer(pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
-
-        subs = [
-            session.declare_subscriber(keys.pose, on_pose),
-            session.declare_subscriber(keys.reference, on_ref),
-        ]
-        token = session.liveliness().declare_token(keys.alive_controller(name))
-        log.info("controller %s (law %s) for %s: %s", name, law, args.robot, ctrl.params)
+            ]
+        for n in nodes:
+            n.announce(session)
         stop.wait()
         log.info("stopping (signal %s)", stop.signum)
-        for s in subs:
-            s.undeclare()
-        with lock:  # the very last message: the logger's drain waits for it
-            ev_pub.put(
-                Event(
-                    stamp=last_stamp[0],
-                    seq=ev_pub.next_seq(),
-                    kind=EVENT_DONE,
-                    detail=f"answered {stats['answered']} poses",
-                    source=event_source("controller", name),
-                )
-            )
-        token.undeclare()
-    print_summary(
-        "controller",
-        name,
-        robot=args.robot,
-        law=law,
-        published={
-            state_pub.key: state_pub.count,
-            cmd_pub.key: cmd_pub.count,
-            ev_pub.key: ev_pub.count,
-        },
-        received=received.snapshot(),
-        rejected=dict(rejections.counts),
-        **stats,
-        **{k: v for k, v in pairing.stats.as_dict().items() if k != "paired"},
-    )
+        for b in shared:
+            b.undeclare()
+        for n in nodes:
+            n.close()
+    for n in nodes:
+        n.summary()
     return 0
 
 

@@ -5,6 +5,8 @@
 - :class:`LivenessWatch`: a liveliness subscriber (``history=True``) that keeps the set of
   tokens present and lets a thread wait, bounded, until given tokens are there.
 - :class:`Counts`: thread-safe per-key counters for the summary line.
+- :func:`robot_names`: the robots of ``--robot r1[,r2…]``; :class:`ByRobot`: one subscriber
+  per topic for all of them.
 """
 
 from __future__ import annotations
@@ -13,13 +15,32 @@ import contextlib
 import json
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import zenoh
 
-__all__ = ["Counts", "LivenessWatch", "add_scenario_args", "load_scenario_arg"]
+__all__ = [
+    "ByRobot",
+    "Counts",
+    "LivenessWatch",
+    "add_scenario_args",
+    "load_scenario_arg",
+    "robot_names",
+]
+
+
+def robot_names(text: str) -> list[str]:
+    """``--robot r1`` or ``--robot r1,r2,r3`` (a process serving several robots, each with its
+    own keys, token and summary): the names, checked, in order, without repeats."""
+    from zentrack.messages.wire import check_name
+
+    names = [check_name(n.strip(), "robot name") for n in text.split(",")]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"--robot: {dup} named more than once")
+    return names
 
 
 def add_scenario_args(ap: Any) -> None:
@@ -150,3 +171,37 @@ class LivenessWatch:
         for s in self._subs:
             with contextlib.suppress(Exception):  # the session may already be closed
                 s.undeclare()
+
+
+class ByRobot:
+    """One subscriber for a topic of the robots a process serves (``--robot r1,r2,…``):
+    ``<prefix>/*/<topic>``, each sample handed to its robot's callback; samples of robots
+    served elsewhere are ignored (counted).  One Python callback thread per topic instead of
+    one per robot and topic: with tens of robots in a process, fewer threads take turns on the
+    GIL (measured: docs/performance.md "Fleet scale")."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        prefix: str,
+        key_expr: str,
+        handlers: Mapping[str, Callable[[Any], None]],
+    ) -> None:
+        from zentrack.messages.wire import robot_of
+
+        self._robot_of = robot_of
+        self.prefix = prefix
+        self.handlers = dict(handlers)
+        self.ignored = 0
+        self.sub = session.declare_subscriber(key_expr, self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        h = self.handlers.get(self._robot_of(str(sample.key_expr), self.prefix))
+        if h is None:
+            self.ignored += 1
+            return
+        h(sample)
+
+    def undeclare(self) -> None:
+        with contextlib.suppress(Exception):
+            self.sub.undeclare()

@@ -93,6 +93,10 @@ class Scenario:
     prefix: str = DEFAULT_PREFIX
     #: lockstep: how long the robot waits for the selected controller's answer (wall s)
     lockstep_timeout: float = 2.0
+    #: the launcher starts one process per component kind for up to this many simulated
+    #: robots (one sim, one trajectory generator, one process per controller name), each robot
+    #: still on its own keys with its own tokens and summary; 1: a process per robot
+    robots_per_process: int = 1
     #: ``zentrack launch --secure``: per-run credentials and a default-deny ACL (docs/security.md)
     secure: bool = False
     #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
@@ -360,6 +364,13 @@ def validate(sc: Scenario) -> Scenario:
         raise ScenarioError(f"T: must be > 0, got {sc.T}")
     if not sc.duration > 0:
         raise ScenarioError(f"duration: must be > 0, got {sc.duration}")
+    if sc.robots_per_process < 1:
+        raise ScenarioError(f"robots_per_process: must be >= 1, got {sc.robots_per_process}")
+    if sc.robots_per_process > 1 and sc.secure:
+        raise ScenarioError(
+            "robots_per_process: a process serving several robots has no identity in the "
+            "security plan (one per robot): use 1 with secure"
+        )
     if not sc.lockstep_timeout > 0:
         raise ScenarioError(f"lockstep_timeout: must be > 0, got {sc.lockstep_timeout}")
     if not sc.robots:

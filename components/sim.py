@@ -25,6 +25,10 @@ The realtime loop, the safety layer and selection are shared with ``zentrack bri
 (components/bridge.py): the plant is one :class:`Backend` (:class:`PlantBackend`: measure =
 step the model to tick k and read it, actuate = hold the command for the tick), a real robot
 is another; :func:`run_robot` is the process body both use.
+
+``--robot r1,r2,…``: one process simulates each robot (a thread per robot's tick loop, one
+session, one subscriber per topic routed by key: :class:`~zentrack.components.node.ByRobot`),
+each with its own keys, token, Events and summary line, as if alone.
 """
 
 from __future__ import annotations
@@ -53,7 +57,14 @@ from zentrack.components.common import (
     setup_logging,
     zenoh_config,
 )
-from zentrack.components.node import Counts, LivenessWatch, add_scenario_args, load_scenario_arg
+from zentrack.components.node import (
+    ByRobot,
+    Counts,
+    LivenessWatch,
+    add_scenario_args,
+    load_scenario_arg,
+    robot_names,
+)
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
@@ -61,6 +72,8 @@ from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tic
 from zentrack.control.spec import initial_pose, n_ticks
 from zentrack.messages.wire import (
     EVENT_DONE,
+    TOPIC_CMD,
+    TOPIC_SELECT,
     Applied,
     Event,
     Keys,
@@ -68,6 +81,7 @@ from zentrack.messages.wire import (
     Select,
     Twist,
     event_source,
+    every_robot,
 )
 
 #: a select stamped within this of a tick's stamp belongs to that tick (as in simulate.py)
@@ -86,7 +100,15 @@ STALE_EPS = 1e-4
 class Robot:
     """State shared between the tick loop (main thread) and Zenoh's callback threads."""
 
-    def __init__(self, args: argparse.Namespace, log: Any, component: str = "sim") -> None:
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        log: Any,
+        component: str = "sim",
+        robot: str | None = None,
+        name: str | None = None,
+    ) -> None:
+        robot = args.robot if robot is None else robot
         self.log = log
         self.component = component  # "sim" or "bridge": liveliness token, Event.source
         if args.scenario:
@@ -97,7 +119,7 @@ class Robot:
                 "name": "standalone",
                 "robots": [
                     {
-                        "name": args.robot,
+                        "name": robot,
                         "selected": sel,
                         "controllers": [{"name": sel, "law": "fixed"}],
                     }
@@ -105,15 +127,15 @@ class Robot:
             }
             sc = load_scenario_arg_dict(doc, args.overrides)
         self.sc = sc
-        self.spec = sc.robot(args.robot)
+        self.spec = sc.robot(robot)
         self.T = sc.T
         self.n = n_ticks(sc.duration, sc.T)
         self.timing = args.timing or sc.timing
         self.lockstep_timeout = sc.lockstep_timeout
-        self.name = args.name or args.robot
+        self.name = name or args.name or robot
         self.source = event_source(component, self.name)
         selected = args.selected or self.spec.selected or self.spec.controllers[0].name
-        self.keys = Keys(args.robot, args.prefix)
+        self.keys = Keys(robot, args.prefix)
         self.safety = self.spec.safety
         self.plant = plant_init(self.spec.plant, initial_pose(self.spec), sc.seed)
 
@@ -399,9 +421,9 @@ def run_realtime(
         out.events(tk, dec.events)
 
 
-def add_robot_args(ap: argparse.ArgumentParser) -> None:
+def add_robot_args(ap: argparse.ArgumentParser, several: bool = False) -> None:
     """The flags of a robot component (sim and bridge alike)."""
-    add_common_args(ap)
+    add_common_args(ap, several=several)
     ap.set_defaults(timing=None)  # default: the scenario's
     add_scenario_args(ap)
     ap.add_argument("--selected", default=None, help="controller selected at start")
@@ -414,10 +436,11 @@ def add_robot_args(ap: argparse.ArgumentParser) -> None:
     )
     ap.add_argument(
         "--expect-selects",
-        type=int,
-        default=0,
-        metavar="N",
-        help="before tick 0, also wait until N (pre-stamped) selects have arrived",
+        action="append",
+        default=[],
+        metavar="[ROBOT=]N",
+        help="before tick 0, also wait until N (pre-stamped) selects have arrived (for one "
+        "robot of several: ROBOT=N, repeatable)",
     )
     ap.add_argument(
         "--wait-timeout",
@@ -427,21 +450,69 @@ def add_robot_args(ap: argparse.ArgumentParser) -> None:
     )
 
 
+def expected_selects(values: list[str], robot: str) -> int:
+    """``--expect-selects N`` (every robot) / ``ROBOT=N``: the count for ``robot``."""
+    n = 0
+    for v in values:
+        who, _, count = v.rpartition("=")
+        try:
+            k = int(count)
+        except ValueError:
+            raise ValueError(f"--expect-selects {v!r}: expected N or ROBOT=N") from None
+        if who in ("", robot):
+            n = k
+    return n
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="zentrack sim",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_robot_args(ap)
+    add_robot_args(ap, several=True)
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"{args.robot}/sim")
     try:
-        r = Robot(args, log)
+        names = robot_names(args.robot)
+        several = len(names) > 1
+        robots = [Robot(args, log, robot=n, name=n if several else None) for n in names]
+        for n in names:
+            expected_selects(args.expect_selects, n)
     except (ValueError, KeyError) as e:
         log.error("%s", e)
         return 2
-    return run_robot(args, r, log)
+    if not several:
+        return run_robot(args, robots[0], log)
+    # several robots in one process: one session, one tick loop thread per robot
+    stop = StopSignal()
+    rcs: dict[str, int] = {}
+    with open_session(zenoh_config(args)) as session:
+        # one subscriber per topic for all the robots served, before any token
+        shared = [
+            ByRobot(session, args.prefix, every_robot(args.prefix, topic, sub), handlers)
+            for topic, sub, handlers in (
+                (TOPIC_CMD, "*", {r.keys.robot: r.on_cmd for r in robots}),
+                (TOPIC_SELECT, None, {r.keys.robot: r.on_select for r in robots}),
+            )
+        ]
+
+        def one(r: Robot) -> None:
+            try:
+                rcs[r.name] = serve_robot(args, session, stop, r, log, subscribe=False)
+            except Exception as e:  # one robot's failure must not hide the others' summaries
+                log.error("%s: %s: %s", r.name, type(e).__name__, e)
+                rcs[r.name] = 1
+
+        threads = [threading.Thread(target=one, args=(r,), name=f"robot-{r.name}") for r in robots]
+        for t in threads:
+            t.start()
+        for t in threads:
+            while t.is_alive():  # joined in slices: the main thread runs the signal handler
+                t.join(WAIT_SLICE)
+        for b in shared:
+            b.undeclare()
+    return max(rcs.values(), default=1)
 
 
 def run_robot(
@@ -450,89 +521,108 @@ def run_robot(
     log: Any,
     make_backend: Callable[[zenoh.Session, Outputs], Backend] | None = None,
 ) -> int:
-    """The body of a robot process (sim, bridge): session, subscribers, token, waits, the tick
-    loop on a backend (default: the simulated plant), the final events and the summary."""
+    """The body of a robot process (sim, bridge): its session, then :func:`serve_robot`."""
     stop = StopSignal()
+    with open_session(zenoh_config(args)) as session:
+        return serve_robot(args, session, stop, r, log, make_backend)
+
+
+def serve_robot(
+    args: argparse.Namespace,
+    session: zenoh.Session,
+    stop: StopSignal,
+    r: Robot,
+    log: Any,
+    make_backend: Callable[[zenoh.Session, Outputs], Backend] | None = None,
+    subscribe: bool = True,
+) -> int:
+    """One robot on a session: subscribers (``subscribe=False``: the caller's, shared by the
+    robots of a process), token, waits, the tick loop on a backend (default: the simulated
+    plant), the final events and the summary."""
     completed = False
     rc = 0
     ticker: Ticker | None = None
     backend: Backend | None = None
     token: Any = None
     not_ready = "liveliness wait timed out"
-    with open_session(zenoh_config(args)) as session:
-        out = Outputs(session, r)
-        subs = [
+    expect = expected_selects(args.expect_selects, r.keys.robot)
+    out = Outputs(session, r)
+    subs = (
+        [
             session.declare_subscriber(r.keys.cmd_any, r.on_cmd),
             session.declare_subscriber(r.keys.select, r.on_select),
         ]
-        alive_watch = LivenessWatch(session, r.keys.alive_controllers, r.on_alive)
-        waits = LivenessWatch(session, args.wait_for) if args.wait_for else None
+        if subscribe
+        else []
+    )
+    alive_watch = LivenessWatch(session, r.keys.alive_controllers, r.on_alive)
+    waits = LivenessWatch(session, args.wait_for) if args.wait_for else None
 
-        def wake_on_stop() -> None:
-            stop.wait()
+    def wake_on_stop() -> None:
+        stop.wait()
+        with r.cond:
+            r.cond.notify_all()
+
+    threading.Thread(target=wake_on_stop, daemon=True).start()
+    try:
+        backend = PlantBackend(r) if make_backend is None else make_backend(session, out)
+        why = backend.prepare(stop.event, args.wait_timeout)
+        if why is not None and not stop.is_set():
+            log.error("%s", why)
+            rc, not_ready = 1, "not ready"
+        token = session.liveliness().declare_token(r.keys.alive(r.component, r.name))
+        if waits is not None and rc == 0:
+            log.info("waiting for %d liveliness tokens", len(args.wait_for))
+            missing = waits.wait_present(args.wait_for, args.wait_timeout, stop.event)
+            if missing and not stop.is_set():
+                log.error("not alive after %.0f s: %s", args.wait_timeout, sorted(missing))
+                rc = 1
+        if expect and rc == 0:
             with r.cond:
-                r.cond.notify_all()
-
-        threading.Thread(target=wake_on_stop, daemon=True).start()
-        try:
-            backend = PlantBackend(r) if make_backend is None else make_backend(session, out)
-            why = backend.prepare(stop.event, args.wait_timeout)
-            if why is not None and not stop.is_set():
-                log.error("%s", why)
-                rc, not_ready = 1, "not ready"
-            token = session.liveliness().declare_token(r.keys.alive(r.component, r.name))
-            if waits is not None and rc == 0:
-                log.info("waiting for %d liveliness tokens", len(args.wait_for))
-                missing = waits.wait_present(args.wait_for, args.wait_timeout, stop.event)
-                if missing and not stop.is_set():
-                    log.error("not alive after %.0f s: %s", args.wait_timeout, sorted(missing))
-                    rc = 1
-            if args.expect_selects and rc == 0:
-                with r.cond:
-                    got = r.wait_until(
-                        lambda: r.arrivals >= args.expect_selects or stop.is_set(),
-                        args.wait_timeout,
-                    )
-                if not got:
-                    log.warning(
-                        "only %d of %d scheduled selects arrived before tick 0",
-                        r.arrivals,
-                        args.expect_selects,
-                    )
-            if not stop.is_set() and rc == 0:
-                log.info(
-                    "%s: %d ticks of %g s, %s, selected %s",
-                    r.spec.name,
-                    r.n,
-                    r.T,
-                    r.timing,
-                    r.sv.selected,
+                got = r.wait_until(
+                    lambda: r.arrivals >= expect or stop.is_set(),
+                    args.wait_timeout,
                 )
-                out.events(
-                    0.0,
-                    [("start", f"{r.timing}, {r.n} ticks of {r.T:g} s, selected {r.sv.selected}")],
+            if not got:
+                log.warning(
+                    "only %d of %d scheduled selects arrived before tick 0",
+                    r.arrivals,
+                    expect,
                 )
-                if r.timing == "lockstep":
-                    completed = run_lockstep(r, out, stop.event)
-                else:
-                    completed, ticker = run_realtime(r, out, stop.event, backend)
-        finally:
-            if backend is not None:
-                backend.close()
-            t_end = (r.n - 1) * r.T if completed else max(r.k, 0) * r.T
-            if not completed:
-                why = f"signal {stop.signum}" if stop.is_set() else not_ready
-                out.events(t_end, [("stopped", f"{why} at tick {r.k}")])
-            for s in subs:
-                s.undeclare()
-            # the very last message (the logger's drain waits for it): 'done' ends every run
-            detail = f"completed {r.n} ticks" if completed else f"stopped at tick {r.k}"
-            out.events(t_end, [(EVENT_DONE, detail)])
-            if token is not None:
-                token.undeclare()
-            alive_watch.undeclare()
-            if waits is not None:
-                waits.undeclare()
+        if not stop.is_set() and rc == 0:
+            log.info(
+                "%s: %d ticks of %g s, %s, selected %s",
+                r.spec.name,
+                r.n,
+                r.T,
+                r.timing,
+                r.sv.selected,
+            )
+            out.events(
+                0.0,
+                [("start", f"{r.timing}, {r.n} ticks of {r.T:g} s, selected {r.sv.selected}")],
+            )
+            if r.timing == "lockstep":
+                completed = run_lockstep(r, out, stop.event)
+            else:
+                completed, ticker = run_realtime(r, out, stop.event, backend)
+    finally:
+        if backend is not None:
+            backend.close()
+        t_end = (r.n - 1) * r.T if completed else max(r.k, 0) * r.T
+        if not completed:
+            why = f"signal {stop.signum}" if stop.is_set() else not_ready
+            out.events(t_end, [("stopped", f"{why} at tick {r.k}")])
+        for s in subs:
+            s.undeclare()
+        # the very last message (the logger's drain waits for it): 'done' ends every run
+        detail = f"completed {r.n} ticks" if completed else f"stopped at tick {r.k}"
+        out.events(t_end, [(EVENT_DONE, detail)])
+        if token is not None:
+            token.undeclare()
+        alive_watch.undeclare()
+        if waits is not None:
+            waits.undeclare()
     sv = r.sv
     extra: dict[str, Any] = {}
     if ticker is not None and ticker.lateness:

@@ -59,6 +59,7 @@ from typing import Any
 from zentrack.control.spec import n_ticks
 from zentrack.deploy.operator import LAUNCHER_NAME, LOGGER_NAME, OperatorSession
 from zentrack.deploy.scenario import (
+    RobotScenario,
     Scenario,
     home,
     router_connect,
@@ -82,6 +83,15 @@ MAX_RESTARTS = 3
 GRACE = 5.0
 LOGGER_GRACE = 20.0
 ROBOT_KINDS = ("sim", "bridge")
+
+
+def _label_names(names: list[str]) -> str:
+    """A child's label prefix: the robot, or ``first+N`` for a process serving N+1 robots."""
+    return names[0] if len(names) == 1 else f"{names[0]}+{len(names) - 1}"
+
+
+def _label(robots: list[RobotScenario]) -> str:
+    return _label_names([r.name for r in robots])
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -184,8 +194,9 @@ class Launcher:
             and c.restarts < MAX_RESTARTS
             and self.sup.stop_signum is None
         )
-        if c.kind in ROBOT_KINDS and c.robot is not None and not restart:
-            self._robot_done(c.robot)
+        if c.kind in ROBOT_KINDS and not restart:
+            for robot in c.robots:
+                self._robot_done(robot)
         if expected and ok_rc:
             self.say(f"{c.label} exited ({rc})", detail=True)
             return
@@ -230,7 +241,7 @@ class Launcher:
                 self.say(f"mid-run start of {c.label} (start_at = {c.start_at:g} s)")
                 self.sup.spawn(c)
         elif isinstance(ev, RobotDone):
-            robot = next(c for c in self.children if c.kind in ROBOT_KINDS and c.robot == ev.robot)
+            robot = next(c for c in self.children if c.kind in ROBOT_KINDS and ev.robot in c.robots)
             if robot.remote:  # this host's robots are done when their process ends
                 self.say(f"{ev.robot} (on host {robot.host}) is done", detail=True)
                 self._robot_done(ev.robot)
@@ -254,7 +265,7 @@ class Launcher:
             stamp = max(0.0, time.monotonic() - self._t_go)
         else:
             stamp = 0.0
-        robots = [c.robot] if c.robot else [r.name for r in self.sc.robots]
+        robots = list(c.robots) or [r.name for r in self.sc.robots]
         self._pending_events += [(r, kind, detail, stamp) for r in robots]
         self._flush_events()
 
@@ -288,9 +299,9 @@ class Launcher:
                 self.dispatch(ev, "start")
 
     def _is_ready(self, c: Child) -> bool:
-        if c.token is None:
+        if not c.tokens:
             return c.ready.is_set()
-        return self.ops is not None and self.ops.alive(c.token)
+        return self.ops is not None and all(self.ops.alive(t) for t in c.tokens)
 
     def start_phase(self, what: str, children: list[Child]) -> bool:
         """Spawn this host's ``children``, then wait for all of them (and the other hosts')."""
@@ -346,68 +357,118 @@ class Launcher:
         )
         workers: list[Child] = []
         robots: list[Child] = []
-        for r in self.sc.robots:
-            keys = Keys(r.name, self.prefix)
-            traj = self._child(
-                r.trajectory_host,
-                label=f"{r.name}/trajectory",
-                kind="trajectory",
-                argv=[
-                    "trajectory",
-                    "--scenario",
-                    scen,
-                    *self.common(r.name, r.name),
-                    *self.auth("trajectory", r.name),
-                ],
-                robot=r.name,
-                token=keys.alive("trajectory", r.name),
-                restart=r.trajectory_restart,
-            )
-            workers.append(traj)
-            wait_for = [traj.token, logger.token, run_alive(self.prefix, "launcher", LAUNCHER_NAME)]
-            for c in r.controllers:
-                ch = self._child(
-                    c.host,
-                    label=f"{r.name}/{c.name}",
-                    kind="controller",
+        launcher_token = run_alive(self.prefix, "launcher", LAUNCHER_NAME)
+        for group in self.robot_groups():
+            names = [r.name for r in group]
+            several = len(group) > 1
+            wait_for = [logger.token, launcher_token]
+            # one trajectory process per (host, restart) of the group's generators
+            by_traj: dict[tuple[str, bool], list[RobotScenario]] = {}
+            for r in group:
+                by_traj.setdefault((home(self.sc, r.trajectory_host), r.trajectory_restart), [])
+                by_traj[(home(self.sc, r.trajectory_host), r.trajectory_restart)].append(r)
+            for (host, restart), rs in by_traj.items():
+                traj = self._child(
+                    host,
+                    label=f"{_label(rs)}/trajectory",
+                    kind="trajectory",
                     argv=[
-                        "controller",
+                        "trajectory",
                         "--scenario",
                         scen,
-                        "--controller-name",
-                        c.name,
-                        "--law",
-                        c.law,
-                        *self.common(r.name, c.name),
-                        *self.auth("controller", r.name, c.name),
+                        *self.common(",".join(r.name for r in rs), rs[0].name),
+                        *self.auth("trajectory", rs[0].name),
                     ],
-                    robot=r.name,
-                    token=keys.alive_controller(c.name),
-                    restart=c.restart,
-                    start_at=c.start_at,
+                    robot=rs[0].name,
+                    robots=tuple(r.name for r in rs),
+                    tokens=tuple(Keys(r.name, self.prefix).alive("trajectory", r.name) for r in rs),
+                    restart=restart,
                 )
+                workers.append(traj)
+                wait_for += traj.tokens
+            # one process per controller name (and law, host, restart) of the group; a
+            # mid-run start (start_at) is its own process
+            by_ctrl: dict[tuple[str, str, str, bool], list[str]] = {}
+            for r in group:
+                for c in r.controllers:
+                    if c.start_at is None:
+                        key = (c.name, c.law, home(self.sc, c.host), c.restart)
+                        by_ctrl.setdefault(key, []).append(r.name)
+                        continue
+                    ch = self._controller_child(scen, [r.name], c.name, c.law, c.host, c.restart)
+                    ch.start_at = c.start_at
+                    workers.append(ch)
+            for (cname, law, host, restart), rnames in by_ctrl.items():
+                ch = self._controller_child(scen, rnames, cname, law, host, restart)
                 workers.append(ch)
-                if c.start_at is None:
-                    wait_for.append(ch.token)
+                wait_for += ch.tokens
             waits = [a for k in wait_for if k is not None for a in ("--wait-for", k)]
-            if self.sc.timing == "lockstep" and r.switches:  # pre-stamped, see arm_schedule
-                waits += ["--expect-selects", str(len(r.switches))]
+            if self.sc.timing == "lockstep":  # pre-stamped switches, see arm_schedule
+                for r in group:
+                    if r.switches:
+                        n_sw = str(len(r.switches))
+                        waits += ["--expect-selects", f"{r.name}={n_sw}" if several else n_sw]
+            r = group[0]
             kind = "sim" if r.backend == "sim" else "bridge"
             argv = [kind] if kind == "sim" else [kind, r.backend]
-            argv += ["--scenario", scen, *self.common(r.name, r.name)]
+            argv += ["--scenario", scen, *self.common(",".join(names), r.name)]
             argv += [*self.auth("robot", r.name), *waits]
             robots.append(
                 self._child(
                     r.host,
-                    label=f"{r.name}/{kind}",
+                    label=f"{_label(group)}/{kind}",
                     kind=kind,
                     argv=argv,
                     robot=r.name,
-                    token=keys.alive(kind, r.name),
+                    robots=tuple(names),
+                    tokens=tuple(Keys(n, self.prefix).alive(kind, n) for n in names),
                     restart=r.restart,
                 )
             )
         return logger, workers, robots
+
+    def _controller_child(
+        self, scen: str, robots: list[str], name: str, law: str, host: str, restart: bool
+    ) -> Child:
+        return self._child(
+            host,
+            label=f"{_label_names(robots)}/{name}",
+            kind="controller",
+            argv=[
+                "controller",
+                "--scenario",
+                scen,
+                "--controller-name",
+                name,
+                "--law",
+                law,
+                *self.common(",".join(robots), name),
+                *self.auth("controller", robots[0], name),
+            ],
+            robot=robots[0],
+            robots=tuple(robots),
+            tokens=tuple(Keys(r, self.prefix).alive_controller(name) for r in robots),
+            restart=restart,
+        )
+
+    def robot_groups(self) -> list[list[RobotScenario]]:
+        """The robots, in groups that share processes (``robots_per_process``): consecutive
+        simulated robots on the same host; a bridge, a restarting robot and every robot of a
+        secure run (one identity per robot) are alone."""
+        size = self.sc.robots_per_process
+        out: list[list[RobotScenario]] = []
+        open_group: dict[str, list[RobotScenario]] = {}
+        for r in self.sc.robots:
+            if size == 1 or r.backend != "sim" or r.restart or self.plan is not None:
+                out.append([r])
+                continue
+            host = home(self.sc, r.host)
+            g = open_group.get(host)
+            if g is None or len(g) >= size:
+                g = open_group[host] = []
+                out.append(g)
+            g.append(r)
+        return out
 
     # -- the run -----------------------------------------------------------------------------
 
@@ -494,7 +555,7 @@ class Launcher:
         self.children.extend([logger, *workers, *robots])
         self.open_session()
         assert self.ops is not None
-        remote = [c.robot for c in robots if c.remote and c.robot]
+        remote = [r for c in robots if c.remote for r in c.robots]
         self.ops.watch_done(remote)
         if not self.start_phase("the logger", [logger]):
             return self.finish([*workers, *robots], logger, router)
@@ -517,10 +578,10 @@ class Launcher:
             self.ops.watch_links(remote, sc.T, self._links_stop)
         self.status = "running"
         self.write_result()
-        self.say(f"go: {len(robots)} robots running")
+        names = {r for c in robots for r in c.robots}
+        self.say(f"go: {len(names)} robots running")
 
         deadline = t_go + self.run_timeout(n)
-        names = {c.robot for c in robots}
         while self.sup.stop_signum is None:
             if names <= self.robots_done or self.abort:
                 break
@@ -641,6 +702,7 @@ class Launcher:
                     "label": c.label,
                     "kind": c.kind,
                     "robot": c.robot,
+                    "robots": list(c.robots),
                     "host": c.host,
                     "remote": c.remote,
                     "pid": c.pid,

@@ -79,6 +79,16 @@ class Child:
     ready: threading.Event = field(default_factory=threading.Event)
     summaries: list[dict[str, Any]] = field(default_factory=list)
     pgids: list[int] = field(default_factory=list)
+    #: a process serving several robots (``robots_per_process``): all of them and all their
+    #: tokens (ready once every one is alive); else ``(robot,)`` and ``(token,)``
+    robots: tuple[str, ...] = ()
+    tokens: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.robots and self.robot is not None:
+            self.robots = (self.robot,)
+        if not self.tokens and self.token is not None:
+            self.tokens = (self.token,)
 
     @property
     def running(self) -> bool:

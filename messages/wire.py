@@ -127,6 +127,27 @@ def all_keys(prefix: str = DEFAULT_PREFIX) -> str:
     return f"{check_prefix(prefix)}/**"
 
 
+def every_robot(prefix: str, topic: str, controller: str | None = None) -> str:
+    """``<prefix>/*/<topic>[/<controller>]``: one topic of every robot (a process serving
+    several robots subscribes once and routes by :func:`robot_of`); ``controller`` may be
+    ``"*"``."""
+    if topic not in (TOPIC_POSE, TOPIC_REFERENCE, TOPIC_SELECT, TOPIC_CMD, TOPIC_STATE):
+        raise WireError(f"every_robot: no such per-robot topic {topic!r}")
+    tail = (
+        ""
+        if controller is None
+        else "/" + (controller if controller == "*" else check_name(controller))
+    )
+    return f"{check_prefix(prefix)}/*/{topic}{tail}"
+
+
+def robot_of(key: str, prefix: str) -> str:
+    """The robot chunk of a concrete key under ``prefix`` ("" when there is none)."""
+    start = len(prefix) + 1
+    end = key.find("/", start)
+    return key[start:end] if end > start and key.startswith(prefix) else ""
+
+
 def alive_all(prefix: str = DEFAULT_PREFIX) -> str:
     return f"{check_prefix(prefix)}/*/{TOPIC_ALIVE}/**"
 

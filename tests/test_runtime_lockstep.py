@@ -6,7 +6,9 @@ read back from MCAP and compared with ``control.simulate`` for the same scenario
 
 from __future__ import annotations
 
+import collections
 import itertools
+import json
 import signal
 
 import numpy as np
@@ -114,9 +116,12 @@ def switch_table(times: list[float], order: list[str]) -> str:
     return "".join(f'[[robots.switches]]\nt = {t:.1f}\ncontroller = "{next(cyc)}"\n' for t in times)
 
 
-def test_three_robots_three_controllers_hot_swap(launch, rt, tmp_path) -> None:
+@pytest.mark.parametrize("per_process", [1, 3])
+def test_three_robots_three_controllers_hot_swap(launch, rt, tmp_path, per_process) -> None:
     """3 robots × 3 controllers at once, 20 switches each: per robot, equal to the in-process
-    run (so no cross-talk), every tick exactly one Applied from the controller selected."""
+    run (so no cross-talk), every tick exactly one Applied from the controller selected.  With
+    ``robots_per_process = 3`` the same run on one sim, one trajectory and one process per
+    controller name, each serving the three robots (their keys, tokens and summaries apart)."""
     times = [round(0.4 * i, 1) for i in range(1, 21)]  # 0.4 … 8.0 s
     text = THREE_BY_THREE.format(
         sw1=switch_table(times, ["mit", "fl", "fixed"]),
@@ -125,8 +130,29 @@ def test_three_robots_three_controllers_hot_swap(launch, rt, tmp_path) -> None:
     )
     path = rt.write_scenario(tmp_path / "three_by_three.toml", text)
     sc = load_scenario(path)
-    lc = launch(path)
+    lc = launch(path, "--set", f"robots_per_process={per_process}")
     finished(lc)
+    result = json.loads((lc.out / "result.json").read_text())
+    kinds = collections.Counter(c["kind"] for c in result["children"])
+    expected = (
+        {"sim": 3, "trajectory": 3, "controller": 9}
+        if per_process == 1
+        else {
+            "sim": 1,
+            "trajectory": 1,
+            "controller": 3,
+        }
+    )
+    assert {k: kinds[k] for k in expected} == expected, kinds
+    assert sorted(result["robots_done"]) == ["r1", "r2", "r3"]
+    summaries = parse_summaries(lc.child.text)
+    sims = [s for s in summaries if s["component"] == "sim"]
+    assert sorted(s["robot"] for s in sims) == ["r1", "r2", "r3"]
+    assert all(s["completed"] and s["timeouts"] == 0 and s["switches"] == 20 for s in sims)
+    ctrls = [(s["robot"], s["name"]) for s in summaries if s["component"] == "controller"]
+    assert sorted(ctrls) == sorted(
+        (r, c) for r in ("r1", "r2", "r3") for c in ("fixed", "mit", "fl")
+    )
     log = rt.read_log(lc.mcap)
     for r in sc.robots:
         rt.check_robot(log, sc, r.name)

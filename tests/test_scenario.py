@@ -70,11 +70,14 @@ def test_override_of_the_shape_takes_that_shapes_defaults():
         ("robots.0.start.theta=true", "robots[0].start.theta"),
         ("prefix=a//b", "prefix"),
         ("colour=red", "colour"),
+        ("robots_per_process=0", "robots_per_process"),
+        ("robots_per_process=2.5", "robots_per_process"),
+        ("secure=true robots_per_process=2", "robots_per_process"),
     ],
 )
 def test_bad_fields_are_named(override, field):
     with pytest.raises(ScenarioError) as e:
-        load_scenario(DEPLOY / "paper_circle.toml", [override])
+        load_scenario(DEPLOY / "paper_circle.toml", override.split(" "))
     assert str(e.value).startswith(field), str(e.value)
 
 
