@@ -1,9 +1,10 @@
 """``zentrack logger --out RUN.mcap``: record every sample under ``<prefix>/**`` into MCAP.
 
 Receive path and disk are decoupled: the Zenoh subscriber callback only stamps the sample with
-the wall clock and puts ``(receive_ns, key, payload)`` on a bounded queue; a writer thread
-drains the queue into :class:`McapLog`.  A full queue never blocks the receive path: the sample
-is dropped, counted per key and logged (rate-limited) — never silent.
+the wall clock and appends ``(receive_ns, key, payload)`` to a bounded buffer; a writer thread
+takes what has accumulated in batches and writes it into :class:`McapLog`.  A full buffer never
+blocks the receive path: the sample is dropped, counted per key and logged (rate-limited) —
+never silent.
 
 Liveliness: the token ``run_alive(prefix, "logger", name)`` is declared only after the data
 subscriber, so "alive" means "recording".  On SIGINT/SIGTERM the logger *drains*: it waits until
@@ -20,10 +21,10 @@ the one writer of it (tests and benchmarks build logs of in-process runs through
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import json
 import math
-import queue
 import sys
 import threading
 import time
@@ -50,18 +51,32 @@ from zentrack.messages.wire import (
 # ---------------------------------------------------------------------------------------------
 
 
+#: once woken by a sample after the buffer ran empty, the writer lets this long (s) pass before
+#: it takes the buffer: without it, under a steady load it would wake for nearly every sample,
+#: and each wake-up hands the GIL back and forth between the receive and the writer thread
+#: (a futex round, several µs of both threads' time, per sample)
+BATCH_WAIT = 0.001
+
+
 class _Hurry(Exception):
     """A second signal during the drain."""
 
 
 class Recorder:
-    """Receive path + writer thread around one :class:`McapLog`."""
+    """Receive path + writer thread around one :class:`McapLog`.
+
+    The receive callback does the least it can per sample under one uncontended lock: read
+    the clock, the key and the payload bytes, append ``(receive_ns, key, payload)`` to a deque
+    (or, when ``queue_size`` samples are waiting, drop and count it).  The writer thread takes
+    what has accumulated in one go and writes it — no per-sample hand-off between the threads
+    (a ``queue.Queue`` costs a Condition round per put and per get); it is woken through an
+    Event only when the buffer goes from empty to non-empty."""
 
     def __init__(self, log: McapLog, queue_size: int, write_delay: float, logger: Any) -> None:
         from zentrack.components.common import Rejections
 
         self.log = log
-        self.q: queue.Queue[tuple[int, str, bytes] | None] = queue.Queue(maxsize=queue_size)
+        self.buf: collections.deque[tuple[int, str, bytes]] = collections.deque()
         self.queue_size = queue_size
         self.write_delay = write_delay
         self.logger = logger
@@ -70,10 +85,12 @@ class Recorder:
         self.high_water = 0
         self.accepting = True
         self._lock = threading.Lock()
+        self._wake = threading.Event()
         self.error: BaseException | None = None
         #: called with (robot, payload) for samples on <prefix>/<robot>/event
         self.on_event: Any = None
         self._event_suffix = "/" + TOPIC_EVENT
+        self._full_reason = f"logger queue full (--queue-size {queue_size})"
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
 
@@ -82,39 +99,50 @@ class Recorder:
         now = time.time_ns()
         key = str(sample.key_expr)
         payload = sample.payload.to_bytes()
-        with self._lock:  # accepting + put are atomic w.r.t. stop(): nothing slips past it
+        buf = self.buf
+        with self._lock:  # accepting + append are atomic w.r.t. stop(): nothing slips past it
             if not self.accepting:
                 return
             self.received += 1
             if self.error is not None:
                 self.drops.reject(key, f"writer failed: {self.error}")
-                return
-            try:
-                self.q.put_nowait((now, key, payload))
-            except queue.Full:
-                self.drops.reject(key, f"logger queue full (--queue-size {self.queue_size})")
+            elif len(buf) < self.queue_size:
+                buf.append((now, key, payload))
+                if len(buf) == 1:
+                    self._wake.set()
+            else:
+                self.drops.reject(key, self._full_reason)
         # a done marker counts only once the sample itself is queued (or counted as dropped)
         if self.on_event is not None and key.endswith(self._event_suffix):
             robot = key[len(self.log.prefix) + 1 : -len(self._event_suffix)]
             self.on_event(robot, payload)
 
     def _run(self) -> None:
-        log, q = self.log, self.q
+        log, buf, wake = self.log, self.buf, self._wake
+        write, popleft, delay = log.write, buf.popleft, self.write_delay
+        idle_wait = log.flush_interval or 1.0
         item: tuple[int, str, bytes] | None = None
         try:
             while True:
-                try:
-                    item = q.get(timeout=log.flush_interval or 1.0)
-                except queue.Empty:
+                n = len(buf)
+                if n == 0:
                     log.maybe_flush()
+                    wake.clear()
+                    stopping = not self.accepting  # read first: after stop() nothing comes
+                    if not buf:  # re-checked after clear(): an append after it sets again
+                        if stopping:
+                            return
+                        if wake.wait(idle_wait) and BATCH_WAIT > 0:
+                            time.sleep(BATCH_WAIT)  # let a batch build up (see BATCH_WAIT)
                     continue
-                if item is None:
-                    return
-                self.high_water = max(self.high_water, q.qsize() + 1)
-                log.write(*item)
+                if n > self.high_water:
+                    self.high_water = n
+                for _ in range(n):
+                    item = popleft()
+                    write(*item)
+                    if delay > 0:
+                        time.sleep(delay)
                 item = None
-                if self.write_delay > 0:
-                    time.sleep(self.write_delay)
                 log.maybe_flush()
         except BaseException as e:  # disk full, ...: keep counting what is lost
             self.logger.error("MCAP writer failed: %s: %s", type(e).__name__, e)
@@ -122,25 +150,14 @@ class Recorder:
                 self.error = e
                 if item is not None:  # the message being written when it failed
                     self.drops.reject(item[1], f"writer failed: {e}")
-                while True:
-                    try:
-                        item = q.get_nowait()
-                    except queue.Empty:
-                        return
-                    if item is None:
-                        return
-                    self.drops.reject(item[1], f"writer failed: {e}")
+                while buf:
+                    self.drops.reject(buf.popleft()[1], f"writer failed: {e}")
 
     def stop(self) -> None:
-        """Stop accepting samples, write what is queued, end the thread."""
-        with self._lock:  # after this no callback puts anything: the sentinel comes last
+        """Stop accepting samples, write what is buffered, end the thread."""
+        with self._lock:  # after this no callback appends anything
             self.accepting = False
-        while self._thread.is_alive():
-            try:
-                self.q.put(None, timeout=0.5)
-                break
-            except queue.Full:
-                continue
+        self._wake.set()
         self._thread.join()
 
 

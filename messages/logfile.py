@@ -12,15 +12,33 @@ import json
 import math
 import platform
 import socket
+import struct
 import sys
 import time
-from collections.abc import Mapping
+import zlib
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
-from typing import IO, Any
+from typing import IO, Any, Union
 
 import msgpack
-from mcap.writer import CompressionType, IndexType, Writer
+import msgspec
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 
 from zentrack.messages.wire import (
     DEFAULT_PREFIX,
@@ -31,6 +49,7 @@ from zentrack.messages.wire import (
     LOG_METADATA_RUN,
     LOG_PROFILE,
     LOG_SCHEMA_ENCODING,
+    MESSAGE_TYPES,
     TOPIC_EVENT,
     TOPIC_TYPES,
     WIRE_VERSION,
@@ -65,17 +84,24 @@ def stamp_seq(payload: bytes) -> tuple[float, int] | None:
     return None if r is None else (r[0], r[1])
 
 
-def _light_decode(payload: bytes) -> tuple[float, int, dict[str, Any]] | None:
+#: what the light read accepts, decided by msgpack-python's unpacker (the reference rule)
+_UNPACK_CAPS: dict[str, Any] = {
+    "raw": False,
+    "strict_map_key": True,
+    "max_str_len": 64 * 1024,
+    "max_bin_len": 64 * 1024,
+    "max_array_len": 1024,
+    "max_map_len": 256,
+}
+
+
+def _light_decode_msgpack(payload: bytes) -> tuple[float, int, Any] | None:
+    """The reference rule: ``(stamp, seq, source)`` when the payload unpacks (msgpack-python,
+    string map keys, v1's size caps) to a map whose ``stamp`` is a finite int or float (not a
+    bool) and whose ``seq`` is an int (not a bool); ``source`` is that map's ``source`` (or
+    None).  Anything else: None."""
     try:
-        data = msgpack.unpackb(
-            payload,
-            raw=False,
-            strict_map_key=True,
-            max_str_len=64 * 1024,
-            max_bin_len=64 * 1024,
-            max_array_len=1024,
-            max_map_len=256,
-        )
+        data = msgpack.unpackb(payload, **_UNPACK_CAPS)
     except Exception:
         return None
     if not isinstance(data, dict):
@@ -88,7 +114,53 @@ def _light_decode(payload: bytes) -> tuple[float, int, dict[str, Any]] | None:
     stamp = float(stamp)
     if not math.isfinite(stamp):
         return None
-    return stamp, seq, data
+    return stamp, seq, data.get("source")
+
+
+# The fast path: one msgspec decode into a Struct holding ``stamp``/``seq`` and every other
+# field name of the v1 messages, each typed as a scalar or a flat list/map of scalars, unknown
+# fields forbidden.  When it succeeds, the payload is a msgpack map with string keys whose
+# every value was decoded (strings UTF-8-checked, nested maps with string keys) — so
+# msgpack-python would unpack it too, to the same stamp/seq/source, as long as it is too short
+# to break a size cap (the same bound as in wire.decode).  Anything the fast path does not
+# take (an unknown field, a bin value, a nested container, a wrong type, a long payload, not
+# msgpack) is decided by the reference rule: the acceptance is exactly the reference's.
+_Scalar = Union[None, bool, int, float, str]  # noqa: UP007 - msgspec needs a runtime Union
+_Value = Union[None, bool, int, float, str, dict[str, _Scalar], list[_Scalar]]  # noqa: UP007
+
+
+def _light_decoder(fields: Iterable[str]) -> Any:
+    """The fast path's decode function for maps whose fields are among ``fields``."""
+    light = msgspec.defstruct(
+        "_Light",
+        [("stamp", Union[int, float]), ("seq", int)]  # noqa: UP007
+        + [(f, _Value, None) for f in sorted(set(fields) - {"stamp", "seq"})],
+        forbid_unknown_fields=True,
+    )
+    return msgspec.msgpack.Decoder(light).decode
+
+
+#: any v1 message; per topic (fewer fields, a cheaper decode) in :data:`_TOPIC_DECODE`
+_LIGHT_DECODE = _light_decoder(f for c in MESSAGE_TYPES.values() for f in c.__struct_fields__)
+_TOPIC_DECODE = {t: _light_decoder(c.__struct_fields__) for t, c in TOPIC_TYPES.items()}
+#: shorter payloads cannot break a size cap (a 257-entry map takes >= 517 bytes)
+_FAST_MAX_SIZE = 517
+
+
+def _light_decode(payload: bytes, decode: Any = _LIGHT_DECODE) -> tuple[float, int, Any] | None:
+    """``(stamp, seq, source)`` or None, exactly as :func:`_light_decode_msgpack` decides
+    (``decode``: a :func:`_light_decoder`; which fields it knows changes only the speed)."""
+    if len(payload) < _FAST_MAX_SIZE:
+        try:
+            m: Any = decode(payload)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            pass
+        else:
+            stamp = float(m.stamp)
+            if stamp - stamp != 0.0:  # nan or ±inf
+                return None
+            return stamp, m.seq, getattr(m, "source", None)
+    return _light_decode_msgpack(payload)
 
 
 def stamp_ns(stamp: float) -> int:
@@ -101,18 +173,243 @@ def stamp_ns(stamp: float) -> int:
     return min(max(ns, 0), U64_MAX)
 
 
-@dataclass
+_MAGIC = b"\x89MCAP0\r\n"
+#: a Message record's head: opcode, record length, channel id, sequence, log and publish time
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack
+_MESSAGE_HEAD_SIZE = 31
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI").pack
+
+
+class _ChunkedMcap:
+    """A minimal MCAP writer for the log's one layout: every record in zstd chunks (schemas
+    and channels too, before their first message), each chunk followed by its message
+    indexes; metadata between chunks; a summary with the schemas, channels, statistics, chunk
+    indexes and metadata indexes; CRCs of every chunk, of the data section and of the summary.
+
+    The layout is the one the mcap library's ``Writer`` (``IndexType.ALL``, ``enable_crcs``,
+    ``enable_data_crcs``) writes, and the rare records are serialised by its record classes;
+    only the per-message work is done here, and cheaply: a message is one ``struct.pack`` of
+    its head and two list appends, its index entry two int appends (message indexes are
+    packed per chunk with one ``struct.pack``)."""
+
+    def __init__(self, stream: IO[bytes], chunk_size: int, profile: str, library: str) -> None:
+        self._stream = stream
+        self._chunk_size = chunk_size
+        self._data_crc = 0
+        self._zstd = zstandard.ZstdCompressor()
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._channel_counts: dict[int, int] = {}
+        self.message_count = 0
+        self.metadata_count = 0
+        self._start_time: int | None = None
+        self._end_time = 0
+        #: the open chunk: its parts, size, and per channel the flat (log_time, offset) list
+        self._parts: list[bytes] = []
+        self.chunk_bytes = 0
+        self._index: dict[int, list[int]] = {}
+        self._emit(_MAGIC)
+        rb = RecordBuilder()
+        Header(profile=profile, library=library).write(rb)
+        self._emit(rb.end())
+
+    def _emit(self, data: bytes) -> None:
+        self._data_crc = zlib.crc32(data, self._data_crc)
+        self._stream.write(data)
+
+    def _record_in_chunk(self, record: Schema | Channel) -> None:
+        rb = RecordBuilder()
+        record.write(rb)
+        data = rb.end()
+        self._parts.append(data)
+        self.chunk_bytes += len(data)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
+        self._schemas.append(schema)
+        self._record_in_chunk(schema)
+        return schema.id
+
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]
+    ) -> int:
+        ch = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            metadata=dict(metadata),
+            schema_id=schema_id,
+        )
+        self._channels.append(ch)
+        self._channel_counts[ch.id] = 0
+        self._record_in_chunk(ch)
+        return ch.id
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
+    ) -> None:
+        """One message (the slow, general form of what :meth:`McapLog.write` inlines)."""
+        idx = self._index.get(channel_id)
+        if idx is None:
+            idx = self._index[channel_id] = []
+        idx.append(log_time)
+        idx.append(self.chunk_bytes)
+        self._parts.append(
+            _MESSAGE_HEAD(
+                Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
+            )
+        )
+        self._parts.append(data)
+        self.chunk_bytes += _MESSAGE_HEAD_SIZE + len(data)
+        if self.chunk_bytes > self._chunk_size:
+            self.finish_chunk()
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        rb = RecordBuilder()
+        Metadata(name=name, metadata=dict(data)).write(rb)
+        rec = rb.end()
+        self._metadata_indexes.append(
+            MetadataIndex(offset=self._stream.tell(), length=len(rec), name=name)
+        )
+        self.metadata_count += 1
+        self._emit(rec)
+
+    def finish_chunk(self) -> None:
+        """Write the open chunk (if it holds a message) and its message indexes."""
+        if not self._index:
+            return
+        data = b"".join(self._parts)
+        t0 = min(min(v[0::2]) for v in self._index.values())
+        t1 = max(max(v[0::2]) for v in self._index.values())
+        compressed = self._zstd.compress(data)
+        rb = RecordBuilder()
+        Chunk(
+            compression="zstd",
+            data=compressed,
+            message_start_time=t0,
+            message_end_time=t1,
+            uncompressed_crc=zlib.crc32(data),
+            uncompressed_size=len(data),
+        ).write(rb)
+        chunk_rec = rb.end()
+        chunk_start = self._stream.tell()
+        self._emit(chunk_rec)
+        index_start = chunk_start + len(chunk_rec)
+        offsets: dict[int, int] = {}
+        pieces: list[bytes] = []
+        at = index_start
+        for cid, flat in self._index.items():
+            n = len(flat)
+            self._channel_counts[cid] += n // 2
+            self.message_count += n // 2
+            body = struct.pack(f"<{n}Q", *flat)
+            head = _MESSAGE_INDEX_HEAD(Opcode.MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n)
+            offsets[cid] = at
+            pieces.append(head)
+            pieces.append(body)
+            at += len(head) + len(body)
+        self._emit(b"".join(pieces))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=t0,
+                message_end_time=t1,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk_rec),
+                message_index_offsets=offsets,
+                message_index_length=at - index_start,
+                compression="zstd",
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+        self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
+        self._end_time = max(self._end_time, t1)
+        self._parts = []
+        self.chunk_bytes = 0
+        self._index = {}
+
+    def flush(self) -> None:
+        self.finish_chunk()
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """The last chunk, DataEnd, the summary, the footer and the closing magic.  (Schemas
+        and channels never followed by a message are only in the summary, as with the mcap
+        library's Writer.)"""
+        self.finish_chunk()
+        rb = RecordBuilder()
+        DataEnd(data_section_crc=self._data_crc).write(rb)
+        self._stream.write(rb.end())
+        summary_start = self._stream.tell()
+        sb = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: int, records: Iterable[Any]) -> None:
+            start = sb.count
+            for r in records:
+                r.write(sb)
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + start,
+                    group_length=sb.count - start,
+                )
+            )
+
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        stats = Statistics(
+            attachment_count=0,
+            channel_count=len(self._channels),
+            channel_message_counts=dict(self._channel_counts),
+            chunk_count=len(self._chunk_indexes),
+            message_count=self.message_count,
+            message_end_time=self._end_time,
+            message_start_time=self._start_time or 0,
+            metadata_count=self.metadata_count,
+            schema_count=len(self._schemas),
+        )
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])  # none, but the group is listed as by the library
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + sb.count
+        for o in offsets:
+            o.write(sb)
+        summary = sb.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
+        )
+        self._stream.write(summary)
+        rb = RecordBuilder()
+        Footer(
+            summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc
+        ).write(rb)
+        self._stream.write(rb.end())
+        self._stream.write(_MAGIC)
+
+
+@dataclass(slots=True)
 class ChannelStats:
     channel_id: int
     parsed: ParsedKey | None
     count: int = 0
     bytes: int = 0
-    #: last seq per publisher: the key, or for ``event`` (several publishers) Event.source
+    #: last seq of the key's one publisher (not for ``event``)
+    last: int | None = None
+    #: ``event`` (several publishers): last seq per Event.source
     last_seq: dict[str, int] = field(default_factory=dict)
     #: sum of the seq jumps > 1 (messages missing between consecutive recorded ones)
     seq_gaps: int = 0
     #: times seq did not increase (a restarted or second publisher on the key)
     seq_back: int = 0
+    #: an ``event`` channel: seq is counted per Event.source
+    event: bool = False
+    #: the light decode for the channel's message type
+    decode: Any = _LIGHT_DECODE
 
 
 @dataclass
@@ -138,17 +435,10 @@ class McapLog:
         else:
             self._stream = self.out
             self._own_stream = False
-        self._writer = Writer(
-            self._stream,
-            chunk_size=self.chunk_size,
-            compression=CompressionType.ZSTD,
-            index_types=IndexType.ALL,
-            enable_crcs=True,
-            enable_data_crcs=True,
+        self._writer = _ChunkedMcap(
+            self._stream, self.chunk_size, LOG_PROFILE, f"zentrack {_version()}"
         )
-        self._writer.start(profile=LOG_PROFILE, library=f"zentrack {_version()}")
         self._writer.add_metadata(LOG_METADATA_RUN, dict(self.metadata))
-        self._writer.flush()
         self._stream.flush()
         self.channels: dict[str, ChannelStats] = {}
         self._parsed: dict[str, ParsedKey | None] = {}
@@ -156,8 +446,6 @@ class McapLog:
         self.unparsed: dict[str, int] = {}
         self.malformed: dict[str, int] = {}
         self._malformed_channels: dict[str, int] = {}
-        self.messages = 0
-        self.bytes = 0
         self._last_flush = time.monotonic()
         self.closed = False
 
@@ -202,32 +490,81 @@ class McapLog:
         cid = self._writer.register_channel(
             key, LOG_MESSAGE_ENCODING, self._schema_id(kind), metadata=meta
         )
-        ch = ChannelStats(cid, parsed)
+        ch = ChannelStats(
+            cid, parsed, event=parsed.topic == TOPIC_EVENT, decode=_TOPIC_DECODE[parsed.topic]
+        )
         self.channels[key] = ch
         return ch
 
     def write(self, log_ns: int, key: str, payload: bytes) -> bool:
         """Record one sample; returns False when it was not put on a data channel (a key that
         does not parse is counted in ``unparsed``; a payload without stamp/seq goes to the
-        ``@malformed/<key>`` channel and is counted in ``malformed``)."""
+        ``@malformed/<key>`` channel and is counted in ``malformed``).
+
+        The logger's hot path: one dict lookup for the key's channel, one msgspec decode of
+        stamp/seq (:func:`_light_decode`), and the MCAP message record appended to the open
+        chunk inline (:meth:`_ChunkedMcap.add_message` is the same, as a method)."""
+        ch = self.channels.get(key)
+        if ch is None:
+            return self._write_first(log_ns, key, payload)
+        ss = _light_decode(payload, ch.decode)
+        if ss is None:
+            self._write_malformed(log_ns, key, payload)
+            return False
+        stamp, seq, src = ss
+        n = len(payload)
+        w = self._writer
+        cid = ch.channel_id
+        at = w.chunk_bytes
+        idx = w._index.get(cid)
+        if idx is None:
+            idx = w._index[cid] = []
+        idx.append(log_ns)
+        idx.append(at)
+        w._parts.append(
+            _MESSAGE_HEAD(
+                Opcode.MESSAGE,
+                22 + n,
+                cid,
+                seq % U32,
+                log_ns,
+                round(stamp * 1e9) if 0.0 < stamp < 1e10 else stamp_ns(stamp),
+            )
+        )
+        w._parts.append(payload)
+        w.chunk_bytes = at + _MESSAGE_HEAD_SIZE + n
+        ch.count += 1
+        ch.bytes += n
+        if ch.event:
+            self._event_seq(ch, src if isinstance(src, str) else "", seq)
+        else:
+            last = ch.last
+            if last is not None:
+                if seq > last + 1:
+                    ch.seq_gaps += seq - last - 1
+                elif seq <= last:
+                    ch.seq_back += 1
+            ch.last = seq
+        if at > w._chunk_size:
+            w.finish_chunk()
+        return True
+
+    def _write_first(self, log_ns: int, key: str, payload: bytes) -> bool:
+        """:meth:`write` for a key without a channel yet: parse it (or count it unparsed),
+        create the channel on its first well-formed sample."""
         parsed = self._parse(key)
         if parsed is None:
             _bump(self.unparsed, key)
             return False
-        ss = _light_decode(payload)
-        if ss is None:
+        if _light_decode(payload) is None:
             self._write_malformed(log_ns, key, payload)
             return False
-        stamp, seq, data = ss
-        ch = self._channel(key, parsed)
-        self._writer.add_message(ch.channel_id, log_ns, payload, stamp_ns(stamp), seq % U32)
-        n = len(payload)
-        ch.count += 1
-        ch.bytes += n
-        pub = key
-        if parsed.topic == TOPIC_EVENT:
-            src = data.get("source")
-            pub = src if isinstance(src, str) else ""
+        self._channel(key, parsed)
+        return self.write(log_ns, key, payload)
+
+    @staticmethod
+    def _event_seq(ch: ChannelStats, pub: str, seq: int) -> None:
+        """Seq accounting on an ``event`` channel: per publisher (Event.source)."""
         last = ch.last_seq.get(pub)
         if last is not None:
             if seq > last + 1:
@@ -236,9 +573,6 @@ class McapLog:
                 ch.seq_back += 1
         if last is not None or len(ch.last_seq) < MAX_COUNTED_KEYS:
             ch.last_seq[pub] = seq
-        self.messages += 1
-        self.bytes += n
-        return True
 
     def _write_malformed(self, log_ns: int, key: str, payload: bytes) -> None:
         _bump(self.malformed, key)
@@ -265,12 +599,17 @@ class McapLog:
         self._writer.flush()
         self._stream.flush()
 
+    @property
+    def messages(self) -> int:
+        """Messages recorded on data channels."""
+        return sum(c.count for c in self.channels.values())
+
     # -- closing ------------------------------------------------------------------------------
 
     def stats(self) -> dict[str, Any]:
         return {
             "messages": self.messages,
-            "bytes": self.bytes,
+            "bytes": sum(c.bytes for c in self.channels.values()),
             "channels": {k: c.count for k, c in self.channels.items()},
             "seq_gaps": {k: c.seq_gaps for k, c in self.channels.items() if c.seq_gaps},
             "seq_back": {k: c.seq_back for k, c in self.channels.items() if c.seq_back},
