@@ -5,9 +5,6 @@ editing the components: ``python -m bench._variants controller [--cmd-first] [--
 - ``--cmd-first``: the controller's ControllerState put deferred until just after the Twist
   put of the same answer (the command leaves first; the state follows).
 - ``--time-callbacks``: time spent inside each subscriber callback (reported at exit).
-
-``python -m bench._variants logger-drain --out FILE <logger flags>``: the logger's receive path
-without a Python callback per sample (see :func:`logger_drain`).
 """
 
 from __future__ import annotations
@@ -85,65 +82,11 @@ def install_cmd_first(controller_module: Any) -> None:
     controller_module.SeqPublisher = Deferred
 
 
-def logger_drain(argv: list[str]) -> int:
-    """Experiment: the logger's receive path without a Python callback per sample — a Zenoh
-    FIFO channel (capacity = the logger's queue size) drained by one thread that writes the
-    MCAP itself (no second Python thread contending for the GIL).  Same McapLog, same summary
-    line; note a full FIFO channel blocks Zenoh's receive (back-pressure) instead of dropping.
-    """
-    import argparse
-    import time
-
-    import zenoh
-
-    from zentrack.components.common import (
-        StopSignal,
-        add_common_args,
-        open_session,
-        print_summary,
-        zenoh_config,
-    )
-    from zentrack.messages.logfile import McapLog
-    from zentrack.messages.wire import all_keys, run_alive
-
-    ap = argparse.ArgumentParser(prog="python -m bench._variants logger-drain")
-    ap.add_argument("--out", required=True)
-    ap.add_argument("--queue-size", type=int, default=100_000)
-    add_common_args(ap, robot=False)
-    args = ap.parse_args(argv)
-    stop = StopSignal()
-    log = McapLog(args.out, prefix=args.prefix)
-    n = 0
-    with open_session(zenoh_config(args)) as s:
-        sub = s.declare_subscriber(
-            all_keys(args.prefix), zenoh.handlers.FifoChannel(args.queue_size)
-        )
-        token = s.liveliness().declare_token(run_alive(args.prefix, "logger", "logger"))
-        while True:
-            sample = sub.try_recv()
-            if sample is None:
-                if stop.is_set():
-                    break
-                log.maybe_flush()
-                stop.wait(0.001)
-                continue
-            log.write(time.time_ns(), str(sample.key_expr), sample.payload.to_bytes())
-            n += 1
-        token.undeclare()
-        sub.undeclare()
-    st = log.close({"received": n, "dropped": 0})
-    print_summary("logger", "logger-drain", **st, queue_high_water=None)
-    return 0
-
-
 def main(argv: list[str]) -> int:
-    if argv and argv[0] == "logger-drain":
-        return logger_drain(argv[1:])
     if not argv or argv[0] != "controller":
         raise SystemExit(
             "usage: python -m bench._variants controller [--cmd-first] [--time-callbacks] "
-            "-- <controller flags>\n"
-            "       python -m bench._variants logger-drain --out FILE <logger flags>"
+            "-- <controller flags>"
         )
     argv = argv[1:]
     sep = argv.index("--") if "--" in argv else len(argv)

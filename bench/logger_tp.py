@@ -8,9 +8,7 @@ at an offered rate for ``D`` s, through the router.  Receivers, one at a time:
 - ``bare``: a subscriber on ``zentrack/**`` that only counts (``bench._helpers count``);
 - ``logger``: ``zentrack logger --out FILE`` (default queue 100 000, zstd chunks, 1 s flush).
 
-Logger rates are messages over the recorded file's log_time span.  ``logger_drain`` (an
-experiment, saturated run only): bench/_variants.py's receive path without a per-sample Python
-callback.  A rate *passes* when the publisher achieved ≥ 98 % of the offered rate (BLOCK congestion
+Logger rates are messages over the recorded file's log_time span.  A rate *passes* when the publisher achieved ≥ 98 % of the offered rate (BLOCK congestion
 control turns a slow receiver into a slow publisher instead of losses), the receiver got every
 message sent, and (logger) nothing was dropped and every message is in the file.  Offered rates
 step up until both fail; then one unpaced run ("as fast as the publisher can") gives each
@@ -25,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench._common import PY, Proc, Router, clean_run, helper_argv, run_helper, zentrack_argv
+from bench._common import Proc, Router, clean_run, helper_argv, run_helper, zentrack_argv
 
 NAME = "logger"
 TARGET = "≥ 80 % of bare"
@@ -34,8 +32,8 @@ TOKEN_LOGGER = "zentrack/@run/alive/logger/logger"
 
 
 def _recorded_rate(path: Path) -> float | None:
-    """Messages per second over the file's log_time span (the logger's receive clock; for the
-    drain variant the write clock), from the MCAP statistics record."""
+    """Messages per second over the file's log_time span (the logger's receive clock), from
+    the MCAP statistics record."""
     from mcap.reader import make_reader
 
     with open(path, "rb") as f:
@@ -71,13 +69,6 @@ def one(
         if kind == "bare":
             rx = Proc(f"count_{tag}", helper_argv("count", *cf), logdir)
             token = TOKEN_BARE
-        elif kind == "logger_drain":
-            rx = Proc(
-                f"logger_drain_{tag}",
-                [PY, "-m", "bench._variants", "logger-drain", "--out", str(out), *cf],
-                logdir,
-            )
-            token = TOKEN_LOGGER
         else:
             rx = Proc(
                 f"logger_{tag}",
@@ -168,7 +159,7 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     n_sat = 200_000 if opts.quick else 1_000_000
     sat = {
         k: clean_run(lambda k=k: one(k, 0, 0, logdir, f"{k}_saturated", count=n_sat), k)
-        for k in ("bare", "logger", "logger_drain")
+        for k in ("bare", "logger")
     }
     writer = run_helper("writer", ["writer", "--n", str(n_sat // 2)], logdir, 600)
     ratio = round(best["logger"] / best["bare"], 3) if best["bare"] else None
@@ -200,7 +191,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
         "drops (saturated)",
     ]
     rows = []
-    for k in ("bare", "logger", "logger_drain"):
+    for k in ("bare", "logger"):
         s = res["saturated"][k]
         rows.append(
             [k, res["max_zero_drop_rate"].get(k), s["rx_rate"], s["pub_rate"], s["dropped"]]

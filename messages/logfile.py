@@ -243,7 +243,6 @@ class _ChunkedMcap:
             schema_id=schema_id,
         )
         self._channels.append(ch)
-        self._channel_counts[ch.id] = 0
         self._record_in_chunk(ch)
         return ch.id
 
@@ -302,7 +301,7 @@ class _ChunkedMcap:
         at = index_start
         for cid, flat in self._index.items():
             n = len(flat)
-            self._channel_counts[cid] += n // 2
+            self._channel_counts[cid] = self._channel_counts.get(cid, 0) + n // 2
             self.message_count += n // 2
             body = struct.pack(f"<{n}Q", *flat)
             head = _MESSAGE_INDEX_HEAD(Opcode.MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n)

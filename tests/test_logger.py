@@ -136,6 +136,183 @@ def test_event_seq_is_tracked_per_source() -> None:
     assert st["seq_gaps"] == {k.event: 1} and st["seq_back"] == {}
 
 
+def _light_cases() -> list[bytes]:
+    """Payloads around every edge of the light stamp/seq rule (and of the fast path)."""
+    base = {"stamp": 1.5, "seq": 3}
+
+    def with_(**kw: object) -> bytes:
+        return msgpack.packb({**base, **kw})
+
+    def head(n: int) -> bytes:  # a map header announcing n entries, then base's entries
+        return bytes([0x80 | n]) + msgpack.packb(base)[1:]
+
+    bad_utf8_value = bytearray(with_(detail="ab"))
+    bad_utf8_value[-1] = 0xFF
+    bad_utf8_key = bytearray(with_(xy=1))
+    bad_utf8_key[bad_utf8_key.index(b"xy")] = 0xFF
+    cases = [
+        msgpack.packb(base),
+        msgpack.packb({"stamp": 2, "seq": 0}),
+        msgpack.packb({"stamp": float("nan"), "seq": 1}),
+        msgpack.packb({"stamp": float("inf"), "seq": 1}),
+        msgpack.packb({"stamp": float("-inf"), "seq": 1}),
+        msgpack.packb({"stamp": 1e300, "seq": 1}),
+        msgpack.packb({"stamp": -1.0, "seq": -(2**63)}),
+        msgpack.packb({"stamp": 1.0, "seq": 2**64 - 1}),
+        msgpack.packb({"stamp": 2**64 - 1, "seq": 1}),
+        msgpack.packb({"stamp": True, "seq": 1}),
+        msgpack.packb({"stamp": 1.0, "seq": True}),
+        msgpack.packb({"stamp": 1.0, "seq": 1.0}),
+        msgpack.packb({"stamp": "1.0", "seq": 1}),
+        msgpack.packb({"stamp": None, "seq": 1}),
+        msgpack.packb({"stamp": 1.0}),
+        msgpack.packb({"seq": 1}),
+        msgpack.packb({}),
+        msgpack.packb([1.0, 1]),
+        msgpack.packb(1),
+        msgpack.packb("stamp"),
+        msgpack.packb(None),
+        b"",
+        b"\xc1",  # never-used msgpack byte
+        b"\x82\xa5stamp\xca\x3f\x80\x00\x00\xa3seq\x01",  # float32 stamp
+        msgpack.packb(base) + b"\x00",  # trailing bytes
+        msgpack.packb(base)[:-1],  # truncated
+        head(3) + msgpack.packb("seq") + msgpack.packb(9),  # duplicate key: the last wins
+        head(3) + b"\x03\x04",  # an int key
+        head(3) + msgpack.packb(b"k") + b"\x04",  # a bin key (msgpack allows it)
+        bytes(bad_utf8_value),
+        bytes(bad_utf8_key),
+        with_(source="sim/r1"),
+        with_(source=7),
+        with_(source=None),
+        with_(x=b"bin"),
+        with_(x=msgpack.ExtType(5, b"ab")),
+        with_(x=msgpack.Timestamp(1, 2)),
+        with_(x=[1, "a", None]),
+        with_(x=[[1]]),
+        with_(extra={"a": 1.0}),
+        with_(extra={"a": {"b": 1}}),
+        msgpack.packb({**base, "extra": {1: 2}}),
+        with_(unknown_field=1),
+        with_(x=list(range(1025))),  # over the array cap
+        with_(x=list(range(1024))),
+        with_(**{f"k{i}": i for i in range(255)}),  # 257 entries: over the map cap
+        with_(**{f"k{i}": i for i in range(254)}),
+        with_(detail="x" * (64 * 1024 + 1)),  # over the string cap
+        with_(detail="x" * 600),
+    ]
+    for msg in (
+        Pose(stamp=0.5, seq=7, x=1.0, y=2.0, theta=0.3, v=0.1, w=0.2),
+        Reference(stamp=1.0, seq=2, t=1.0, x=0, y=0, vx=0, vy=0, theta=0, v=0, w=0, shape="circle"),
+        Twist(stamp=1.0, seq=2, v=0.1, w=0.2, controller="a", pose_seq=4),
+        ControllerState(stamp=1.0, seq=2, controller="a", ex=0, ey=0, kx=1, ky=1, extra={"z": 1.0}),
+        Applied(stamp=1.0, seq=2, v=0.1, w=0.2, controller="a", saturated=False, cmd_seq=3),
+        Event(stamp=1.0, seq=2, kind=EVENT_DONE, detail="", source="sim/r1"),
+    ):
+        cases.append(encode(msg))
+    return cases
+
+
+def test_light_decode_is_the_reference_rule() -> None:
+    """The fast path (msgspec, per-topic or any-message fields) decides exactly what the
+    msgpack rule decides, on the edges and on random corruptions of valid messages."""
+    import random
+
+    from zentrack.messages.logfile import (
+        _LIGHT_DECODE,
+        _TOPIC_DECODE,
+        _light_decode,
+        _light_decode_msgpack,
+    )
+
+    decoders = [_LIGHT_DECODE, *_TOPIC_DECODE.values()]
+    cases = _light_cases()
+    rnd = random.Random(11)
+    valid = cases[-6:]
+    for _ in range(3000):
+        b = bytearray(rnd.choice(valid))
+        for _ in range(rnd.randint(1, 3)):
+            op = rnd.random()
+            i = rnd.randrange(len(b))
+            if op < 0.6:
+                b[i] = rnd.randrange(256)
+            elif op < 0.8:
+                del b[i:]
+            else:
+                b[i:i] = bytes([rnd.randrange(256)])
+            if not b:
+                break
+        cases.append(bytes(b))
+    accepted = 0
+    for p in cases:
+        want = _light_decode_msgpack(p)
+        accepted += want is not None
+        for d in decoders:
+            assert _light_decode(p, d) == want, p
+    assert 20 < accepted < len(cases) - 1000  # both outcomes are exercised
+
+
+def test_light_decode_edges() -> None:
+    from zentrack.messages.logfile import _light_decode
+
+    nan_stamp = msgpack.packb({"stamp": float("nan"), "seq": 1})
+    assert _light_decode(nan_stamp) is None
+    assert _light_decode(msgpack.packb({"stamp": float("inf"), "seq": 1})) is None
+    assert _light_decode(msgpack.packb({"stamp": 1.0, "seq": False})) is None
+    assert _light_decode(msgpack.packb({"stamp": False, "seq": 1})) is None
+    assert _light_decode(msgpack.packb({"seq": 1})) is None
+    assert _light_decode(msgpack.packb([1.0, 1])) is None
+    assert _light_decode(msgpack.packb({"stamp": 2, "seq": 5, "source": "a/b"})) == (2.0, 5, "a/b")
+    # a bin map key: not the fast path's, but msgpack's rule takes it
+    assert _light_decode(b"\x83" + msgpack.packb({"stamp": 1.0, "seq": 1})[1:] + b"\xc4\x01k\x04")
+
+
+def test_chunk_writer_is_byte_identical_to_the_mcap_writer() -> None:
+    """The logger's own chunk writer and the mcap library's Writer (all indexes, CRCs) turn
+    the same calls into the same bytes."""
+    import random
+
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    from zentrack.messages.logfile import _ChunkedMcap
+
+    def feed(w, flush) -> None:
+        rnd = random.Random(5)
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        chans = [w.register_channel(f"t{i}", "msgpack", sid, {"a": str(i)}) for i in range(3)]
+        w.add_metadata("m", {"k": "v"})
+        for j in range(3000):
+            w.add_message(
+                rnd.choice(chans),
+                10**9 + rnd.randrange(10**6),  # log times out of order
+                rnd.randbytes(rnd.randrange(1, 200)),
+                rnd.randrange(10**9),
+                rnd.randrange(2**32),
+            )
+            if j % 1100 == 0:
+                flush()
+        late = w.register_channel("late", "x", 0, {})
+        w.add_message(late, 5, b"late", 5, 0)
+        w.register_channel("unused", "x", 0, {})
+        w.add_metadata("end", {"x": "y"})
+        w.finish()
+
+    theirs, ours = io.BytesIO(), io.BytesIO()
+    lib = Writer(
+        theirs,
+        chunk_size=32 * 1024,
+        compression=CompressionType.ZSTD,
+        index_types=IndexType.ALL,
+        enable_crcs=True,
+        enable_data_crcs=True,
+    )
+    lib.start(profile="p", library="l")
+    feed(lib, lib.flush)
+    mine = _ChunkedMcap(ours, 32 * 1024, "p", "l")
+    feed(mine, mine.flush)
+    assert ours.getvalue() == theirs.getvalue()
+
+
 class _FakeSample:
     def __init__(self, key: str, payload: bytes) -> None:
         self.key_expr = key
@@ -179,6 +356,74 @@ def test_writer_failure_is_counted_not_silent(caplog) -> None:
     assert rec.error is not None
     assert rec.received == 50 == log.written + rec.drops.total
     assert "MCAP writer failed" in caplog.text
+
+
+class _GatedLog:
+    """A log whose first write blocks until the test opens the gate."""
+
+    prefix = "zentrack"
+    flush_interval = None
+
+    def __init__(self) -> None:
+        self.entered = threading.Event()
+        self.gate = threading.Event()
+        self.items: list[tuple[int, str, bytes]] = []
+
+    def write(self, *item) -> bool:
+        if not self.items:
+            self.entered.set()
+            assert self.gate.wait(60)
+        self.items.append(item)
+        return True
+
+    def maybe_flush(self) -> None:
+        pass
+
+
+def test_recorder_full_buffer_drops_and_counts_per_key() -> None:
+    """A writer stuck on the disk: the buffer holds queue_size samples, every further one is
+    dropped and counted under its key; at stop everything buffered is written, in order, and
+    nothing after stop is taken."""
+    import logging
+
+    from zentrack.components.logger import Recorder
+
+    log = _GatedLog()
+    rec = Recorder(log, queue_size=5, write_delay=0.0, logger=logging.getLogger("t"))
+    a, b = Keys("r1").pose, Keys("r2").pose
+    rec.on_sample(_FakeSample(a, _pose(0)))
+    assert log.entered.wait(60)  # the writer holds sample 0 (its batch), stuck in write()
+    for i in range(1, 6):
+        rec.on_sample(_FakeSample(a, _pose(i)))
+    for i in range(3):
+        rec.on_sample(_FakeSample(b, _pose(i)))
+    rec.on_sample(_FakeSample(a, _pose(6)))
+    assert rec.drops.counts == {b: 3, a: 1}
+    log.gate.set()
+    rec.stop()
+    rec.on_sample(_FakeSample(a, _pose(7)))  # after stop: not taken, not counted
+    assert [i[1] for i in log.items] == [a] * 6
+    assert [stamp_seq(i[2])[1] for i in log.items] == list(range(6))
+    assert rec.received == 10 == len(log.items) + rec.drops.total
+    assert rec.high_water == 5
+
+
+def test_recorder_event_samples_reach_the_watch_after_queueing() -> None:
+    import logging
+
+    from zentrack.components.logger import Recorder
+
+    log = _GatedLog()
+    log.gate.set()
+    rec = Recorder(log, queue_size=100, write_delay=0.0, logger=logging.getLogger("t"))
+    seen: list[tuple[str, int]] = []
+    rec.on_event = lambda robot, payload: seen.append((robot, len(log.items) + len(rec.buf)))
+    ev = encode(Event(stamp=1.0, seq=0, kind=EVENT_DONE, detail="", source="sim/r1"))
+    rec.on_sample(_FakeSample(Keys("r1").event, ev))
+    rec.on_sample(_FakeSample(Keys("r1").pose, _pose(0)))
+    rec.stop()
+    assert seen[0][0] == "r1" and seen[0][1] >= 1 and len(seen) == 1
+    assert len(log.items) == 2
 
 
 # ---------------------------------------------------------------------------------------------
