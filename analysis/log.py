@@ -11,6 +11,7 @@ optional field) are aligned by stamp instead: the latest one stamped at or befor
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 from dataclasses import dataclass, field
@@ -21,6 +22,7 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
+from zentrack.analysis.mcapread import decode_joined, iter_batches
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT
 from zentrack.control.simulate import SimResult
 from zentrack.messages.wire import (
@@ -38,14 +40,15 @@ from zentrack.messages.wire import (
     TOPIC_TYPES,
     Message,
     WireError,
-    decode,
     parse_key,
 )
 
 
 @dataclass
 class Channel:
-    """The decoded messages of one key, in file (receive) order."""
+    """The decoded messages of one key, in file (receive) order.
+
+    Field columns (:meth:`col`) are built once per field and kept (rebuilt if ``msgs`` grew)."""
 
     key: str
     robot: str
@@ -54,9 +57,18 @@ class Channel:
     msgs: list[Message] = field(default_factory=list)
     log_time: list[int] = field(default_factory=list)
     rejected: int = 0
+    _cache: dict[Any, tuple[int, Any]] = field(default_factory=dict, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.msgs)
+
+    def _cached(self, key: Any, make: Any) -> Any:
+        hit = self._cache.get(key)
+        if hit is not None and hit[0] == len(self.msgs):
+            return hit[1]
+        value = make()
+        self._cache[key] = (len(self.msgs), value)
+        return value
 
     def values(self, name: str) -> list[Any]:
         """One field of every message (None where an optional field is absent), read by a
@@ -64,33 +76,50 @@ class Channel:
         return list(map(attrgetter(name), self.msgs))
 
     def col(self, name: str, dtype: Any = float, default: Any = math.nan) -> np.ndarray:
-        """One field of every message as an array (``default`` where it is None)."""
+        """One field of every message as an array (``default`` where it is None).  The array
+        is shared between calls: do not write to it."""
+        key = ("col", name, np.dtype(dtype).str, repr(default))
+        return self._cached(key, lambda: self._col(name, dtype, default))  # type: ignore[no-any-return]
+
+    def _col(self, name: str, dtype: Any, default: Any) -> np.ndarray:
         vals = self.values(name)
-        if None in vals:
+        if not self.has(name, vals):
             vals = [default if v is None else v for v in vals]
         if dtype is object:
             out = np.empty(len(vals), dtype=object)
             out[:] = vals
-            return out
-        return np.fromiter(vals, dtype=dtype, count=len(vals))
+        else:
+            out = np.fromiter(vals, dtype=dtype, count=len(vals))
+        out.flags.writeable = False
+        return out
 
-    def has(self, name: str) -> bool:
+    def has(self, name: str, vals: list[Any] | None = None) -> bool:
         """True when every message carries the (optional) field."""
-        return bool(self.msgs) and None not in self.values(name)
+        if not self.msgs:
+            return False
+        return bool(
+            self._cached(
+                ("has", name), lambda: None not in (self.values(name) if vals is None else vals)
+            )
+        )
 
     def seq_loss(self) -> int:
         """Messages missing by seq (per publisher: Event.source for ``event``)."""
         if not self.msgs:
             return 0
-        groups: dict[str, list[int]] = {}
-        for m in self.msgs:
-            groups.setdefault(getattr(m, "source", "") or "", []).append(m.seq)
-        lost = 0
-        for seqs in groups.values():
-            s = np.asarray(seqs, dtype=np.int64)
-            d = np.diff(s)
-            lost += int(np.sum(d[d > 1] - 1))
-        return lost
+        return int(self._cached("seq_loss", self._seq_loss))
+
+    def _seq_loss(self) -> int:
+        seqs = self.col("seq", np.int64)
+        if self.topic != TOPIC_EVENT and not hasattr(self.msgs[0], "source"):
+            return _gaps(seqs)
+        src = np.asarray([getattr(m, "source", "") or "" for m in self.msgs], dtype=object)
+        return sum(_gaps(seqs[src == s]) for s in dict.fromkeys(src.tolist()))
+
+
+def _gaps(seqs: np.ndarray) -> int:
+    d = np.diff(seqs)
+    return int(np.sum(d[d > 1] - 1))
 
 
 @dataclass
@@ -159,9 +188,59 @@ def _scenario(run: dict[str, str]) -> dict[str, Any] | None:
     return doc if isinstance(doc, dict) else None
 
 
+#: payloads of one channel decoded in one call (at least; a chunk's worth are added at once)
+BATCH = 8192
+
+
+class _Pending:
+    """A channel's payloads not decoded yet (joined), with their sizes and log times."""
+
+    __slots__ = ("count", "parts", "sizes", "times")
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = [b"\xdd\0\0\0\0"]
+        self.sizes: list[np.ndarray] = []
+        self.times: list[np.ndarray] = []
+        self.count = 0
+
+    def add(self, data: bytes, sizes: np.ndarray, times: np.ndarray) -> None:
+        self.parts.append(data)
+        self.sizes.append(sizes)
+        self.times.append(times)
+        self.count += len(sizes)
+
+    def flush_into(self, c: Channel, cls: type[Message]) -> None:
+        if not self.count:
+            return
+        self.parts[0] = b"\xdd" + self.count.to_bytes(4, "big")
+        sizes = np.concatenate(self.sizes)
+        times = np.concatenate(self.times)
+        msgs, kept = decode_joined(cls, b"".join(self.parts), sizes)
+        c.msgs.extend(msgs)
+        if kept is not None:
+            c.rejected += len(sizes) - len(kept)
+            times = times[kept]
+        c.log_time.extend(times.tolist())
+        self.__init__()  # type: ignore[misc]
+
+
 def read_log(path: str | Path) -> RunLog:
-    """Read and strictly decode every data channel of a zentrack MCAP log."""
-    path = Path(path)
+    """Read and strictly decode every data channel of a zentrack MCAP log.
+
+    The payloads of a channel are decoded ``BATCH`` at a time in one msgspec call
+    (:func:`~zentrack.analysis.mcapread.decode_joined`: exactly what ``wire.decode`` keeps
+    and refuses); the cyclic garbage collector is paused meanwhile (the decoded messages
+    hold no cycles, and its passes over a growing heap of them cost more than the decode)."""
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        return _read_log(Path(path))
+    finally:
+        if paused:
+            gc.enable()
+
+
+def _read_log(path: Path) -> RunLog:
     channels: dict[str, Channel] = {}
     malformed: dict[str, int] = {}
     run: dict[str, str] = {}
@@ -178,37 +257,25 @@ def read_log(path: str | Path) -> RunLog:
                     except ValueError:
                         logger[k] = v
         prefix = run.get("prefix") or DEFAULT_PREFIX
-        f.seek(0)
-        reader = make_reader(f)
-        by_id: dict[int, tuple[Channel | None, type | None]] = {}
-        for _, ch, msg in reader.iter_messages(log_time_order=False):
-            entry = by_id.get(ch.id)
-            if entry is None:
-                entry = (None, None)
-                if ch.topic.startswith(LOG_MALFORMED_PREFIX):
-                    pass
-                else:
-                    try:
-                        pk = parse_key(ch.topic, prefix)
-                        new = channels.get(ch.topic) or Channel(
-                            ch.topic, pk.robot, pk.topic, pk.controller
-                        )
-                        channels[ch.topic] = new
-                        entry = (new, TOPIC_TYPES[pk.topic])
-                    except WireError:
-                        pass
-                by_id[ch.id] = entry
-            c, cls = entry
-            if c is None or cls is None:
-                malformed[ch.topic] = malformed.get(ch.topic, 0) + 1
-                continue
-            try:
-                m: Message = decode(cls, msg.data)
-            except WireError:
-                c.rejected += 1
-                continue
-            c.msgs.append(m)
-            c.log_time.append(msg.log_time)
+        targets: dict[int, tuple[Channel, type[Message], _Pending] | None] = {}
+        for b in iter_batches(f, reader):
+            csum = np.concatenate(([0], np.cumsum(b.sizes))).tolist()
+            for k, cid in enumerate(b.channel):
+                lo, hi = b.bounds[k], b.bounds[k + 1]
+                if cid not in targets:
+                    targets[cid] = _target(b.channels[cid].topic, prefix, channels)
+                t = targets[cid]
+                if t is None:
+                    topic = b.channels[cid].topic
+                    malformed[topic] = malformed.get(topic, 0) + hi - lo
+                    continue
+                c, cls, pend = t
+                pend.add(b.data[csum[lo] : csum[hi]], b.sizes[lo:hi], b.log_time[lo:hi])
+                if pend.count >= BATCH:
+                    pend.flush_into(c, cls)
+        for t in targets.values():
+            if t is not None:
+                t[2].flush_into(t[0], t[1])
     robots: dict[str, RobotLog] = {}
     for c in channels.values():
         r = robots.setdefault(c.robot, RobotLog(c.robot))
@@ -227,6 +294,22 @@ def read_log(path: str | Path) -> RunLog:
         elif c.topic == TOPIC_STATE and c.controller:
             r.state[c.controller] = c
     return RunLog(path, run, logger, _scenario(run), channels, robots, malformed)
+
+
+def _target(
+    topic: str, prefix: str, channels: dict[str, Channel]
+) -> tuple[Channel, type[Message], _Pending] | None:
+    """The Channel, message type and pending payloads of an MCAP channel's topic; None for
+    the logger's malformed-sample channels and keys that are not zentrack data keys."""
+    if topic.startswith(LOG_MALFORMED_PREFIX):
+        return None
+    try:
+        pk = parse_key(topic, prefix)
+    except WireError:
+        return None
+    c = channels.get(topic) or Channel(topic, pk.robot, pk.topic, pk.controller)
+    channels[topic] = c
+    return c, TOPIC_TYPES[pk.topic], _Pending()
 
 
 # ---------------------------------------------------------------------------------------------
