@@ -268,6 +268,7 @@ class Descendants:
                 rec["hwm_kb"] = max(rec["hwm_kb"], h)
             if c is not None:
                 rec["cpu_s"] = max(rec["cpu_s"], c)
+                rec.setdefault("cpu_hist", []).append((time.time(), rec["cpu_s"]))
 
     def _run(self) -> None:
         while not self._stop.wait(self.interval):
@@ -281,6 +282,16 @@ class Descendants:
             (r for r in self.info.values() if r["kind"] != "launch"), key=lambda r: r["label"]
         )
 
+    def cpu_between(self, t0: float, t1: float) -> dict[str, float]:
+        """CPU s each kind of child used between wall-clock times t0 and t1 (from the scans
+        nearest to them; start-up and shutdown left out)."""
+        out: dict[str, float] = {}
+        for r in self.info.values():
+            h = [x for x in r.get("cpu_hist", []) if t0 <= x[0] <= t1]
+            if len(h) >= 2 and r["kind"] != "launch":
+                out[r["kind"]] = round(out.get(r["kind"], 0.0) + h[-1][1] - h[0][1], 3)
+        return out
+
 
 @dataclass
 class LaunchRun:
@@ -291,6 +302,7 @@ class LaunchRun:
     wall_s: float
     launcher_hwm_kb: int = 0
     cpu_history: list[tuple[float, float]] = field(default_factory=list)
+    watch: Descendants | None = None
 
     def cores_used(self, t0: float, t1: float) -> float | None:
         """Average cores all children used between wall-clock times t0 and t1 (s)."""
@@ -329,7 +341,7 @@ def launch(
     rc = p.wait(timeout)
     children = watch.stop()
     return LaunchRun(
-        rc, argv, outdir, children, round(time.monotonic() - t0, 2), p.hwm_kb, watch.history
+        rc, argv, outdir, children, round(time.monotonic() - t0, 2), p.hwm_kb, watch.history, watch
     )
 
 

@@ -49,6 +49,7 @@ def lockstep_run(
 ) -> dict[str, Any]:
     d = logdir / name
     d.mkdir(parents=True, exist_ok=True)
+    lr = None
     if via_launcher:
         lr = launch(scenario, "lockstep", d / "run", overrides, timeout=900)
         rc, out = lr.rc, lr.out
@@ -81,7 +82,19 @@ def lockstep_run(
     last = max(int(s[1]) for s in m["spans"])
     ticks = max(r["ticks"] for r in per_robot)
     wall = (last - first) / 1e9
+    # the profile of where the CPU goes: each kind of process, during the run only
+    cpu: dict[str, Any] = {}
+    if lr is not None and lr.watch is not None:
+        by_kind = lr.watch.cpu_between(first / 1e9, last / 1e9)
+        n = max(1, sum(r["ticks"] for r in per_robot))
+        cpu = {
+            "cpu_s_by_kind": by_kind,
+            "cpu_us_per_tick_by_kind": {k: round(1e6 * v / n, 1) for k, v in by_kind.items()},
+            "cpu_us_per_tick": round(1e6 * sum(by_kind.values()) / n, 1),
+            "cores_used": round(sum(by_kind.values()) / wall, 3) if wall > 0 else None,
+        }
     return {
+        **cpu,
         "how": how,
         "rc": rc,
         "robots": len(per_robot),

@@ -327,6 +327,16 @@ def lockstep(r: dict[str, Any]) -> list[str]:
         f"round trip; the three sequential hops of answering each pose would bound it at "
         f"{r['bare_bound_three_hops_x']}×).",
     ]
+    one = dict(_rows(r, ("one_robot",))).get("one_robot") or {}
+    if one.get("cpu_us_per_tick_by_kind"):
+        parts = sorted(one["cpu_us_per_tick_by_kind"].items(), key=lambda kv: -kv[1])
+        out += [
+            "",
+            f"Where the CPU goes (one_robot, first → last pose, every process): "
+            f"{one['cpu_us_per_tick']} µs of CPU per tick ("
+            + ", ".join(f"{k} {v}" for k, v in parts)
+            + f"), {one['cores_used']} of 2 cores busy.",
+        ]
     return [*out, ""]
 
 

@@ -2,8 +2,9 @@
 
 Pairs every Pose with the Reference that answers it (``reference.pose_seq == pose.seq``; the
 rules — first reference wins, later duplicates refused and counted, seq order, staleness — are
-:mod:`zentrack.control.pairing`'s), steps the law once per pair, and publishes ControllerState
-on ``state/<name>`` then Twist on ``cmd/<name>`` (``pose_seq`` = the pose answered).  Law
+:mod:`zentrack.control.pairing`'s), steps the law once per pair, and publishes Twist on
+``cmd/<name>`` (the robot waits for it), then ControllerState on ``state/<name>``
+(``pose_seq`` = the pose answered).  Law
 parameters come from ``--scenario FILE --robot R`` (the controller entry named
 ``--controller-name``) and/or ``--param k=v``; the robot's ``a``, the run's ``T`` and the
 velocity limits are injected where the law has such fields (as in the in-process simulation).
@@ -153,6 +154,17 @@ class ControllerNode:
             self.stats["nonfinite"] += 1
             self.log.warning("non-finite output on pose %d: not published", k)
             return
+        # the command first: the robot waits for it; the state is the record
+        self.cmd_pub.put(
+            Twist(
+                stamp=pose.stamp,
+                seq=self.cmd_pub.next_seq(),
+                v=out.v,
+                w=out.w,
+                controller=self.name,
+                pose_seq=k,
+            )
+        )
         self.state_pub.put(
             ControllerState(
                 stamp=pose.stamp,
@@ -165,16 +177,6 @@ class ControllerNode:
                 law=self.law,
                 pose_seq=k,
                 extra=_finite_extra(out.extra),
-            )
-        )
-        self.cmd_pub.put(
-            Twist(
-                stamp=pose.stamp,
-                seq=self.cmd_pub.next_seq(),
-                v=out.v,
-                w=out.w,
-                controller=self.name,
-                pose_seq=k,
             )
         )
         self.stats["answered"] += 1
@@ -278,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         robots = robot_names(args.robot)
         for robot in robots:  # every robot's configuration checked before anything starts
-            build_controller(args, robot)
+            name = build_controller(args, robot)[0]
+            Keys(robot, args.prefix).cmd(name)
         if not args.stale_ticks > 0:
             raise ValueError(f"--stale-ticks: must be > 0, got {args.stale_ticks}")
     except (ValueError, KeyError, TypeError) as e:

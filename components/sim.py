@@ -9,8 +9,8 @@ done, stopped) on ``event``.
 Timing (see docs/runtime.md):
 
 - lockstep: publish pose k, wait (condition variable) for the selected controller's Twist with
-  ``pose_seq == k`` up to ``lockstep_timeout``, decide (``decide_lockstep``), publish Applied,
-  step the plant.  Same core calls in the same order as control/simulate.py.
+  ``pose_seq == k`` up to ``lockstep_timeout``, decide (``decide_lockstep``), step the plant;
+  tick k's Applied goes out just after pose k+1.  Same core calls in the same order as control/simulate.py.
 - realtime: a drift-free 10 Hz Ticker; at tick k: begin_tick, step the plant over T with the
   command decided for tick k−1, publish pose k; when the selected controller's answer to pose k
   arrives → on_cmd + decide → Applied; without an answer by tick k+1 → decide(now) there (a
@@ -326,34 +326,53 @@ class Outputs:
 
 def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
     """The robot is the clock.  Returns True when all ticks ran.  Each tick is
-    ``control/robot.py``'s, as in ``zentrack simulate``: only the answers come over Zenoh."""
+    ``control/robot.py``'s, as in ``zentrack simulate``: only the answers come over Zenoh.
+
+    Tick k's Applied (and its Events) go out just after pose k+1, not before it: the next
+    pose is on the critical path of the run, the record of the last decision is not (readers
+    align Applied by ``pose_seq``; each key's order is unchanged)."""
     held = (0.0, 0.0)
-    for k in range(r.n):
-        if stop.is_set():
-            return False
-        tk = k * r.T
-        with r.cond:
-            ev = r.due_selects(k)
-            rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, held))
-            r.sv, r.plant = rs.sv, rs.plant
-        out.events(tk, [*ev, *ev2])
-        r.stats["ticks"] += 1
-        if p is None:  # drop-out: nothing published, the last command is held
-            r.stats["dropouts"] += 1
-            r.plant = dropout_tick(r.spec, rs, r.T).plant
-            continue
-        with r.cond:
-            r.k = k
-        out.put_pose(k, tk, p)
-        with r.cond:
-            r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+    deferred: tuple[int, float, sup.Decision] | None = None
+
+    def flush() -> None:
+        nonlocal deferred
+        if deferred is not None:
+            k_, tk_, dec_ = deferred
+            deferred = None
+            out.put_applied(k_, tk_, dec_)
+            out.events(tk_, dec_.events)
+
+    try:
+        for k in range(r.n):
             if stop.is_set():
                 return False
-            rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, held), k, r.T)
-            r.sv, r.plant, held = rs.sv, rs.plant, rs.held
-        out.put_applied(k, tk, dec)
-        out.events(tk, dec.events)
-    return True
+            tk = k * r.T
+            with r.cond:
+                ev = r.due_selects(k)
+                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, held))
+                r.sv, r.plant = rs.sv, rs.plant
+            r.stats["ticks"] += 1
+            if p is None:  # drop-out: nothing published, the last command is held
+                flush()
+                out.events(tk, [*ev, *ev2])
+                r.stats["dropouts"] += 1
+                r.plant = dropout_tick(r.spec, rs, r.T).plant
+                continue
+            with r.cond:
+                r.k = k
+            out.put_pose(k, tk, p)
+            flush()
+            out.events(tk, [*ev, *ev2])
+            with r.cond:
+                r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+                if stop.is_set():
+                    return False
+                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, held), k, r.T)
+                r.sv, r.plant, held = rs.sv, rs.plant, rs.held
+            deferred = (k, tk, dec)
+        return True
+    finally:
+        flush()
 
 
 class PlantBackend(Backend):
