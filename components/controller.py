@@ -23,45 +23,36 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import threading
 import time
 import tomllib
 from typing import Any
 
 from zentrack.components.common import (
-    Rejections,
     SeqPublisher,
     StopSignal,
     add_common_args,
     decode_or_reject,
-    open_session,
-    print_summary,
     setup_logging,
-    zenoh_config,
 )
 from zentrack.components.node import (
-    ByRobot,
-    Counts,
+    RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
+    serve_nodes,
 )
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import Controller, PoseIn, RefIn, laws
 from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.wire import (
-    EVENT_DONE,
     TOPIC_POSE,
     TOPIC_REFERENCE,
     ControllerState,
-    Event,
     Keys,
     Pose,
     Reference,
     Twist,
-    event_source,
-    every_robot,
 )
 
 #: realtime: a pair whose pose waited longer than this many periods is stale (not answered)
@@ -110,30 +101,39 @@ def _finite_extra(extra: dict[str, float]) -> dict[str, float]:
     return {k: float(v) for k, v in extra.items() if math.isfinite(float(v))}
 
 
-class ControllerNode:
-    """One robot's controller in a process: its law, pairing, publishers and callbacks (a
-    process serves one robot, or several with ``--robot r1,r2``: one node each, one session)."""
+class ControllerNode(RobotNode):
+    """One robot's controller in a process: its law and pairing, its publishers and callbacks
+    (a process serves one robot, or several with ``--robot r1,r2``: one node each)."""
+
+    component = "controller"
 
     def __init__(
         self, session: Any, args: argparse.Namespace, robot: str, stop: StopSignal, log: Any
     ) -> None:
-        self.robot = robot
-        self.log = log
-        self.stop = stop
-        self.name, self.law, self.ctrl = build_controller(args, robot)
-        self.keys = Keys(robot, args.prefix)
+        name, self.law, self.ctrl = build_controller(args, robot)
+        super().__init__(session, Keys(robot, args.prefix), name, stop, log)
         stale_after = args.stale_ticks * args.T if args.timing == "realtime" else math.inf
-        self.rejections = Rejections(log)
-        self.received = Counts()
-        self.lock = threading.Lock()
         self.pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
         self.stats = {"answered": 0, "nonfinite": 0, "errors": 0}
-        self.state_pub = SeqPublisher(session, self.keys.state(self.name))
         self.cmd_pub = SeqPublisher(session, self.keys.cmd(self.name))
-        self.ev_pub = SeqPublisher(session, self.keys.event)
-        self.last_stamp = 0.0
-        self.subs: list[Any] = []
-        self.token: Any = None
+        self.state_pub = SeqPublisher(session, self.keys.state(self.name))
+        self.publishers = [self.state_pub, self.cmd_pub]
+
+    def subscriptions(self) -> list[tuple[str, Any]]:
+        return [(TOPIC_POSE, self.on_pose), (TOPIC_REFERENCE, self.on_ref)]
+
+    def done_detail(self) -> str:
+        return f"answered {self.stats['answered']} poses"
+
+    def announce(self, session: Any) -> None:
+        super().announce(session)
+        self.log.info(
+            "controller %s (law %s) for %s: %s", self.name, self.law, self.robot, self.ctrl.params
+        )
+
+    def counters(self) -> dict[str, Any]:
+        pairing = {k: v for k, v in self.pairing.stats.as_dict().items() if k != "paired"}
+        return {"law": self.law, **self.stats, **pairing}
 
     def answer(self, pair: Pair[Pose, Reference] | None) -> None:
         # under lock: both halves of one tick are here and not stale
@@ -204,50 +204,6 @@ class ControllerNode:
         with self.lock:
             self.answer(self.pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
 
-    def subscribe(self, session: Any) -> None:
-        self.subs = [
-            session.declare_subscriber(self.keys.pose, self.on_pose),
-            session.declare_subscriber(self.keys.reference, self.on_ref),
-        ]
-
-    def announce(self, session: Any) -> None:
-        """The token, after the subscribers: alive means answering."""
-        self.token = session.liveliness().declare_token(self.keys.alive_controller(self.name))
-        self.log.info(
-            "controller %s (law %s) for %s: %s", self.name, self.law, self.robot, self.ctrl.params
-        )
-
-    def close(self) -> None:
-        """Undeclare the subscribers, say done (the very last message: the logger's drain
-        waits for it), then drop the token."""
-        for s in self.subs:
-            s.undeclare()
-        with self.lock:
-            self.ev_pub.put(
-                Event(
-                    stamp=self.last_stamp,
-                    seq=self.ev_pub.next_seq(),
-                    kind=EVENT_DONE,
-                    detail=f"answered {self.stats['answered']} poses",
-                    source=event_source("controller", self.name),
-                )
-            )
-        if self.token is not None:
-            self.token.undeclare()
-
-    def summary(self) -> None:
-        print_summary(
-            "controller",
-            self.name,
-            robot=self.robot,
-            law=self.law,
-            published={p.key: p.count for p in (self.state_pub, self.cmd_pub, self.ev_pub)},
-            received=self.received.snapshot(),
-            rejected=dict(self.rejections.counts),
-            **self.stats,
-            **{k: v for k, v in self.pairing.stats.as_dict().items() if k != "paired"},
-        )
-
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack controller", description=__doc__)
@@ -287,31 +243,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError, TypeError) as e:
         log.error("%s", e)
         return 2
-    stop = StopSignal()
-    with open_session(zenoh_config(args)) as session:
-        nodes = [ControllerNode(session, args, r, stop, log) for r in robots]
-        shared: list[ByRobot] = []
-        if len(nodes) == 1:
-            nodes[0].subscribe(session)
-        else:  # one subscriber per topic for all the robots served
-            shared = [
-                ByRobot(session, args.prefix, every_robot(args.prefix, topic), handlers)
-                for topic, handlers in (
-                    (TOPIC_POSE, {n.robot: n.on_pose for n in nodes}),
-                    (TOPIC_REFERENCE, {n.robot: n.on_ref for n in nodes}),
-                )
-            ]
-        for n in nodes:
-            n.announce(session)
-        stop.wait()
-        log.info("stopping (signal %s)", stop.signum)
-        for b in shared:
-            b.undeclare()
-        for n in nodes:
-            n.close()
-    for n in nodes:
-        n.summary()
-    return 0
+    return serve_nodes(
+        args,
+        log,
+        lambda session, stop: [ControllerNode(session, args, r, stop, log) for r in robots],
+    )
 
 
 if __name__ == "__main__":

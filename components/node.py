@@ -25,9 +25,11 @@ __all__ = [
     "ByRobot",
     "Counts",
     "LivenessWatch",
+    "RobotNode",
     "add_scenario_args",
     "load_scenario_arg",
     "robot_names",
+    "serve_nodes",
 ]
 
 
@@ -205,3 +207,126 @@ class ByRobot:
     def undeclare(self) -> None:
         with contextlib.suppress(Exception):
             self.sub.undeclare()
+
+
+class RobotNode:
+    """What a robot-side component (trajectory, controller) is for one robot: its callbacks
+    and its core.  The lifetime rules every such process follows live here and in
+    :func:`serve_nodes`, not in each component: subscribers before the liveliness token
+    (*alive means answering*), the ``done`` Event as the very last message (the logger's
+    drain waits for it), then the token goes, the session closes, one summary line.
+
+    A subclass sets ``component``, ``name`` and ``token_key``, lists its subscriptions in
+    :meth:`subscriptions` and says what it did in :meth:`done_detail` / :meth:`counters`;
+    its callbacks take ``self.lock`` while they publish (so ``done`` is really last) and record
+    the stamp they answered in ``self.last_stamp``."""
+
+    component = "node"
+
+    def __init__(self, session: zenoh.Session, keys: Any, name: str, stop: Any, log: Any) -> None:
+        from zentrack.components.common import Rejections, SeqPublisher
+
+        self.keys = keys
+        self.robot: str = keys.robot
+        self.name = name
+        self.stop = stop
+        self.log = log
+        self.rejections = Rejections(log)
+        self.received = Counts()
+        self.lock = threading.Lock()
+        self.ev_pub = SeqPublisher(session, keys.event)
+        self.publishers: list[Any] = []  # the data publishers, for the summary
+        self.last_stamp = 0.0
+        self.subs: list[Any] = []
+        self.token: Any = None
+
+    @property
+    def token_key(self) -> str:
+        return str(self.keys.alive(self.component, self.name))
+
+    def subscriptions(self) -> list[tuple[str, Callable[[Any], None]]]:
+        """(topic, callback) for each per-robot topic this node listens to."""
+        raise NotImplementedError
+
+    def done_detail(self) -> str:
+        return ""
+
+    def counters(self) -> dict[str, Any]:
+        return {}
+
+    def subscribe(self, session: zenoh.Session) -> None:
+        self.subs = [
+            session.declare_subscriber(self.keys.of(topic), cb)
+            for topic, cb in self.subscriptions()
+        ]
+
+    def announce(self, session: zenoh.Session) -> None:
+        self.token = session.liveliness().declare_token(self.token_key)
+
+    def close(self) -> None:
+        from zentrack.messages.wire import EVENT_DONE, Event, event_source
+
+        for s in self.subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        with self.lock:  # the very last message: the logger's drain waits for it
+            self.ev_pub.put(
+                Event(
+                    stamp=self.last_stamp,
+                    seq=self.ev_pub.next_seq(),
+                    kind=EVENT_DONE,
+                    detail=self.done_detail(),
+                    source=event_source(self.component, self.name),
+                )
+            )
+        if self.token is not None:
+            self.token.undeclare()
+
+    def summary(self) -> None:
+        from zentrack.components.common import print_summary
+
+        print_summary(
+            self.component,
+            self.name,
+            robot=self.robot,
+            published={p.key: p.count for p in (*self.publishers, self.ev_pub)},
+            received=self.received.snapshot(),
+            rejected=dict(self.rejections.counts),
+            **self.counters(),
+        )
+
+
+def serve_nodes(args: Any, log: Any, make: Callable[[zenoh.Session, Any], list[RobotNode]]) -> int:
+    """The body of a trajectory or controller process: open the session, build the nodes
+    (one per robot served), subscribe them — each on its own keys, or with several robots one
+    :class:`ByRobot` subscriber per topic — declare their tokens, wait for SIGINT/SIGTERM,
+    then undeclare, ``done``, tokens, session, summaries (:class:`RobotNode`)."""
+    from zentrack.components.common import StopSignal, open_session, zenoh_config
+    from zentrack.messages.wire import every_robot
+
+    stop = StopSignal()
+    with open_session(zenoh_config(args)) as session:
+        nodes = make(session, stop)
+        shared: list[ByRobot] = []
+        if len(nodes) == 1:
+            nodes[0].subscribe(session)
+        else:
+            by_topic: dict[str, dict[str, Callable[[Any], None]]] = {}
+            for n in nodes:
+                for topic, cb in n.subscriptions():
+                    by_topic.setdefault(topic, {})[n.robot] = cb
+            shared = [
+                ByRobot(session, args.prefix, every_robot(args.prefix, topic), handlers)
+                for topic, handlers in by_topic.items()
+            ]
+        for n in nodes:
+            n.announce(session)
+        stop.wait()
+        log.info("stopping (signal %s)", stop.signum)
+        for b in shared:
+            b.undeclare()
+        for n in nodes:
+            n.close()
+    for n in nodes:
+        n.summary()
+    return 0

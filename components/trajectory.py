@@ -19,40 +19,31 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import threading
 from typing import Any
 
 from zentrack.components.common import (
-    Rejections,
     SeqPublisher,
     StopSignal,
     add_common_args,
     decode_or_reject,
-    open_session,
-    print_summary,
     setup_logging,
-    zenoh_config,
 )
 from zentrack.components.node import (
-    ByRobot,
-    Counts,
+    RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
+    serve_nodes,
 )
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.lookahead import Ahead, plan
 from zentrack.control.spec import n_ticks
 from zentrack.control.trajectories import TrajectoryParams, sample, shapes
 from zentrack.messages.wire import (
-    EVENT_DONE,
     TOPIC_POSE,
-    Event,
     Keys,
     Pose,
     Reference,
-    event_source,
-    every_robot,
 )
 
 _NUM_FIELDS = {f.name: f.type for f in dataclasses.fields(TrajectoryParams) if f.name != "shape"}
@@ -110,26 +101,36 @@ def trajectory_config(args: argparse.Namespace, robot: str) -> TrajectoryConfig:
     return TrajectoryConfig(TrajectoryParams(**values), T, last_tick, lookahead)
 
 
-class TrajectoryNode:
-    """One robot's generator in a process (``--robot r1,r2``: one node each, one session)."""
+class TrajectoryNode(RobotNode):
+    """One robot's generator in a process (``--robot r1,r2``: one node each)."""
+
+    component = "trajectory"
 
     def __init__(
         self, session: Any, cfg: TrajectoryConfig, keys: Keys, name: str, stop: StopSignal, log: Any
     ) -> None:
+        super().__init__(session, keys, name, stop, log)
         self.cfg = cfg
-        self.keys = keys
-        self.name = name
-        self.stop = stop
-        self.log = log
-        self.rejections = Rejections(log)
-        self.received = Counts()
-        self.lock = threading.Lock()  # one answer at a time: seq order == pose order
-        self.ref_pub = SeqPublisher(session, keys.reference)
-        self.ev_pub = SeqPublisher(session, keys.event)
-        self.last_stamp = 0.0
         self.ahead = Ahead()
-        self.sub: Any = None
-        self.token: Any = None
+        self.ref_pub = SeqPublisher(session, keys.reference)
+        self.publishers = [self.ref_pub]
+
+    def subscriptions(self) -> list[tuple[str, Any]]:
+        return [(TOPIC_POSE, self.on_pose)]
+
+    def done_detail(self) -> str:
+        return f"{self.ref_pub.count} references"
+
+    def announce(self, session: Any) -> None:
+        super().announce(session)
+        self.log.info(
+            "%s trajectory (period %g s) for %s, answering %s (lookahead %d)",
+            self.cfg.params.shape,
+            self.cfg.params.period,
+            self.robot,
+            self.keys.pose,
+            self.cfg.lookahead,
+        )
 
     def on_pose(self, sample: Any) -> None:
         self.received.add(str(sample.key_expr))
@@ -147,47 +148,6 @@ class TrajectoryNode:
                     break
                 t = pose.stamp if j == pose.seq else j * cfg.T
                 self.ref_pub.put(sample_ref(cfg.params, t, j, self.ref_pub.next_seq()))
-
-    def subscribe(self, session: Any) -> None:
-        self.sub = session.declare_subscriber(self.keys.pose, self.on_pose)
-
-    def announce(self, session: Any) -> None:
-        """The token, after the subscriber: alive means answering."""
-        self.token = session.liveliness().declare_token(self.keys.alive("trajectory", self.name))
-        self.log.info(
-            "%s trajectory (period %g s) for %s, answering %s (lookahead %d)",
-            self.cfg.params.shape,
-            self.cfg.params.period,
-            self.keys.robot,
-            self.keys.pose,
-            self.cfg.lookahead,
-        )
-
-    def close(self) -> None:
-        if self.sub is not None:
-            self.sub.undeclare()
-        with self.lock:  # the very last message: the logger's drain waits for it
-            self.ev_pub.put(
-                Event(
-                    stamp=self.last_stamp,
-                    seq=self.ev_pub.next_seq(),
-                    kind=EVENT_DONE,
-                    detail=f"{self.ref_pub.count} references",
-                    source=event_source("trajectory", self.name),
-                )
-            )
-        if self.token is not None:
-            self.token.undeclare()
-
-    def summary(self) -> None:
-        print_summary(
-            "trajectory",
-            self.name,
-            robot=self.keys.robot,
-            published={self.ref_pub.key: self.ref_pub.count, self.ev_pub.key: self.ev_pub.count},
-            received=self.received.snapshot(),
-            rejected=dict(self.rejections.counts),
-        )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,29 +185,14 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError) as e:
         log.error("%s", e)
         return 2
-    stop = StopSignal()
-    with open_session(zenoh_config(args)) as session:
-        nodes = [
+    return serve_nodes(
+        args,
+        log,
+        lambda session, stop: [
             TrajectoryNode(session, c, k, n, stop, log)
             for c, k, n in zip(cfgs, keys, names, strict=True)
-        ]
-        shared: ByRobot | None = None
-        if len(nodes) == 1:
-            nodes[0].subscribe(session)
-        else:  # one pose subscriber for all the robots served
-            handlers = {n.keys.robot: n.on_pose for n in nodes}
-            shared = ByRobot(session, args.prefix, every_robot(args.prefix, TOPIC_POSE), handlers)
-        for node in nodes:
-            node.announce(session)
-        stop.wait()
-        log.info("stopping (signal %s)", stop.signum)
-        if shared is not None:
-            shared.undeclare()
-        for node in nodes:
-            node.close()
-    for node in nodes:
-        node.summary()
-    return 0
+        ],
+    )
 
 
 def sample_ref(params: TrajectoryParams, t: float, tick: int, seq: int) -> Reference:

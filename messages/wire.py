@@ -107,6 +107,13 @@ class Keys:
     def event(self) -> str:
         return f"{self.base}/{TOPIC_EVENT}"
 
+    def of(self, topic: str) -> str:
+        """The key of a per-robot topic without sub-key (pose, reference, applied, select,
+        event) by its name."""
+        if topic not in (TOPIC_POSE, TOPIC_REFERENCE, TOPIC_APPLIED, TOPIC_SELECT, TOPIC_EVENT):
+            raise WireError(f"Keys.of: {topic!r} is not a topic without sub-key")
+        return f"{self.base}/{topic}"
+
     def alive(self, component: str, name: str) -> str:
         return f"{self.base}/{TOPIC_ALIVE}/{check_name(component)}/{check_name(name)}"
 
