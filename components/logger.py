@@ -56,6 +56,11 @@ from zentrack.messages.wire import (
 #: and each wake-up hands the GIL back and forth between the receive and the writer thread
 #: (a futex round, several µs of both threads' time, per sample)
 BATCH_WAIT = 0.001
+#: the writer writes at most this many samples before it lets go of the GIL: Zenoh holds the
+#: samples the receive thread has not taken yet in its receive buffers (each pins a buffer
+#: far larger than itself), so a writer that kept the GIL for a long batch would grow the
+#: process' memory by several MB under a burst
+BATCH_MAX = 256
 
 
 class _Hurry(Exception):
@@ -137,13 +142,15 @@ class Recorder:
                     continue
                 if n > self.high_water:
                     self.high_water = n
-                for _ in range(n):
+                for _ in range(min(n, BATCH_MAX)):
                     item = popleft()
                     write(*item)
                     if delay > 0:
                         time.sleep(delay)
                 item = None
                 log.maybe_flush()
+                if n > BATCH_MAX:
+                    time.sleep(0)  # let the receive thread take what Zenoh holds (see BATCH_MAX)
         except BaseException as e:  # disk full, ...: keep counting what is lost
             self.logger.error("MCAP writer failed: %s: %s", type(e).__name__, e)
             with self._lock:  # from now on on_sample counts drops; count what is queued too
@@ -276,6 +283,20 @@ def _component_of(token_key: str) -> str:
     return ""
 
 
+def _fix_mmap_threshold() -> None:
+    """glibc: serve every allocation of 128 KiB or more by mmap, returned to the system when
+    freed.  By default glibc raises that threshold each time such a block is freed, after which
+    the writer's per-chunk buffers (the open chunk, its zstd output) come from the heap and
+    leave it fragmented: the logger's RSS then grows with the run instead of staying flat.
+    No-op where there is no glibc."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).mallopt(-3, 128 * 1024)  # M_MMAP_THRESHOLD
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
 def build_parser() -> argparse.ArgumentParser:
     from zentrack.components.common import add_common_args
 
@@ -317,7 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="close the chunk and flush the file this often (s); bounds what a kill loses",
     )
     ap.add_argument(
-        "--chunk-size", type=int, default=1024 * 1024, help="uncompressed chunk size (bytes)"
+        "--chunk-size",
+        type=int,
+        default=256 * 1024,
+        help="uncompressed chunk size (bytes); the open chunk is held in memory",
     )
     ap.add_argument(
         "--write-delay",
@@ -340,6 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     args = build_parser().parse_args(argv)
+    _fix_mmap_threshold()
     name = args.name or "logger"
     log = setup_logging(args.log_level, f"logger/{name}")
     try:

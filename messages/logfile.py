@@ -10,17 +10,20 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import socket
 import struct
 import sys
 import time
 import zlib
+from array import array
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import IO, Any, Union
 
+import mcap
 import msgpack
 import msgspec
 import zstandard
@@ -28,7 +31,6 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -176,7 +178,12 @@ def stamp_ns(stamp: float) -> int:
 _MAGIC = b"\x89MCAP0\r\n"
 #: a Message record's head: opcode, record length, channel id, sequence, log and publish time
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack
-_MESSAGE_HEAD_SIZE = 31
+_OP_MESSAGE = int(Opcode.MESSAGE)
+_OP_CHUNK = int(Opcode.CHUNK)
+#: a zstd Chunk record's head: opcode, length, start/end time, uncompressed size and CRC,
+#: the compression name (length-prefixed), the records' length
+_CHUNK_HEAD = struct.Struct("<BQQQQII4sQ").pack
+_BIG_ENDIAN = sys.byteorder == "big"
 _MESSAGE_INDEX_HEAD = struct.Struct("<BQHI").pack
 
 
@@ -189,8 +196,8 @@ class _ChunkedMcap:
     The layout is the one the mcap library's ``Writer`` (``IndexType.ALL``, ``enable_crcs``,
     ``enable_data_crcs``) writes, and the rare records are serialised by its record classes;
     only the per-message work is done here, and cheaply: a message is one ``struct.pack`` of
-    its head and two list appends, its index entry two int appends (message indexes are
-    packed per chunk with one ``struct.pack``)."""
+    its head and two bytearray appends, its index entry two appends to an ``array('Q')``
+    (written out per chunk as it is)."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int, profile: str, library: str) -> None:
         self._stream = stream
@@ -206,10 +213,11 @@ class _ChunkedMcap:
         self.metadata_count = 0
         self._start_time: int | None = None
         self._end_time = 0
-        #: the open chunk: its parts, size, and per channel the flat (log_time, offset) list
-        self._parts: list[bytes] = []
-        self.chunk_bytes = 0
-        self._index: dict[int, list[int]] = {}
+        #: the open chunk: its uncompressed records, and per channel the flat (log_time,
+        #: offset) pairs of its message index (payloads are copied in at once, so a chunk
+        #: holds ~its size in memory, not a Python object per message)
+        self._buf = bytearray()
+        self._index: dict[int, array[int]] = {}
         self._emit(_MAGIC)
         rb = RecordBuilder()
         Header(profile=profile, library=library).write(rb)
@@ -223,8 +231,7 @@ class _ChunkedMcap:
         rb = RecordBuilder()
         record.write(rb)
         data = rb.end()
-        self._parts.append(data)
-        self.chunk_bytes += len(data)
+        self._buf += data
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
@@ -250,19 +257,17 @@ class _ChunkedMcap:
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
     ) -> None:
         """One message (the slow, general form of what :meth:`McapLog.write` inlines)."""
+        buf = self._buf
         idx = self._index.get(channel_id)
         if idx is None:
-            idx = self._index[channel_id] = []
+            idx = self._index[channel_id] = array("Q")
         idx.append(log_time)
-        idx.append(self.chunk_bytes)
-        self._parts.append(
-            _MESSAGE_HEAD(
-                Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
-            )
+        idx.append(len(buf))
+        buf += _MESSAGE_HEAD(
+            _OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
         )
-        self._parts.append(data)
-        self.chunk_bytes += _MESSAGE_HEAD_SIZE + len(data)
-        if self.chunk_bytes > self._chunk_size:
+        buf += data
+        if len(buf) > self._chunk_size:
             self.finish_chunk()
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
@@ -279,23 +284,27 @@ class _ChunkedMcap:
         """Write the open chunk (if it holds a message) and its message indexes."""
         if not self._index:
             return
-        data = b"".join(self._parts)
+        data = self._buf
         t0 = min(min(v[0::2]) for v in self._index.values())
         t1 = max(max(v[0::2]) for v in self._index.values())
         compressed = self._zstd.compress(data)
-        rb = RecordBuilder()
-        Chunk(
-            compression="zstd",
-            data=compressed,
-            message_start_time=t0,
-            message_end_time=t1,
-            uncompressed_crc=zlib.crc32(data),
-            uncompressed_size=len(data),
-        ).write(rb)
-        chunk_rec = rb.end()
+        # the Chunk record (as mcap.records.Chunk writes it), without copying the data again
+        head = _CHUNK_HEAD(
+            _OP_CHUNK,
+            44 + len(compressed),
+            t0,
+            t1,
+            len(data),
+            zlib.crc32(data),
+            4,
+            b"zstd",
+            len(compressed),
+        )
         chunk_start = self._stream.tell()
-        self._emit(chunk_rec)
-        index_start = chunk_start + len(chunk_rec)
+        self._emit(head)
+        self._emit(compressed)
+        chunk_len = len(head) + len(compressed)
+        index_start = chunk_start + chunk_len
         offsets: dict[int, int] = {}
         pieces: list[bytes] = []
         at = index_start
@@ -303,7 +312,9 @@ class _ChunkedMcap:
             n = len(flat)
             self._channel_counts[cid] = self._channel_counts.get(cid, 0) + n // 2
             self.message_count += n // 2
-            body = struct.pack(f"<{n}Q", *flat)
+            if _BIG_ENDIAN:  # pragma: no cover - the index is little-endian
+                flat.byteswap()
+            body = flat.tobytes()
             head = _MESSAGE_INDEX_HEAD(Opcode.MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n)
             offsets[cid] = at
             pieces.append(head)
@@ -315,7 +326,7 @@ class _ChunkedMcap:
                 message_start_time=t0,
                 message_end_time=t1,
                 chunk_start_offset=chunk_start,
-                chunk_length=len(chunk_rec),
+                chunk_length=chunk_len,
                 message_index_offsets=offsets,
                 message_index_length=at - index_start,
                 compression="zstd",
@@ -325,8 +336,7 @@ class _ChunkedMcap:
         )
         self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
         self._end_time = max(self._end_time, t1)
-        self._parts = []
-        self.chunk_bytes = 0
+        self._buf = bytearray()
         self._index = {}
 
     def flush(self) -> None:
@@ -423,7 +433,7 @@ class McapLog:
     out: str | IO[bytes]
     prefix: str = DEFAULT_PREFIX
     metadata: Mapping[str, str] = field(default_factory=dict)
-    chunk_size: int = 1024 * 1024
+    chunk_size: int = 256 * 1024
     flush_interval: float | None = 1.0
 
     def __post_init__(self) -> None:
@@ -514,24 +524,21 @@ class McapLog:
         n = len(payload)
         w = self._writer
         cid = ch.channel_id
-        at = w.chunk_bytes
+        buf = w._buf
         idx = w._index.get(cid)
         if idx is None:
-            idx = w._index[cid] = []
+            idx = w._index[cid] = array("Q")
         idx.append(log_ns)
-        idx.append(at)
-        w._parts.append(
-            _MESSAGE_HEAD(
-                Opcode.MESSAGE,
-                22 + n,
-                cid,
-                seq % U32,
-                log_ns,
-                round(stamp * 1e9) if 0.0 < stamp < 1e10 else stamp_ns(stamp),
-            )
+        idx.append(len(buf))
+        buf += _MESSAGE_HEAD(
+            _OP_MESSAGE,
+            22 + n,
+            cid,
+            seq % U32,
+            log_ns,
+            round(stamp * 1e9) if 0.0 < stamp < 1e10 else stamp_ns(stamp),
         )
-        w._parts.append(payload)
-        w.chunk_bytes = at + _MESSAGE_HEAD_SIZE + n
+        buf += payload
         ch.count += 1
         ch.bytes += n
         if ch.event:
@@ -544,7 +551,7 @@ class McapLog:
                 elif seq <= last:
                     ch.seq_back += 1
             ch.last = seq
-        if at > w._chunk_size:
+        if len(buf) > w._chunk_size:
             w.finish_chunk()
         return True
 
@@ -658,7 +665,7 @@ def run_metadata(
         "zentrack_version": _version(),
         "wire_version": str(WIRE_VERSION),
         "zenoh_version": zenoh_version,
-        "mcap_version": _dist_version("mcap"),
+        "mcap_version": getattr(mcap, "__version__", "") or _dist_version("mcap"),
         "python_version": platform.python_version(),
         "host": socket.gethostname(),
         "platform": platform.platform(),
@@ -674,9 +681,16 @@ def run_metadata(
 
 
 def _dist_version(dist: str) -> str:
-    try:
-        from importlib.metadata import version
-
-        return version(dist)
-    except Exception:
-        return ""
+    """The installed version of a distribution, from its ``<name>-<version>.dist-info``
+    directory on ``sys.path`` (``importlib.metadata`` would do the same, but importing it —
+    and the ``email`` package it loads — costs the logger ~1.7 MB of resident memory)."""
+    norm = dist.replace("-", "_").replace(".", "_").lower() + "-"
+    for d in sys.path:
+        try:
+            names = os.listdir(d or ".")
+        except OSError:
+            continue
+        for n in names:
+            if n.endswith(".dist-info") and n.lower().startswith(norm):
+                return n[len(norm) : -len(".dist-info")]
+    return ""
