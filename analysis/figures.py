@@ -26,6 +26,10 @@ SHAPE_TITLES = {
 COLORS = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442")
 STYLES = ("-", "--", "-.", ":")
 DPI = 120
+#: a time series is drawn through at most ~4 points per bucket (first, last, min, max):
+#: 1000 buckets are more than the pixel columns of a figure's axes (7 in at DPI 120), so
+#: the drawn line covers the same pixels as through every sample
+BUCKETS = 1000
 
 
 def _label(res: Any, label: str | None) -> str:
@@ -56,6 +60,35 @@ def switch_times(res: Any) -> list[tuple[float, str]]:
     if len(sel) != len(res.t):
         return []
     return [(float(res.t[k]), sel[k]) for k in range(1, len(sel)) if sel[k] != sel[k - 1]]
+
+
+def decimate(t: np.ndarray, y: np.ndarray, buckets: int = BUCKETS) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a time series worth drawing: per bucket of consecutive samples its
+    first and last, its minimum and maximum, and its first NaN (a gap stays a gap), in time
+    order.  A series of at most ``5 * buckets`` samples is returned as it is."""
+    y = np.asarray(y, dtype=float)
+    t = np.asarray(t, dtype=float)
+    n = len(y)
+    if n <= 5 * buckets:
+        return t, y
+    m = -(-n // buckets)
+    rows = -(-n // m)
+    pad = np.full(rows * m, np.nan)
+    pad[:n] = y
+    grid = pad.reshape(rows, m)
+    nan = np.isnan(grid)
+    gap = nan.copy()
+    gap.reshape(-1)[n:] = False  # the padding is not a gap
+    base = np.arange(rows) * m
+    keep = [
+        base,
+        np.minimum(base + m - 1, n - 1),
+        base + np.where(nan, np.inf, grid).argmin(axis=1),
+        base + np.where(nan, -np.inf, grid).argmax(axis=1),
+        (base + gap.argmax(axis=1))[gap.any(axis=1)],
+    ]
+    idx = np.unique(np.minimum(np.concatenate(keep), n - 1))
+    return t[idx], y[idx]
 
 
 def _new(rows: int, width: float = 7.0, height: float = 2.6) -> tuple[Figure, list[Any]]:
@@ -110,7 +143,7 @@ def plot_pair(
     fig, axes = _new(2)
     for ax, get, ylabel in zip(axes, series, ylabels, strict=True):
         for i, (res, lab) in enumerate(zip(results, labels, strict=True)):
-            ax.plot(res.t, get[1](res), label=lab, **_style(i))
+            ax.plot(*decimate(res.t, get[1](res)), label=lab, **_style(i))
         if zero_line:
             ax.axhline(0.0, color="black", linewidth=0.6)
         for i, res in enumerate(results):

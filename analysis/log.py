@@ -15,7 +15,8 @@ import gc
 import json
 import math
 from dataclasses import dataclass, field
-from operator import attrgetter, methodcaller
+from itertools import repeat
+from operator import attrgetter, is_, methodcaller
 from pathlib import Path
 from typing import Any
 
@@ -82,26 +83,42 @@ class Channel:
         return self._cached(key, lambda: self._col(name, dtype, default))  # type: ignore[no-any-return]
 
     def _col(self, name: str, dtype: Any, default: Any) -> np.ndarray:
-        vals = self.values(name)
-        if not self.has(name, vals):
-            vals = [default if v is None else v for v in vals]
-        if dtype is object:
-            out = np.empty(len(vals), dtype=object)
-            out[:] = vals
-        else:
-            out = np.fromiter(vals, dtype=dtype, count=len(vals))
+        get, n = attrgetter(name), len(self.msgs)
+        out: np.ndarray | None = None
+        if dtype is float and isinstance(default, float) and math.isnan(default):
+            out = np.fromiter(map(get, self.msgs), dtype=float, count=n)  # None reads as NaN
+        elif np.dtype(dtype).kind in "iu":
+            try:  # None raises here
+                out = np.fromiter(map(get, self.msgs), dtype=dtype, count=n)
+            except TypeError:
+                out = None
+        if out is None:
+            vals = self.values(name)
+            if None in vals:
+                vals = [default if v is None else v for v in vals]
+            if dtype is object:
+                out = np.empty(n, dtype=object)
+                out[:] = vals
+            else:
+                out = np.fromiter(vals, dtype=dtype, count=n)
         out.flags.writeable = False
         return out
 
-    def has(self, name: str, vals: list[Any] | None = None) -> bool:
+    def has(self, name: str) -> bool:
         """True when every message carries the (optional) field."""
         if not self.msgs:
             return False
-        return bool(
-            self._cached(
-                ("has", name), lambda: None not in (self.values(name) if vals is None else vals)
-            )
-        )
+        return bool(self._cached(("has", name), lambda: None not in self.values(name)))
+
+    def times(self) -> np.ndarray:
+        """``log_time`` as an int64 array (shared between calls: do not write to it)."""
+
+        def make() -> np.ndarray:
+            out = np.asarray(self.log_time, dtype=np.int64)
+            out.flags.writeable = False
+            return out
+
+        return self._cached("times", make)  # type: ignore[no-any-return]
 
     def seq_loss(self) -> int:
         """Messages missing by seq (per publisher: Event.source for ``event``)."""
@@ -463,20 +480,7 @@ def to_result(log: RunLog, robot: str) -> SimResult:
         applied[flag] = (
             _take(ap.col(flag, bool, False), ai, False) if ap else np.zeros(n, dtype=bool)
         )
-    src = ap.col("controller", object) if ap else np.empty(0, dtype=object)
-    sel = ap.col("selected", object, None) if ap else np.empty(0, dtype=object)
-    source: list[str] = []
-    selected: list[str] = []
-    first_sel = next((str(sel[i] if sel[i] is not None else src[i]) for i in ai if i >= 0), None)
-    current = first_sel or (names[0] if names else "")
-    for tick in range(n):
-        i = ai[tick]
-        if i >= 0:
-            source.append(str(src[i]))
-            current = str(sel[i] if sel[i] is not None else src[i])
-        else:
-            source.append("dropout" if not has_pose[tick] else "missing")
-        selected.append(current)
+    source, selected, current = _sources(ap, ai, has_pose, names[0] if names else "")
     res = SimResult(
         robot=robot,
         t=t,
@@ -496,13 +500,39 @@ def to_result(log: RunLog, robot: str) -> SimResult:
     return res
 
 
+def _sources(
+    ap: Channel | None, ai: np.ndarray, has_pose: np.ndarray, fallback: str
+) -> tuple[list[str], list[str], str]:
+    """Per tick: the Applied's source (``controller``; "dropout" without a pose, "missing"
+    without an Applied) and the selected controller (the Applied's ``selected``, else its
+    source; held over ticks without one; before the first one, the first one known, else
+    ``fallback``), and the selection at the last tick."""
+    n = len(ai)
+    have = ai >= 0
+    if ap is None or not have.any():
+        gone = np.where(has_pose, "missing", "dropout").tolist()
+        return gone, [fallback] * n, fallback
+    src = ap.col("controller", object)
+    sel = ap.col("selected", object, None)
+    cur = np.where(np.fromiter(map(is_, sel, repeat(None)), bool, len(sel)), src, sel)
+    first = str(cur[ai[np.argmax(have)]])
+    initial = first or fallback
+    at = np.clip(ai, 0, None)
+    source = np.where(have, src[at], np.where(has_pose, "missing", "dropout"))
+    pos = np.where(have, np.arange(n), -1)
+    np.maximum.accumulate(pos, out=pos)
+    chosen = np.where(pos >= 0, cur[at[np.clip(pos, 0, None)]], initial)
+    selected: list[str] = chosen.tolist()
+    return source.tolist(), selected, selected[-1] if selected else initial
+
+
 def late_answers(r: RobotLog, ticks: np.ndarray, ai: np.ndarray, selected: list[str]) -> int:
     """Ticks whose selected controller's answer was missing, or logged after the robot's
     decision (its Applied): deadline misses as seen by the logger."""
     if r.applied is None:
         return 0
     has = ai >= 0
-    a_time = np.asarray(r.applied.log_time, dtype=np.int64)
+    a_time = r.applied.times()
     sel = np.asarray(selected, dtype=object)[has]
     tk = ticks[has]
     at = a_time[ai[has]]
@@ -514,7 +544,7 @@ def late_answers(r: RobotLog, ticks: np.ndarray, ai: np.ndarray, selected: list[
             late += int(np.count_nonzero(mask))
             continue
         idx = align_seq(tk[mask], tw.col("pose_seq", np.int64))
-        ct = np.asarray(tw.log_time, dtype=np.int64)
+        ct = tw.times()
         ok = idx >= 0
         answer = np.where(ok, ct[np.clip(idx, 0, None)], np.iinfo(np.int64).max)
         late += int(np.count_nonzero(answer > at[mask]))
