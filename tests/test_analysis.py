@@ -5,23 +5,46 @@ from __future__ import annotations
 
 import io
 import json
+import math
+import random
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
+import msgpack
+import msgspec
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
 from zentrack.analysis.compare import compare_rows
-from zentrack.analysis.log import align_seq, align_stamp, read_log, to_result
+from zentrack.analysis.log import Channel, align_seq, align_stamp, read_log, to_result
+from zentrack.analysis.mcapread import decode_many, present_counts
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_metrics
 from zentrack.analysis.report import analyze_run
 from zentrack.analysis.simlog import sim_messages
 from zentrack.deploy.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
 from zentrack.messages.logfile import McapLog
-from zentrack.messages.wire import LOG_METADATA_RUN, MESSAGE_TYPES, encode, json_schema
+from zentrack.messages.wire import (
+    LOG_METADATA_RUN,
+    MESSAGE_TYPES,
+    Applied,
+    ControllerState,
+    Event,
+    Keys,
+    Message,
+    Pose,
+    Reference,
+    Select,
+    Twist,
+    WireError,
+    decode,
+    decode_key,
+    encode,
+    json_schema,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 ZENTRACK = str(Path(sys.executable).with_name("zentrack"))
@@ -289,3 +312,254 @@ def test_metrics_of_a_run_whose_selected_controller_never_answered() -> None:
     row = result_row(res)
     assert math.isnan(row["kx"]) and math.isnan(row["ky"])
     assert row["iae"] == full["iae"] and math.isfinite(row["iae"])
+
+
+# ---------------------------------------------------------------------------------------------
+# columnar reading: batch decode, chunk layouts, decimated figures
+# ---------------------------------------------------------------------------------------------
+
+GOOD = [
+    Pose(stamp=0.1, seq=1, x=1.0, y=-2.0, theta=0.3, v=0.5, w=-0.1),
+    Reference(
+        stamp=0.1,
+        seq=1,
+        t=0.1,
+        x=1.0,
+        y=2.0,
+        vx=0.1,
+        vy=0.2,
+        theta=0.3,
+        v=0.4,
+        w=0.5,
+        shape="circle",
+        pose_seq=1,
+    ),
+    Reference(
+        stamp=0.1,
+        seq=2,
+        t=0.1,
+        x=1.0,
+        y=2.0,
+        vx=0.1,
+        vy=0.2,
+        theta=0.3,
+        v=0.4,
+        w=0.5,
+        shape="circle",
+    ),
+    Twist(stamp=0.1, seq=7, v=0.3, w=0.2, controller="mit", pose_seq=1),
+    ControllerState(
+        stamp=0.1, seq=7, controller="fixed", ex=0.1, ey=-0.2, kx=1.0, ky=2.0, law="fixed"
+    ),
+    ControllerState(
+        stamp=0.1,
+        seq=8,
+        controller="mit",
+        ex=0.1,
+        ey=-0.2,
+        kx=1.0,
+        ky=2.0,
+        pose_seq=3,
+        extra={"emx": 0.5},
+    ),
+    Applied(stamp=0.1, seq=1, v=0.0, w=0.0, controller="deadman", saturated=False),
+    Applied(
+        stamp=0.2,
+        seq=2,
+        v=0.1,
+        w=0.0,
+        controller="fl",
+        saturated=True,
+        pose_seq=2,
+        selected="fl",
+        sat_v=True,
+        sat_w=False,
+        cmd_seq=2,
+    ),
+    Select(stamp=1.0, seq=0, controller="fl"),
+    Event(stamp=3.0, seq=0, kind="switch", detail="fixed -> fl", source="sim/r1"),
+]
+
+
+def _variants(msg: Message, rng: random.Random) -> list[bytes]:
+    """A message's payload and payloads that are (or may be) refused, or decode another way:
+    cut short, a byte too many, a byte changed, NaN, an unknown field, an explicit nil, a
+    field twice, a string over the cap, too many entries, not a map, nothing."""
+    good = encode(msg)
+    d = msg.to_dict()
+    key = sorted(k for k in d if isinstance(d[k], float))[0]
+    out = [good, good[:-1], good[: len(good) // 2], good + b"\xc0", b"", msgpack.packb(7)]
+    for _ in range(6):
+        b = bytearray(good)
+        b[rng.randrange(len(b))] = rng.randrange(256)
+        out.append(bytes(b))
+    out.append(msgpack.packb({**d, key: math.nan}))
+    out.append(msgpack.packb({**d, "unknown": [1, 2]}))
+    out.append(msgpack.packb({**d, "pose_seq": None}))
+    out.append(msgpack.packb(d) + b"")
+    out.append(b"\x80" + b"")  # an empty map: fields missing
+    out.append(msgpack.packb({**d, "note": "x" * 300}))  # unknown, long: the caps check
+    out.append(msgpack.packb({**d, **{f"k{i}": i for i in range(300)}}))  # > 256 entries
+    dup = bytearray(good)
+    dup[0] += 1  # one entry more announced: the first field again
+    first = msgpack.packb(next(iter(d))) + msgpack.packb(d[next(iter(d))])
+    out.append(bytes(dup) + first)
+    out.append(msgpack.packb([d]))
+    return out
+
+
+def _one_by_one(cls: type, payloads: list[bytes]) -> tuple[list, list[int]]:
+    msgs, kept = [], []
+    for i, p in enumerate(payloads):
+        try:
+            msgs.append(decode(cls, p))
+        except WireError:
+            continue
+        kept.append(i)
+    return msgs, kept
+
+
+@pytest.mark.parametrize("copies", [1, 40])
+def test_decode_many_keeps_and_refuses_exactly_what_decode_does(copies: int) -> None:
+    """The batch decode = wire.decode payload by payload: the same messages kept (equal, in
+    order), the same payloads refused — alone, mixed into long batches (which are split to
+    find them), and for batches with nothing wrong."""
+    rng = random.Random(11)
+    for cls in MESSAGE_TYPES.values():
+        samples = [m for m in GOOD if type(m) is cls]
+        payloads = [p for m in samples for p in _variants(m, rng)] * copies
+        rng.shuffle(payloads)
+        want, kept_want = _one_by_one(cls, payloads)
+        assert 0 < len(want) < len(payloads)
+        got, kept = decode_many(cls, payloads)
+        assert got == want and kept is not None and kept.tolist() == kept_want, cls
+        clean = [encode(m) for m in samples] * copies
+        got, kept = decode_many(cls, clean)
+        assert got == [decode(cls, p) for p in clean] and kept is None
+    assert decode_many(Pose, []) == ([], None)
+
+
+def test_present_counts_are_wire_present() -> None:
+    from zentrack.messages.wire import _present
+
+    for cls in MESSAGE_TYPES.values():
+        msgs = [m for m in GOOD if type(m) is cls]
+        msgs += [
+            decode(cls, msgpack.packb({**m.to_dict(), "extra": None}))
+            for m in msgs
+            if cls is ControllerState
+        ]
+        assert present_counts(cls, msgs).tolist() == [_present(m) for m in msgs]
+
+
+def _raw_log(path: Path, layout: str) -> list[tuple[str, bytes]]:
+    """A log written by mcap's Writer with payloads as given (some refused): ``layout`` picks
+    chunking, compression and indexes; a channel is registered in the middle of the data.
+    Returns (key, payload) in file order."""
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    opts: dict[str, Any] = {
+        "indexed": {"chunk_size": 2048},
+        "lz4": {"chunk_size": 4096, "compression": CompressionType.LZ4},
+        "plain": {"chunk_size": 100_000, "compression": CompressionType.NONE},
+        "no-message-index": {"chunk_size": 2048, "index_types": IndexType.CHUNK},
+        "no-index": {"chunk_size": 2048, "index_types": IndexType.NONE},
+        "no-chunks": {"use_chunking": False},
+    }[layout]
+    rng = random.Random(5)
+    k = Keys("r1")
+    keys = {k.pose: Pose, k.applied: Applied, k.state("mit"): ControllerState}
+    with open(path, "wb") as f:
+        w = Writer(f, **opts)
+        w.start("zentrack", "test")
+        w.add_metadata(LOG_METADATA_RUN, {"prefix": "zentrack"})
+        ids = {key: w.register_channel(key, "msgpack", 0) for key in keys}
+        written: list[tuple[str, bytes]] = []
+        for i in range(1200):
+            if i == 600:  # new channels half way: channel records inside a later chunk
+                ids["__malformed__/x"] = w.register_channel("__malformed__/x", "msgpack", 0)
+                ids["other/r1/pose"] = w.register_channel("other/r1/pose", "msgpack", 0)
+                ids[k.event] = w.register_channel(k.event, "msgpack", 0)
+            key = rng.choice(list(ids))
+            cls = keys.get(key, Event if key == k.event else Pose)
+            sample = next(m for m in GOOD if type(m) is cls)
+            sample = msgspec.structs.replace(sample, seq=i, stamp=i * 0.1)
+            payload = encode(sample) if rng.random() < 0.8 else rng.choice(_variants(sample, rng))
+            w.add_message(ids[key], 1000 + i, payload, 1000 + i)
+            written.append((key, payload))
+        w.finish()
+    return written
+
+
+@pytest.mark.parametrize(
+    "layout", ["indexed", "lz4", "plain", "no-message-index", "no-index", "no-chunks"]
+)
+def test_read_log_equals_decoding_message_by_message(tmp_path: Path, layout: str) -> None:
+    """Whatever the file's layout, read_log keeps (in file order, with their log times) and
+    counts per channel exactly what the mcap reader + wire.decode one message at a time
+    give; samples on the logger's malformed channels and foreign keys are counted apart."""
+    path = tmp_path / f"{layout}.mcap"
+    _raw_log(path, layout)
+    want: dict[str, tuple[list, list[int], int]] = {}
+    malformed: dict[str, int] = {}
+    with open(path, "rb") as f:
+        for _, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            if ch.topic.startswith("__malformed__") or not ch.topic.startswith("zentrack/"):
+                malformed[ch.topic] = malformed.get(ch.topic, 0) + 1
+                continue
+            msgs, times, bad = want.setdefault(ch.topic, ([], [], 0))
+            try:
+                msgs.append(decode_key(ch.topic, m.data)[1])
+                times.append(m.log_time)
+            except WireError:
+                want[ch.topic] = (msgs, times, bad + 1)
+    log = read_log(path)
+    assert log.malformed == malformed and sum(malformed.values()) > 0
+    assert sorted(log.channels) == sorted(want)
+    for key, (msgs, times, bad) in want.items():
+        c = log.channels[key]
+        assert c.msgs == msgs and c.log_time == times and c.rejected == bad, key
+    assert sum(c.rejected for c in log.channels.values()) > 0
+
+
+def test_legacy_log_through_read_log() -> None:
+    """The log recorded before the msgspec change (tests/data) reads back through read_log:
+    every message the old decoder read (the .json beside it), none refused."""
+    data = REPO / "tests/data"
+    want = json.loads((data / "wire-v1-legacy.json").read_text())["messages"]
+    log = read_log(data / "wire-v1-legacy.mcap")
+    got = [[key, type(m).__name__, m.to_dict()] for key, c in log.channels.items() for m in c.msgs]
+    assert not log.rejected() and len(got) == len(want) == 291
+    key = json.dumps
+    assert sorted(map(key, got)) == sorted(map(key, want))
+
+
+def test_channel_columns_follow_the_messages() -> None:
+    c = Channel("zentrack/r1/applied", "r1", "applied", None)
+    c.msgs += [m for m in GOOD if isinstance(m, Applied)]
+    np.testing.assert_array_equal(c.col("pose_seq"), [np.nan, 2.0])
+    assert c.col("sat_v", bool, False).tolist() == [False, True]
+    assert c.col("selected", object, None).tolist() == [None, "fl"]
+    assert not c.has("pose_seq") and c.has("v")
+    c.msgs.append(GOOD[-3])  # more messages: columns are rebuilt
+    assert c.col("seq", np.int64).tolist() == [1, 2, 2] and not c.col("v").flags.writeable
+
+
+def test_decimate_keeps_the_drawn_extremes() -> None:
+    from zentrack.analysis.figures import decimate
+
+    t = np.arange(100_003) * 0.1
+    y = np.sin(t) + 0.01 * np.random.default_rng(0).standard_normal(len(t))
+    y[5000:5003] = np.nan
+    td, yd = decimate(t, y, 1000)
+    assert len(td) <= 5 * 1000 + 1 and np.all(np.diff(td) > 0)
+    assert td[0] == t[0] and td[-1] == t[-1]
+    np.testing.assert_array_equal(yd[np.isfinite(yd)], y[np.isin(t, td) & np.isfinite(y)])
+    assert np.isnan(yd).any()  # the gap stays a gap
+    m = -(-len(y) // 1000)
+    for b in range(0, len(y), m):  # every bucket's min and max are drawn
+        seg = y[b : b + m]
+        inside = yd[(td >= t[b]) & (td <= t[min(b + m, len(t)) - 1])]
+        assert np.nanmax(seg) == np.nanmax(inside) and np.nanmin(seg) == np.nanmin(inside)
+    short = np.arange(10.0)
+    assert decimate(short, short)[1] is not None and len(decimate(short, short)[0]) == 10
