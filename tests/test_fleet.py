@@ -4,14 +4,13 @@ processes is ``test_runtime_lockstep.py::test_three_robots_three_controllers_hot
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import pytest
 
 from zentrack.components.node import robot_names
 from zentrack.components.sim import expected_selects
-from zentrack.deploy.launcher import Launcher
+from zentrack.deploy.children import Children
 from zentrack.deploy.scenario import load_scenario
 from zentrack.messages.wire import WireError, every_robot, robot_of
 
@@ -71,12 +70,11 @@ start_at = 2.0
 """
 
 
-def launcher_for(tmp_path: Path, k: int, n: int) -> Launcher:
+def launcher_for(tmp_path: Path, k: int, n: int) -> Children:
     robots = "".join(f'[[robots]]\nname = "r{i}"\n' for i in range(n))
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO.format(k=k, robots=robots))
-    args = argparse.Namespace(log_level="INFO", quiet=True)
-    return Launcher(load_scenario(path), tmp_path, args, path)
+    return Children(load_scenario(path), tmp_path, "tcp/127.0.0.1:7447")
 
 
 @pytest.mark.parametrize(
