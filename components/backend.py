@@ -1,14 +1,20 @@
-"""The robot backend interface: the plant side of a robot process's realtime loop.
+"""The robot backend interface: the plant side of a robot process's realtime loop, and the
+registry of backends a scenario's ``backend = "<name>"`` can name.
 
 ``components/sim.py`` runs the loop (ticker, selection, safety layer, command age, Applied and
 Events) over a :class:`Backend`: ``PlantBackend`` (same file) is the simulated robot, the ROS
 2 bridge's ``RosRobot`` (``components/bridge.py``) a real one.  A new robot backend is a
-subclass of this (docs/extending.md).
+subclass of this plus a :class:`BackendKind` — built in, or from another package through the
+``zentrack.backends`` entry point group (docs/extending.md).  Every backend but ``sim`` drives
+a robot in realtime, in the ``zentrack bridge <name>`` process the launcher starts for it.
 """
 
 from __future__ import annotations
 
+import functools
 import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from zentrack.control.laws import PoseIn
@@ -41,4 +47,56 @@ class Backend:
         return {}
 
 
-__all__ = ["Backend"]
+def _options_as_dict(options: Mapping[str, Any] | None) -> dict[str, Any]:
+    return dict(options or {})
+
+
+@dataclass(frozen=True)
+class BackendKind:
+    """A robot backend as data.  ``make(session, outputs, robot, options, log)`` builds the
+    :class:`Backend` of one robot process (``robot``: components/sim.py's ``Robot`` — its
+    spec, period, safety; ``outputs``: where Events go); ``options(backend_options)`` checks
+    the scenario's ``[robots.backend_options]`` (raise ``ValueError("field: why")``) and
+    returns what ``make`` gets."""
+
+    name: str
+    make: Callable[..., Backend]
+    options: Callable[[Mapping[str, Any] | None], Any] = _options_as_dict
+    description: str = ""
+
+
+def _make_ros2(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
+    from zentrack.components.bridge import make_backend
+
+    return make_backend(robot, options, log)(session, out)
+
+
+def _ros2_options(options: Mapping[str, Any] | None) -> Any:
+    from zentrack.components.bridge_options import parse_options
+
+    return parse_options(dict(options) if options is not None else None)
+
+
+def _make_sim(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
+    from zentrack.components.sim import PlantBackend
+
+    return PlantBackend(robot)
+
+
+#: the built-in backends: the simulator (its own process, ``zentrack sim``: lockstep too) and
+#: a ROS 2 robot (``zentrack bridge ros2``, with its transport flags)
+BUILTIN: dict[str, BackendKind] = {
+    "sim": BackendKind("sim", _make_sim, description="the simulated plant (control/plant.py)"),
+    "ros2": BackendKind("ros2", _make_ros2, _ros2_options, "a ROS 2 robot: Odometry in, Twist out"),
+}
+
+
+@functools.cache
+def backends() -> dict[str, BackendKind]:
+    """Every backend by name: the built-ins and the installed plugins'."""
+    from zentrack.control.registry import BACKENDS_GROUP, merged
+
+    return merged(BACKENDS_GROUP, BUILTIN, BackendKind, "backend")
+
+
+__all__ = ["BUILTIN", "Backend", "BackendKind", "backends"]

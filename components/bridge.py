@@ -287,6 +287,8 @@ def options_from(r: Robot, args: argparse.Namespace) -> BridgeOptions:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from zentrack.components.backend import BUILTIN, backends
+
     ap = argparse.ArgumentParser(
         prog="zentrack bridge",
         description=__doc__,
@@ -301,11 +303,24 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_robot_args(p)
     add_ros2_args(p)
+    try:
+        plugins = {n: b for n, b in backends().items() if n not in BUILTIN}
+    except ValueError as e:  # a plugin that does not load: say which, at start
+        print(f"zentrack bridge: {e}", file=sys.stderr)
+        return 2
+    for name, kind in plugins.items():  # backends installed packages add (zentrack.backends)
+        add_robot_args(kinds.add_parser(name, help=kind.description or f"backend {name}"))
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"{args.robot}/bridge")
     try:
         r = Robot(args, log, component="bridge")
-        opts = options_from(r, args)
+        if args.kind == "ros2":
+            opts: Any = options_from(r, args)
+        else:
+            try:
+                opts = plugins[args.kind].options(getattr(r.spec, "backend_options", None))
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"backend_options.{e}") from None
     except (ValueError, KeyError) as e:
         log.error("%s", e)
         return 2
@@ -316,6 +331,13 @@ def main(argv: list[str] | None = None) -> int:
             r.timing,
         )
         return 2
+    if args.kind != "ros2":
+        kind = plugins[args.kind]
+
+        def make(session: zenoh.Session, out: Outputs) -> Backend:
+            return kind.make(session, out, r, opts, log)
+
+        return run_robot(args, r, log, make)
     if opts.transport == "rclpy":
         from zentrack.components.ros2_node import Ros2Unavailable, require_rclpy
 

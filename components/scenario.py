@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from zentrack.components.backend import backends
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
 from zentrack.control.spec import ControllerSpec, RobotSpec
@@ -25,6 +26,7 @@ from zentrack.control.trajectories import shapes
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, check_name, check_prefix
 
 TIMING_MODES = ("lockstep", "realtime")
+#: the built-in robot backends (plugins add more: components/backend.py ``backends()``)
 BACKENDS = ("sim", "ros2")
 
 
@@ -389,19 +391,18 @@ def validate(sc: Scenario) -> Scenario:
             raise ScenarioError(
                 f"{p}.trajectory_lookahead: must be >= 0, got {r.trajectory_lookahead}"
             )
-        if r.backend not in BACKENDS:
-            raise ScenarioError(f"{p}.backend: one of {BACKENDS}, got {r.backend!r}")
-        if r.backend == "ros2":  # a real robot (the sim ignores backend_options)
+        known = backends()
+        if r.backend not in known:
+            raise ScenarioError(f"{p}.backend: one of {tuple(known)}, got {r.backend!r}")
+        if r.backend != "sim":  # a real robot (the sim ignores backend_options)
             if sc.timing != "realtime":
                 raise ScenarioError(
-                    f'{p}.backend: "ros2" drives a real robot, in realtime only '
+                    f'{p}.backend: "{r.backend}" drives a real robot, in realtime only '
                     f'(timing = "realtime" or zentrack launch --realtime; got {sc.timing!r})'
                 )
-            from zentrack.components.bridge_options import parse_options
-
             try:
-                parse_options(r.backend_options)
-            except ValueError as e:
+                known[r.backend].options(r.backend_options)
+            except (TypeError, ValueError) as e:
                 raise ScenarioError(f"{p}.backend_options.{e}") from None
         if not r.controllers:
             raise ScenarioError(f"{p}.controllers: at least one [[robots.controllers]] is needed")

@@ -8,6 +8,9 @@ A third-party package declares, in its own ``pyproject.toml``::
     [project.entry-points."zentrack.trajectories"]
     ellipse = "my_pkg.paths:ELLIPSE"           # a zentrack.control.trajectories.Shape
 
+    [project.entry-points."zentrack.backends"]
+    toy = "my_pkg.robot:TOY"                   # a zentrack.components.backend.BackendKind
+
 and, once it is installed next to zentrack, its law and its trajectory are known by name
 everywhere a built-in one is: scenario validation, ``zentrack simulate``, the controller and
 trajectory processes the launcher starts, sweeps and the CLI's choices (docs/extending.md).
@@ -26,6 +29,7 @@ from typing import Any
 
 LAWS_GROUP = "zentrack.laws"
 TRAJECTORIES_GROUP = "zentrack.trajectories"
+BACKENDS_GROUP = "zentrack.backends"
 
 
 class PluginError(ValueError):
@@ -66,4 +70,4 @@ def merged(group: str, builtin: dict[str, Any], kind: type, what: str) -> dict[s
     return out
 
 
-__all__ = ["LAWS_GROUP", "TRAJECTORIES_GROUP", "PluginError", "load", "merged"]
+__all__ = ["BACKENDS_GROUP", "LAWS_GROUP", "TRAJECTORIES_GROUP", "PluginError", "load", "merged"]

@@ -1,6 +1,7 @@
-"""Extension points: a tiny third-party package adds a law and a trajectory through entry points
-(``zentrack.laws``, ``zentrack.trajectories``), and a scenario uses both — in process and
-through every launched process — without a change to zentrack's files.
+"""Extension points: a tiny third-party package adds a law, a trajectory and a robot backend
+through entry points (``zentrack.laws``, ``zentrack.trajectories``, ``zentrack.backends``),
+and scenarios use them — in process and through every launched process — without a change to
+zentrack's files.
 
 The package is installed the way pip lays one out (the module plus a ``.dist-info`` with its
 ``entry_points.txt``) into a folder on ``PYTHONPATH`` of the child processes only, so the
@@ -64,6 +65,51 @@ def ellipse(p, phi, om):
 
 ELLIPSE = Shape("ellipse", ellipse, {"period": 30.0, "ax": 1.2, "ay": 0.8})
 NOT_A_LAW = 42
+
+
+from zentrack.components.backend import Backend, BackendKind
+from zentrack.control.laws import PoseIn
+from zentrack.control.spec import initial_pose
+
+
+class ToyRobot(Backend):
+    """An ideal unicycle the backend integrates itself; its wheels give ``gain`` × the command."""
+
+    def __init__(self, robot, gain):
+        p = initial_pose(robot.spec)
+        self.x, self.y, self.th, self.v, self.w = p.x, p.y, p.theta, 0.0, 0.0
+        self.T, self.gain, self.k, self.actuated = robot.T, gain, None, 0
+
+    def measure(self, k):
+        if self.k is not None:
+            dt = (k - self.k) * self.T
+            self.x += self.v * math.cos(self.th) * dt
+            self.y += self.v * math.sin(self.th) * dt
+            self.th += self.w * dt
+        self.k = k
+        return PoseIn(self.x, self.y, self.th, self.v, self.w)
+
+    def actuate(self, k, v, w):
+        self.v, self.w = self.gain * v, self.gain * w
+        self.actuated += 1
+
+    def summary(self):
+        return {"toy": {"actuated": self.actuated, "gain": self.gain}}
+
+
+def toy_options(options):
+    opts = dict(options or {})
+    gain = opts.pop("gain", 1.0)
+    if opts:
+        raise ValueError(f"{sorted(opts)[0]}: unknown option (toy takes gain)")
+    if isinstance(gain, bool) or not isinstance(gain, (int, float)) or not gain > 0:
+        raise ValueError(f"gain: must be a number > 0, got {gain!r}")
+    return float(gain)
+
+
+TOY = BackendKind(
+    "toy", lambda session, out, robot, gain, log: ToyRobot(robot, gain), toy_options, "ideal unicycle"
+)
 '''
 
 ENTRY_POINTS = """
@@ -72,6 +118,25 @@ gentle = zt_demo:GENTLE
 
 [zentrack.trajectories]
 ellipse = zt_demo:ELLIPSE
+
+[zentrack.backends]
+toy = zt_demo:TOY
+"""
+
+TOY_SCENARIO = """
+name = "toy_robot"
+duration = 3.0
+timing = "realtime"
+
+[[robots]]
+name = "r1"
+backend = "toy"
+backend_options = {{ gain = {gain} }}
+trajectory = {{ shape = "circle" }}
+start = {{ offset_x = -0.3, offset_y = 0.2 }}
+[[robots.controllers]]
+name = "fixed"
+law = "fixed"
 """
 
 SCENARIO = """
@@ -137,3 +202,32 @@ def test_without_the_plugin_its_names_are_unknown(procs, rt, tmp_path) -> None:
     sc = rt.write_scenario(tmp_path / "plugin_demo.toml", SCENARIO)
     sim = procs.start(rt.zentrack_argv("simulate", str(sc)))
     assert sim.wait(60) == 2 and "unknown shape 'ellipse'" in sim.text, sim.text
+
+
+def test_a_plugin_backend_drives_its_robot(procs, rt, tmp_path) -> None:
+    """``backend = "toy"``: the launcher starts ``zentrack bridge toy`` (the robot process with
+    the plugin's Backend), options checked by the plugin, every tick measured and actuated."""
+    env = install(tmp_path / "site")
+    sc = rt.write_scenario(tmp_path / "toy.toml", TOY_SCENARIO.format(gain=0.9))
+    out = tmp_path / "run"
+    lc = procs.start(
+        rt.zentrack_argv("launch", str(sc), "--out", str(out), "--port", str(rt.free_port())),
+        env=env,
+    )
+    assert lc.wait(120) == 0, lc.text[-4000:]
+    assert "[r1/bridge]" in lc.text, "the robot ran as the bridge process"
+    summaries = json.loads((out / "summaries.json").read_text())
+    robot = next(s for s in summaries if s["component"] == "bridge")
+    assert robot["completed"] and robot["toy"]["gain"] == 0.9
+    log = rt.read_log(out / "run.mcap")
+    poses = log.msgs("zentrack/r1/pose")
+    applied = log.msgs("zentrack/r1/applied")
+    assert len(poses) >= 25 and robot["toy"]["actuated"] == len(applied) > 0
+    moved = math.hypot(poses[-1].x - poses[0].x, poses[-1].y - poses[0].y)
+    assert moved > 0.1, "the commands moved the toy robot"
+    bad = rt.write_scenario(tmp_path / "bad.toml", TOY_SCENARIO.format(gain=-1))
+    chk = procs.start(rt.zentrack_argv("simulate", str(bad)), env=env)
+    assert chk.wait(60) == 2, chk.text
+    assert "robots[0].backend_options.gain: must be a number > 0" in chk.text, chk.text
+    unknown = procs.start(rt.zentrack_argv("simulate", str(sc)))  # without the plugin
+    assert unknown.wait(60) == 2 and "robots[0].backend: one of" in unknown.text, unknown.text
