@@ -80,7 +80,8 @@ class Channel:
         """One field of every message as an array (``default`` where it is None).  The array
         is shared between calls: do not write to it."""
         key = ("col", name, np.dtype(dtype).str, repr(default))
-        return self._cached(key, lambda: self._col(name, dtype, default))  # type: ignore[no-any-return]
+        out: np.ndarray = self._cached(key, lambda: self._col(name, dtype, default))
+        return out
 
     def _col(self, name: str, dtype: Any, default: Any) -> np.ndarray:
         get, n = attrgetter(name), len(self.msgs)
@@ -118,7 +119,8 @@ class Channel:
             out.flags.writeable = False
             return out
 
-        return self._cached("times", make)  # type: ignore[no-any-return]
+        out: np.ndarray = self._cached("times", make)
+        return out
 
     def seq_loss(self) -> int:
         """Messages missing by seq (per publisher: Event.source for ``event``)."""
@@ -277,8 +279,8 @@ def _read_log(path: Path) -> RunLog:
         targets: dict[int, tuple[Channel, type[Message], _Pending] | None] = {}
         for b in iter_batches(f, reader):
             csum = np.concatenate(([0], np.cumsum(b.sizes))).tolist()
-            for k, cid in enumerate(b.channel):
-                lo, hi = b.bounds[k], b.bounds[k + 1]
+            for j, cid in enumerate(b.channel):
+                lo, hi = b.bounds[j], b.bounds[j + 1]
                 if cid not in targets:
                     targets[cid] = _target(b.channels[cid].topic, prefix, channels)
                 t = targets[cid]

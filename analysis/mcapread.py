@@ -196,11 +196,12 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "zstd":
         import zstandard
 
-        return zstandard.decompress(data, size)  # type: ignore[no-any-return]
+        return zstandard.decompress(data, size)
     if compression == "lz4":
-        import lz4.frame
+        import lz4.frame  # type: ignore[import-untyped]
 
-        return lz4.frame.decompress(data)  # type: ignore[no-any-return]
+        out: bytes = lz4.frame.decompress(data)
+        return out
     return data
 
 
@@ -249,10 +250,9 @@ def _indexed(
         cids.append(np.full(len(offs[-1]), cid, dtype=np.int64))
     if not offs:
         return None
-    off = np.concatenate(offs)
-    cid = np.concatenate(cids)
-    order = np.argsort(off, kind="stable")
-    off, cid = off[order], cid[order]
+    order = np.argsort(np.concatenate(offs), kind="stable")
+    off = np.concatenate(offs)[order]
+    ids = np.concatenate(cids)[order]
     if len(off) == 0 or off[0] != 0 or off[-1] + _MESSAGE_HEAD > len(u8):
         return None
     length = _u64(u8, off + 1).astype(np.int64)
@@ -262,9 +262,9 @@ def _indexed(
     if not (u8[off] == _OP_MESSAGE).all() or (length < 22).any():
         return None
     rec_cid = u8[off + 9].astype(np.int64) | (u8[off + 10].astype(np.int64) << 8)
-    if not np.array_equal(rec_cid, cid):
+    if not np.array_equal(rec_cid, ids):
         return None
-    return off, cid
+    return off, ids
 
 
 def _batch(
