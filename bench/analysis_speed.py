@@ -14,7 +14,14 @@ Timed as whole processes (interpreter start-up and imports included on both side
   zstd chunks decompressed), and ``--unpack`` (+ msgpack decode of every payload);
 - ``analyze``: ``zentrack analyze FILE --out DIR`` (metrics, the paper's figures, report), and
   ``--no-figures`` (metrics only);
-- ``read_log`` (attribution): ``zentrack.analysis.log.read_log`` + ``to_result`` in process.
+- ``read_log`` (attribution): ``zentrack.analysis.log.read_log`` + ``to_result`` in process;
+  ``figures_s`` = ``analyze`` − ``analyze --no-figures`` (the figures, ``metrics.json`` and
+  ``report.md``; ``--no-figures`` imports no matplotlib).
+
+``raw`` is the mcap reader's ``iter_messages(log_time_order=False)``, which turns every chunk
+of the file into ``Message`` objects before it yields the first one; ``read_log`` does not go
+through it (``zentrack.analysis.mcapread``: message indexes → numpy offsets → one msgspec
+decode per channel batch), so it can be faster than ``raw``.
 """
 
 from __future__ import annotations
@@ -156,6 +163,8 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         else:
             r["analyze_s"] = None
             r["analyze_missing"] = "zentrack analyze (zentrack.analysis.cli) is not installed"
+        if r.get("analyze_s") and r.get("analyze_no_figures_s"):
+            r["figures_s"] = round(r["analyze_s"] - r["analyze_no_figures_s"], 2)
         r["foreign_cores_during"] = itf
         results[name] = r
     p = results[primary]
