@@ -1,31 +1,36 @@
 """Typed scenarios: loaded from TOML, overridden from the command line, validated at start.
 
 A scenario file is a TOML document whose tables map onto the dataclasses below (field names
-are the TOML keys).  Unknown or ill-typed fields fail with :class:`ScenarioError` naming the
-field path (``robots[1].controllers[0].law``).  ``--set key=value`` overrides use the same
+are the TOML keys).  The dataclasses' annotations are the types (msgspec's, as for the wire
+messages: ``control/config.py``); unknown or ill-typed fields fail with :class:`ScenarioError`
+naming the field path (``robots[1].controllers[0].law``).  :func:`validate` holds the rules
+across fields (names, hosts, the selected controller).  ``--set key=value`` overrides use the same
 paths with dots (``robots.0.trajectory.period=30``, ``duration=10``, ``timing=realtime``).
 ``[defaults]`` (a robot table) is merged under every robot so files stay short.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import tomllib
-import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import msgspec
+
+from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
 from zentrack.control.spec import ControllerSpec, RobotSpec
 from zentrack.control.trajectories import shapes
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, check_name, check_prefix
 
-TIMING_MODES = ("lockstep", "realtime")
-BACKENDS = ("sim", "ros2")
+Timing = Literal["lockstep", "realtime"]
+Backend = Literal["sim", "ros2"]
+TIMING_MODES: tuple[str, ...] = typing.get_args(Timing)
+BACKENDS: tuple[str, ...] = typing.get_args(Backend)
+Positive = Annotated[float, msgspec.Meta(gt=0)]
 
 
 class ScenarioError(ValueError):
@@ -54,7 +59,7 @@ class SwitchScenario:
 @dataclass(frozen=True)
 class RobotScenario(RobotSpec):
     controllers: tuple[ControllerScenario, ...] = ()
-    backend: str = "sim"
+    backend: Backend = "sim"
     #: options of the robot backend (for ``ros2``: topics, namespace, QoS; see the bridge docs)
     backend_options: dict[str, Any] = field(default_factory=dict)
     switches: tuple[SwitchScenario, ...] = ()
@@ -66,7 +71,7 @@ class RobotScenario(RobotSpec):
     #: on pose k the generator also publishes the references up to k + N (default: 1 in
     #: lockstep, 0 in realtime); across a slow link, controllers beside the robot need N ≥ the
     #: round trip in ticks (docs/deployment.md)
-    trajectory_lookahead: int | None = None
+    trajectory_lookahead: Annotated[int, msgspec.Meta(ge=0)] | None = None
 
 
 @dataclass(frozen=True)
@@ -86,17 +91,17 @@ class HostScenario:
 class Scenario:
     name: str = "scenario"
     description: str = ""
-    T: float = T_DEFAULT
-    duration: float = 25.0
-    timing: str = "lockstep"
+    T: Positive = T_DEFAULT
+    duration: Positive = 25.0
+    timing: Timing = "lockstep"
     seed: int = 0
     prefix: str = DEFAULT_PREFIX
     #: lockstep: how long the robot waits for the selected controller's answer (wall s)
-    lockstep_timeout: float = 2.0
+    lockstep_timeout: Positive = 2.0
     #: the launcher starts one process per component kind for up to this many simulated
     #: robots (one sim, one trajectory generator, one process per controller name), each robot
     #: still on its own keys with its own tokens and summary; 1: a process per robot
-    robots_per_process: int = 1
+    robots_per_process: Annotated[int, msgspec.Meta(ge=1)] = 1
     #: ``zentrack launch --secure``: per-run credentials and a default-deny ACL (docs/security.md)
     secure: bool = False
     #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
@@ -115,87 +120,6 @@ class Scenario:
         raise ScenarioError(
             f"--robot {name!r}: no such robot in the scenario (robots: {[r.name for r in self.robots]})"
         )
-
-
-# ---------------------------------------------------------------------------------------------
-# generic typed conversion
-# ---------------------------------------------------------------------------------------------
-
-
-def _type_name(tp: Any) -> str:
-    return getattr(tp, "__name__", str(tp))
-
-
-def _convert(tp: Any, value: Any, path: str) -> Any:
-    origin = typing.get_origin(tp)
-    args = typing.get_args(tp)
-    if tp is Any:
-        return value
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for a in args:
-            if a is type(None):
-                continue
-            try:
-                return _convert(a, value, path)
-            except ScenarioError as e:
-                errors.append(str(e))
-        raise ScenarioError(errors[0] if errors else f"{path}: invalid value {value!r}")
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise ScenarioError(f"{path}: expected a list, got {type(value).__name__}")
-        return tuple(_convert(args[0], v, f"{path}[{i}]") for i, v in enumerate(value))
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ScenarioError(f"{path}: expected a table, got {type(value).__name__}")
-        if len(args) == 2 and dataclasses.is_dataclass(args[1]):
-            return {k: _from_table(args[1], v, f"{path}.{k}") for k, v in value.items()}
-        return dict(value)
-    if dataclasses.is_dataclass(tp):
-        return _from_table(tp, value, path)
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ScenarioError(f"{path}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise ScenarioError(f"{path}: must be finite, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{path}: expected an integer, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{path}: expected true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{path}: expected a string, got {value!r}")
-        return value
-    raise ScenarioError(f"{path}: unsupported type {_type_name(tp)}")  # pragma: no cover
-
-
-def _from_table(cls: Any, table: Any, path: str) -> Any:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{path or cls.__name__}: expected a table, got {type(table).__name__}")
-    hints = typing.get_type_hints(cls)
-    flds = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(table) - set(flds))
-    if unknown:
-        where = f"{path}." if path else ""
-        raise ScenarioError(
-            f"{where}{unknown[0]}: unknown field (known in {cls.__name__}: {sorted(flds)})"
-        )
-    kwargs = {}
-    for name, value in table.items():
-        kwargs[name] = _convert(hints[name], value, f"{path}.{name}" if path else name)
-    try:
-        return cls(**kwargs)
-    except ScenarioError:
-        raise
-    except (ValueError, TypeError, WireError) as e:
-        raise ScenarioError(f"{path or cls.__name__}: {e}") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -353,26 +277,17 @@ def _validate_hosts(sc: Scenario) -> None:
 
 
 def validate(sc: Scenario) -> Scenario:
+    """The rules across fields of a typed scenario (the types are the dataclasses')."""
     try:
         check_prefix(sc.prefix)
     except WireError as e:
         raise ScenarioError(f"prefix: {e}") from None
     _validate_hosts(sc)
-    if sc.timing not in TIMING_MODES:
-        raise ScenarioError(f"timing: one of {TIMING_MODES}, got {sc.timing!r}")
-    if not sc.T > 0:
-        raise ScenarioError(f"T: must be > 0, got {sc.T}")
-    if not sc.duration > 0:
-        raise ScenarioError(f"duration: must be > 0, got {sc.duration}")
-    if sc.robots_per_process < 1:
-        raise ScenarioError(f"robots_per_process: must be >= 1, got {sc.robots_per_process}")
     if sc.robots_per_process > 1 and sc.secure:
         raise ScenarioError(
             "robots_per_process: a process serving several robots has no identity in the "
             "security plan (one per robot): use 1 with secure"
         )
-    if not sc.lockstep_timeout > 0:
-        raise ScenarioError(f"lockstep_timeout: must be > 0, got {sc.lockstep_timeout}")
     if not sc.robots:
         raise ScenarioError("robots: a scenario needs at least one [[robots]] table")
     seen: set[str] = set()
@@ -385,12 +300,6 @@ def validate(sc: Scenario) -> Scenario:
         if r.name in seen:
             raise ScenarioError(f"{p}.name: duplicate robot name {r.name!r}")
         seen.add(r.name)
-        if r.trajectory_lookahead is not None and r.trajectory_lookahead < 0:
-            raise ScenarioError(
-                f"{p}.trajectory_lookahead: must be >= 0, got {r.trajectory_lookahead}"
-            )
-        if r.backend not in BACKENDS:
-            raise ScenarioError(f"{p}.backend: one of {BACKENDS}, got {r.backend!r}")
         if r.backend == "ros2":  # a real robot (the sim ignores backend_options)
             if sc.timing != "realtime":
                 raise ScenarioError(
@@ -453,8 +362,10 @@ def load_scenario(
     doc.setdefault("name", name)
     for ov in overrides:
         apply_override(doc, ov)
-    doc = _expand(doc)
-    sc = _from_table(Scenario, doc, "")
+    try:
+        sc = convert(_expand(doc), Scenario)
+    except ConfigError as e:
+        raise ScenarioError(str(e)) from None
     return validate(sc)
 
 
@@ -476,7 +387,7 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
             return [clean(v) for v in x]
         return x
 
-    return clean(dataclasses.asdict(sc))
+    return clean(msgspec.to_builtins(sc))
 
 
 def controller_params(sc: Scenario, robot: RobotScenario, c: ControllerScenario) -> Any:
