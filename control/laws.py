@@ -15,15 +15,14 @@ Laws (see ``docs/control.md`` for the equations and the derivation of ``mit``):
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 import types
-import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, NamedTuple
 
+from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT, BasePose, point_h, wrap_angle
 from zentrack.control.limits import LimitParams, limit
 from zentrack.control.trajectories import RefSample
@@ -432,38 +431,14 @@ def get_law(name: str) -> Law:
 
 
 def make_params(law: str, values: dict[str, Any] | None = None) -> Any:
-    """Build a law's parameter dataclass from a plain dict, naming any unknown field."""
+    """A law's parameter dataclass from a plain dict, typed by its annotations
+    (:func:`zentrack.control.config.convert`); a :class:`ConfigError` names the law and the
+    parameter: ``fixed.kx: expected a number, got 'high'``, ``fixed.kz: unknown parameter``."""
     lw = get_law(law)
-    values = dict(values or {})
-    known = {f.name for f in dataclasses.fields(lw.params_type)}
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise ValueError(f"{law}: unknown parameter(s) {unknown}; known: {sorted(known)}")
-    hints = typing.get_type_hints(lw.params_type)
-    for k, v in values.items():
-        _check_param(law, k, hints.get(k), v)
-    return lw.params_type(**values)
-
-
-def _check_param(law: str, name: str, tp: Any, v: Any) -> None:
-    """A parameter value of the annotated type (numbers finite), or a ValueError naming it."""
-    allowed = (
-        typing.get_args(tp) if typing.get_origin(tp) in (typing.Union, types.UnionType) else (tp,)
-    )
-    if v is None and type(None) in allowed:
-        return
-    if float in allowed and not isinstance(v, bool) and isinstance(v, int | float):
-        if math.isfinite(v):
-            return
-        raise ValueError(f"{law}: parameter {name}: must be finite, got {v!r}")
-    if int in allowed and not isinstance(v, bool) and isinstance(v, int):
-        return
-    if any(t in allowed for t in (bool, str)) and type(v) in allowed:
-        return
-    if not any(t in allowed for t in (float, int, bool, str)):
-        return  # not a plain type: the dataclass checks it
-    want = " or ".join(t.__name__ for t in allowed if t is not type(None))
-    raise ValueError(f"{law}: parameter {name}: expected {want}, got {v!r}")
+    try:
+        return convert(dict(values or {}), lw.params_type, "parameter")
+    except ConfigError as e:
+        raise ConfigError(f"{law}.{e.path}" if e.path else "", e.reason) from None
 
 
 @dataclass

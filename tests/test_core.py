@@ -222,6 +222,24 @@ def test_registry_and_params():
     assert set(LAWS) == {"fixed", "paper", "mit", "fl"}
     with pytest.raises(ValueError, match="unknown parameter"):
         make_params("fixed", {"kz": 1})
+    # typed by the dataclass' annotations: ints are numbers, bools and strings are not
+    assert make_params("fixed", {"kx": 2}).kx == 2.0
+    for values, message in (
+        (
+            {"kz": 1},
+            "fixed.kz: unknown parameter (known in FixedParams: ['a', 'ix', 'iy', 'kx', 'ky'])",
+        ),
+        ({"kx": "high"}, "fixed.kx: expected a number, got 'high'"),
+        ({"kx": True}, "fixed.kx: expected a number, got True"),
+        ({"kx": math.nan}, "fixed.kx: must be finite, got nan"),
+    ):
+        with pytest.raises(ValueError) as e:
+            make_params("fixed", values)
+        assert str(e.value) == message
+    with pytest.raises(ValueError, match="^mit.freeze_when_saturated: expected true or false"):
+        make_params("mit", {"freeze_when_saturated": 1})
+    with pytest.raises(ValueError, match="^mit.k_max: must be below the sampling limit"):
+        make_params("mit", {"k_max": 30.0})
     with pytest.raises(ValueError, match="unknown control law"):
         Controller.create("pid")
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zentrack.deploy.scenario import ScenarioError, load_scenario
+from zentrack.deploy.scenario import ScenarioError, load_scenario, scenario_to_dict
 from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
@@ -79,6 +79,52 @@ def test_bad_fields_are_named(override, field):
     with pytest.raises(ScenarioError) as e:
         load_scenario(DEPLOY / "paper_circle.toml", override.split(" "))
     assert str(e.value).startswith(field), str(e.value)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("duration=abc", "duration: expected a number, got 'abc'"),
+        ("duration=-1", "duration: must be > 0, got -1"),
+        ("duration=inf", "duration: must be finite, got inf"),
+        ("timing=fast", "timing: one of ('lockstep', 'realtime'), got 'fast'"),
+        ("robots_per_process=2.5", "robots_per_process: expected an integer, got 2.5"),
+        ("robots.0.start.theta=true", "robots[0].start.theta: expected a number, got True"),
+        ("robots.0.trajectory=3", "robots[0].trajectory: expected a table, got 3"),
+        ("robots.0.plant.theta=[1, 2, 'x']", "robots[0].plant.theta[2]: expected a number"),
+        ("robots.0.trajectory_lookahead=-1", "robots[0].trajectory_lookahead: must be >= 0"),
+        ("robots.0.backend=ros", "robots[0].backend: one of ('ros2', 'sim'), got 'ros'"),
+        ("robots.0.start.x=1", "robots[0].start: start.x/start.y: give both or neither"),
+        ("robots.0.controllers.0.name=1", "robots[0].controllers[0].name: expected a string"),
+        ("robots.0.trajectory.bogus=1", "robots[0].trajectory.bogus: unknown field (known in"),
+        ("robots.0.controllers.0.params.kz=1", "robots[0].controllers[0].params: fixed.kz:"),
+        (
+            "robots.0.controllers.0.params.kx='high'",
+            "robots[0].controllers[0].params: fixed.kx: expected a number, got 'high'",
+        ),
+    ],
+)
+def test_messages_name_the_field_and_the_reason(override, message):
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(DEPLOY / "paper_circle.toml", [override])
+    assert str(e.value).startswith(message), str(e.value)
+
+
+def test_a_missing_required_field_is_named():
+    doc = {"robots": [{"name": "r", "controllers": [{"name": "c"}]}]}
+    with pytest.raises(ScenarioError, match=r"^robots\[0\]\.controllers\[0\]\.law: missing"):
+        load_scenario(doc)
+    doc = {"robots": [{"name": "r", "controllers": [{"name": "c", "law": "fixed"}]}], "hosts": 1}
+    with pytest.raises(ScenarioError, match="^hosts: expected a table, got 1"):
+        load_scenario(doc)
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_the_json_round_trip_gives_the_same_scenario(path):
+    """What the launcher writes (scenario_to_dict → scenario.json) loads back as is."""
+    sc = load_scenario(path)
+    again = load_scenario(json.loads(json.dumps(scenario_to_dict(sc))))
+    assert again == sc
 
 
 def test_mit_gain_ceiling_must_stay_below_the_sampling_limit():
