@@ -1,9 +1,10 @@
 """Options and frame conventions of the ROS 2 robot bridge (pure: no Zenoh, no rclpy).
 
 A scenario's ``[robots.backend_options]`` table (``backend = "ros2"``) and the flags of
-``zentrack bridge ros2`` map onto :class:`BridgeOptions`; the flags win.  Parsing is strict:
-an unknown option or a wrong type is a :class:`ValueError` naming the option, so
-``zentrack launch`` refuses the scenario before it starts anything.
+``zentrack bridge ros2`` map onto :class:`BridgeOptions`; the flags win.  Parsing is strict
+(msgspec, by the annotations: ``control/config.py``): an unknown option, a wrong type or a
+value out of range is a :class:`ValueError` naming the option (``depth: must be >= 1, got 0``),
+so ``zentrack launch`` refuses the scenario before it starts anything.
 
 Frames (REP 103/105: x forward, z up, yaw counter-clockwise from x):
 
@@ -23,14 +24,20 @@ Frames (REP 103/105: x forward, z up, yaw counter-clockwise from x):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any, NamedTuple
+import typing
+from dataclasses import dataclass
+from typing import Annotated, Any, Literal, NamedTuple
 
+import msgspec
+
+from zentrack.control.config import convert
 from zentrack.control.kinematics import BasePose
 from zentrack.messages.ros2 import yaw_from_quaternion
 
-TRANSPORTS = ("rclpy", "zenoh-ros2dds", "rmw-zenoh")
-RELIABILITIES = ("reliable", "best_effort")
+Transport = Literal["rclpy", "zenoh-ros2dds", "rmw-zenoh"]
+Reliability = Literal["reliable", "best_effort"]
+TRANSPORTS: tuple[str, ...] = typing.get_args(Transport)
+RELIABILITIES: tuple[str, ...] = typing.get_args(Reliability)
 
 
 @dataclass(frozen=True)
@@ -38,23 +45,23 @@ class BridgeOptions:
     #: how ROS 2 is reached: ``rclpy`` (a ROS 2 node over DDS; needs the ``ros2`` extra),
     #: ``zenoh-ros2dds`` (CDR on zenoh-bridge-ros2dds keys), ``rmw-zenoh`` (CDR on rmw_zenoh
     #: keys, with its attachment) — the last two over zentrack's own Zenoh session
-    transport: str = "rclpy"
+    transport: Transport = "rclpy"
     #: ROS namespace of the robot's topics ("" = none): "/robot1" → /robot1/cmd_vel
     namespace: str = ""
     cmd_vel: str = "cmd_vel"
     odom: str = "odom"
     #: QoS.  A best-effort subscriber matches reliable and best-effort publishers alike; a
     #: reliable publisher matches both kinds of subscriber
-    odom_reliability: str = "best_effort"
-    cmd_vel_reliability: str = "reliable"
-    depth: int = 10
+    odom_reliability: Reliability = "best_effort"
+    cmd_vel_reliability: Reliability = "reliable"
+    depth: Annotated[int, msgspec.Meta(ge=1, le=1000)] = 10
     #: odometry older than this (receive time, s) → no pose, zero Twist until it is back
-    odom_timeout: float = 0.5
+    odom_timeout: Annotated[float, msgspec.Meta(gt=0)] = 0.5
     #: "odom" | "start" | (x, y, theta): see the module doc
-    origin: str | tuple[float, float, float] = "odom"
+    origin: Literal["odom", "start"] | tuple[float, float, float] = "odom"
     base_offset: float = 0.0
     #: DDS domain (rclpy; None: ROS_DOMAIN_ID or 0), the rmw_zenoh key's domain
-    domain_id: int | None = None
+    domain_id: Annotated[int, msgspec.Meta(ge=0, le=232)] | None = None
     #: zenoh-bridge-ros2dds' own ``namespace`` setting (prefix of every key it routes)
     bridge_namespace: str = "/"
     #: the ROS node's name (rclpy; default zentrack_<robot>)
@@ -76,75 +83,24 @@ def _name_ok(name: str) -> bool:
 
 
 def check(o: BridgeOptions) -> None:
-    """Validate option values (types are checked by :func:`parse_options`)."""
-    if o.transport not in TRANSPORTS:
-        raise ValueError(f"transport: one of {TRANSPORTS}, got {o.transport!r}")
+    """The ROS 2 name rules of the options (the types and ranges are the annotations')."""
     for name in ("cmd_vel", "odom"):
         v = getattr(o, name)
-        if not isinstance(v, str) or not _name_ok(v):
+        if not _name_ok(v):
             raise ValueError(f"{name}: not a valid ROS 2 topic name: {v!r}")
     for name in ("namespace", "bridge_namespace"):
         v = getattr(o, name)
         if v not in ("", "/") and (not v.startswith("/") or not _name_ok(v)):
             raise ValueError(f"{name}: an absolute ROS 2 name like '/robot1', got {v!r}")
-    for name in ("odom_reliability", "cmd_vel_reliability"):
-        if getattr(o, name) not in RELIABILITIES:
-            raise ValueError(f"{name}: one of {RELIABILITIES}, got {getattr(o, name)!r}")
-    if not 1 <= o.depth <= 1000:
-        raise ValueError(f"depth: 1 … 1000, got {o.depth}")
-    if not (math.isfinite(o.odom_timeout) and o.odom_timeout > 0):
-        raise ValueError(f"odom_timeout: must be > 0 (s), got {o.odom_timeout}")
-    if not math.isfinite(o.base_offset):
-        raise ValueError(f"base_offset: must be finite, got {o.base_offset}")
-    if isinstance(o.origin, str):
-        if o.origin not in ("odom", "start"):
-            raise ValueError(f"origin: 'odom', 'start' or [x, y, theta], got {o.origin!r}")
-    elif len(o.origin) != 3 or not all(math.isfinite(v) for v in o.origin):
-        raise ValueError(f"origin: [x, y, theta] of finite numbers, got {list(o.origin)}")
-    if o.domain_id is not None and not 0 <= o.domain_id <= 232:
-        raise ValueError(f"domain_id: 0 … 232, got {o.domain_id}")
     if o.node_name and not (o.node_name.isidentifier() and o.node_name.isascii()):
         raise ValueError(f"node_name: letters, digits and '_', got {o.node_name!r}")
 
 
-_NUMBER = (int, float)
-
-
-def _typed(name: str, value: Any) -> Any:
-    """One option value from TOML/JSON, type-checked."""
-    if name in ("depth", "domain_id"):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{name}: expected an integer, got {value!r}")
-        return value
-    if name in ("odom_timeout", "base_offset"):
-        if isinstance(value, bool) or not isinstance(value, _NUMBER):
-            raise ValueError(f"{name}: expected a number, got {value!r}")
-        return float(value)
-    if name == "origin":
-        if isinstance(value, str):
-            return value
-        if isinstance(value, list | tuple) and all(
-            isinstance(v, _NUMBER) and not isinstance(v, bool) for v in value
-        ):
-            return tuple(float(v) for v in value)
-        raise ValueError(f"origin: 'odom', 'start' or [x, y, theta], got {value!r}")
-    if not isinstance(value, str):
-        raise ValueError(f"{name}: expected a string, got {value!r}")
-    return value
-
-
 def parse_options(table: dict[str, Any] | None, **flags: Any) -> BridgeOptions:
-    """Options from a ``backend_options`` table, then the flags that are not None."""
-    known = [f.name for f in fields(BridgeOptions)]
-    values: dict[str, Any] = {}
-    for key, value in (table or {}).items():
-        if key not in known:
-            raise ValueError(f"{key}: unknown option (known: {known})")
-        values[key] = _typed(key, value)
-    for key, value in flags.items():
-        if value is not None:
-            values[key] = _typed(key, value)
-    return BridgeOptions(**values)
+    """Options from a ``backend_options`` table, then the flags that are not None; a
+    :class:`~zentrack.control.config.ConfigError` (a ValueError) names the option."""
+    values = {**(table or {}), **{k: v for k, v in flags.items() if v is not None}}
+    return convert(values, BridgeOptions, "option")
 
 
 def parse_origin_flag(text: str) -> str | tuple[float, float, float]:

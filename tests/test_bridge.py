@@ -104,6 +104,30 @@ def test_bad_options_are_named(table: dict, field: str) -> None:
     assert str(e.value).startswith(field), str(e.value)
 
 
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"depth": 0}, "depth: must be >= 1, got 0"),
+        ({"domain_id": 300}, "domain_id: must be <= 232, got 300"),
+        ({"odom_timeout": -1}, "odom_timeout: must be > 0, got -1"),
+        ({"base_offset": math.inf}, "base_offset: must be finite, got inf"),
+        ({"origin": [1, 2]}, "origin: expected a list of 3, got [1, 2]"),
+        ({"origin": [1, 2, math.nan]}, "origin[2]: must be finite, got nan"),
+        ({"origin": "here"}, "origin: one of ('odom', 'start'), got 'here'"),
+        ({"transport": "dds"}, "transport: one of ('rclpy', 'rmw-zenoh', 'zenoh-ros2dds')"),
+        ({"namespace": "robot1"}, "namespace: an absolute ROS 2 name like '/robot1'"),
+        ({"node_name": "a-b"}, "node_name: letters, digits and '_', got 'a-b'"),
+    ],
+)
+def test_option_messages_give_the_reason(table: dict, message: str) -> None:
+    with pytest.raises(ValueError) as e:
+        parse_options(table)
+    assert str(e.value).startswith(message), str(e.value)
+    with pytest.raises(ValueError) as e:  # a flag is checked the same way
+        parse_options(None, **table)
+    assert str(e.value).startswith(message), str(e.value)
+
+
 def test_scenario_checks_backend_options_and_timing() -> None:
     sc = load_scenario(BRIDGE_CIRCLE)
     assert sc.robots[0].backend == "ros2" and sc.timing == "realtime"
