@@ -167,6 +167,11 @@ def _explain(text: str, doc: Any, tp: Any) -> ConfigError:
     m = re.fullmatch(r"Expected `array` of length (\d+), got \d+", what)
     if m:
         return ConfigError(path, f"expected a list of {m.group(1)}{got}")
+    m = re.fullmatch(r"Expected `(\w+)` of length (>=|<=) (\d+)", what)
+    if m:
+        most = "at least" if m.group(2) == ">=" else "at most"
+        kind = _KINDS.get(m.group(1), m.group(1))
+        return ConfigError(path, f"expected {kind} of {most} {m.group(3)}{got}")
     if what.startswith("Invalid enum value"):
         lit = t.types if isinstance(t, mi.UnionType) else (t,)
         values = [v for x in lit if isinstance(x, mi.LiteralType) for v in x.values]

@@ -59,17 +59,20 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, TypeVar
 
+import msgspec
 import tomli_w
 
 from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.analysis.table import left_in, markdown
+from zentrack.control.config import ConfigError, convert
 from zentrack.deploy.scenario import ScenarioError, add_set_flag, apply_override, load_scenario
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
+_T = TypeVar("_T")
 #: the metric columns of every row: the names of ``zentrack analyze --json`` (one registry)
 METRICS = METRIC_NAMES
 ID_COLUMNS = (
@@ -165,23 +168,58 @@ class SweepDef:
         )
 
 
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+NonEmpty = msgspec.Meta(min_length=1)
+
+
+@dataclass(frozen=True)
+class Tagged:
+    """What names a variant of an axis (its other keys are the variant's fields)."""
+
+    label: str | None = None
+    name: str | None = None
+
+
+@dataclass(frozen=True)
+class ControllerItem:
+    law: str
+    label: str = ""
+    name: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class OffsetItem(Tagged):
+    dx: float = 0.0
+    dy: float = 0.0
+
+
+@dataclass(frozen=True)
+class SweepFile:
+    """A sweep file's tables, typed (msgspec, ``control/config.py``: the keys are the TOML
+    keys); :func:`parse_sweep` makes the :class:`SweepDef` of it."""
+
+    name: str = "sweep"
+    description: str = ""
+    duration: Positive = 25.0
+    T: Positive = 0.1
+    seeds: int | Annotated[tuple[int, ...], NonEmpty] = (0,)
+    robots_per_launch: Annotated[int, msgspec.Meta(ge=1)] = 25
+    lockstep_timeout: Positive = 10.0
+    scenario: dict[str, Any] = field(default_factory=dict)
+    defaults: dict[str, Any] = field(default_factory=dict)
+    status: Thresholds = field(default_factory=Thresholds)
+    controllers: Annotated[tuple[ControllerItem, ...], NonEmpty] | None = None
+    trajectories: Annotated[tuple[dict[str, Any], ...], NonEmpty] | None = None
+    plants: Annotated[tuple[dict[str, Any], ...], NonEmpty] = ({"label": "nominal"},)
+    offsets: Annotated[tuple[dict[str, Any], ...], NonEmpty] = (
+        {"label": "0,0", "dx": 0.0, "dy": 0.0},
+    )
+
+
 def slug(text: str) -> str:
     s = _SLUG.sub("_", text).strip("_")
     return s or "x"
-
-
-def _num(doc: dict[str, Any], key: str, default: float, path: str) -> float:
-    v = doc.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise SweepError(f"{path}{key}: expected a finite number, got {v!r}")
-    return float(v)
-
-
-def _table(doc: dict[str, Any], key: str, path: str) -> dict[str, Any]:
-    v = doc.get(key, {})
-    if not isinstance(v, dict):
-        raise SweepError(f"{path}{key}: expected a table, got {type(v).__name__}")
-    return copy.deepcopy(v)
 
 
 def _label_of(law: str, params: dict[str, Any]) -> str:
@@ -201,15 +239,6 @@ def _isnum(x: Any) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool)
 
 
-def _axis(doc: dict[str, Any], key: str, default: list[dict[str, Any]] | None) -> list[dict]:
-    items = doc.get(key, default)
-    if items is None:
-        raise SweepError(f"{key}: at least one [[{key}]] table is needed")
-    if not isinstance(items, list) or not items or not all(isinstance(i, dict) for i in items):
-        raise SweepError(f"{key}: expected a non-empty array of tables ([[{key}]])")
-    return [copy.deepcopy(i) for i in items]
-
-
 def _names(key: str, labels: list[str], names: list[str]) -> None:
     for i, (lab, nm) in enumerate(zip(labels, names, strict=True)):
         if not _NAME_OK.match(nm):
@@ -220,123 +249,76 @@ def _names(key: str, labels: list[str], names: list[str]) -> None:
             raise SweepError(f"{key}[{i}].name: duplicate name {nm!r} (set a distinct name)")
 
 
-def _variants(doc: dict[str, Any], key: str, default: list[dict] | None) -> tuple[Variant, ...]:
+def _typed(doc: Any, tp: type[_T], path: str) -> _T:
+    try:
+        return convert(doc, tp)
+    except ConfigError as e:
+        raise SweepError(
+            str(ConfigError(f"{path}.{e.path}" if e.path else path, e.reason))
+        ) from None
+
+
+def _variants(
+    key: str, items: tuple[dict[str, Any], ...] | None, tp: type[Tagged] = Tagged
+) -> tuple[Variant, ...]:
+    if items is None:
+        raise SweepError(f"{key}: at least one [[{key}]] table is needed")
     out = []
-    for i, item in enumerate(_axis(doc, key, default)):
-        label = item.pop("label", None)
-        name = item.pop("name", None)
+    for i, raw in enumerate(items):
+        item = copy.deepcopy(raw)
+        tag = {k: item.pop(k) for k in ("label", "name") if k in item}
+        tagged = _typed({**tag, **item} if tp is not Tagged else tag, tp, f"{key}[{i}]")
+        label = tagged.label
         if label is None:
             label = ",".join(f"{k}={v}" for k, v in item.items()) or key
-        if not isinstance(label, str):
-            raise SweepError(f"{key}[{i}].label: expected a string, got {label!r}")
-        if name is not None and not isinstance(name, str):
-            raise SweepError(f"{key}[{i}].name: expected a string, got {name!r}")
-        out.append(Variant(label, name or slug(label), item))
+        out.append(Variant(label, tagged.name or slug(label), item))
     _names(key, [v.label for v in out], [v.name for v in out])
     return tuple(out)
 
 
-def _controllers(doc: dict[str, Any]) -> tuple[ControllerVariant, ...]:
+def _controllers(items: tuple[ControllerItem, ...] | None) -> tuple[ControllerVariant, ...]:
+    if items is None:
+        raise SweepError("controllers: at least one [[controllers]] table is needed")
     out = []
-    for i, item in enumerate(_axis(doc, "controllers", None)):
-        p = f"controllers[{i}]."
-        unknown = sorted(set(item) - {"label", "name", "law", "params"})
-        if unknown:
-            raise SweepError(f"{p}{unknown[0]}: unknown field (known: label, name, law, params)")
-        law = item.get("law")
-        if not isinstance(law, str):
-            raise SweepError(f"{p}law: expected a law name, got {law!r}")
-        params = item.get("params", {})
-        if not isinstance(params, dict):
-            raise SweepError(f"{p}params: expected a table")
-        label = item.get("label") or _label_of(law, params)
-        name = item.get("name") or slug(label)
-        if not isinstance(label, str) or not isinstance(name, str):
-            raise SweepError(f"{p}label/name: expected strings")
-        out.append(ControllerVariant(label, name, law, params))
+    for c in items:
+        label = c.label or _label_of(c.law, c.params)
+        out.append(ControllerVariant(label, c.name or slug(label), c.law, copy.deepcopy(c.params)))
     _names("controllers", [c.label for c in out], [c.name for c in out])
     return tuple(out)
 
 
-TOP_FIELDS = {
-    "name",
-    "description",
-    "duration",
-    "T",
-    "seeds",
-    "robots_per_launch",
-    "lockstep_timeout",
-    "scenario",
-    "defaults",
-    "status",
-    "controllers",
-    "trajectories",
-    "plants",
-    "offsets",
-}
+#: what the sweep sets itself in each launch's scenario
+OWN_SCENARIO_FIELDS = ("robots", "seed", "timing", "duration", "T", "name")
 
 
 def parse_sweep(doc: dict[str, Any], name: str = "sweep") -> SweepDef:
     """Type and check a sweep document (a parsed TOML table)."""
-    unknown = sorted(set(doc) - TOP_FIELDS)
-    if unknown:
-        raise SweepError(f"{unknown[0]}: unknown field (known: {sorted(TOP_FIELDS)})")
-    seeds = doc.get("seeds", [0])
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
-        seeds = [seeds]
-    if (
-        not isinstance(seeds, list)
-        or not seeds
-        or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
-    ):
-        raise SweepError(f"seeds: expected a non-empty list of integers, got {seeds!r}")
+    try:
+        f = convert({"name": name, **doc}, SweepFile)
+    except ConfigError as e:
+        raise SweepError(str(e)) from None
+    seeds = (f.seeds,) if isinstance(f.seeds, int) else f.seeds
     if len(set(seeds)) != len(seeds):
-        raise SweepError(f"seeds: duplicates in {seeds}")
-    rpl = doc.get("robots_per_launch", 25)
-    if isinstance(rpl, bool) or not isinstance(rpl, int) or rpl < 1:
-        raise SweepError(f"robots_per_launch: expected an integer >= 1, got {rpl!r}")
-    st = _table(doc, "status", "")
-    unknown = sorted(set(st) - {"diverged_max", "unconverged_final"})
-    if unknown:
-        raise SweepError(f"status.{unknown[0]}: unknown field")
-    thresholds = Thresholds(
-        diverged_max=_num(st, "diverged_max", Thresholds.diverged_max, "status."),
-        unconverged_final=_num(st, "unconverged_final", Thresholds.unconverged_final, "status."),
-    )
-    sc = _table(doc, "scenario", "")
-    for k in ("robots", "seed", "timing", "duration", "T", "name"):
-        if k in sc:
+        raise SweepError(f"seeds: duplicates in {list(seeds)}")
+    for k in OWN_SCENARIO_FIELDS:
+        if k in f.scenario:
             raise SweepError(f"scenario.{k}: set by the sweep itself, not in [scenario]")
-    offsets = _variants(doc, "offsets", [{"label": "0,0", "dx": 0.0, "dy": 0.0}])
-    for i, o in enumerate(offsets):
-        unknown = sorted(set(o.fields) - {"dx", "dy"})
-        if unknown:
-            raise SweepError(f"offsets[{i}].{unknown[0]}: unknown field (known: dx, dy)")
-        for k in ("dx", "dy"):
-            _num(o.fields, k, 0.0, f"offsets[{i}].")
-    desc = doc.get("description", "")
-    nm = doc.get("name", name)
-    if not isinstance(nm, str) or not isinstance(desc, str):
-        raise SweepError("name/description: expected strings")
-    sw = SweepDef(
-        name=nm,
-        description=desc,
-        duration=_num(doc, "duration", 25.0, ""),
-        T=_num(doc, "T", 0.1, ""),
-        seeds=tuple(seeds),
-        robots_per_launch=rpl,
-        lockstep_timeout=_num(doc, "lockstep_timeout", 10.0, ""),
-        scenario=sc,
-        defaults=_table(doc, "defaults", ""),
-        status=thresholds,
-        controllers=_controllers(doc),
-        trajectories=_variants(doc, "trajectories", None),
-        plants=_variants(doc, "plants", [{"label": "nominal"}]),
-        offsets=offsets,
+    return SweepDef(
+        name=f.name,
+        description=f.description,
+        duration=f.duration,
+        T=f.T,
+        seeds=seeds,
+        robots_per_launch=f.robots_per_launch,
+        lockstep_timeout=f.lockstep_timeout,
+        scenario=copy.deepcopy(f.scenario),
+        defaults=copy.deepcopy(f.defaults),
+        status=f.status,
+        controllers=_controllers(f.controllers),
+        trajectories=_variants("trajectories", f.trajectories),
+        plants=_variants("plants", f.plants),
+        offsets=_variants("offsets", f.offsets, OffsetItem),
     )
-    if not sw.duration > 0 or not sw.T > 0 or not sw.lockstep_timeout > 0:
-        raise SweepError("duration, T, lockstep_timeout: must be > 0")
-    return sw
 
 
 def _read_doc(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:

@@ -160,6 +160,48 @@ def test_bad_definitions_name_the_field(edit, match):
         sw.parse_sweep(doc)
 
 
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d.update(seeds=[]), "seeds: expected a list of at least 1, got []"),
+        (lambda d: d.update(seeds="x"), "seeds: expected an integer or a list, got 'x'"),
+        (lambda d: d.update(seeds=[1, 1]), "seeds: duplicates in [1, 1]"),
+        (lambda d: d.update(robots_per_launch=0), "robots_per_launch: must be >= 1, got 0"),
+        (lambda d: d.update(duration=0), "duration: must be > 0, got 0"),
+        (lambda d: d.update(status={"x": 1}), "status.x: unknown field"),
+        (
+            lambda d: d.update(status={"diverged_max": math.nan}),
+            "status.diverged_max: must be finite",
+        ),
+        (lambda d: d.update(offsets=[{"dx": "a"}]), "offsets[0].dx: expected a number, got 'a'"),
+        (
+            lambda d: d["trajectories"][0].update(label=3),
+            "trajectories[0].label: expected a string",
+        ),
+        (lambda d: d["controllers"][0].update(params=3), "controllers[0].params: expected a table"),
+        (lambda d: d.update(controllers=[3]), "controllers[0]: expected a table, got 3"),
+        (lambda d: d.pop("trajectories"), "trajectories: at least one [[trajectories]] table"),
+    ],
+)
+def test_definition_messages_give_the_reason(edit, message):
+    doc = tiny_doc()
+    edit(doc)
+    with pytest.raises(sw.SweepError) as e:
+        sw.parse_sweep(doc)
+    assert str(e.value).startswith(message), str(e.value)
+
+
+def test_a_single_seed_and_the_default_axes():
+    doc = tiny_doc()
+    doc["seeds"] = 3
+    doc.pop("plants", None)
+    doc.pop("offsets", None)
+    d = sw.parse_sweep(doc)
+    assert d.seeds == (3,)
+    assert [(p.label, p.name, p.fields) for p in d.plants] == [("nominal", "nominal", {})]
+    assert [(o.label, o.fields) for o in d.offsets] == [("0,0", {"dx": 0.0, "dy": 0.0})]
+
+
 def test_bad_law_params_are_caught_before_anything_runs():
     doc = tiny_doc()
     doc["controllers"][0]["params"] = {"kz": 1.0}
