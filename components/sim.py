@@ -148,7 +148,7 @@ class Robot:
         self.alive: set[str] = set()
         self.rejections = Rejections(log)
         self.received = Counts()
-        self.stats = {"ticks": 0, "dropouts": 0, "late_answers": 0, "stale_cmds": 0}
+        self.stats = {"ticks": 0, "dropouts": 0, "late_answers": 0}
         #: realtime: when (robot clock) each recent pose went out, by seq — a command's age
         #: counts from its pose's (one clock, this robot's; see control/supervisor.py)
         self.pose_times: dict[int, float] = {}
@@ -171,21 +171,19 @@ class Robot:
         controller = key.rsplit("/", 1)[1]  # the key names the source, not the payload
         with self.cond:
             if self.timing == "realtime":
-                since = self.pose_times.get(tw.pose_seq)
-                age = math.inf if since is None else self.now() - since
+                now, since = self.now(), self.pose_times.get(tw.pose_seq)
                 if since is not None:
                     rtts = self.answer_rtt.get(controller)
                     if rtts is None:
                         rtts = self.answer_rtt[controller] = deque(maxlen=RTT_KEPT)
-                    rtts.append(age)
-                if since is None or age > self.safety.cmd_timeout:
-                    # a pose this robot never published (or long forgotten), or a command
-                    # already older than the deadman's bound: it can never be applied
-                    self.stats["stale_cmds"] += 1
+                    rtts.append(now - since)
+                self.sv, recorded = sup.on_cmd_at(
+                    self.sv, self.safety, controller, tw.v, tw.w, tw.pose_seq, since, now
+                )
+                if not recorded:
                     return
             else:
-                since = self.k * self.T
-            self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, since)
+                self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, self.k * self.T)
             if controller == self.sv.selected and tw.pose_seq == self.k:
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
@@ -672,6 +670,7 @@ def serve_robot(
         timeouts=sv.timeouts,
         refused_selects=sv.refused_selects,
         old_cmds=sv.old_cmds,
+        stale_cmds=sv.stale_cmds,
         **r.stats,
         **extra,
     )

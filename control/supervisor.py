@@ -55,6 +55,8 @@ class SupervisorState:
     refused_selects: int = 0
     #: commands ignored because the controller already answered a later tick
     old_cmds: int = 0
+    #: realtime: commands already older than ``cmd_timeout`` when they arrived (never usable)
+    stale_cmds: int = 0
 
 
 class Decision(NamedTuple):
@@ -91,6 +93,26 @@ def on_cmd(
     latest = dict(s.latest)
     latest[controller] = Cmd(v, w, pose_seq, since)
     return replace(s, latest=latest)
+
+
+def on_cmd_at(
+    s: SupervisorState,
+    p: SafetyParams,
+    controller: str,
+    v: float,
+    w: float,
+    pose_seq: int,
+    since: float | None,
+    now: float,
+) -> tuple[SupervisorState, bool]:
+    """Realtime: :func:`on_cmd` for a command arriving at ``now`` that answers the pose this
+    robot published at ``since`` (None: a pose it never published, or long forgot).  One
+    already older than ``cmd_timeout`` could never be applied — :func:`decide` would give the
+    deadman's zero twist — so it is not recorded, only counted (``stale_cmds``): the backlog a
+    healed link releases must not replace what is known.  Returns (state, recorded)."""
+    if since is None or now - since > p.cmd_timeout:
+        return replace(s, stale_cmds=s.stale_cmds + 1), False
+    return on_cmd(s, controller, v, w, pose_seq, since), True
 
 
 def on_select(

@@ -298,3 +298,18 @@ def test_supervisor_ages_a_command_by_its_pose_not_its_arrival():
     assert (d.v, d.source) == (0.7, "a") and d.events[0][0] == "deadman_clear"
     s = sup.on_cmd(s, "a", 0.1, 0.0, 31, since=3.1)  # late, and older than what is kept
     assert s.latest["a"].pose_seq == 32 and s.old_cmds == 1
+
+
+def test_a_command_stale_on_arrival_is_counted_not_recorded():
+    """Realtime arrival (on_cmd_at): older than cmd_timeout since its pose, or answering a
+    pose the robot never published — never recorded, so it cannot replace a fresh command."""
+    p = sup.SafetyParams(cmd_timeout=0.3)
+    s = sup.init("a")
+    s, ok = sup.on_cmd_at(s, p, "a", 0.5, 0.0, 10, since=1.0, now=1.2)
+    assert ok and s.latest["a"].pose_seq == 10 and s.stale_cmds == 0
+    s, ok = sup.on_cmd_at(s, p, "a", 0.9, 0.0, 11, since=1.1, now=1.41)  # 0.31 s old
+    assert not ok and s.latest["a"].pose_seq == 10 and s.stale_cmds == 1
+    s, ok = sup.on_cmd_at(s, p, "a", 0.9, 0.0, 99, since=None, now=1.5)  # unknown pose
+    assert not ok and s.latest["a"].pose_seq == 10 and s.stale_cmds == 2
+    s, ok = sup.on_cmd_at(s, p, "a", 0.2, 0.0, 12, since=2.0, now=2.25)  # within the bound
+    assert ok and s.latest["a"].v == 0.2
