@@ -55,6 +55,19 @@ def test_launched_circle_equals_simulate_twice(launch, rt) -> None:
             assert np.array_equal(runs[0][name][f], runs[1][name][f]), "runs differ"
 
 
+@pytest.mark.parametrize("name", ["paper_lemniscate", "paper_lissajous"])
+def test_the_other_paper_scenarios_equal_simulate(launch, rt, name) -> None:
+    """Every paper scenario through processes equals ``zentrack simulate`` (the circle: above),
+    the printed law's blow-up on the Lissajous path included."""
+    scenario = rt.DEPLOY / f"{name}.toml"
+    sc = load_scenario(scenario)
+    lc = launch(scenario, name=name)
+    finished(lc)
+    log = rt.read_log(lc.mcap)
+    for r in sc.robots:
+        rt.check_robot(log, sc, r.name)
+
+
 def test_plant_realism_and_pose_dropouts_equal_simulate(launch, rt) -> None:
     """Dynamic model, slip, delay, odometry noise and pose drop-outs (nothing published, the
     last command held): still equal to the in-process run."""
