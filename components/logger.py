@@ -61,6 +61,13 @@ BATCH_WAIT = 0.001
 #: far larger than itself), so a writer that kept the GIL for a long batch would grow the
 #: process' memory by several MB under a burst
 BATCH_MAX = 256
+#: with more samples than this waiting, the receive callback lets go of the GIL once per
+#: sample: the writer, waiting for it, gets the next slice (up to BATCH_MAX samples).  Two
+#: busy Python threads otherwise share the GIL unevenly — the cheap callback outruns the writer
+#: until the buffer is full and samples are dropped, where the writer could have kept up.  A
+#: writer stuck on the disk holds no GIL, so the yield returns at once: it never blocks the
+#: receive path, and a full buffer still drops and counts.
+YIELD_AT = 1024
 
 
 class _Hurry(Exception):
@@ -117,6 +124,8 @@ class Recorder:
                     self._wake.set()
             else:
                 self.drops.reject(key, self._full_reason)
+        if len(buf) > YIELD_AT:
+            time.sleep(0)  # behind: hand the GIL to the writer (see YIELD_AT)
         # a done marker counts only once the sample itself is queued (or counted as dropped)
         if self.on_event is not None and key.endswith(self._event_suffix):
             robot = key[len(self.log.prefix) + 1 : -len(self._event_suffix)]
