@@ -24,7 +24,6 @@ import msgpack
 import numpy as np
 
 from bench._common import Proc, Router, stop_all, zentrack_argv
-from bench._common import zentrack_argv as _zentrack_argv
 
 
 def launcher_available() -> bool:
@@ -76,9 +75,6 @@ class Topology:
     overrides: list[str] = field(default_factory=list)
     #: False: no logger; a probe (``bench._helpers count --key <prefix>/*/pose``) instead
     logger_on: bool = True
-    #: run the controllers through ``bench._variants controller`` with these flags
-    #: (e.g. ``["--cmd-first"]``); trajectory, sim and logger always run unchanged
-    variant: list[str] | None = None
     procs: list[Proc] = field(default_factory=list)
     sims: list[Proc] = field(default_factory=list)
     t_start: float = 0.0
@@ -95,12 +91,6 @@ class Topology:
         sets = [a for o in self.overrides for a in ("--set", o)]
         common = ["--scenario", str(self.scenario), *sets, *cf, "--log-level", "WARNING"]
 
-        def zentrack_argv(kind: str, *a: str) -> list[str]:
-            if self.variant is None or kind != "controller":
-                return _zentrack_argv(kind, *a)
-            from bench._common import PY
-
-            return [PY, "-m", "bench._variants", kind, *self.variant, "--", *a]
 
         self.out = self.logdir / "run.mcap"
         if self.logger_on:

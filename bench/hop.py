@@ -6,14 +6,12 @@ Rows (each measured in ``reps`` interleaved blocks, latencies pooled):
 
 - ``bare``: ``ping`` ↔ ``pong`` helpers, one sample each way, payload = an encoded Pose.
 - ``zentrack``: the robot harness publishes Pose + Reference (``pose_seq``), the
-  ``zentrack controller`` (law ``fixed``) publishes ControllerState then Twist; latency is the
+  ``zentrack controller`` (law ``fixed``) publishes Twist then ControllerState; latency is the
   Pose put → Twist received (decoded) in the harness.
 - ``zentrack_full`` (extra): the harness publishes only the Pose; a ``zentrack trajectory``
   process answers with the Reference — the real loop's hop (pose → trajectory → controller).
 - ``bare_pairs`` (extra): bare, but with the zentrack hop's shape — two samples out (Pose- and
   Reference-sized), both answered with two — to separate message count from Python cost.
-- ``exp_cmd_first`` (experiment, see bench/_variants.py): the unchanged controller with its
-  ControllerState put after the Twist.
 - ``bare_peer`` / ``zentrack_peer`` (extra): the same without the router (peer mode, one
   explicit tcp link).
 """
@@ -48,7 +46,6 @@ ROWS = (
     "bare_pairs",
     "zentrack",
     "zentrack_full",
-    "exp_cmd_first",
     "bare_peer",
     "zentrack_peer",
 )
@@ -81,11 +78,10 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
         m["payload_bytes"] = res["payload_bytes"]
         cmds[row] = argv
 
-    def ctrl_argv(robot: str, cf: list[str], variant: list[str] | None = None) -> list[str]:
-        flags = ["--robot", robot, "--law", "fixed", *cf, "--log-level", "WARNING"]
-        if variant is None:
-            return zentrack_argv("controller", *flags)
-        return [PY, "-m", "bench._variants", "controller", *variant, "--", *flags]
+    def ctrl_argv(robot: str, cf: list[str]) -> list[str]:
+        return zentrack_argv(
+            "controller", "--robot", robot, "--law", "fixed", *cf, "--log-level", "WARNING"
+        )
 
     with Router(logdir) as r:
         cf = r.client_flags()
@@ -100,13 +96,8 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
         ]
         for p in procs:
             p.wait_line("BENCH_READY", 30)
-        variants = {
-            "zentrack": ("bench", None),
-            "zentrack_full": ("bfull", None),
-            "exp_cmd_first": ("bcf", ["--cmd-first"]),
-        }
-        for row, (robot, variant) in variants.items():
-            argv = ctrl_argv(robot, cf, variant)
+        for row, robot in {"zentrack": "bench", "zentrack_full": "bfull"}.items():
+            argv = ctrl_argv(robot, cf)
             procs.append(Proc(f"controller_{row}", argv, logdir))
             cmds[f"controller ({row})"] = argv
         traj_argv = zentrack_argv("trajectory", "--robot", "bfull", *cf, "--log-level", "WARNING")
@@ -117,7 +108,6 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             "bare_pairs": ["ping", *cf, "--pairs", "--in", "bench/pong2", "--out", "bench/ping2"],
             "zentrack": ["robot", *cf, "--robot", "bench"],
             "zentrack_full": ["robot", *cf, "--robot", "bfull", "--pose-only"],
-            "exp_cmd_first": ["robot", *cf, "--robot", "bcf"],
         }
         for rep in range(reps):  # interleaved blocks: drift hits every row alike
             for row, argv in clients.items():

@@ -45,7 +45,6 @@ def lockstep_run(
     overrides: list[str],
     logdir: Path,
     via_launcher: bool,
-    variant: list[str] | None = None,
 ) -> dict[str, Any]:
     d = logdir / name
     d.mkdir(parents=True, exist_ok=True)
@@ -56,7 +55,7 @@ def lockstep_run(
         how, cmds, mem = "zentrack launch --lockstep", {"launch": " ".join(lr.argv)}, lr.memory()
         sims = [s for s in lr.summaries() if s.get("component") == "sim"]
     else:
-        top = Topology(scenario, d, "lockstep", overrides, variant=variant).start()
+        top = Topology(scenario, d, "lockstep", overrides).start()
         rcs = top.wait(900)
         rc = max(rcs.values())
         out, how, cmds, mem = (
