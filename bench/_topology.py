@@ -91,7 +91,6 @@ class Topology:
         sets = [a for o in self.overrides for a in ("--set", o)]
         common = ["--scenario", str(self.scenario), *sets, *cf, "--log-level", "WARNING"]
 
-
         self.out = self.logdir / "run.mcap"
         if self.logger_on:
             self.logger = Proc(
