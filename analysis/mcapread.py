@@ -299,8 +299,8 @@ def _batch(
 
 def iter_batches(f: IO[bytes], reader: McapReader) -> Iterator[Batch]:
     """Every message of the file, one :class:`Batch` per chunk, in the order of
-    ``reader.iter_messages(log_time_order=False)``; channels of one topic are one channel.  A file without chunk indexes is read by
-    that iterator, 65 536 messages a batch."""
+    ``reader.iter_messages(log_time_order=False)``; channels of one topic are one channel.
+    A file without chunk indexes is read by that iterator, 65 536 messages a batch."""
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes:
         yield from _iter_unindexed(reader)
