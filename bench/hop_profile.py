@@ -1,7 +1,7 @@
 """Hop profile: where the controller's share of a hop goes — the time spent inside each of its
 subscriber callbacks (decode, pairing, the law, encode + put of ControllerState and Twist),
 measured in the unchanged ``zentrack controller`` with the real (msgspec) wire codec, by
-wrapping its callbacks (``bench._variants controller --time-callbacks``).  One row,
+wrapping its callbacks (``bench._instrument controller``).  One row,
 ``wire_codec``.  The robot harness drives it as in ``hop`` (Pose + Reference, wait for the Twist).
 """
 
@@ -31,9 +31,8 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             argv = [
                 PY,
                 "-m",
-                "bench._variants",
+                "bench._instrument",
                 "controller",
-                "--time-callbacks",
                 "--",
                 "--robot",
                 robot,

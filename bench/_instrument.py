@@ -1,10 +1,9 @@
-"""Measured experiments for the hot-path fixes proposed in docs/performance.md — run *without*
-editing the components: ``python -m bench._variants controller [--cmd-first] [--time-callbacks]
--- <zentrack controller flags>`` starts the unchanged ``zentrack controller`` main with
-
-- ``--cmd-first``: the controller's ControllerState put deferred until just after the Twist
-  put of the same answer (the command leaves first; the state follows).
-- ``--time-callbacks``: time spent inside each subscriber callback (reported at exit).
+"""Instrumentation for ``bench hop_profile``: ``python -m bench._instrument controller --
+<zentrack controller flags>`` runs the unchanged ``zentrack controller`` main with every
+subscriber callback timed (µs per key, printed as ``BENCH_RESULT`` at exit) — the Python time
+of a hop inside the component.  (This module was ``bench/_variants.py``, the home of the
+experiments behind the hot-path fixes; those are in the real code now or were withdrawn, see
+docs/performance.md.)
 """
 
 from __future__ import annotations
@@ -64,42 +63,17 @@ def install_callback_timer(module: Any) -> None:
     atexit.register(report)
 
 
-def install_cmd_first(controller_module: Any) -> None:
-    base = controller_module.SeqPublisher
-    pending: list[Any] = []
-
-    class Deferred(base):  # type: ignore[misc, valid-type]
-        def put(self, msg: Any) -> None:
-            if "/state/" in self.key:
-                pending.append((super().put, msg))
-                self.seq = msg.seq + 1  # next_seq() must advance as before
-                return
-            super().put(msg)
-            while pending:
-                put, m = pending.pop(0)
-                put(m)
-
-    controller_module.SeqPublisher = Deferred
-
-
 def main(argv: list[str]) -> int:
     if not argv or argv[0] != "controller":
         raise SystemExit(
-            "usage: python -m bench._variants controller [--cmd-first] [--time-callbacks] "
-            "-- <controller flags>"
+            "usage: python -m bench._instrument controller -- <zentrack controller flags>"
         )
-    argv = argv[1:]
-    sep = argv.index("--") if "--" in argv else len(argv)
-    opts, rest = argv[:sep], argv[sep + 1 :]
-    unknown = [o for o in opts if o not in ("--cmd-first", "--time-callbacks")]
-    if unknown:
-        raise SystemExit(f"bench._variants controller: unknown option(s) {unknown}")
+    rest = argv[1:]
+    if rest and rest[0] == "--":
+        rest = rest[1:]
     from zentrack.components import controller
 
-    if "--cmd-first" in opts:
-        install_cmd_first(controller)
-    if "--time-callbacks" in opts:
-        install_callback_timer(controller)
+    install_callback_timer(controller)
     return controller.main(rest)
 
 
