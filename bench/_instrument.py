@@ -71,9 +71,9 @@ def main(argv: list[str]) -> int:
     rest = argv[1:]
     if rest and rest[0] == "--":
         rest = rest[1:]
-    from zentrack.components import controller
+    from zentrack.components import common, controller
 
-    install_callback_timer(controller)
+    install_callback_timer(common)  # the session the controller's nodes are served on
     return controller.main(rest)
 
 

@@ -1,8 +1,8 @@
 """Fleet scale: N robots at 10 Hz in realtime (trajectory + controller + sim each, one logger,
 one router), through ``zentrack launch --realtime``: the largest N with zero missed deadlines,
 in coarse steps — 1, 5, 10, 20, 30 with a process per component per robot, then 20, 40, 60,
-80, 100 with ``robots_per_process = 20`` (one sim, one trajectory and one controller process
-per 20 robots; every key, token and summary still per robot).  Each series stops after the
+80, 100 with ``robots_per_process = 100`` (one sim, one trajectory and one controller process
+for all of them; every key, token and summary still per robot).  Each series stops after the
 first N with a miss a machine pause does not explain.
 
 A missed deadline is a tick the sim's Ticker skipped (summary ``missed_ticks``) or a command
@@ -33,9 +33,9 @@ from bench._topology import (
 )
 
 NAME = "fleet"
-#: robots_per_process -> steps of N: a process per component per robot, then 20 robots per
-#: process (one sim, one trajectory, one controller process for each 20 robots)
-SERIES: dict[int, tuple[int, ...]] = {1: (1, 5, 10, 20, 30), 20: (20, 40, 60, 80, 100)}
+#: robots_per_process -> steps of N: a process per component per robot, then every robot in
+#: one sim, one trajectory and one controller process (robots_per_process = 100)
+SERIES: dict[int, tuple[int, ...]] = {1: (1, 5, 10, 20, 30), 100: (20, 40, 60, 80, 100)}
 STEPS = tuple(sorted({n for steps in SERIES.values() for n in steps}))
 
 

@@ -12,7 +12,9 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
+import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -57,8 +59,20 @@ def add_scenario_args(ap: Any) -> None:
 def load_scenario_arg(path: str | Path, overrides: Iterable[str] = ()) -> Any:
     """Load a scenario from TOML or from the resolved JSON a launcher wrote.
 
-    The typed loader is ``zentrack.components.scenario`` (deploy re-exports it).
+    The typed loader is ``zentrack.components.scenario`` (deploy re-exports it).  Loaded once
+    per process for the same file and overrides (a scenario is immutable): a process serving
+    many robots asks for it once per robot.
     """
+    try:
+        st = os.stat(path)
+        stamp = (st.st_mtime_ns, st.st_size)  # a file that changed is read again
+    except OSError:
+        stamp = (0, 0)
+    return _load_scenario(str(path), tuple(overrides), stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_scenario(path: str, overrides: tuple[str, ...], stamp: tuple[int, int]) -> Any:
     from zentrack.components.scenario import ScenarioError, load_scenario
 
     p = Path(path)

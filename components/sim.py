@@ -156,6 +156,10 @@ class Robot:
         #: round trip through every host on the way, whatever their clocks say); the last
         #: RTT_KEPT of each, so an hours-long session does not grow without bound
         self.answer_rtt: dict[str, deque[float]] = {}
+        #: realtime: the tick clock starts this long after "go" (s).  A process serving
+        #: several robots spreads them over the period (robot i of n at i·T/n): their ticks,
+        #: and the answers they wait for, do not all queue for one GIL at the same instant
+        self.phase = 0.0
 
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
@@ -404,6 +408,8 @@ def run_realtime(
 ) -> tuple[bool, Ticker]:
     """10 Hz on the monotonic clock.  Returns (all ticks ran, the ticker)."""
     be = PlantBackend(r) if backend is None else backend
+    if r.phase > 0 and stop.wait(r.phase):  # see Robot.phase
+        return False, Ticker(r.T, stop)
     ticker = Ticker(r.T, stop)
     with r.cond:
         r.t0 = ticker.start
@@ -494,6 +500,10 @@ def main(argv: list[str] | None = None) -> int:
         names = robot_names(args.robot)
         several = len(names) > 1
         robots = [Robot(args, log, robot=n, name=n if several else None) for n in names]
+        if several:
+            everyone = [x.name for x in robots[0].sc.robots]
+            for r in robots:
+                r.phase = everyone.index(r.keys.robot) * r.T / len(everyone)
         for n in names:
             expected_selects(args.expect_selects, n)
     except (ValueError, KeyError) as e:
@@ -505,7 +515,10 @@ def main(argv: list[str] | None = None) -> int:
     stop = StopSignal()
     rcs: dict[str, int] = {}
     with open_session(zenoh_config(args)) as session:
-        # one subscriber per topic for all the robots served, before any token
+        # one subscriber per topic for all the robots served, before any token; one watch
+        # of the --wait-for tokens for all of them (not one per robot: N robots × the
+        # group's tokens would be N² liveliness subscribers, each with its callback thread)
+        waits = LivenessWatch(session, args.wait_for) if args.wait_for else None
         shared = [
             ByRobot(session, args.prefix, every_robot(args.prefix, topic, sub), handlers)
             for topic, sub, handlers in (
@@ -516,7 +529,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def one(r: Robot) -> None:
             try:
-                rcs[r.name] = serve_robot(args, session, stop, r, log, subscribe=False)
+                rcs[r.name] = serve_robot(args, session, stop, r, log, subscribe=False, waits=waits)
             except Exception as e:  # one robot's failure must not hide the others' summaries
                 log.error("%s: %s: %s", r.name, type(e).__name__, e)
                 rcs[r.name] = 1
@@ -529,6 +542,8 @@ def main(argv: list[str] | None = None) -> int:
                 t.join(WAIT_SLICE)
         for b in shared:
             b.undeclare()
+        if waits is not None:
+            waits.undeclare()
     return max(rcs.values(), default=1)
 
 
@@ -552,6 +567,7 @@ def serve_robot(
     log: Any,
     make_backend: Callable[[zenoh.Session, Outputs], Backend] | None = None,
     subscribe: bool = True,
+    waits: LivenessWatch | None = None,
 ) -> int:
     """One robot on a session: subscribers (``subscribe=False``: the caller's, shared by the
     robots of a process), token, waits, the tick loop on a backend (default: the simulated
@@ -573,7 +589,9 @@ def serve_robot(
         else []
     )
     alive_watch = LivenessWatch(session, r.keys.alive_controllers, r.on_alive)
-    waits = LivenessWatch(session, args.wait_for) if args.wait_for else None
+    own_waits = waits is None and bool(args.wait_for)  # else: the caller's, shared
+    if own_waits:
+        waits = LivenessWatch(session, args.wait_for)
 
     def wake_on_stop() -> None:
         stop.wait()
@@ -638,7 +656,7 @@ def serve_robot(
         if token is not None:
             token.undeclare()
         alive_watch.undeclare()
-        if waits is not None:
+        if waits is not None and own_waits:
             waits.undeclare()
     sv = r.sv
     extra: dict[str, Any] = {}
