@@ -4,6 +4,10 @@ metadata).  Layout: docs/logging.md; the reader is ``zentrack.analysis.log.read_
 
 Below both the logger process (``components/logger.py``) and the analysis: neither imports
 the other for the file format.
+
+Why one file of ~700 lines: it is the log format in one place (the architecture issue asks for
+exactly that) — the writer's hot path, the channel/schema bookkeeping and the light stamp/seq
+read are one layout and change together; the reader side is ``analysis/mcapread.py``.
 """
 
 from __future__ import annotations

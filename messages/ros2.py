@@ -82,6 +82,10 @@ with ``/`` written as ``%``) that make a publisher appear in ``ros2 topic list``
 are not needed for an rmw_zenoh subscriber to receive data. Also not covered: services,
 and rmw_zenoh releases from before its zenoh 1.0 port (late 2024), whose attachment was
 a key/value map (``sequence_number``, ``source_timestamp``, ``source_gid``) instead.
+
+Why one file of ~600 lines: one CDR codec — the primitives (alignment, strings, sequences) and
+the two messages built on them, the key forms and the attachment are used together by every
+transport; split by message, the primitives would have to be shared or repeated.
 """
 
 from __future__ import annotations

@@ -8,6 +8,9 @@ encoder, the strict decoder and the JSON Schemas all come from it).  Decoding is
 type, a missing field or a non-finite number raises :class:`WireError` (a ``ValueError``);
 unknown extra fields are allowed and ignored.  See ``docs/wire-contract.md`` for units and
 frames.
+
+Why one file of ~600 lines: this is the wire contract, and the rule is that one module
+declares every key and every message — split, a key or a field would again live in two places.
 """
 
 from __future__ import annotations
