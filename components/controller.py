@@ -31,7 +31,6 @@ from zentrack.components.common import (
     SeqPublisher,
     StopSignal,
     add_common_args,
-    decode_or_reject,
     setup_logging,
 )
 from zentrack.components.node import (
@@ -108,9 +107,15 @@ class ControllerNode(RobotNode):
     component = "controller"
 
     def __init__(
-        self, session: Any, args: argparse.Namespace, robot: str, stop: StopSignal, log: Any
+        self,
+        session: Any,
+        args: argparse.Namespace,
+        robot: str,
+        built: tuple[str, str, Controller],
+        stop: StopSignal,
+        log: Any,
     ) -> None:
-        name, self.law, self.ctrl = build_controller(args, robot)
+        name, self.law, self.ctrl = built  # build_controller(args, robot)'s
         super().__init__(session, Keys(robot, args.prefix), name, stop, log)
         stale_after = args.stale_ticks * args.T if args.timing == "realtime" else math.inf
         self.pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
@@ -182,20 +187,14 @@ class ControllerNode(RobotNode):
         self.stats["answered"] += 1
 
     def on_pose(self, sample: Any) -> None:
-        self.received.add(str(sample.key_expr))
-        if self.stop.is_set():  # stopping: a backlog is not answered (the session is closing)
-            return
-        pose = decode_or_reject(Pose, sample, self.rejections)
+        pose = self.take(sample, Pose)
         if pose is None:
             return
         with self.lock:
             self.answer(self.pairing.on_pose(pose.seq, pose, time.monotonic()))
 
     def on_ref(self, sample: Any) -> None:
-        self.received.add(str(sample.key_expr))
-        if self.stop.is_set():  # stopping: a backlog is not answered (the session is closing)
-            return
-        ref = decode_or_reject(Reference, sample, self.rejections)
+        ref = self.take(sample, Reference)
         if ref is None:
             return
         if ref.pose_seq is None:
@@ -234,9 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
     try:
-        robots = robot_names(args.robot)
-        for robot in robots:  # every robot's configuration checked before anything starts
-            name = build_controller(args, robot)[0]
+        # every robot's controller built (its configuration checked) before anything starts
+        built = {robot: build_controller(args, robot) for robot in robot_names(args.robot)}
+        for robot, (name, _, _) in built.items():
             Keys(robot, args.prefix).cmd(name)
         if not args.stale_ticks > 0:
             raise ValueError(f"--stale-ticks: must be > 0, got {args.stale_ticks}")
@@ -246,7 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     return serve_nodes(
         args,
         log,
-        lambda session, stop: [ControllerNode(session, args, r, stop, log) for r in robots],
+        lambda session, stop: [
+            ControllerNode(session, args, r, b, stop, log) for r, b in built.items()
+        ],
     )
 
 

@@ -268,6 +268,17 @@ class RobotNode:
     def counters(self) -> dict[str, Any]:
         return {}
 
+    def take(self, sample: Any, kind: Any) -> Any:
+        """What a callback does first: count the sample, skip it while stopping (a backlog is
+        not answered: the session is closing), decode it strictly (malformed: dropped and
+        counted).  The message, or None."""
+        from zentrack.components.common import decode_or_reject
+
+        self.received.add(str(sample.key_expr))
+        if self.stop.is_set():
+            return None
+        return decode_or_reject(kind, sample, self.rejections)
+
     def subscribe(self, session: zenoh.Session) -> None:
         self.subs = [
             session.declare_subscriber(self.keys.of(topic), cb)

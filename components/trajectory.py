@@ -25,7 +25,6 @@ from zentrack.components.common import (
     SeqPublisher,
     StopSignal,
     add_common_args,
-    decode_or_reject,
     setup_logging,
 )
 from zentrack.components.node import (
@@ -133,10 +132,7 @@ class TrajectoryNode(RobotNode):
         )
 
     def on_pose(self, sample: Any) -> None:
-        self.received.add(str(sample.key_expr))
-        if self.stop.is_set():  # stopping: a backlog is not answered (the session is closing)
-            return
-        pose = decode_or_reject(Pose, sample, self.rejections)
+        pose = self.take(sample, Pose)
         if pose is None:
             return
         cfg = self.cfg

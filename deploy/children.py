@@ -123,8 +123,8 @@ class Children:
             # one trajectory process per (host, restart) of the group's generators
             by_traj: dict[tuple[str, bool], list[RobotScenario]] = {}
             for r in group:
-                by_traj.setdefault((home(self.sc, r.trajectory_host), r.trajectory_restart), [])
-                by_traj[(home(self.sc, r.trajectory_host), r.trajectory_restart)].append(r)
+                tkey = (home(self.sc, r.trajectory_host), r.trajectory_restart)
+                by_traj.setdefault(tkey, []).append(r)
             for (host, restart), rs in by_traj.items():
                 traj = self._child(
                     host,
