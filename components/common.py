@@ -185,6 +185,8 @@ class StopSignal:
     #: exit status of a stuck shutdown: EXIT_STUCK + the signal number
     EXIT_STUCK = 70
     _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    #: dump every thread's stack to stderr and go on (see __init__)
+    DUMP_SIGNAL = signal.SIGUSR1
 
     def __init__(self, grace: float | None = 4.0) -> None:
         self.event = threading.Event()
@@ -192,6 +194,11 @@ class StopSignal:
         self.grace = grace
         for sig in self._STOP_SIGNALS:
             signal.signal(sig, self._handler)
+        # SIGUSR1 dumps every thread's stack from C (faulthandler), without the GIL: the one
+        # way to see where a process is stuck when a native call holds the GIL, so neither
+        # the handler above nor the watchdog below can run.  The launcher sends it before
+        # SIGKILL; a user can send it any time (``kill -USR1 PID``); the process goes on.
+        faulthandler.register(self.DUMP_SIGNAL, file=sys.stderr, all_threads=True)
         if grace is not None:
             r, w = os.pipe()
             os.set_blocking(w, False)

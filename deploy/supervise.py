@@ -10,7 +10,9 @@ parts of the launcher post their own events (:class:`Alive`, :class:`StartDue`,
 :class:`RobotDone`) on the same queue, so the run has one loop.
 
 Stopping is an escalation, waited on exit events (no polling): SIGINT → grace → SIGTERM →
-grace → SIGKILL; :meth:`Supervisor.sweep` kills any process group still there at the end.
+grace → SIGUSR1 (every component dumps its threads' stacks from C, without the GIL — so the
+log shows where a process that ignored both signals is stuck) → SIGKILL;
+:meth:`Supervisor.sweep` kills any process group still there at the end.
 """
 
 from __future__ import annotations
@@ -29,11 +31,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from zentrack.components.common import SUMMARY_TAG, parse_summaries
+from zentrack.components.common import SUMMARY_TAG, StopSignal, parse_summaries
 from zentrack.components.router import READY_TAG
 
 #: longest the main thread blocks at once (see next_event)
 SLICE = 0.2
+#: how long a child that ignored SIGINT and SIGTERM gets to write its stacks before SIGKILL
+DUMP_WAIT = 1.0
+#: the first line of a faulthandler dump ("Thread 0x…" / "Current thread 0x…")
+_DUMP_HEAD = ("Thread 0x", "Current thread 0x")
 PR_SET_PDEATHSIG = 1
 
 
@@ -77,6 +83,8 @@ class Child:
     signalled: bool = False  # we asked it to stop
     failed: str | None = None
     ready: threading.Event = field(default_factory=threading.Event)
+    #: set when its output shows a stack dump (after SIGUSR1)
+    dumped: threading.Event = field(default_factory=threading.Event)
     summaries: list[dict[str, Any]] = field(default_factory=list)
     pgids: list[int] = field(default_factory=list)
     #: a process serving several robots (``robots_per_process``): all of them and all their
@@ -180,8 +188,15 @@ class Output:
 class Supervisor:
     """Starts children, reports what they do as events, stops them by escalation."""
 
-    def __init__(self, out: Output, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        out: Output,
+        env: dict[str, str] | None = None,
+        program: tuple[str, ...] = (sys.executable, "-m", "zentrack"),
+    ) -> None:
         self.out = out
+        #: what a child's ``argv`` is appended to
+        self.program = program
         self.env = dict(os.environ if env is None else env)
         self.events: queue.Queue[RunEvent] = queue.Queue()
         self.children: list[Child] = []
@@ -208,7 +223,7 @@ class Supervisor:
         c.signalled = False
         c.ready.clear()
         proc = subprocess.Popen(
-            [sys.executable, "-m", "zentrack", *c.argv],
+            [*self.program, *c.argv],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -234,6 +249,8 @@ class Supervisor:
                 self.post(Ready(c))
             elif SUMMARY_TAG in line:
                 c.summaries.extend(parse_summaries(line))
+            elif line.startswith(_DUMP_HEAD):
+                c.dumped.set()
         rc = proc.wait()
         self.post(Exited(c, gen, rc))
 
@@ -311,21 +328,46 @@ class Supervisor:
                 self.say(f"{signal.Signals(sig).name} to {[c.label for c in alive]}")
                 for c in alive:
                     c.failed = c.failed or f"{c.label} did not stop on SIGINT"
+            if sig == signal.SIGKILL:
+                self.say(f"stacks of {[c.label for c in alive]} (SIGUSR1) before SIGKILL:")
+                for c in alive:
+                    c.dumped.clear()
+                    self.signal_child(c, StopSignal.DUMP_SIGNAL)
+
+                def dumping(c: Child) -> bool:
+                    return c.running and not c.dumped.is_set()
+
+                self._wait_exits(alive, DUMP_WAIT, on_exit, on_other, dumping)
+                alive = [c for c in alive if c.running]
             for c in alive:
                 self.signal_child(c, sig)
-            deadline = time.monotonic() + (0.5 if self.signals > 1 else grace)
-            while any(c.running for c in alive) and time.monotonic() < deadline:
-                ev = self.next_event(deadline)
-                if isinstance(ev, Exited):
-                    on_exit(ev)
-                elif isinstance(ev, Signalled):
-                    deadline = min(deadline, time.monotonic() + 0.5)
-                elif ev is not None and on_other is not None:
-                    on_other(ev)
+            self._wait_exits(alive, 0.5 if self.signals > 1 else grace, on_exit, on_other)
         for c in children:
             if c.failed:
                 failures.append(c.failed)
         return failures
+
+    def _wait_exits(
+        self,
+        children: list[Child],
+        timeout: float,
+        on_exit: Callable[[Exited], None],
+        on_other: Callable[[RunEvent], None] | None,
+        waiting: Callable[[Child], bool] | None = None,
+    ) -> None:
+        """Handle events until no child is ``waiting`` (default: running) or the timeout;
+        a signal to the launcher shortens the wait to half a second."""
+        pending = waiting or (lambda c: c.running)
+        deadline = time.monotonic() + timeout
+        while any(pending(c) for c in children) and time.monotonic() < deadline:
+            # a dump has no event of its own: wake in slices to see it
+            ev = self.next_event(min(deadline, time.monotonic() + SLICE) if waiting else deadline)
+            if isinstance(ev, Exited):
+                on_exit(ev)
+            elif isinstance(ev, Signalled):
+                deadline = min(deadline, time.monotonic() + 0.5)
+            elif ev is not None and on_other is not None:
+                on_other(ev)
 
     def sweep(self) -> None:
         """Kill any process group of ours that is still there."""

@@ -98,3 +98,76 @@ def test_without_grace_nothing_is_forced() -> None:
     p.kill()
     p.communicate()
     assert p.returncode == -signal.SIGKILL
+
+
+#: a process whose main thread holds the GIL in a native call (ctypes.PyDLL keeps it): no
+#: Python code runs anywhere — not the signal handler, not StopSignal's watchdog thread.  What a
+#: native library that blocks without releasing the GIL looks like.
+GIL_HELD = textwrap.dedent(
+    """
+    import ctypes, sys
+    from zentrack.components.common import StopSignal
+
+    stop = StopSignal(grace=0.5)
+
+    def hold_the_gil():
+        libc = ctypes.PyDLL(None)
+        mutex = ctypes.create_string_buffer(64)  # zeroed: a default mutex on glibc
+        libc.pthread_mutex_lock(mutex)
+        print(sys.argv[1], flush=True)
+        libc.pthread_mutex_lock(mutex)  # never returns, not even for a signal
+
+    hold_the_gil()
+    """
+)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc mutex")
+def test_a_held_gil_still_dumps_the_stacks_on_sigusr1() -> None:
+    p = subprocess.Popen(
+        [sys.executable, "-c", GIL_HELD, "HOLDING"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert p.stdout is not None and p.stdout.readline().strip() == "HOLDING"
+    p.send_signal(signal.SIGINT)
+    with pytest.raises(subprocess.TimeoutExpired):
+        p.wait(timeout=1.0)  # neither the handler nor the watchdog can run
+    p.send_signal(signal.SIGUSR1)  # faulthandler's C handler needs no GIL
+    assert p.stderr is not None
+    lines = []
+    for line in p.stderr:
+        lines.append(line)
+        if "hold_the_gil" in line:
+            break
+    p.kill()
+    p.communicate()
+    err = "".join(lines)
+    assert "hold_the_gil" in err and "zentrack: stopping" not in err, err
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc mutex")
+def test_the_launcher_logs_the_stacks_of_a_child_it_must_kill(tmp_path) -> None:
+    """The escalation SIGINT → SIGTERM → SIGUSR1 → SIGKILL: the run's log shows where a child
+    that ignored both stop signals was stuck, and the stop counts as failed."""
+    from zentrack.components.router import READY_TAG
+    from zentrack.deploy.supervise import Child, Exited, Output, Ready, Supervisor
+
+    out = Output(tmp_path / "launch.log", quiet=True)
+    sup = Supervisor(out, program=(sys.executable, "-c", GIL_HELD))
+    child = Child(label="stuck", kind="controller", argv=[READY_TAG])
+    exits: list[Exited] = []
+    try:
+        sup.spawn(child)
+        ev = sup.next_event(None)
+        assert isinstance(ev, Ready) and ev.child is child
+        failures = sup.stop_children([child], 0.5, exits.append)
+    finally:
+        sup.sweep()
+        out.close()
+    log = (tmp_path / "launch.log").read_text()
+    assert failures == ["stuck did not stop on SIGINT"], log
+    assert [e.rc for e in exits] == [-signal.SIGKILL], log
+    assert "[stuck] " in log and "hold_the_gil" in log, log
+    assert child.dumped.is_set()
