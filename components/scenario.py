@@ -77,6 +77,30 @@ class RobotScenario(RobotSpec):
 
 
 @dataclass(frozen=True)
+class Supervision:
+    """How the launcher treats a component that crashes or hangs (``[supervision]``).
+
+    A component whose entry says ``restart = true`` (and the logger, and the router once it
+    is up) is restarted after ``restart_delay`` s, doubled for each restart within the last
+    ``restart_interval`` s, at most ``restart_delay_max``; after ``restart_burst`` restarts
+    within ``restart_interval``, the next crash is final (the component has failed).  That is
+    systemd's ``RestartSec`` with ``StartLimitBurst``/``StartLimitIntervalSec`` and an
+    exponential backoff.
+
+    ``hung_after`` > 0 (realtime runs): a component that is alive (its token stays: a frozen
+    process keeps its session) but has put nothing on its output keys for this long while its
+    robot's poses keep coming is hung: the launcher logs its stacks (SIGUSR1), kills it and
+    applies the restart rule; a robot (sim or bridge) is hung when its poses stop.  0: off.
+    """
+
+    restart_delay: Annotated[float, msgspec.Meta(ge=0)] = 0.1
+    restart_delay_max: Annotated[float, msgspec.Meta(ge=0)] = 5.0
+    restart_burst: Annotated[int, msgspec.Meta(ge=1)] = 3
+    restart_interval: Positive = 60.0
+    hung_after: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+
+
+@dataclass(frozen=True)
 class HostScenario:
     """A machine of the run (``[hosts.<name>]``): its router's endpoints.
 
@@ -114,6 +138,7 @@ class Scenario:
     #: the operator: the launcher session that starts the robots and puts scheduled switches
     operator_host: str = ""
     robots: tuple[RobotScenario, ...] = ()
+    supervision: Supervision = field(default_factory=Supervision)
 
     def robot(self, name: str) -> RobotScenario:
         for r in self.robots:
@@ -292,6 +317,12 @@ def validate(sc: Scenario) -> Scenario:
         )
     if not sc.robots:
         raise ScenarioError("robots: a scenario needs at least one [[robots]] table")
+    sup = sc.supervision
+    if sup.restart_delay > sup.restart_delay_max:
+        raise ScenarioError(
+            f"supervision.restart_delay: {sup.restart_delay:g} s is more than "
+            f"supervision.restart_delay_max ({sup.restart_delay_max:g} s)"
+        )
     seen: set[str] = set()
     for i, r in enumerate(sc.robots):
         p = f"robots[{i}]"

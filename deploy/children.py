@@ -1,5 +1,6 @@
 """What a launch starts: the scenario → the :class:`~zentrack.deploy.supervise.Child` list of a
-host (argv, liveliness tokens, restart rules, which process serves which robots).
+host (argv, liveliness tokens, restart rules, which process serves which robots, the keys
+each puts on every tick and the poses it answers — what the hung-component watchdog reads).
 
 Pure: no process is started and no session opened here (``deploy/launcher.py`` runs them);
 a test can build a run's children and read them.  Groups: ``robots_per_process`` puts
@@ -141,6 +142,8 @@ class Children:
                     robots=tuple(r.name for r in rs),
                     tokens=tuple(Keys(r.name, self.prefix).alive("trajectory", r.name) for r in rs),
                     restart=restart,
+                    outputs=tuple(Keys(r.name, self.prefix).reference for r in rs),
+                    inputs=tuple(Keys(r.name, self.prefix).pose for r in rs),
                 )
                 workers.append(traj)
                 wait_for += traj.tokens
@@ -181,6 +184,7 @@ class Children:
                     robots=tuple(names),
                     tokens=tuple(Keys(n, self.prefix).alive(kind, n) for n in names),
                     restart=r.restart,
+                    outputs=tuple(Keys(n, self.prefix).pose for n in names),
                 )
             )
         return logger, workers, robots
@@ -207,6 +211,8 @@ class Children:
             robots=tuple(robots),
             tokens=tuple(Keys(r, self.prefix).alive_controller(name) for r in robots),
             restart=restart,
+            outputs=tuple(Keys(r, self.prefix).cmd(name) for r in robots),
+            inputs=tuple(Keys(r, self.prefix).pose for r in robots),
         )
 
     def robot_groups(self) -> list[list[RobotScenario]]:

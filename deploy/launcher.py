@@ -24,13 +24,18 @@ and runs it to the end:
    (deploy/supervise.py); children run in their own process groups and get SIGTERM if the
    launcher dies; a final sweep kills any group still there.
 
-A crashed component whose scenario entry says ``restart = true`` is restarted (at most
-``MAX_RESTARTS`` times); one that is not restarted is reported and the run goes on (the
-robot's safety layer handles a missing controller).  The router, once it was ready, is always
+A crashed component whose scenario entry says ``restart = true`` is restarted after a
+backoff (``[supervision]``: ``restart_delay`` doubled per restart within ``restart_interval``,
+at most ``restart_delay_max``; the crash after ``restart_burst`` restarts in the window is final —
+deploy/policy.py); one that is not restarted is reported and the run goes on (the robot's
+safety layer handles a missing controller).  The router, once it was ready, is always
 restarted, on the same endpoints (its clients and the other hosts' routers reconnect by
-themselves); if it cannot be, the run stops.  The logger is always restarted, into ``run.<n>.mcap`` (its loss never stops the
-robots).  Every unexpected exit and every restart is also an Event in the log (``failed``,
-``restarted``; source ``launcher/launcher``, on the robot's ``event`` key, or every robot's).
+themselves); if it cannot be, the run stops.  The logger is always restarted, into
+``run.<n>.mcap`` (its loss never stops the robots).  Realtime with ``hung_after`` > 0: a
+component alive but silent that long (a frozen process keeps its token) is hung — its stacks
+are logged (SIGUSR1), it is killed and the restart rule applies.  Every unexpected exit, hang
+and restart is also an Event in the log (``failed``, ``hung``, ``restarted``; source
+``launcher/launcher``, on the robot's ``event`` key, or every robot's).
 
 ``--secure`` (or ``secure = true`` in the scenario): a :class:`SecurityPlan` for the run (every
 controller of every robot listed), the router started with its ACL config, every child with
@@ -59,6 +64,7 @@ from typing import Any
 from zentrack.control.spec import n_ticks
 from zentrack.deploy.children import Children
 from zentrack.deploy.operator import OperatorSession
+from zentrack.deploy.policy import Heartbeats, RestartPolicy
 from zentrack.deploy.scenario import (
     Scenario,
     home,
@@ -68,15 +74,17 @@ from zentrack.deploy.supervise import (
     Alive,
     Child,
     Exited,
+    Hung,
     LinkEvent,
     Output,
+    Ready,
+    RestartDue,
     RobotDone,
     RunEvent,
     StartDue,
     Supervisor,
 )
 
-MAX_RESTARTS = 3
 #: SIGINT → (grace) → SIGTERM → (grace) → SIGKILL
 GRACE = 5.0
 LOGGER_GRACE = 20.0
@@ -131,6 +139,10 @@ class Launcher:
         self._logger_down = False
         #: ends the link watch (deploy/operator.py) when the run ends
         self._links_stop = threading.Event()
+        self.t0 = time.monotonic()
+        #: ``[supervision]``: restart backoff, and (realtime, ``hung_after`` > 0) the watchdog
+        self.policy = RestartPolicy.of(sc.supervision)
+        self.beats: Heartbeats | None = None
 
     @property
     def children(self) -> list[Child]:
@@ -159,14 +171,18 @@ class Launcher:
         c.rc = rc
         expected = c.signalled or (c.kind in ROBOT_KINDS and rc == 0)
         ok_rc = rc in (0, -signal.SIGINT, -signal.SIGTERM) if c.signalled else rc == 0
-        restart = (
+        now = self.clock()
+        may_restart = (
             not (expected and ok_rc)
             and phase != "stop"
             and c.restart
             and not c.signalled
-            and c.restarts < MAX_RESTARTS
             and self.sup.stop_signum is None
         )
+        delay = self.policy.next_delay([b for _, b in c.restart_log], now) if may_restart else None
+        restart = delay is not None
+        if self.beats is not None:
+            self.beats.disarm(c.label)
         if c.kind in ROBOT_KINDS and not restart:
             for robot in c.robots:
                 self._robot_done(robot)
@@ -174,9 +190,10 @@ class Launcher:
             self.say(f"{c.label} exited ({rc})", detail=True)
             return
         what = f"{c.label} exited with {rc}" + ("" if not c.signalled else " after a stop signal")
-        if restart:
+        if delay is not None:
             c.restarts += 1
-            self.say(f"{what}; restarting ({c.restarts}/{MAX_RESTARTS})")
+            burst = self.policy.burst
+            self.say(f"{what}; restarting ({c.restarts}/{burst}) in {delay:.2f} s")
             self.report(c, "failed", what)
             if c.kind == "logger":  # never overwrite what the killed one recorded
                 i = c.argv.index("--out") + 1
@@ -186,9 +203,12 @@ class Launcher:
                     f"logger: recording goes on in {c.argv[i]}; {cut} was cut short "
                     f"(zentrack recover {cut} fixed.mcap)"
                 )
-            self.sup.spawn(c)
-            self.report(c, "restarted", f"{c.label} ({c.restarts}/{MAX_RESTARTS})")
+            c.restart_log.append((now, now + delay))  # the start time is set at the start
+            self.sup.post_later(delay, RestartDue(c, c.generation))
             return
+        if may_restart:  # the burst is used up
+            n = self.policy.recent((b for _, b in c.restart_log), now)
+            what += f"; not restarted again ({n} restarts in the last {self.policy.interval:g} s)"
         c.failed = what
         self.failures.append(what)
         self.say(f"FAILED: {what}")
@@ -196,6 +216,31 @@ class Launcher:
             self.report(c, "failed", what)
         if c.kind == "router" and phase != "stop":
             self.abort = True
+
+    def restart_due(self, ev: RestartDue) -> None:
+        c = ev.child
+        if ev.generation != c.generation or c.running or self.sup.stop_signum is not None:
+            return
+        exit_at, _ = c.restart_log[-1]
+        c.restart_log[-1] = (exit_at, self.clock())
+        self.sup.spawn(c)
+        self.report(c, "restarted", f"{c.label} ({c.restarts}/{self.policy.burst})")
+
+    def hung(self, ev: Hung) -> None:
+        c = ev.child
+        if ev.generation != c.generation or not c.running:
+            return
+        if not c.restart:
+            self.say(f"{c.label} is hung ({ev.detail}); not restartable, left running")
+            self.report(c, "hung", ev.detail)
+            return
+        self.say(f"{c.label} is hung ({ev.detail}): its stacks (SIGUSR1), then SIGKILL")
+        self.report(c, "hung", ev.detail)
+        self.sup.kill_hung(c)
+
+    def clock(self) -> float:
+        """The launcher's clock: seconds since it began."""
+        return time.monotonic() - self.t0
 
     def _robot_done(self, robot: str) -> None:
         if robot not in self.robots_done:
@@ -213,6 +258,12 @@ class Launcher:
             if c.proc is None and not c.remote:
                 self.say(f"mid-run start of {c.label} (start_at = {c.start_at:g} s)")
                 self.sup.spawn(c)
+        elif isinstance(ev, RestartDue):
+            self.restart_due(ev)
+        elif isinstance(ev, Hung):
+            self.hung(ev)
+        elif isinstance(ev, Ready) and self.beats is not None and phase == "run":
+            self.beats.arm(ev.child.label, time.monotonic())  # a restarted child
         elif isinstance(ev, RobotDone):
             robot = next(c for c in self.children if c.kind in ROBOT_KINDS and ev.robot in c.robots)
             if robot.remote:  # this host's robots are done when their process ends
@@ -392,6 +443,8 @@ class Launcher:
         t_go = self._t_go = time.monotonic()
         if sc.timing == "realtime":
             self.ops.watch_links(remote, sc.T, self._links_stop)
+            if sc.supervision.hung_after > 0:
+                self.watch_hung([c for c in self.local([*workers, *robots]) if c.outputs])
         self.status = "running"
         self.write_result()
         names = {r for c in robots for r in c.robots}
@@ -412,6 +465,26 @@ class Launcher:
             self._t_done = time.monotonic() - t_go
             self.say(f"all robots done in {self._t_done:.2f} s")
         return self.finish([*workers, *robots], logger, router)
+
+    def watch_hung(self, children: list[Child]) -> None:
+        """The hung-component watchdog (``[supervision] hung_after``) over this host's
+        children: every arrival on their keys is a beat (deploy/policy.py ``Heartbeats``)."""
+        assert self.ops is not None
+        beats = self.beats = Heartbeats(self.sc.supervision.hung_after)
+        now = time.monotonic()
+        for c in children:
+            beats.watch(c.label, c.outputs, c.inputs)
+            if c.running:
+                beats.arm(c.label, now)
+        by_label = {c.label: c for c in children}
+
+        def hung(label: str, now: float) -> None:
+            c = by_label[label]
+            what = ", ".join(c.outputs)
+            detail = f"nothing on {what} for {beats.silent_for(label, now):.1f} s"
+            self.sup.post(Hung(c, c.generation, detail))
+
+        self.ops.watch_beats(beats, self.sc.T, hung, self._links_stop)
 
     @staticmethod
     def local(children: list[Child]) -> list[Child]:
@@ -524,6 +597,7 @@ class Launcher:
                     "pid": c.pid,
                     "rc": c.rc,
                     "restarts": c.restarts,
+                    "restart_log": [list(x) for x in c.restart_log],
                     "failed": c.failed,
                 }
                 for c in self.children

@@ -31,6 +31,7 @@ from typing import Any
 from zentrack.components.common import SeqPublisher
 from zentrack.components.node import LivenessWatch
 from zentrack.components.scenario import Scenario
+from zentrack.deploy.policy import Heartbeats
 from zentrack.deploy.supervise import Alive, Child, LinkEvent, RobotDone, RunEvent, StartDue
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -235,6 +236,31 @@ class OperatorSession:
                     self._post(LinkEvent(robot, kind, detail, stamp))
 
         threading.Thread(target=loop, daemon=True, name="link-watch").start()
+
+    def watch_beats(
+        self,
+        beats: Heartbeats,
+        T: float,
+        on_hung: Callable[[str, float], None],
+        stop: threading.Event,
+    ) -> None:
+        """Every sample on ``beats``' keys is a beat (no decode: arrival is what counts; under
+        ``--secure`` only the component itself may put on its keys); checked every period,
+        ``on_hung(label, now)`` for each component that just went silent."""
+
+        def on_sample(sample: Any) -> None:
+            beats.beat(str(sample.key_expr), time.monotonic())
+
+        for key in sorted(beats.keys()):
+            self._subs.append(self.session.declare_subscriber(key, on_sample))
+
+        def loop() -> None:
+            while not stop.wait(T):
+                now = time.monotonic()
+                for label in beats.check(now):
+                    on_hung(label, now)
+
+        threading.Thread(target=loop, daemon=True, name="hung-watch").start()
 
     def link_done(self, robot: str) -> None:
         """The robot ended: its poses stopping is not a lost link."""

@@ -91,6 +91,12 @@ class Child:
     #: tokens (ready once every one is alive); else ``(robot,)`` and ``(token,)``
     robots: tuple[str, ...] = ()
     tokens: tuple[str, ...] = ()
+    #: keys it puts on every tick of a running robot, and the poses it answers (empty for a
+    #: robot): the hung-component watchdog's view (deploy/policy.py ``Heartbeats``)
+    outputs: tuple[str, ...] = ()
+    inputs: tuple[str, ...] = ()
+    #: (exit, start) times of each restart (launcher clock, s since the launch began)
+    restart_log: list[tuple[float, float]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.robots and self.robot is not None:
@@ -143,6 +149,23 @@ class StartDue:
 
 
 @dataclass(frozen=True)
+class RestartDue:
+    """A crashed child's restart delay (its backoff) is over."""
+
+    child: Child
+    generation: int
+
+
+@dataclass(frozen=True)
+class Hung:
+    """A child is alive but has put nothing on its output keys for too long."""
+
+    child: Child
+    generation: int
+    detail: str
+
+
+@dataclass(frozen=True)
 class RobotDone:
     """A robot published its ``done`` Event (how a robot on another host is seen to end)."""
 
@@ -159,7 +182,7 @@ class LinkEvent:
     stamp: float
 
 
-RunEvent = Ready | Exited | Signalled | Alive | StartDue | RobotDone | LinkEvent
+RunEvent = Ready | Exited | Signalled | Alive | StartDue | RestartDue | Hung | RobotDone | LinkEvent
 
 
 class Output:
@@ -259,6 +282,31 @@ class Supervisor:
             c.signalled = True
             with contextlib.suppress(ProcessLookupError):
                 os.kill(c.proc.pid, sig)
+
+    def post_later(self, delay: float, ev: RunEvent) -> None:
+        """Post ``ev`` in ``delay`` s (a daemon timer: a run that ends first never sees it)."""
+        t = threading.Timer(delay, self.post, args=(ev,))
+        t.daemon = True
+        t.start()
+
+    def kill_hung(self, c: Child) -> None:
+        """A hung child: its stacks (SIGUSR1; a SIGSTOPped process cannot write them), then
+        SIGKILL, from a thread (the event loop goes on).  Not a stop: its exit is a crash, and
+        the restart rule applies."""
+        proc = c.proc
+        if proc is None:
+            return
+
+        def kill() -> None:
+            c.dumped.clear()
+            # Popen.send_signal does nothing once the process is reaped (no reused pid)
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(StopSignal.DUMP_SIGNAL)
+            c.dumped.wait(DUMP_WAIT)
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(signal.SIGKILL)
+
+        threading.Thread(target=kill, daemon=True, name=f"kill-{c.label}").start()
 
     # -- signals to the launcher and the event loop --------------------------------------------
 
@@ -385,9 +433,11 @@ __all__ = [
     "Alive",
     "Child",
     "Exited",
+    "Hung",
     "LinkEvent",
     "Output",
     "Ready",
+    "RestartDue",
     "RobotDone",
     "RunEvent",
     "Signalled",
