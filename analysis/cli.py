@@ -17,8 +17,8 @@ from zentrack.analysis.metrics import format_table
 from zentrack.analysis.report import (
     AXIS_COLUMNS,
     EXTRA_COLUMNS,
-    _jsonable,
     analyze_run,
+    jsonable,
     print_table,
 )
 
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         return 1
     if args.json:
-        print(json.dumps(_jsonable(rows), indent=2))
+        print(json.dumps(jsonable(rows), indent=2))
     else:
         print(print_table(rows))
         print()

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES
-from zentrack.analysis.report import _jsonable, run_rows
+from zentrack.analysis.report import jsonable, run_rows
 
 DEFAULT_METRICS = (*METRIC_NAMES, "settle_5cm", "effort_v", "effort_w", "lost")
 
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:
         print(f"zentrack compare: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
-    print(json.dumps(_jsonable(rows), indent=2) if args.json else format_compare(rows))
+    print(json.dumps(jsonable(rows), indent=2) if args.json else format_compare(rows))
     return 0
 
 

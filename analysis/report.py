@@ -74,18 +74,20 @@ def analyze_run(mcap_path: str | Path, out_dir: str | Path | None) -> list[dict[
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         figs = write_figures(results, out) if results else []
-        (out / "metrics.json").write_text(json.dumps(_jsonable(rows), indent=2) + "\n")
+        (out / "metrics.json").write_text(json.dumps(jsonable(rows), indent=2) + "\n")
         (out / "report.md").write_text(render_report(log, rows, figs, out))
     return rows
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """``x`` for ``json.dumps``: every non-finite float (in any dict, list or tuple) as
+    ``None`` (JSON has no NaN); the one such rule for every JSON zentrack writes."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_jsonable(v) for v in x]
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
     return x
 
 

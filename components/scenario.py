@@ -190,11 +190,13 @@ def _robot_index(items: list[Any], name: str, key: str) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+def merge_tables(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on ``base``: tables merged key by key, anything else (arrays too) replaced.
+    New dicts down the merged tables; the leaves are shared with the inputs."""
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _merge(out[k], v)
+            out[k] = merge_tables(out[k], v)
         else:
             out[k] = v
     return out
@@ -213,7 +215,7 @@ def _expand(doc: dict[str, Any]) -> dict[str, Any]:
     for i, r in enumerate(robots):
         if not isinstance(r, dict):
             raise ScenarioError(f"robots[{i}]: expected a table")
-        r = _merge(defaults, r)
+        r = merge_tables(defaults, r)
         tr = r.get("trajectory")
         if isinstance(tr, dict):
             shape = tr.get("shape", "circle")
@@ -414,6 +416,7 @@ __all__ = [
     "home",
     "load_scenario",
     "make_params",
+    "merge_tables",
     "router_connect",
     "scenario_to_dict",
 ]

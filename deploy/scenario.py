@@ -19,6 +19,7 @@ from zentrack.components.scenario import (  # noqa: F401
     home,
     load_scenario,
     make_params,
+    merge_tables,
     router_connect,
     scenario_to_dict,
 )
