@@ -5,6 +5,7 @@ and one tiny sweep through the real processes (launcher, router, logger, sim, co
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import subprocess
@@ -17,6 +18,9 @@ import pytest
 
 from zentrack.deploy import sweep as sw
 from zentrack.deploy.scenario import load_scenario
+from zentrack.deploy.sweep import grid as pl
+from zentrack.deploy.sweep import outputs, progress, run
+from zentrack.deploy.sweep import rows as cl
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEPS = REPO / "deploy" / "sweeps"
@@ -295,3 +299,178 @@ def test_tiny_sweep_through_the_launcher(tmp_path):
     got = sw.analyze_launch(d, lc, out / "launches" / lc.id, oc, out, verify=False)
     assert got[-1]["status"] == "failed" and "no data" in got[-1]["note"]
     assert [g["status"] for g in got[:-1]] == [r["status"] for r in rows if r["launch"] == lc.id]
+
+
+# ---------------------------------------------------------------------------------------------
+# the package's seams, as data: plan, classify, outputs, progress, the launcher's result file
+# ---------------------------------------------------------------------------------------------
+
+
+def test_plan_of_a_small_grid_as_data():
+    d = sw.parse_sweep(tiny_doc())
+    launches = sw.plan(d)
+    assert [(lc.id, lc.seed, lc.n) for lc in launches] == [("s0-01", 0, 4), ("s0-02", 0, 4)]
+    rows = pl.plan_rows(launches)
+    assert [r["run"] for r in rows] == list(range(8))
+    assert rows[0] == {
+        "run": 0,
+        "controller": "fixed k=1",
+        "law": "fixed",
+        "params": '{"kx": 1.0, "ky": 1.0}',
+        "trajectory": "lissajous",
+        "offset": "(0,0)",
+        "plant": "nominal",
+        "seed": 0,
+        "robot": "lissajous-o0-nominal-fixed1",
+        "launch": "s0-01",
+    }
+    text = pl.plan_text(d, launches)
+    assert text.splitlines()[0] == "sweep tiny: 8 runs in 2 launches"
+    assert text.splitlines()[1].startswith(
+        "  s0-01: seed 0, 4 robots: lissajous-o0-nominal-fixed1, "
+    )
+    assert text.endswith("\n") and len(text.splitlines()) == 3
+    # the defaults go under each robot; the robot's own fields win
+    doc = tiny_doc()
+    doc["defaults"] = {"plant": {"v_max": 0.5}, "name": "ignored"}
+    d = sw.parse_sweep(doc)
+    c = sw.plan(d)[0].cases[0]
+    r = pl.robot_table(d, c)
+    assert r["name"] == c.robot and r["plant"] == {"v_max": 0.5}
+    r["plant"]["v_max"] = 9.0
+    assert d.defaults["plant"]["v_max"] == 0.5  # nothing shared with the definition
+
+
+def _row(**kw):
+    base = {"iae": 3.0, "rms": 0.5, "max": 2.2, "final": 0.01, "kx": 1.0, "ky": 1.0, "rho0": 2.2}
+    return {**base, "timeouts": 0, "lost": 0, "inproc_dev": 0.0, **kw}
+
+
+def test_classify_rows_with_the_harness_checks():
+    th = sw.Thresholds()
+    ok = cl.judge(_row(), [], th, [])
+    assert (ok["status"], ok["note"]) == ("ok", "")
+    probs = cl.harness_problems(_row(timeouts=2, lost=3), ["r1/controller: exit 1"], 80, 81)
+    assert probs == [
+        "r1/controller: exit 1",
+        "run cut short (80 of 81 ticks)",
+        "2 lockstep timeouts",
+        "3 messages missing from the log",
+    ]
+    bad = cl.judge(_row(max=9.0), probs, th, [])
+    assert bad["status"] == "failed" and bad["note"] == "; ".join(probs)  # before any rule
+    assert cl.harness_problems(_row(), [], 81, 81) == []
+    dev = cl.judge(_row(inproc_dev=0.01), [], th, [{"rc": 1, "failures": [], "folder": "x.a1"}])
+    assert dev["status"] == "ok"
+    assert (
+        dev["note"] == "differs from the in-process run by 0.01; launch retried (exit 1; see x.a1)"
+    )
+    assert cl.judge(_row(final=1.5), [], th, [])["status"] == "unconverged"
+
+    oc = run.LaunchOutcome("s0", 2, rc=0, failures=["r1/sim: exit 1", "router: exit 1"])
+    assert cl.launch_problems(oc, {"r1", "r2"}) == ["router: exit 1"]
+    assert cl.launch_problems(run.LaunchOutcome("s0", 2, rc=130), set()) == [
+        "launch exit 130 (interrupted)"
+    ]
+    assert cl.launch_problems(run.LaunchOutcome("s0", 2, rc=1), set()) == ["launch exit 1"]
+    assert cl.max_deviation({"iae": 1.0, "max": 2.0}, {"iae": 1.5, "max": 2.0}) == 0.5
+    assert cl.max_deviation({"iae": 1.0}, {"iae": math.nan}) == math.inf
+
+
+def test_failed_rows_hold_every_column(tmp_path):
+    d = sw.parse_sweep(tiny_doc())
+    c = sw.plan(d)[0].cases[0]
+    row = sw.failed_row(c, "no log", tmp_path / "launches" / c.launch, tmp_path)
+    assert set(row) == set(sw.COLUMNS)
+    assert row["status"] == "failed" and row["note"] == "no log"
+    assert all(math.isnan(row[k]) for k in sw.METRICS)
+    assert row["log"] == f"launches/{c.launch}/run.mcap" and row["counters"] == ""
+
+
+def test_outputs_round_trip_and_tables(tmp_path):
+    d = sw.parse_sweep(tiny_doc())
+    cases = [c for lc in sw.plan(d) for c in lc.cases]
+    rows = [sw.failed_row(c, "a|b", tmp_path, tmp_path) for c in cases]
+    rows[0] = {**rows[0], "status": "ok", "iae": 1.25, "note": ""}
+    meta = outputs.sweep_meta(
+        d,
+        rows,
+        launches=2,
+        launch_stats=[run.LaunchOutcome("s0-01", 4, rc=0, wall_s=3.0, ticks_s=1.0)],
+        jobs=2,
+        wall_s=4.0,
+        started="2025-01-01T00:00:00+00:00",
+        interrupted=False,
+        argv=["zentrack", "sweep", "tiny.toml"],
+        host={
+            "cpu_count": 2,
+            "host": "h",
+            "platform": "p",
+            "python": "3",
+            "zentrack_version": "0",
+        },
+    )
+    assert meta["status"] == {"ok": 1, "unconverged": 0, "diverged": 0, "failed": 7}
+    assert meta["inproc_dev_max"] is None and meta["launch_stats"][0]["wall_s"] == 3.0
+    outputs.write_outputs(d, rows, tmp_path, meta)
+    back, meta2 = sw.load_results(tmp_path)
+    assert math.isnan(back[1]["iae"]) and back[0]["iae"] == 1.25 and back[1]["counters"] == ""
+    assert meta2["definition"]["seeds"] == [0]
+    md = (tmp_path / "results.md").read_text()
+    assert "| controller | ok | unconverged | diverged | failed |\n|---|---:|---:|---:|---:|" in md
+    assert "| fixed k=1 | 1 | 0 | 0 | 3 |" in md
+    assert "a\\|b" in md  # a | in a cell is escaped
+    with open(tmp_path / "results.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert table[0]["iae"] == "1.25" and table[1]["iae"] == ""
+    text = outputs.summary_text(outputs.SweepResult(rows, meta, tmp_path))
+    assert "status: ok 1, unconverged 0, diverged 0, failed 7" in text
+    assert "per launch: 3.0 s wall on average (of which ticking 1.0 s" in text
+
+
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_off_a_terminal_writes_a_line_per_launch():
+    s = io.StringIO()
+    p = progress.Progress(8, 2, stream=s)
+    p.set("s0-01", 3)
+    p.draw()
+    assert s.getvalue() == ""  # nothing between launches
+    p.launch_done("s0-01", 4, "s0-01: exit 0, 3.0 s")
+    p.set("s0-02", 9)  # never past the total
+    p.launch_done("s0-02", 4, "s0-02: exit 0, 3.1 s")
+    p.close()
+    lines = s.getvalue().splitlines()
+    assert len(lines) == 2
+    assert "4/8 runs, 1/2 launches" in lines[0] and lines[0].endswith("  s0-01: exit 0, 3.0 s")
+    assert "8/8 runs, 2/2 launches" in lines[1] and "ETA" in lines[1]
+    assert "\r" not in s.getvalue()
+
+    quiet = io.StringIO()
+    p = progress.Progress(8, 2, enabled=False, stream=quiet)
+    p.set("a", 3)
+    p.launch_done("a", 4, "a")
+    p.close()
+    assert quiet.getvalue() == ""
+
+    tty = _Tty()
+    p = progress.Progress(8, 2, stream=tty)
+    p.launch_done("a", 8, "not shown on a terminal")
+    p.close()
+    assert "8/8 runs, 1/2 launches" in tty.getvalue() and "not shown" not in tty.getvalue()
+
+
+def test_read_result_and_the_launch_command(tmp_path):
+    assert run.read_result(tmp_path) == (0, None, [])
+    (tmp_path / "result.json").write_text("{not json")
+    assert run.read_result(tmp_path) == (0, None, [])
+    (tmp_path / "result.json").write_text(
+        json.dumps({"robots_done": ["a", "b"], "run_s": 2.5, "failures": ["a/sim: exit 1"]})
+    )
+    assert run.read_result(tmp_path) == (2, 2.5, ["a/sim: exit 1"])
+    argv = run.launch_argv(tmp_path / "s0.toml", tmp_path / "s0", "WARNING")
+    assert argv[1:4] == ["-m", "zentrack", "launch"] and "--lockstep" in argv
+    assert argv[argv.index("--out") + 1] == str(tmp_path / "s0")

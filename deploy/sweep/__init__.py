@@ -34,13 +34,25 @@ Status of a row (thresholds in the sweep's ``[status]`` table):
 - ``ok``: otherwise.
 """
 
-# The package, one job a module: ``spec`` (the sweep file, typed), ``plan`` (grid → launches →
+# The package, one job a module: ``spec`` (the sweep file, typed), ``grid`` (grid → launches →
 # scenario TOML), ``run`` (the launch subprocesses, the launcher's ``result.json``),
-# ``progress`` (the bar), ``classify`` (a launch's log → rows and their status), ``outputs``
-# (the tables, ``sweep.json``, the summary), ``cli`` (the command).  This module's doc is the
-# user doc (``zentrack sweep --help``); the names below are what callers import.
+# ``progress`` (the bar), ``rows`` (a launch's log → rows and their status), ``outputs`` (the
+# tables, ``sweep.json``, the summary), ``cli`` (the command).  This module's doc is the user
+# doc (``zentrack sweep --help``); the names below are what callers import.  (Not ``plan.py``
+# and ``classify.py``: the functions ``plan`` and ``classify`` re-exported here would hide
+# those modules behind the package's attributes.)
 
-from zentrack.deploy.sweep.classify import (
+from zentrack.deploy.sweep.cli import build_parser, main
+from zentrack.deploy.sweep.grid import Case, Launch, check_plan, plan, scenario_doc, to_toml
+from zentrack.deploy.sweep.outputs import (
+    SweepResult,
+    load_results,
+    render_md,
+    summary_text,
+    write_outputs,
+)
+from zentrack.deploy.sweep.progress import Progress
+from zentrack.deploy.sweep.rows import (
     COLUMNS,
     EXTRA_COLUMNS,
     ID_COLUMNS,
@@ -50,16 +62,6 @@ from zentrack.deploy.sweep.classify import (
     classify,
     failed_row,
 )
-from zentrack.deploy.sweep.cli import build_parser, main
-from zentrack.deploy.sweep.outputs import (
-    SweepResult,
-    load_results,
-    render_md,
-    summary_text,
-    write_outputs,
-)
-from zentrack.deploy.sweep.plan import Case, Launch, check_plan, plan, scenario_doc, to_toml
-from zentrack.deploy.sweep.progress import Progress
 from zentrack.deploy.sweep.run import LaunchOutcome, Runner, read_result, run_sweep
 from zentrack.deploy.sweep.spec import (
     ControllerVariant,

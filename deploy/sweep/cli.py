@@ -9,8 +9,8 @@ from datetime import datetime
 from pathlib import Path
 
 from zentrack.deploy.scenario import add_set_flag
+from zentrack.deploy.sweep.grid import check_plan, plan, plan_text
 from zentrack.deploy.sweep.outputs import summary_text
-from zentrack.deploy.sweep.plan import check_plan, plan, plan_text
 from zentrack.deploy.sweep.run import run_sweep
 from zentrack.deploy.sweep.spec import SweepError, load_sweep
 

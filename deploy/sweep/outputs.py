@@ -20,7 +20,7 @@ from typing import Any
 
 from zentrack.analysis.report import jsonable
 from zentrack.analysis.table import left_in, left_of, markdown
-from zentrack.deploy.sweep.classify import COLUMNS, EXTRA_COLUMNS, METRICS, STATUSES, TEXT_COLUMNS
+from zentrack.deploy.sweep.rows import COLUMNS, EXTRA_COLUMNS, METRICS, STATUSES, TEXT_COLUMNS
 from zentrack.deploy.sweep.spec import SweepDef
 
 #: the columns of the runs table in ``results.md`` (the CSV and JSON hold them all)

@@ -1,6 +1,6 @@
 """Running a sweep: each launch is one ``zentrack launch --lockstep`` subprocess, ``jobs`` at a
 time (:class:`Runner`); its progress and outcome come from the launcher's ``result.json``
-(:func:`read_result`), its rows from :func:`~zentrack.deploy.sweep.classify.analyze_launch`.
+(:func:`read_result`), its rows from :func:`~zentrack.deploy.sweep.rows.analyze_launch`.
 :func:`run_sweep` is the whole job: plan, run, analyse, write the outputs."""
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from zentrack.deploy.sweep.classify import analyze_launch, failed_row, relative
+from zentrack.deploy.sweep.grid import Launch, check_plan, plan, plan_rows, scenario_doc, to_toml
 from zentrack.deploy.sweep.outputs import SweepResult, host_info, sweep_meta, write_outputs
-from zentrack.deploy.sweep.plan import Launch, check_plan, plan, plan_rows, scenario_doc, to_toml
 from zentrack.deploy.sweep.progress import Progress
+from zentrack.deploy.sweep.rows import analyze_launch, failed_row, relative
 from zentrack.deploy.sweep.spec import SweepDef
 
 #: how often a running launch's ``result.json`` is read for the progress bar (s)

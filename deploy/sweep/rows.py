@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.deploy.scenario import load_scenario
-from zentrack.deploy.sweep.plan import Case, Launch
+from zentrack.deploy.sweep.grid import Case, Launch
 from zentrack.deploy.sweep.spec import SweepDef, Thresholds
 
 if TYPE_CHECKING:
@@ -54,22 +54,7 @@ EXTRA_COLUMNS = (
 )
 COLUMNS = (*ID_COLUMNS, *METRICS, *EXTRA_COLUMNS)
 #: the columns that hold text (left-aligned in tables, never NaN)
-TEXT_COLUMNS = frozenset(
-    {
-        "controller",
-        "law",
-        "params",
-        "trajectory",
-        "offset",
-        "plant",
-        "status",
-        "note",
-        "counters",
-        "launch",
-        "robot",
-        "log",
-    }
-)
+TEXT_COLUMNS = frozenset({*ID_COLUMNS, "counters", "launch", "robot", "log"} - {"run", "seed"})
 #: an in-process metric further than this from the processes' is noted on the row
 INPROC_TOLERANCE = 1e-6
 
