@@ -56,8 +56,8 @@ class Progress:
             ncols=None if self.tty else 80,
             ascii=None if self.tty else True,
             leave=True,
+            postfix=self._launches(),
         )
-        self._bar.set_postfix_str(self._launches(), refresh=False)
 
     def _launches(self) -> str:
         return f"{self.done_launches}/{self.launches} launches"
