@@ -28,6 +28,41 @@ METRIC_NAMES = (
     "ky",
 )
 
+#: what each metric of METRIC_NAMES is called in prose and table headings, and its unit
+METRIC_TITLES = {
+    "iae": "IAE",
+    "ise": "ISE",
+    "itae": "ITAE",
+    "rms": "RMS ρ",
+    "max": "max ρ",
+    "final": "final ρ",
+    "tv_v": "TV of v",
+    "tv_w": "TV of ω",
+    "sat_v": "v saturated",
+    "sat_w": "ω saturated",
+    "kx": "final kx",
+    "ky": "final ky",
+}
+METRIC_UNITS = {
+    "iae": "m·s",
+    "ise": "m²·s",
+    "itae": "m·s²",
+    "rms": "m",
+    "max": "m",
+    "final": "m",
+    "tv_v": "m/s",
+    "tv_w": "rad/s",
+    "sat_v": "ticks",
+    "sat_w": "ticks",
+    "kx": "1/s",
+    "ky": "1/s",
+}
+
+
+def metric_heading(name: str) -> str:
+    """``IAE [m·s]``: a metric's title with its unit."""
+    return f"{METRIC_TITLES[name]} [{METRIC_UNITS[name]}]"
+
 
 def trapezoid(y: np.ndarray, t: np.ndarray) -> float:
     if len(t) < 2:

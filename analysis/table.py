@@ -1,11 +1,15 @@
 """The one table renderer: plain text (terminal) and Markdown (reports, docs), for every table
 zentrack prints or writes — ``simulate``/``analyze``, the analysis report, sweeps, the study,
 the benchmarks.  Callers format their cells (each has its own number style); this lays them out.
+:func:`sig` is the study's number style (significant digits), here so that its tables and prose
+share one formatter.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 #: which columns are left-aligned, by index (the others are right-aligned: numbers)
 Align = Callable[[int], bool]
@@ -14,6 +18,11 @@ Align = Callable[[int], bool]
 def left_of(n: int) -> Align:
     """The first ``n`` columns left-aligned."""
     return lambda i: i < n
+
+
+def left_at(indices: set[int] | frozenset[int]) -> Align:
+    """The columns whose index is in ``indices`` left-aligned."""
+    return lambda i: i in indices
 
 
 def left_in(columns: Sequence[str], text_columns: set[str] | frozenset[str]) -> Align:
@@ -45,4 +54,17 @@ def markdown(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align) ->
     return "\n".join(lines)
 
 
-__all__ = ["Align", "left_in", "left_of", "markdown", "text"]
+def sig(x: Any, nd: int = 3) -> str:
+    """A number with ``nd`` significant digits (no exponent for ordinary sizes); ``–`` for a
+    missing one (None or NaN), ``str(x)`` for anything else that is not a finite number."""
+    if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
+        return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else str(x)
+    x = float(x)
+    if x == 0:
+        return "0"
+    if abs(x) >= 10**nd or abs(x) < 1e-3:
+        return f"{x:.{nd - 1}e}"
+    return f"{x:.{nd}g}"
+
+
+__all__ = ["Align", "left_at", "left_in", "left_of", "markdown", "sig", "text"]

@@ -1,0 +1,59 @@
+"""``zentrack study``: the reproduction page docs/reproduction.md, from the sweeps' results.
+
+:mod:`.numbers` computes every number the page states (pure functions of the sweeps' rows),
+:mod:`.figures` draws its figures from the runs' logs, :mod:`.render` fills ``template.md``
+(the page's prose) with them, and :mod:`.cli` is the command (run or read the sweeps, read
+the logs, write the page).
+"""
+
+from zentrack.deploy.study.cli import (
+    load_sweeps,
+    main,
+    read_results,
+    run_sweeps,
+    sweep_file,
+    write_report,
+)
+from zentrack.deploy.study.figures import shrink_png, write_study_figures
+from zentrack.deploy.study.numbers import (
+    ADAPTIVE,
+    BASE,
+    FIX1,
+    FL,
+    MAIN_CTLS,
+    MIT,
+    MITK1,
+    NOMINAL,
+    PAPER,
+    STOCHASTIC_FIELDS,
+    SWEEPS,
+    Sweep,
+    settle_time,
+)
+from zentrack.deploy.study.render import MARK, cell_text
+
+__all__ = [
+    "ADAPTIVE",
+    "BASE",
+    "FIX1",
+    "FL",
+    "MAIN_CTLS",
+    "MARK",
+    "MIT",
+    "MITK1",
+    "NOMINAL",
+    "PAPER",
+    "STOCHASTIC_FIELDS",
+    "SWEEPS",
+    "Sweep",
+    "cell_text",
+    "load_sweeps",
+    "main",
+    "read_results",
+    "run_sweeps",
+    "settle_time",
+    "shrink_png",
+    "sweep_file",
+    "write_report",
+    "write_study_figures",
+]

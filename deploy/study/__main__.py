@@ -1,0 +1,5 @@
+import sys
+
+from zentrack.deploy.study.cli import main
+
+sys.exit(main())

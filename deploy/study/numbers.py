@@ -1,0 +1,683 @@
+"""Every number the reproduction page states, as pure functions of the sweeps' rows.
+
+A :class:`Sweep` is one finished sweep's rows and meta (``zentrack.deploy.sweep.load_results``);
+the functions here select and aggregate them and return plain floats, ints, lists and dicts —
+no formatting, no files.  The few numbers read from the runs' logs (gains over time, the
+reference's extent) take the logs' results as an explicit mapping ``(sweep, log, robot) →
+SimResult`` that the shell reads first (:func:`log_rows` names the rows it needs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from zentrack.analysis.metrics import METRIC_NAMES
+from zentrack.deploy.sweep import STATUSES
+
+SWEEPS = ("paper", "translation", "fixed_gains")
+#: controller labels of deploy/sweeps/paper.toml that the claims refer to
+BASE, FIX1, PAPER, MIT, FL, MITK1 = "fixed k=0.1", "fixed k=1", "paper", "mit", "fl", "mit k0=1"
+MAIN_CTLS = (BASE, FIX1, PAPER, MIT, FL, MITK1)
+ADAPTIVE = (PAPER, MIT)
+NOMINAL = "nominal"
+#: the gain axis of the paper's Figs. 5, 9, 13 (its gain plots)
+PAPER_AXIS = (0.0, 5.0)
+#: a gain has settled once it stays within this fraction of its total change of its final value
+SETTLE_FRAC = 0.1
+#: plant fields that make a run depend on its seed
+STOCHASTIC_FIELDS = ("noise_xy", "noise_theta", "slip_std", "dropout")
+
+Row = dict[str, Any]
+Cells = list[tuple[str, str]]
+#: the results of the runs' logs, keyed by (sweep name, row's log, row's robot)
+Results = Mapping[tuple[str, str, str], Any]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The rows of one finished sweep and the axes of its definition."""
+
+    name: str
+    folder: str
+    rows: list[Row]
+    meta: dict[str, Any]
+    plants: list[str] = field(default_factory=list)
+    trajectories: list[str] = field(default_factory=list)
+    controllers: list[str] = field(default_factory=list)
+    offsets: list[str] = field(default_factory=list)
+    seeds: list[Any] = field(default_factory=list)
+    stochastic: frozenset[str] = frozenset()
+    plant_fields: dict[str, dict[str, Any]] = field(default_factory=dict)
+    ctl_defs: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, name: str, folder: str, rows: list[Row], meta: dict[str, Any]) -> Sweep:
+        d = meta.get("definition", {})
+        return cls(
+            name=name,
+            folder=folder,
+            rows=rows,
+            meta=meta,
+            plants=[p["label"] for p in d.get("plants", [])],
+            trajectories=[t["label"] for t in d.get("trajectories", [])],
+            controllers=[c["label"] for c in d.get("controllers", [])],
+            offsets=[o["label"] for o in d.get("offsets", [])],
+            seeds=list(d.get("seeds", [])),
+            stochastic=frozenset(
+                p["label"]
+                for p in d.get("plants", [])
+                if any(float(p["fields"].get(f, 0) or 0) > 0 for f in STOCHASTIC_FIELDS)
+            ),
+            plant_fields={p["label"]: p["fields"] for p in d.get("plants", [])},
+            ctl_defs={c["label"]: c for c in d.get("controllers", [])},
+        )
+
+    @property
+    def definition(self) -> dict[str, Any]:
+        d: dict[str, Any] = self.meta["definition"]
+        return d
+
+
+def finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def sel(sw: Sweep, **kw: Any) -> list[Row]:
+    """The rows whose fields equal the given values (or are in a given list/tuple/set)."""
+    out = sw.rows
+    for k, v in kw.items():
+        if isinstance(v, list | tuple | set):
+            out = [r for r in out if r[k] in v]
+        else:
+            out = [r for r in out if r[k] == v]
+    return out
+
+
+def _values(sw: Sweep, key: str, kw: dict[str, Any]) -> list[float]:
+    return [r[key] for r in sel(sw, **kw) if finite(r.get(key))]
+
+
+def val(sw: Sweep, key: str, **kw: Any) -> float:
+    """Mean of ``key`` over the selected rows (the seeds of a cell); NaN if none is finite."""
+    vs = _values(sw, key, kw)
+    return float(np.mean(vs)) if vs else math.nan
+
+
+def spread(sw: Sweep, key: str, **kw: Any) -> float:
+    """max − min of ``key`` over the selected rows."""
+    vs = _values(sw, key, kw)
+    return float(max(vs) - min(vs)) if vs else math.nan
+
+
+def worst(sw: Sweep, **kw: Any) -> str:
+    """The worst status over the selected rows (``missing`` if none)."""
+    order = {s: i for i, s in enumerate(STATUSES)}
+    sts = [r["status"] for r in sel(sw, **kw)]
+    return max(sts, key=lambda s: order[s]) if sts else "missing"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """A table cell: the mean over the seeds, the spread (max − min) and the worst status."""
+
+    mean: float
+    spread: float
+    worst: str
+
+
+def cell(sw: Sweep, key: str, **kw: Any) -> Cell:
+    return Cell(val(sw, key, **kw), spread(sw, key, **kw), worst(sw, **kw))
+
+
+def source(sw: Sweep, **kw: Any) -> tuple[list[int], list[str]]:
+    """The run numbers and the launches of the selected rows (the page's source lines)."""
+    rows = sel(sw, **kw)
+    return [r["run"] for r in rows], sorted({r["launch"] for r in rows})
+
+
+def mean(xs: Sequence[float]) -> float:
+    return float(np.mean(xs)) if xs else math.nan
+
+
+# ---------------------------------------------------------------------------------------------
+# comparisons over the paper sweep's (trajectory, plant) cells
+# ---------------------------------------------------------------------------------------------
+
+
+def cells(p: Sweep) -> Cells:
+    return [(t, pl) for pl in p.plants for t in p.trajectories]
+
+
+def beats(p: Sweep, a: str, b: str, key: str = "iae", among: Cells | None = None) -> Cells:
+    """Cells (trajectory, plant) where controller a has a lower mean ``key`` than b and did not
+    diverge (nor fail)."""
+    out = []
+    for t, pl in among or cells(p):
+        va = val(p, key, controller=a, trajectory=t, plant=pl)
+        vb = val(p, key, controller=b, trajectory=t, plant=pl)
+        if worst(p, controller=a, trajectory=t, plant=pl) in ("diverged", "failed"):
+            continue
+        if finite(va) and finite(vb) and va < vb:
+            out.append((t, pl))
+    return out
+
+
+def more(p: Sweep, a: str, b: str, key: str, among: Cells | None = None) -> Cells:
+    """Cells where controller a has a larger mean ``key`` than b."""
+    out = []
+    for t, pl in among or cells(p):
+        va = val(p, key, controller=a, trajectory=t, plant=pl)
+        vb = val(p, key, controller=b, trajectory=t, plant=pl)
+        if finite(va) and finite(vb) and va > vb:
+            out.append((t, pl))
+    return out
+
+
+def rank(p: Sweep, t: str, pl: str) -> list[str]:
+    """The main controllers by mean IAE on a cell, best first (missing values last)."""
+    vals = [(val(p, "iae", controller=c, trajectory=t, plant=pl), c) for c in MAIN_CTLS]
+    return [c for _, c in sorted(vals, key=lambda x: (not finite(x[0]), x[0]))]
+
+
+def per_traj(p: Sweep, c: str, key: str = "iae", plant: str = NOMINAL) -> list[tuple[float, str]]:
+    """(mean, worst status) of a controller on each trajectory of a plant."""
+    return [
+        (
+            val(p, key, controller=c, trajectory=t, plant=plant),
+            worst(p, controller=c, trajectory=t, plant=plant),
+        )
+        for t in p.trajectories
+    ]
+
+
+def n_ticks(sw: Sweep) -> int:
+    """Ticks of a run: duration / T, plus the one at t = 0."""
+    return round(sw.definition["duration"] / sw.definition["T"]) + 1
+
+
+# ---------------------------------------------------------------------------------------------
+# §1 what was run
+# ---------------------------------------------------------------------------------------------
+
+
+def relaunched(meta: dict[str, Any]) -> int:
+    """Launches of a sweep that were run more than once."""
+    return sum(max(0, x.get("attempts", 1) - 1) for x in meta.get("launch_stats", []))
+
+
+def relaunches(sweeps: Mapping[str, Sweep]) -> tuple[list[tuple[str, str, str, Any]], bool]:
+    """Each retried attempt as (sweep, launch id, why, its folder), and whether every failure
+    was a component that did not stop after a stop signal."""
+    why: list[tuple[str, str, str, Any]] = []
+    lines: list[str] = []
+    for name, sw in sweeps.items():
+        for st in sw.meta.get("launch_stats", []):
+            for a in st.get("retried", []):
+                lines += a.get("failures", []) or [f"exit {a.get('rc')}"]
+                f = "; ".join(a.get("failures", [])) or f"exit {a.get('rc')}"
+                why.append((name, st["id"], f, a.get("folder")))
+    return why, all("after a stop signal" in ln for ln in lines)
+
+
+def launch_times(meta: dict[str, Any]) -> tuple[float, float]:
+    """Mean wall time and mean tick time of a sweep's launches [s]."""
+    stats = meta.get("launch_stats", [])
+    return (
+        mean([s["wall_s"] for s in stats if s.get("wall_s")]),
+        mean([s["ticks_s"] for s in stats if s.get("ticks_s")]),
+    )
+
+
+def determinism(p: Sweep) -> tuple[int, float]:
+    """On the cells of noiseless plants with more than one seed: how many, and the largest
+    difference of any metric between their seeds' runs."""
+    dev = 0.0
+    ncell = 0
+    for c in p.controllers:
+        for t in p.trajectories:
+            for pl in p.plants:
+                if pl in p.stochastic:
+                    continue
+                rows = sel(p, controller=c, trajectory=t, plant=pl)
+                if len(rows) < 2:
+                    continue
+                ncell += 1
+                for k in METRIC_NAMES:
+                    vs = [r[k] for r in rows if finite(r[k])]
+                    if vs:
+                        dev = max(dev, max(vs) - min(vs))
+    return ncell, dev
+
+
+def count_status(p: Sweep, status: str) -> dict[str, int]:
+    """Runs of each main controller with the given status."""
+    return {c: len(sel(p, controller=c, status=status)) for c in MAIN_CTLS}
+
+
+# ---------------------------------------------------------------------------------------------
+# §2 the claims
+# ---------------------------------------------------------------------------------------------
+
+
+def ratio_range(p: Sweep, a: str, b: str, key: str = "iae") -> tuple[float, float]:
+    """Smallest and largest ratio a/b of the mean ``key`` over the cells."""
+    ratio = [
+        val(p, key, controller=a, trajectory=t, plant=pl)
+        / val(p, key, controller=b, trajectory=t, plant=pl)
+        for t, pl in cells(p)
+    ]
+    ratio = [x for x in ratio if finite(x)]
+    return (min(ratio), max(ratio)) if ratio else (math.nan, math.nan)
+
+
+def negative_gain(rows: Iterable[Row]) -> list[Row]:
+    """Rows where a gain went below zero."""
+    return [
+        r
+        for r in rows
+        if (finite(r["kx_min"]) and r["kx_min"] < 0) or (finite(r["ky_min"]) and r["ky_min"] < 0)
+    ]
+
+
+def settle_time(t: np.ndarray, k: np.ndarray, frac: float = SETTLE_FRAC) -> float:
+    """First time after which k stays within ``frac`` of its total change of its final value."""
+    k = np.asarray(k, dtype=float)
+    ok = np.isfinite(k)
+    if not ok.any():
+        return math.nan
+    t, k = np.asarray(t, dtype=float)[ok], k[ok]
+    change = abs(k[-1] - k[0])
+    if change == 0:
+        return float(t[0])
+    out = np.nonzero(np.abs(k - k[-1]) > frac * change)[0]
+    if len(out) == 0:
+        return float(t[0])
+    return float(t[min(out[-1] + 1, len(t) - 1)])
+
+
+def gain_stats(t: np.ndarray, k: np.ndarray) -> dict[str, float]:
+    """First, largest, smallest and final value of a gain series, and its settle time."""
+    k = np.asarray(k, dtype=float)
+    return {
+        "first": float(k[0]),
+        "max": float(np.nanmax(k)),
+        "min": float(np.nanmin(k)),
+        "final": float(k[-1]),
+        "settle": settle_time(t, k),
+    }
+
+
+GAIN_CTLS = (PAPER, MIT, MITK1)
+
+
+def gain_rows(p: Sweep, results: Results) -> list[dict[str, Any]]:
+    """Per trajectory, adaptive controller and gain axis, the :func:`gain_stats` of the
+    nominal run of the first seed (from its log)."""
+    out = []
+    for t in p.trajectories:
+        for c in GAIN_CTLS:
+            r = sel(p, controller=c, trajectory=t, plant=NOMINAL, seed=p.seeds[0])
+            if not r:
+                continue
+            res = results[(p.name, r[0]["log"], r[0]["robot"])]
+            ctl = next(iter(res.cmd))
+            for ax in ("kx", "ky"):
+                out.append(
+                    {
+                        "trajectory": t,
+                        "controller": c,
+                        "gain": ax,
+                        **gain_stats(res.t, res.cmd[ctl][ax]),
+                    }
+                )
+    return out
+
+
+def final_gain_range(p: Sweep, c: str) -> dict[str, tuple[float, float]]:
+    """Per plant, the smallest and largest final gain (kx or ky) of a controller's runs."""
+    out = {}
+    for pl in p.plants:
+        ks = [v for r in sel(p, controller=c, plant=pl) for v in (r["kx"], r["ky"]) if finite(v)]
+        if ks:
+            out[pl] = (min(ks), max(ks))
+    return out
+
+
+def max_gain(p: Sweep, c: str) -> float:
+    """The largest gain (kx or ky) any run of a controller reached."""
+    rows = sel(p, controller=c)
+    kmax = max((r["kx_max"] for r in rows if finite(r["kx_max"])), default=math.nan)
+    return max([kmax] + [r["ky_max"] for r in rows if finite(r["ky_max"])])
+
+
+CLAIMS: tuple[tuple[str, Callable[[Sweep, Cells], Cells]], ...] = (
+    ("paper < k=0.1", lambda p, cs: beats(p, PAPER, BASE, among=cs)),
+    ("mit < k=0.1", lambda p, cs: beats(p, MIT, BASE, among=cs)),
+    ("paper < fl", lambda p, cs: beats(p, PAPER, FL, among=cs)),
+    ("mit < fl", lambda p, cs: beats(p, MIT, FL, among=cs)),
+    ("mit < k=1", lambda p, cs: beats(p, MIT, FIX1, among=cs)),
+    ("TVω paper > k=0.1", lambda p, cs: more(p, PAPER, BASE, "tv_w", among=cs)),
+)
+
+
+def claims_by_plant(p: Sweep) -> dict[str, list[int]]:
+    """Per plant, on how many trajectories each of :data:`CLAIMS` holds."""
+    return {
+        pl: [len(fn(p, [(t, pl) for t in p.trajectories])) for _, fn in CLAIMS] for pl in p.plants
+    }
+
+
+def claims_differ(p: Sweep) -> list[tuple[str, list[str]]]:
+    """The non-nominal plants where a claim's count differs from the nominal one, with the
+    names of those claims."""
+    counts = claims_by_plant(p)
+    out = []
+    for pl in p.plants:
+        if pl == NOMINAL:
+            continue
+        d = [
+            n for (n, _), c, c0 in zip(CLAIMS, counts[pl], counts[NOMINAL], strict=True) if c != c0
+        ]
+        if d:
+            out.append((pl, d))
+    return out
+
+
+def actuator_gains(p: Sweep, plants: Iterable[str]) -> dict[str, float]:
+    """The ω actuator gain of those plants that have an actuator-gain error (v or ω)."""
+    f = p.plant_fields
+    return {
+        pl: f[pl].get("gain_w", 1.0)
+        for pl in plants
+        if f[pl].get("gain_w", 1.0) != 1.0 or f[pl].get("gain_v", 1.0) != 1.0
+    }
+
+
+def same_ranking(p: Sweep) -> tuple[int, int]:
+    """(cells whose IAE ranking is the nominal one, all non-nominal cells)."""
+    nominal = {t: rank(p, t, NOMINAL) for t in p.trajectories}
+    cs = [(t, pl) for pl in p.plants if pl != NOMINAL for t in p.trajectories]
+    return sum(rank(p, t, pl) == nominal[t] for t, pl in cs), len(cs)
+
+
+# ---------------------------------------------------------------------------------------------
+# §3 translation
+# ---------------------------------------------------------------------------------------------
+
+
+def counter(text: str, name: str) -> str:
+    """The value of ``name=…`` in a row's ``counters`` (``a=1;b=2``), ``–`` if absent."""
+    for part in (text or "").split(";"):
+        if part.startswith(name + "="):
+            return part.split("=", 1)[1]
+    return "–"
+
+
+def translation_dev(t: Sweep) -> dict[str, float]:
+    """Per controller, the largest difference of any metric between a translated run and the
+    same run at the origin (inf where only one of them is finite)."""
+    origin, moved = t.offsets[0], t.offsets[1:]
+    dev = {}
+    for c in t.controllers:
+        d = 0.0
+        for tr in t.trajectories:
+            for pl in t.plants:
+                base = sel(t, controller=c, trajectory=tr, plant=pl, offset=origin)
+                for o in moved:
+                    other = sel(t, controller=c, trajectory=tr, plant=pl, offset=o)
+                    if base and other:
+                        for k in METRIC_NAMES:
+                            a, b = base[0][k], other[0][k]
+                            if finite(a) and finite(b):
+                                d = max(d, abs(a - b))
+                            elif finite(a) != finite(b):
+                                d = math.inf
+        dev[c] = d
+    return dev
+
+
+def translation_facts(t: Sweep) -> dict[str, Any]:
+    """The printed law under translation: runs, divergences, lowest gain, atanh-guard clips at
+    the farthest offset (of two updates per tick), and every law's :func:`translation_dev`."""
+    pr = sel(t, controller=PAPER, offset=t.offsets[1:])
+    far = sel(t, controller=PAPER, offset=t.offsets[-1])
+    kmins = [
+        min(r["kx_min"], r["ky_min"]) for r in pr if finite(r["kx_min"]) and finite(r["ky_min"])
+    ]
+    dev = translation_dev(t)
+    return {
+        "paper_kmin": min(kmins) if kmins else math.nan,
+        "paper_guard_far": sum(
+            int(float(counter(r["counters"], "guard_atanh")))
+            for r in far
+            if counter(r["counters"], "guard_atanh") != "–"
+        ),
+        "paper_guard_far_of": 2 * n_ticks(t) * len(far),
+        "paper_translated": len(pr),
+        "paper_div_translated": sum(r["status"] == "diverged" for r in pr),
+        "mit_dev": dev.get(MIT, math.nan),
+        "dev": dev,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# §4 the best fixed gain
+# ---------------------------------------------------------------------------------------------
+
+
+def scan_gains(f: Sweep) -> list[float]:
+    """The fixed gains of the scan, with the paper sweep's k = 0.1 and 1."""
+    ks = {0.1, 1.0}
+    for c in f.controllers:
+        d = f.ctl_defs[c]
+        if d["law"] == "fixed":
+            ks.add(float(d["params"].get("kx", 0.1)))
+    return sorted(ks)
+
+
+def fixed_rows(p: Sweep, f: Sweep, t: str, pl: str) -> list[tuple[float, str, Row]]:
+    """(k, sweep, row) for every fixed gain kx = ky of the scan and of the paper sweep, on the
+    scan's first seed."""
+    out = []
+    for sw in (p, f):
+        for c in sw.controllers:
+            d = sw.ctl_defs[c]
+            if d["law"] != "fixed":
+                continue
+            kx, ky = d["params"].get("kx", 0.1), d["params"].get("ky", 0.1)
+            if kx != ky:
+                continue
+            r = sel(sw, controller=c, trajectory=t, plant=pl, seed=f.seeds[0])
+            if r:
+                out.append((float(kx), sw.name, r[0]))
+    return out
+
+
+def mit_vs_best(p: Sweep, f: Sweep) -> dict[str, Any]:
+    """Per cell, the best fixed gain by IAE and by final ρ against `mit` and `mit k0=1` (first
+    seed), and in how many cells each adaptive law beats it."""
+    res: dict[str, Any] = {
+        "n": 0, "mit_iae": 0, "mit_final": 0, "mitk1_iae": 0, "mitk1_final": 0, "rows": [],
+    }  # fmt: skip
+    s0 = f.seeds[0]
+    for t in p.trajectories:
+        for pl in p.plants:
+            fr = fixed_rows(p, f, t, pl)
+            if not fr:
+                continue
+            best = min(fr, key=lambda x: x[2]["iae"])
+            bestf = min(fr, key=lambda x: x[2]["final"])
+            m = sel(p, controller=MIT, trajectory=t, plant=pl, seed=s0)
+            m1 = sel(p, controller=MITK1, trajectory=t, plant=pl, seed=s0)
+            if not m or not m1:
+                continue
+            res["n"] += 1
+            res["mit_iae"] += m[0]["iae"] < best[2]["iae"]
+            res["mit_final"] += m[0]["final"] < bestf[2]["final"]
+            res["mitk1_iae"] += m1[0]["iae"] < best[2]["iae"]
+            res["mitk1_final"] += m1[0]["final"] < bestf[2]["final"]
+            res["rows"].append((t, pl, best, bestf, m[0], m1[0]))
+    return res
+
+
+def fixed_iae(p: Sweep, f: Sweep, t: str, pl: str, k: float) -> float:
+    for kk, _, row in fixed_rows(p, f, t, pl):
+        if kk == k:
+            v: float = row["iae"]
+            return v
+    return math.nan
+
+
+def best_fixed_why(p: Sweep, f: Sweep, r: dict[str, Any]) -> dict[str, Any]:
+    """Why `mit` loses: ρ(0), the largest gain of the scan and in how many cells it is the
+    best for the final error, `mit k0=1` against the k = 1 it starts from and its TV of ω
+    against the best-IAE fixed gain's."""
+    kmax = max(scan_gains(f))
+    return {
+        "rho0": val(p, "rho0", plant=NOMINAL),
+        "kmax": kmax,
+        "at_max": sum(1 for _, _, _, bestf, _, _ in r["rows"] if bestf[0] == kmax),
+        "k1_vs_1": sum(
+            1 for t, pl, _, _, _, m1 in r["rows"] if m1["iae"] < fixed_iae(p, f, t, pl, 1.0)
+        ),
+        "rough": sum(1 for _, _, best, _, _, m1 in r["rows"] if m1["tv_w"] < best[2]["tv_w"]),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# §5 failures
+# ---------------------------------------------------------------------------------------------
+
+
+def status_cells(rows: Iterable[Row]) -> Cells:
+    return sorted({(r["trajectory"], r["plant"]) for r in rows})
+
+
+def not_ok_cells(p: Sweep) -> list[dict[str, Any]]:
+    """The cells where a controller other than `paper` has a run that is not ok: its runs,
+    how many are unconverged, mean final and max ρ, and the fraction of ticks ω saturated."""
+    bad = [r for r in p.rows if r["controller"] != PAPER and r["status"] != "ok"]
+    out = []
+    for c, t, pl in sorted({(r["controller"], r["trajectory"], r["plant"]) for r in bad}):
+        rr = sel(p, controller=c, trajectory=t, plant=pl)
+        out.append(
+            {
+                "controller": c,
+                "trajectory": t,
+                "plant": pl,
+                "unconverged": sum(r["status"] == "unconverged" for r in rr),
+                "runs": len(rr),
+                "final": val(p, "final", controller=c, trajectory=t, plant=pl),
+                "max": val(p, "max", controller=c, trajectory=t, plant=pl),
+                "sat_w_frac": val(p, "sat_w", controller=c, trajectory=t, plant=pl) / n_ticks(p),
+            }
+        )
+    return out
+
+
+def plant_with_gain(p: Sweep, gain_w: float) -> str:
+    """The first plant whose ω actuator gain is ``gain_w`` (``""`` if none)."""
+    for pl, f in p.plant_fields.items():
+        if f.get("gain_w") == gain_w:
+            return pl
+    return ""
+
+
+def ref_extent(p: Sweep, results: Results, traj: str, what: str) -> float:
+    """max |yd − cy| (what = 'y') or max |ωd| ('w') of a trajectory, from the log of the
+    nominal k = 0.1 run of the first seed."""
+    r = sel(p, controller=BASE, trajectory=traj, plant=NOMINAL, seed=p.seeds[0])
+    if not r:
+        return math.nan
+    res = results[(p.name, r[0]["log"], r[0]["robot"])]
+    return float(np.nanmax(np.abs(res.ref[what])))
+
+
+# ---------------------------------------------------------------------------------------------
+# the logs the page reads
+# ---------------------------------------------------------------------------------------------
+
+
+def figure_rows(p: Sweep, t: Sweep) -> tuple[list[Row], dict[tuple[str, str], list[Row]]]:
+    """The runs the figures show: the main controllers on the nominal plant (first seed), and
+    per translated offset every controller on the nominal plant on the last trajectory."""
+    nominal = []
+    for tr in p.trajectories:
+        for c in MAIN_CTLS:
+            nominal += sel(p, controller=c, trajectory=tr, plant=NOMINAL, seed=p.seeds[0])[:1]
+    moved: dict[tuple[str, str], list[Row]] = {}
+    for tr in t.trajectories[-1:]:
+        for o in t.offsets[1:]:
+            rs = [
+                r[0]
+                for c in t.controllers
+                if (r := sel(t, controller=c, trajectory=tr, plant=NOMINAL, offset=o))
+            ]
+            if rs:
+                moved[(tr, o)] = rs
+    return nominal, moved
+
+
+def log_rows(p: Sweep, t: Sweep) -> list[tuple[str, Row]]:
+    """(sweep name, row) of every run whose log the page reads."""
+    need = [
+        (p.name, r[0])
+        for tr in p.trajectories
+        for c in (*GAIN_CTLS, BASE)
+        if (r := sel(p, controller=c, trajectory=tr, plant=NOMINAL, seed=p.seeds[0]))
+    ]
+    nominal, moved = figure_rows(p, t)
+    need += [(p.name, r) for r in nominal]
+    need += [(t.name, r) for rs in moved.values() for r in rs]
+    return need
+
+
+# ---------------------------------------------------------------------------------------------
+# small counts the prose states
+# ---------------------------------------------------------------------------------------------
+
+
+def unconverged_elsewhere(p: Sweep, c: str) -> tuple[list[str], list[str]]:
+    """The plants where controller c has unconverged runs, and the other controllers with
+    unconverged runs on those plants."""
+    plants = sorted({r["plant"] for r in sel(p, controller=c, status="unconverged")})
+    others = sorted(
+        {
+            r["controller"]
+            for r in p.rows
+            if r["status"] == "unconverged" and r["plant"] in plants and r["controller"] != c
+        }
+    )
+    return plants, others
+
+
+def above_axis(rows: Iterable[Row], top: float = PAPER_AXIS[1]) -> int:
+    """Runs whose largest gain (kx or ky) exceeds ``top``."""
+    return sum(1 for r in rows if max(r["kx_max"], r["ky_max"]) > top)
+
+
+def not_ok_runs(p: Sweep, but: str = PAPER) -> list[Row]:
+    """Runs of controllers other than ``but`` whose status is not ok."""
+    return [r for r in p.rows if r["controller"] != but and r["status"] != "ok"]
+
+
+def mit_lost(best: dict[str, Any]) -> Cells:
+    """Cells of :func:`mit_vs_best` where `mit` does not beat the best fixed gain's IAE."""
+    return [(t, pl) for t, pl, b, _, m, _ in best["rows"] if not m["iae"] < b[2]["iae"]]
+
+
+def translation_changed(dev: Mapping[str, float], tol: float = 1e-6) -> tuple[bool, list[str]]:
+    """Whether every law but `paper` is translation invariant (to ``tol``), and those that
+    change by ``tol`` or more."""
+    others = {c: v for c, v in dev.items() if c != PAPER}
+    return all(v < tol for v in others.values()), [c for c, v in others.items() if v >= tol]
+
+
+def negative_min_gain(rows: Iterable[Row]) -> int:
+    """Runs whose ``min(kx_min, ky_min)`` is below zero (a NaN first operand counts as not)."""
+    return sum(1 for r in rows if min(r["kx_min"], r["ky_min"]) < 0)
