@@ -1,0 +1,408 @@
+"""The study's seams: its numbers (pure functions of hand-made rows, answers worked out here),
+its formatting, and its page (the template filled from small synthetic sweeps; no result
+number written into the template's prose)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from zentrack.analysis.table import left_at, markdown, sig
+from zentrack.deploy.study import numbers as nb
+from zentrack.deploy.study import render as rd
+from zentrack.deploy.study.numbers import BASE, FIX1, FL, MAIN_CTLS, MIT, MITK1, NOMINAL, PAPER
+
+TRAJS = ["circle", "lemniscate", "lissajous"]
+LOW = "P3-DX gain 0.5"
+PLANT_FIELDS = {NOMINAL: {"model": "kinematic"}, LOW: {"gain_v": 0.5, "gain_w": 0.5}}
+#: IAE per controller on the nominal plant (the low-gain plant adds 1): k = 1 and fl beat the
+#: adaptive laws, which beat k = 0.1; `paper` diverges on the Lissajous curve
+IAE = {BASE: 10.0, FIX1: 2.0, PAPER: 5.0, MIT: 4.0, FL: 3.0, MITK1: 1.5}
+TV_W = {BASE: 1.0, FIX1: 2.0, PAPER: 9.0, MIT: 3.0, FL: 0.5, MITK1: 2.5}
+
+
+def row(**kw: Any) -> dict[str, Any]:
+    """A results row: every metric 1.0, ok, unless given."""
+    r: dict[str, Any] = {k: 1.0 for k in nb.METRIC_NAMES}
+    r.update(kx_min=0.1, ky_min=0.1, kx_max=1.0, ky_max=1.0, rho0=2.0, status="ok", note="")
+    r.update(counters="", launch="s0-00", log="launches/s0-00/run.mcap", robot="r0", run=0)
+    r.update(trajectory="circle", plant=NOMINAL, controller=BASE, seed=0, offset="(0,0)")
+    r.update(kw)
+    return r
+
+
+def meta(
+    controllers: list[dict[str, Any]],
+    plants: list[str],
+    seeds: list[int],
+    trajectories: list[str] = TRAJS,
+    offsets: list[str] = ("(0,0)",),
+) -> dict[str, Any]:
+    return {
+        "definition": {
+            "duration": 2.0,
+            "T": 0.5,
+            "seeds": seeds,
+            "robots_per_launch": 4,
+            "status": {"diverged_max": 5.0, "unconverged_final": 1.0},
+            "controllers": controllers,
+            "trajectories": [{"label": t} for t in trajectories],
+            "plants": [{"label": p, "fields": PLANT_FIELDS.get(p, {})} for p in plants],
+            "offsets": [{"label": o} for o in offsets],
+            "defaults": {"start": {"offset_x": -2.0, "offset_y": -1.0, "theta": 0.0}},
+        },
+        "runs": 0,
+        "launches": 1,
+        "wall_s": 12.4,
+        "status": {"ok": 1, "diverged": 0},
+        "inproc_dev_max": 0.0,
+        "inproc_checked": 3,
+        "jobs": 2,
+        "host": "h",
+        "cpu_count": 2,
+        "zentrack_version": "0.0",
+        "launch_stats": [{"id": "s0-00", "wall_s": 4.0, "ticks_s": 1.0}],
+    }
+
+
+def ctl_def(label: str) -> dict[str, Any]:
+    params = {BASE: {"kx": 0.1, "ky": 0.1}, FIX1: {"kx": 1.0, "ky": 1.0}}.get(label, {})
+    law = {BASE: "fixed", FIX1: "fixed", MITK1: "mit"}.get(label, label)
+    return {"label": label, "law": law, "params": params}
+
+
+def sweep(name: str, rows: list[dict[str, Any]], m: dict[str, Any]) -> nb.Sweep:
+    for i, r in enumerate(rows):
+        r.setdefault("run", i)
+    return nb.Sweep.of(name, f"runs/x/{name}", rows, m)
+
+
+# ---------------------------------------------------------------------------------------------
+# numbers
+# ---------------------------------------------------------------------------------------------
+
+
+def two_seed_sweep() -> nb.Sweep:
+    rows = [
+        row(controller=BASE, seed=0, iae=4.0),
+        row(controller=BASE, seed=1, iae=6.0),
+        row(controller=MIT, seed=0, iae=3.0, status="unconverged"),
+        row(controller=MIT, seed=1, iae=math.nan, status="diverged"),
+    ]
+    m = meta([ctl_def(BASE), ctl_def(MIT)], [NOMINAL], [0, 1], trajectories=["circle"])
+    return sweep("paper", rows, m)
+
+
+def test_cell_numbers_are_means_over_the_seeds_with_their_spread_and_worst_status():
+    s = two_seed_sweep()
+    assert nb.val(s, "iae", controller=BASE) == (4.0 + 6.0) / 2
+    assert nb.spread(s, "iae", controller=BASE) == 6.0 - 4.0
+    # a NaN seed does not count: the mean of the finite ones
+    assert nb.val(s, "iae", controller=MIT) == 3.0
+    assert nb.worst(s, controller=MIT) == "diverged"
+    assert nb.worst(s, controller="nobody") == "missing"
+    assert math.isnan(nb.val(s, "iae", controller="nobody"))
+    assert nb.sel(s, controller=[BASE, MIT], seed=1) == [s.rows[1], s.rows[3]]
+
+
+def test_beats_skips_a_diverged_winner_and_more_compares_means():
+    s = two_seed_sweep()
+    # mit's mean IAE 3 < k = 0.1's 5, but one of its seeds diverged: no win
+    assert nb.beats(s, MIT, BASE) == []
+    assert nb.beats(s, BASE, MIT) == []  # 5 > 3
+    assert nb.more(s, BASE, MIT, "iae") == [("circle", NOMINAL)]
+    assert nb.rank(s, "circle", NOMINAL)[:2] == [MIT, BASE]  # controllers without rows last
+
+
+def test_settle_time_and_gain_stats_on_a_step_that_overshoots():
+    t = np.arange(6) * 0.5  # 0 … 2.5 s
+    k = np.array([0.0, 2.0, 1.5, 1.05, 1.0, 1.0])
+    # total change 1, band 0.1: |k − 1| > 0.1 last at index 2 (0.5) → settled from t[3]
+    assert nb.settle_time(t, k) == 1.5
+    st = nb.gain_stats(t, k)
+    assert (st["first"], st["max"], st["min"], st["final"], st["settle"]) == (0, 2, 0, 1, 1.5)
+    assert nb.settle_time(t, np.ones(6)) == 0.0  # no change: settled at once
+    assert math.isnan(nb.settle_time(t, np.full(6, np.nan)))
+
+
+def test_determinism_looks_only_at_noiseless_plants_with_several_seeds():
+    rows = [
+        row(plant=NOMINAL, seed=0, iae=2.0),
+        row(plant=NOMINAL, seed=1, iae=2.5),
+        row(plant="noisy", seed=0, iae=1.0),
+        row(plant="noisy", seed=1, iae=9.0),
+    ]
+    m = meta([ctl_def(BASE)], [NOMINAL, "noisy"], [0, 1], trajectories=["circle"])
+    m["definition"]["plants"][1]["fields"] = {"noise_xy": 0.01}
+    s = sweep("paper", rows, m)
+    assert s.stochastic == {"noisy"}
+    assert nb.determinism(s) == (1, 2.5 - 2.0)
+
+
+def test_translation_dev_and_the_printed_laws_guard_count():
+    c = [ctl_def(MIT), ctl_def(PAPER)]
+    m = meta(c, [NOMINAL], [0], trajectories=["circle"], offsets=["(0,0)", "(5,-3)", "(9,9)"])
+    rows = [
+        row(controller=MIT, offset="(0,0)", iae=2.0),
+        row(controller=MIT, offset="(5,-3)", iae=2.0 + 1e-9),
+        row(controller=MIT, offset="(9,9)", iae=2.0 - 3e-9),
+        row(controller=PAPER, offset="(0,0)", iae=2.0),
+        row(controller=PAPER, offset="(5,-3)", iae=math.nan, status="diverged", kx_min=-7.0),
+        row(controller=PAPER, offset="(9,9)", counters="guard_atanh=8;x=1", ky_min=-3.0),
+    ]
+    t = sweep("translation", rows, m)
+    facts = nb.translation_facts(t)
+    assert facts["dev"][MIT] == pytest.approx(3e-9)
+    assert facts["dev"][PAPER] == math.inf  # finite at the origin, NaN translated
+    assert facts["paper_translated"] == 2 and facts["paper_div_translated"] == 1
+    assert facts["paper_kmin"] == -7.0
+    # 2 s at T = 0.5 s: 5 ticks, two updates per tick, one run at the farthest offset
+    assert (facts["paper_guard_far"], facts["paper_guard_far_of"]) == (8, 2 * 5 * 1)
+    assert nb.translation_changed(facts["dev"]) == (True, [])
+    assert nb.translation_changed({PAPER: 1.0, MIT: 2e-6}) == (False, [MIT])
+    assert nb.counter("a=1;guard_atanh=8", "guard_atanh") == "8"
+    assert nb.counter("", "guard_atanh") == "–"
+
+
+def test_mit_against_the_best_fixed_gain_of_the_scan():
+    p_rows = [
+        row(controller=BASE, iae=9.0, final=0.9),
+        row(controller=FIX1, iae=3.0, final=0.2, tv_w=4.0),
+        row(controller=MIT, iae=4.0, final=0.1),
+        row(controller=MITK1, iae=2.0, final=0.3, tv_w=1.0),
+    ]
+    p = sweep(
+        "paper",
+        p_rows,
+        meta([ctl_def(c) for c in (BASE, FIX1, MIT, MITK1)], [NOMINAL], [0], ["circle"]),
+    )
+    f_def = [{"label": "fixed k=5", "law": "fixed", "params": {"kx": 5.0, "ky": 5.0}}]
+    f_def.append({"label": "uneven", "law": "fixed", "params": {"kx": 5.0, "ky": 1.0}})
+    f_rows = [
+        row(controller="fixed k=5", iae=3.5, final=0.05),
+        row(controller="uneven", iae=0.1, final=0.01),  # kx ≠ ky: not part of the scan
+    ]
+    f = sweep("fixed_gains", f_rows, meta(f_def, [NOMINAL], [0], ["circle"]))
+    assert nb.scan_gains(f) == [0.1, 1.0, 5.0]
+    best = nb.mit_vs_best(p, f)
+    # best by IAE: k = 1 (3.0); best by final: k = 5 (0.05)
+    (t, pl, bi, bf, m, m1) = best["rows"][0]
+    assert (bi[0], bf[0]) == (1.0, 5.0)
+    assert (best["n"], best["mit_iae"], best["mit_final"]) == (1, 0, 0)
+    assert (best["mitk1_iae"], best["mitk1_final"]) == (1, 0)
+    assert nb.mit_lost(best) == [("circle", NOMINAL)]
+    why = nb.best_fixed_why(p, f, best)
+    assert (why["kmax"], why["at_max"], why["k1_vs_1"], why["rough"]) == (5.0, 1, 1, 1)
+    assert why["rho0"] == 2.0
+
+
+def test_claim_counts_per_plant_and_where_they_differ_from_nominal():
+    p = synthetic()["paper"]
+    counts = nb.claims_by_plant(p)
+    names = [n for n, _ in nb.CLAIMS]
+    # paper < k=0.1 on circle and lemniscate (diverged on the Lissajous curve); mit < k=0.1 on
+    # all three; nobody adaptive beats fl or k = 1; paper's TV of ω 9 > 1 everywhere
+    assert dict(zip(names, counts[NOMINAL], strict=True)) == {
+        "paper < k=0.1": 2,
+        "mit < k=0.1": 3,
+        "paper < fl": 0,
+        "mit < fl": 0,
+        "mit < k=1": 0,
+        "TVω paper > k=0.1": 3,
+    }
+    assert counts[LOW] == counts[NOMINAL]
+    assert nb.claims_differ(p) == []
+    assert nb.same_ranking(p) == (3, 3)
+    assert nb.rank(p, "circle", NOMINAL) == [MITK1, FIX1, FL, MIT, PAPER, BASE]
+
+
+def test_failure_numbers():
+    p = synthetic()["paper"]
+    div = nb.sel(p, controller=PAPER, status="diverged")
+    assert nb.status_cells(div) == [("lissajous", LOW), ("lissajous", NOMINAL)]
+    assert nb.negative_min_gain(div) == 2 * 2  # every diverged run (2 plants × 2 seeds): kx_min −1
+    assert nb.count_status(p, "diverged")[PAPER] == 2 * 2  # 2 plants × 2 seeds
+    bad = nb.not_ok_cells(p)
+    # mit is unconverged on the low-gain circle (both seeds), with ω saturated 4 of 5 ticks
+    assert [(b["controller"], b["trajectory"], b["plant"]) for b in bad] == [(MIT, "circle", LOW)]
+    assert (bad[0]["unconverged"], bad[0]["runs"], bad[0]["sat_w_frac"]) == (2, 2, 4 / 5)
+    assert nb.unconverged_elsewhere(p, MIT) == ([LOW], [])
+    assert nb.plant_with_gain(p, 0.5) == LOW
+    assert nb.above_axis(nb.sel(p, controller=PAPER)) == 4  # the diverged runs reach 12
+    assert nb.relaunches({"paper": p}) == ([], True)
+
+
+# ---------------------------------------------------------------------------------------------
+# formatting
+# ---------------------------------------------------------------------------------------------
+
+
+def test_sig_keeps_three_significant_digits_and_marks_missing_numbers():
+    assert sig(3.14159) == "3.14"
+    assert sig(20.83) == "20.8"
+    assert sig(1234.5) == "1.23e+03"
+    assert sig(0.000123) == "1.23e-04"
+    assert sig(0.0) == "0"
+    assert sig(math.nan) == "–" and sig(None) == "–"
+    assert sig(5) == "5" and sig(0.98, 2) == "0.98"
+    assert markdown(["a", "b", "c"], [["x", "1", "y"]], left_at({0, 2})) == (
+        "| a | b | c |\n|---|---:|---|\n| x | 1 | y |"
+    )
+
+
+def test_cell_text_ranges_and_cell_lists():
+    assert rd.cell_text(nb.Cell(2.0, 0.0, "ok")) == "2"
+    assert rd.cell_text(nb.Cell(2.0, 0.5, "diverged")) == "2 ±0.25 ✗"
+    assert rd.cell_text(nb.Cell(1000.0, 1e-4, "unconverged")) == "1.00e+03 ~"  # spread negligible
+    assert rd.ranges([3, 1, 2, 7]) == "rows 1–3, 7"
+    assert rd.ranges(range(0, 20, 2)) == "10 rows"
+    p = synthetic()["paper"]
+    assert rd.cell_list(p, [("circle", NOMINAL)]) == f"circle / {NOMINAL}"
+    seven = [(t, pl) for t in TRAJS for pl in (NOMINAL, LOW)][:5] + [("lissajous", LOW)] * 2
+    assert (
+        rd.cell_list(p, seven)
+        == f"circle on all 2 plants; lemniscate on all 2 plants; lissajous / {NOMINAL}, {LOW}, {LOW}"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# the page
+# ---------------------------------------------------------------------------------------------
+
+
+def synthetic() -> dict[str, nb.Sweep]:
+    """Paper sweep: the six controllers × three trajectories × two plants × two seeds; a
+    translation sweep (mit, paper) at two offsets; a scan with k = 3."""
+    rows = []
+    for pl in (NOMINAL, LOW):
+        for t in TRAJS:
+            for c in MAIN_CTLS:
+                for seed in (0, 1):
+                    r = row(controller=c, trajectory=t, plant=pl, seed=seed, robot=f"{c}-{t}-{pl}")
+                    r.update(iae=IAE[c] + (pl == LOW), tv_w=TV_W[c], final=IAE[c] / 10, kx=0.5)
+                    if c == PAPER and t == "lissajous":
+                        r.update(
+                            status="diverged", iae=50.0, kx_min=-1.0, kx_max=12.0, note="max ρ"
+                        )
+                    if c == MIT and t == "circle" and pl == LOW:
+                        r.update(status="unconverged", sat_w=4)
+                    rows.append(r)
+    p = sweep("paper", rows, meta([ctl_def(c) for c in MAIN_CTLS], [NOMINAL, LOW], [0, 1]))
+    offs = ["(0,0)", "(5,-3)"]
+    t_rows = [
+        row(controller=c, trajectory=tr, offset=o, iae=2.0, robot=f"{c}-{tr}-{o}")
+        for c in (MIT, PAPER)
+        for tr in TRAJS
+        for o in offs
+    ]
+    t = sweep(
+        "translation", t_rows, meta([ctl_def(MIT), ctl_def(PAPER)], [NOMINAL], [0], offsets=offs)
+    )
+    f_def = [{"label": "fixed k=3", "law": "fixed", "params": {"kx": 3.0, "ky": 3.0}}]
+    f_rows = [
+        row(controller="fixed k=3", trajectory=tr, plant=pl)
+        for tr in TRAJS
+        for pl in (NOMINAL, LOW)
+    ]
+    f = sweep("fixed_gains", f_rows, meta(f_def, [NOMINAL, LOW], [0]))
+    return {"paper": p, "translation": t, "fixed_gains": f}
+
+
+def fake_results(sweeps: dict[str, nb.Sweep]) -> dict[tuple[str, str, str], Any]:
+    t = np.arange(5) * 0.5
+    gains = {"kx": np.array([0.1, 0.4, 0.5, 0.5, 0.5]), "ky": np.full(5, 0.1)}
+    res = SimpleNamespace(
+        t=t, cmd={"c": gains}, ref={"y": np.array([0.0, -1.5, 1.0]), "w": np.array([0.2, -0.4])}
+    )
+    return {
+        (s, r["log"], r["robot"]): res
+        for s, r in nb.log_rows(sweeps["paper"], sweeps["translation"])
+    }
+
+
+def page(tmp_path: Path, figures: dict[str, list[Path]] | None = None) -> str:
+    sweeps = synthetic()
+    ctx = rd.context(
+        sweeps, fake_results(sweeps), figures or {}, "runs/x", tmp_path / "r.md", "NOW"
+    )
+    return rd.render(ctx)
+
+
+def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
+    text = page(tmp_path)
+    assert "{{" not in text and "{%" not in text and "None" not in text
+    assert text.startswith("# Reproducing") and text.endswith(".\n")
+    for heading in ("## Headline findings", "## 1. What was run", "### 2.5", "## 7. Reproduce"):
+        assert heading in text
+    # worked out from synthetic(): 3 trajectories × 2 plants = 6 cells; paper beats k = 0.1
+    # except on the Lissajous curve (diverged): 4 of 6; mit everywhere
+    assert "`paper` has the lower IAE in 4 of 6 (trajectory × plant) cells, `mit` in 6 of 6" in text
+    # nominal IAE of k = 0.1 on the three paths; the Lissajous cell of paper is diverged
+    assert "k = 0.1 10 / 10 / 10; `paper` 5 / 5 / 50 ✗; `mit` 4 / 4 / 4" in text
+    # 2 s at T = 0.5 s → 5 ticks; the spec's limits and start
+    assert "2 s at T = 0.5 s (5 ticks), starting at h(0) = hd(0) − (2, 1) m, θ0 = 0" in text
+    assert "|v| ≤ 1 m/s, |ω| ≤ 0.6 rad/s" in text
+    # the printed law: 2 plants × 2 seeds diverged of 3 × 2 × 2 runs
+    assert "`paper` diverged in 4 of 12 runs of the paper sweep" in text
+    # the low-gain plant: 0.5 × 0.6 rad/s; mit's (final) gains there 0.5
+    assert "at most 0.5 × 0.6 = 0.3 rad/s" in text
+    # the gain table from the logs: kx 0.1 → 0.5, settled (within 0.04 of 0.5) from t = 1 s
+    assert "| circle | `paper` | kx | 0.1 | 0.5 | 0.1 | 0.5 | 1 |" in text
+    # |yd| from the fake log's reference (max |y| = 1.5)
+    assert "|yd| = 1.5 m" in text
+    assert "(the circle 1.5 m, the lemniscate 1.5 m, from the logs)" in text
+    assert "Every other law gives the same metrics at every offset" in text
+    assert "no other controller are unconverged too" in text  # mit alone on the low-gain plant
+
+
+def test_figure_blocks_appear_only_with_figures(tmp_path):
+    assert "![" not in page(tmp_path)
+    figs = {"errors": [tmp_path / "r" / "circle_errors.png"]}
+    text = page(tmp_path, figs)
+    block = (
+        "![circle_errors](r/circle_errors.png)\n\n"
+        "*Position errors x̃, ỹ on the nominal plant (cf. Figs. 3, 7, 11); seed 0, from the "
+        "runs' logs.*\n\n### 2.2"
+    )
+    assert block in text
+
+
+#: what may carry a digit in the template's prose: section numbers, the paper's equations,
+#: figures and year, names with digits (P3-DX, a1, k0, ROS 2), parameter assignments of the
+#: controllers' labels (k = 0.1, k0 = 1), code and comments
+ALLOWED = [
+    r"\{\{.*?\}\}",  # placeholders
+    r"\{%.*?%\}",
+    r"`[^`]*`",  # code: commands, paths, labels
+    r"^#+ \d+(\.\d+)*\.?",  # section headings
+    r"^\d+\. ",  # the numbered findings
+    r"§\d+(\.\d+)*",
+    r"Figs?\. \d+([–/, ]+\d+)*",
+    r"eqs?\. \(\d+\)(–\(\d+\))?",
+    r"(?:sensitivity|update|eq\.) \(\d+\)",
+    r"\((19|20)\d\d\)|et al\. (19|20)\d\d",
+    # the controllers' labels: fixed k=0.1, fixed k=1, mit k0=1 (and mit's default k0)
+    r"k = 0\.1 and 1\b|\bk0? = [01](\.1)?\b",
+    r"\b(P3-DX|ROS 2|a1|b1|k0|θ0|h\(0\)|hd\(0\)|ρ\(0\)|1/k²|\(a\)|\(b\))",
+    r"l = \(x − xm − 2xd\)/I|\|l\| ≥ 1",  # the paper's eq. (10) and the atanh domain
+    r"g [<>≠] 1|\(g − 1\)",  # actuator gain against its ideal
+]
+
+
+def test_the_template_writes_no_result_number_by_hand():
+    text = (Path(rd.__file__).parent / "template.md").read_text()
+    text = re.sub(r"\{#.*?#\}", "", text, flags=re.S)
+    text = re.sub(r"```.*?```", "", text, flags=re.S)  # the command block of §7
+    bad = []
+    for n, line in enumerate(text.splitlines(), 1):
+        for pat in ALLOWED:
+            line = re.sub(pat, "", line)
+        if re.search(r"\d", line):
+            bad.append(f"{n}: {line.strip()[:200]}")
+    assert not bad, "digits in the template's prose:\n" + "\n".join(bad)
