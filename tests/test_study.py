@@ -13,10 +13,13 @@ from typing import Any
 import numpy as np
 import pytest
 
+from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.analysis.table import left_at, markdown, sig
 from zentrack.deploy.study import numbers as nb
 from zentrack.deploy.study import render as rd
-from zentrack.deploy.study.numbers import BASE, FIX1, FL, MAIN_CTLS, MIT, MITK1, NOMINAL, PAPER
+from zentrack.deploy.study import rows as rw
+from zentrack.deploy.study import tables as tb
+from zentrack.deploy.study.rows import BASE, FIX1, FL, MAIN_CTLS, MIT, MITK1, NOMINAL, PAPER
 
 TRAJS = ["circle", "lemniscate", "lissajous"]
 LOW = "P3-DX gain 0.5"
@@ -29,7 +32,7 @@ TV_W = {BASE: 1.0, FIX1: 2.0, PAPER: 9.0, MIT: 3.0, FL: 0.5, MITK1: 2.5}
 
 def row(**kw: Any) -> dict[str, Any]:
     """A results row: every metric 1.0, ok, unless given."""
-    r: dict[str, Any] = {k: 1.0 for k in nb.METRIC_NAMES}
+    r: dict[str, Any] = {k: 1.0 for k in METRIC_NAMES}
     r.update(kx_min=0.1, ky_min=0.1, kx_max=1.0, ky_max=1.0, rho0=2.0, status="ok", note="")
     r.update(counters="", launch="s0-00", log="launches/s0-00/run.mcap", robot="r0", run=0)
     r.update(trajectory="circle", plant=NOMINAL, controller=BASE, seed=0, offset="(0,0)")
@@ -77,10 +80,10 @@ def ctl_def(label: str) -> dict[str, Any]:
     return {"label": label, "law": law, "params": params}
 
 
-def sweep(name: str, rows: list[dict[str, Any]], m: dict[str, Any]) -> nb.Sweep:
+def sweep(name: str, rows: list[dict[str, Any]], m: dict[str, Any]) -> rw.Sweep:
     for i, r in enumerate(rows):
         r.setdefault("run", i)
-    return nb.Sweep.of(name, f"runs/x/{name}", rows, m)
+    return rw.Sweep.of(name, f"runs/x/{name}", rows, m)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -88,7 +91,7 @@ def sweep(name: str, rows: list[dict[str, Any]], m: dict[str, Any]) -> nb.Sweep:
 # ---------------------------------------------------------------------------------------------
 
 
-def two_seed_sweep() -> nb.Sweep:
+def two_seed_sweep() -> rw.Sweep:
     rows = [
         row(controller=BASE, seed=0, iae=4.0),
         row(controller=BASE, seed=1, iae=6.0),
@@ -101,23 +104,23 @@ def two_seed_sweep() -> nb.Sweep:
 
 def test_cell_numbers_are_means_over_the_seeds_with_their_spread_and_worst_status():
     s = two_seed_sweep()
-    assert nb.val(s, "iae", controller=BASE) == (4.0 + 6.0) / 2
-    assert nb.spread(s, "iae", controller=BASE) == 6.0 - 4.0
+    assert rw.val(s, "iae", controller=BASE) == (4.0 + 6.0) / 2
+    assert rw.spread(s, "iae", controller=BASE) == 6.0 - 4.0
     # a NaN seed does not count: the mean of the finite ones
-    assert nb.val(s, "iae", controller=MIT) == 3.0
-    assert nb.worst(s, controller=MIT) == "diverged"
-    assert nb.worst(s, controller="nobody") == "missing"
-    assert math.isnan(nb.val(s, "iae", controller="nobody"))
-    assert nb.sel(s, controller=[BASE, MIT], seed=1) == [s.rows[1], s.rows[3]]
+    assert rw.val(s, "iae", controller=MIT) == 3.0
+    assert rw.worst(s, controller=MIT) == "diverged"
+    assert rw.worst(s, controller="nobody") == "missing"
+    assert math.isnan(rw.val(s, "iae", controller="nobody"))
+    assert rw.sel(s, controller=[BASE, MIT], seed=1) == [s.rows[1], s.rows[3]]
 
 
 def test_beats_skips_a_diverged_winner_and_more_compares_means():
     s = two_seed_sweep()
     # mit's mean IAE 3 < k = 0.1's 5, but one of its seeds diverged: no win
-    assert nb.beats(s, MIT, BASE) == []
-    assert nb.beats(s, BASE, MIT) == []  # 5 > 3
-    assert nb.more(s, BASE, MIT, "iae") == [("circle", NOMINAL)]
-    assert nb.rank(s, "circle", NOMINAL)[:2] == [MIT, BASE]  # controllers without rows last
+    assert rw.beats(s, MIT, BASE) == []
+    assert rw.beats(s, BASE, MIT) == []  # 5 > 3
+    assert rw.more(s, BASE, MIT, "iae") == [("circle", NOMINAL)]
+    assert rw.rank(s, "circle", NOMINAL)[:2] == [MIT, BASE]  # controllers without rows last
 
 
 def test_settle_time_and_gain_stats_on_a_step_that_overshoots():
@@ -192,7 +195,7 @@ def test_mit_against_the_best_fixed_gain_of_the_scan():
     assert nb.scan_gains(f) == [0.1, 1.0, 5.0]
     best = nb.mit_vs_best(p, f)
     # best by IAE: k = 1 (3.0); best by final: k = 5 (0.05)
-    (t, pl, bi, bf, m, m1) = best["rows"][0]
+    _, _, bi, bf, _, _ = best["rows"][0]
     assert (bi[0], bf[0]) == (1.0, 5.0)
     assert (best["n"], best["mit_iae"], best["mit_final"]) == (1, 0, 0)
     assert (best["mitk1_iae"], best["mitk1_final"]) == (1, 0)
@@ -219,12 +222,12 @@ def test_claim_counts_per_plant_and_where_they_differ_from_nominal():
     assert counts[LOW] == counts[NOMINAL]
     assert nb.claims_differ(p) == []
     assert nb.same_ranking(p) == (3, 3)
-    assert nb.rank(p, "circle", NOMINAL) == [MITK1, FIX1, FL, MIT, PAPER, BASE]
+    assert rw.rank(p, "circle", NOMINAL) == [MITK1, FIX1, FL, MIT, PAPER, BASE]
 
 
 def test_failure_numbers():
     p = synthetic()["paper"]
-    div = nb.sel(p, controller=PAPER, status="diverged")
+    div = rw.sel(p, controller=PAPER, status="diverged")
     assert nb.status_cells(div) == [("lissajous", LOW), ("lissajous", NOMINAL)]
     assert nb.negative_min_gain(div) == 2 * 2  # every diverged run (2 plants × 2 seeds): kx_min −1
     assert nb.count_status(p, "diverged")[PAPER] == 2 * 2  # 2 plants × 2 seeds
@@ -234,7 +237,7 @@ def test_failure_numbers():
     assert (bad[0]["unconverged"], bad[0]["runs"], bad[0]["sat_w_frac"]) == (2, 2, 4 / 5)
     assert nb.unconverged_elsewhere(p, MIT) == ([LOW], [])
     assert nb.plant_with_gain(p, 0.5) == LOW
-    assert nb.above_axis(nb.sel(p, controller=PAPER)) == 4  # the diverged runs reach 12
+    assert nb.above_axis(rw.sel(p, controller=PAPER)) == 4  # the diverged runs reach 12
     assert nb.relaunches({"paper": p}) == ([], True)
 
 
@@ -257,16 +260,16 @@ def test_sig_keeps_three_significant_digits_and_marks_missing_numbers():
 
 
 def test_cell_text_ranges_and_cell_lists():
-    assert rd.cell_text(nb.Cell(2.0, 0.0, "ok")) == "2"
-    assert rd.cell_text(nb.Cell(2.0, 0.5, "diverged")) == "2 ±0.25 ✗"
-    assert rd.cell_text(nb.Cell(1000.0, 1e-4, "unconverged")) == "1.00e+03 ~"  # spread negligible
-    assert rd.ranges([3, 1, 2, 7]) == "rows 1–3, 7"
-    assert rd.ranges(range(0, 20, 2)) == "10 rows"
+    assert tb.cell_text(rw.Cell(2.0, 0.0, "ok")) == "2"
+    assert tb.cell_text(rw.Cell(2.0, 0.5, "diverged")) == "2 ±0.25 ✗"
+    assert tb.cell_text(rw.Cell(1000.0, 1e-4, "unconverged")) == "1.00e+03 ~"  # spread negligible
+    assert tb.ranges([3, 1, 2, 7]) == "rows 1–3, 7"
+    assert tb.ranges(range(0, 20, 2)) == "10 rows"
     p = synthetic()["paper"]
-    assert rd.cell_list(p, [("circle", NOMINAL)]) == f"circle / {NOMINAL}"
+    assert tb.cell_list(p, [("circle", NOMINAL)]) == f"circle / {NOMINAL}"
     seven = [(t, pl) for t in TRAJS for pl in (NOMINAL, LOW)][:5] + [("lissajous", LOW)] * 2
     assert (
-        rd.cell_list(p, seven)
+        tb.cell_list(p, seven)
         == f"circle on all 2 plants; lemniscate on all 2 plants; lissajous / {NOMINAL}, {LOW}, {LOW}"
     )
 
@@ -276,7 +279,7 @@ def test_cell_text_ranges_and_cell_lists():
 # ---------------------------------------------------------------------------------------------
 
 
-def synthetic() -> dict[str, nb.Sweep]:
+def synthetic() -> dict[str, rw.Sweep]:
     """Paper sweep: the six controllers × three trajectories × two plants × two seeds; a
     translation sweep (mit, paper) at two offsets; a scan with k = 3."""
     rows = []
@@ -314,7 +317,7 @@ def synthetic() -> dict[str, nb.Sweep]:
     return {"paper": p, "translation": t, "fixed_gains": f}
 
 
-def fake_results(sweeps: dict[str, nb.Sweep]) -> dict[tuple[str, str, str], Any]:
+def fake_results(sweeps: dict[str, rw.Sweep]) -> dict[tuple[str, str, str], Any]:
     t = np.arange(5) * 0.5
     gains = {"kx": np.array([0.1, 0.4, 0.5, 0.5, 0.5]), "ky": np.full(5, 0.1)}
     res = SimpleNamespace(
@@ -322,7 +325,7 @@ def fake_results(sweeps: dict[str, nb.Sweep]) -> dict[tuple[str, str, str], Any]
     )
     return {
         (s, r["log"], r["robot"]): res
-        for s, r in nb.log_rows(sweeps["paper"], sweeps["translation"])
+        for s, r in rw.log_rows(sweeps["paper"], sweeps["translation"])
     }
 
 

@@ -15,7 +15,8 @@ from zentrack.deploy.study.cli import (
     write_report,
 )
 from zentrack.deploy.study.figures import shrink_png, write_study_figures
-from zentrack.deploy.study.numbers import (
+from zentrack.deploy.study.numbers import settle_time
+from zentrack.deploy.study.rows import (
     ADAPTIVE,
     BASE,
     FIX1,
@@ -28,9 +29,8 @@ from zentrack.deploy.study.numbers import (
     STOCHASTIC_FIELDS,
     SWEEPS,
     Sweep,
-    settle_time,
 )
-from zentrack.deploy.study.render import MARK, cell_text
+from zentrack.deploy.study.tables import MARK, cell_text
 
 __all__ = [
     "ADAPTIVE",

@@ -22,8 +22,8 @@ from typing import Any
 
 from zentrack.deploy import sweep as sweepmod
 from zentrack.deploy.study.figures import write_study_figures
-from zentrack.deploy.study.numbers import SWEEPS, Sweep, log_rows
 from zentrack.deploy.study.render import context, render
+from zentrack.deploy.study.rows import SWEEPS, Sweep, log_rows
 
 
 def sweep_file(name: str) -> Path:

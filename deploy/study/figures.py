@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from zentrack.analysis.figures import plot_paths, write_figures
-from zentrack.deploy.study.numbers import Results, Sweep, figure_rows
+from zentrack.deploy.study.rows import Results, Sweep, figure_rows
 from zentrack.deploy.sweep import slug
 
 Figures = dict[str, list[Path]]
