@@ -127,11 +127,11 @@ def test_settle_time_and_gain_stats_on_a_step_that_overshoots():
     t = np.arange(6) * 0.5  # 0 … 2.5 s
     k = np.array([0.0, 2.0, 1.5, 1.05, 1.0, 1.0])
     # total change 1, band 0.1: |k − 1| > 0.1 last at index 2 (0.5) → settled from t[3]
-    assert nb.settle_time(t, k) == 1.5
-    st = nb.gain_stats(t, k)
+    assert rw.settle_time(t, k) == 1.5
+    st = rw.gain_stats(t, k)
     assert (st["first"], st["max"], st["min"], st["final"], st["settle"]) == (0, 2, 0, 1, 1.5)
-    assert nb.settle_time(t, np.ones(6)) == 0.0  # no change: settled at once
-    assert math.isnan(nb.settle_time(t, np.full(6, np.nan)))
+    assert rw.settle_time(t, np.ones(6)) == 0.0  # no change: settled at once
+    assert math.isnan(rw.settle_time(t, np.full(6, np.nan)))
 
 
 def test_determinism_looks_only_at_noiseless_plants_with_several_seeds():
@@ -409,3 +409,45 @@ def test_the_template_writes_no_result_number_by_hand():
         if re.search(r"\d", line):
             bad.append(f"{n}: {line.strip()[:200]}")
     assert not bad, "digits in the template's prose:\n" + "\n".join(bad)
+
+
+def test_launch_numbers_and_the_relaunch_sentence(tmp_path):
+    sweeps = synthetic()
+    f = sweeps["fixed_gains"]
+    stats = [
+        {"id": "s0-00", "wall_s": 4.0, "ticks_s": 1.0, "attempts": 2, "retried": [
+            {"failures": ["r0/trajectory exited with -9 after a stop signal"], "folder": "a1"}
+        ]},
+        {"id": "s0-01", "wall_s": 6.0, "ticks_s": 0.0},
+    ]  # fmt: skip
+    f.meta["launch_stats"] = stats
+    assert nb.relaunched(f.meta) == 2 - 1
+    # a zero tick time is "not measured": the mean is over the launches that have one
+    assert nb.launch_times(f.meta) == ((4.0 + 6.0) / 2, 1.0)
+    why, shutdown = nb.relaunches(sweeps)
+    assert why == [("fixed_gains", "s0-00", stats[0]["retried"][0]["failures"][0], "a1")]
+    assert shutdown
+    assert nb.inproc_check(sweeps) == (3 * 3, 0.0)  # three sweeps, three runs checked each
+    text = rd.render(
+        rd.context(sweeps, fake_results(sweeps), {}, "runs/x", tmp_path / "r.md", "NOW")
+    )
+    assert (
+        "Here: `fixed_gains` s0-00: r0/trajectory exited with -9 after a stop signal (`a1`): a "
+        "component that did not stop on SIGINT/SIGTERM"
+    ) in text
+    assert "The rerun's rows are the ones used.\n\n**Checks on the numbers.**" in text
+
+
+def test_velocity_and_other_plant_summaries():
+    p = synthetic()["paper"]
+    # TV of v is 1 for everyone (not larger than k = 0.1's); TV of ω: paper 9 and mit 3 > 1,
+    # and > fl's 0.5 everywhere; 6 cells
+    assert nb.velocity_counts(p) == [
+        {"law": PAPER, "metric": "v", "worse": 0, "below_fl": 6},
+        {"law": PAPER, "metric": "ω", "worse": 6, "below_fl": 0},
+        {"law": MIT, "metric": "v", "worse": 0, "below_fl": 6},
+        {"law": MIT, "metric": "ω", "worse": 6, "below_fl": 0},
+    ]
+    assert nb.claims_elsewhere(p) == {"plants": 1, "same": 1, "differ": [], "gains": []}
+    assert nb.span([3.0, -1.0, 2.0]) == (-1.0, 3.0)
+    assert nb.actuator_gains(p, [NOMINAL, LOW]) == {LOW: 0.5}

@@ -15,7 +15,6 @@ from zentrack.deploy.study.cli import (
     write_report,
 )
 from zentrack.deploy.study.figures import shrink_png, write_study_figures
-from zentrack.deploy.study.numbers import settle_time
 from zentrack.deploy.study.rows import (
     ADAPTIVE,
     BASE,
@@ -29,6 +28,7 @@ from zentrack.deploy.study.rows import (
     STOCHASTIC_FIELDS,
     SWEEPS,
     Sweep,
+    settle_time,
 )
 from zentrack.deploy.study.tables import MARK, cell_text
 

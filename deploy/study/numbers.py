@@ -13,23 +13,19 @@ import math
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-import numpy as np
-
 from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.deploy.study.rows import (
+    ADAPTIVE,
     BASE,
     FIX1,
     FL,
-    GAIN_CTLS,
     MAIN_CTLS,
     MIT,
     MITK1,
     NOMINAL,
     PAPER,
     PAPER_AXIS,
-    SETTLE_FRAC,
     Cells,
-    Results,
     Row,
     Sweep,
     beats,
@@ -125,57 +121,6 @@ def negative_gain(rows: Iterable[Row]) -> list[Row]:
         for r in rows
         if (finite(r["kx_min"]) and r["kx_min"] < 0) or (finite(r["ky_min"]) and r["ky_min"] < 0)
     ]
-
-
-def settle_time(t: np.ndarray, k: np.ndarray, frac: float = SETTLE_FRAC) -> float:
-    """First time after which k stays within ``frac`` of its total change of its final value."""
-    k = np.asarray(k, dtype=float)
-    ok = np.isfinite(k)
-    if not ok.any():
-        return math.nan
-    t, k = np.asarray(t, dtype=float)[ok], k[ok]
-    change = abs(k[-1] - k[0])
-    if change == 0:
-        return float(t[0])
-    out = np.nonzero(np.abs(k - k[-1]) > frac * change)[0]
-    if len(out) == 0:
-        return float(t[0])
-    return float(t[min(out[-1] + 1, len(t) - 1)])
-
-
-def gain_stats(t: np.ndarray, k: np.ndarray) -> dict[str, float]:
-    """First, largest, smallest and final value of a gain series, and its settle time."""
-    k = np.asarray(k, dtype=float)
-    return {
-        "first": float(k[0]),
-        "max": float(np.nanmax(k)),
-        "min": float(np.nanmin(k)),
-        "final": float(k[-1]),
-        "settle": settle_time(t, k),
-    }
-
-
-def gain_rows(p: Sweep, results: Results) -> list[dict[str, Any]]:
-    """Per trajectory, adaptive controller and gain axis, the :func:`gain_stats` of the
-    nominal run of the first seed (from its log)."""
-    out = []
-    for t in p.trajectories:
-        for c in GAIN_CTLS:
-            r = sel(p, controller=c, trajectory=t, plant=NOMINAL, seed=p.seeds[0])
-            if not r:
-                continue
-            res = results[(p.name, r[0]["log"], r[0]["robot"])]
-            ctl = next(iter(res.cmd))
-            for ax in ("kx", "ky"):
-                out.append(
-                    {
-                        "trajectory": t,
-                        "controller": c,
-                        "gain": ax,
-                        **gain_stats(res.t, res.cmd[ctl][ax]),
-                    }
-                )
-    return out
 
 
 def final_gain_range(p: Sweep, c: str) -> dict[str, tuple[float, float]]:
@@ -428,16 +373,6 @@ def plant_with_gain(p: Sweep, gain_w: float) -> str:
     return ""
 
 
-def ref_extent(p: Sweep, results: Results, traj: str, what: str) -> float:
-    """max |yd − cy| (what = 'y') or max |ωd| ('w') of a trajectory, from the log of the
-    nominal k = 0.1 run of the first seed."""
-    r = sel(p, controller=BASE, trajectory=traj, plant=NOMINAL, seed=p.seeds[0])
-    if not r:
-        return math.nan
-    res = results[(p.name, r[0]["log"], r[0]["robot"])]
-    return float(np.nanmax(np.abs(res.ref[what])))
-
-
 # ---------------------------------------------------------------------------------------------
 # small counts the prose states
 # ---------------------------------------------------------------------------------------------
@@ -482,3 +417,46 @@ def translation_changed(dev: Mapping[str, float], tol: float = 1e-6) -> tuple[bo
 def negative_min_gain(rows: Iterable[Row]) -> int:
     """Runs whose ``min(kx_min, ky_min)`` is below zero (a NaN first operand counts as not)."""
     return sum(1 for r in rows if min(r["kx_min"], r["ky_min"]) < 0)
+
+
+def span(xs: Iterable[float]) -> tuple[float, float]:
+    """(smallest, largest) of some values."""
+    xs = list(xs)
+    return min(xs), max(xs)
+
+
+def inproc_check(sweeps: Mapping[str, Sweep]) -> tuple[int, float]:
+    """Runs the sweeps checked against their in-process rerun, and the largest difference."""
+    checked = sum(s.meta.get("inproc_checked", 0) for s in sweeps.values())
+    return checked, max(s.meta.get("inproc_dev_max") or 0 for s in sweeps.values())
+
+
+def velocity_counts(p: Sweep) -> list[dict[str, Any]]:
+    """Per adaptive law and TV metric: cells where it is rougher than k = 0.1, and cells where
+    it is as smooth as `fl` or smoother."""
+    n = len(cells(p))
+    return [
+        {
+            "law": a,
+            "metric": nm,
+            "worse": len(more(p, a, BASE, key)),
+            "below_fl": n - len(more(p, a, FL, key)),
+        }
+        for a in ADAPTIVE
+        for key, nm in (("tv_v", "v"), ("tv_w", "ω"))
+    ]
+
+
+def claims_elsewhere(p: Sweep) -> dict[str, Any]:
+    """How the claims' counts carry over to the non-nominal plants: how many plants, on how
+    many the counts are the nominal ones, where they differ (and which claims), and — when
+    every such plant has an actuator-gain error — those gains."""
+    others = [pl for pl in p.plants if pl != NOMINAL]
+    differ = claims_differ(p)
+    gains = actuator_gains(p, [pl for pl, _ in differ])
+    return {
+        "plants": len(others),
+        "same": len(others) - len(differ),
+        "differ": differ,
+        "gains": list(gains.values()) if differ and len(gains) == len(differ) else [],
+    }

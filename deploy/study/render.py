@@ -105,7 +105,7 @@ def context(
         "seed0": seed0,
         "m": {k: metric_heading(k) for k in ("iae", "final")},
         **_setup(sweeps, p, d),
-        **_claims(p, n),
+        **_claims(p),
         **_translation(t),
         **_best_fixed(p, f),
         **_failures(p, results),
@@ -117,7 +117,7 @@ def context(
             "nominal_final": nominal_table(p, ["final"]),
             "nominal_velocity": nominal_table(p, ["tv_v", "tv_w", "sat_w"]),
             "iae_all": per_trajectory_tables(p, "iae", MAIN_CTLS),
-            "gains": gains_table(nb.gain_rows(p, results)),
+            "gains": gains_table(rw.gain_rows(p, results)),
             "claims": claims_table(p),
             "translation": translation_tables(t),
             "best_fixed": best_fixed_table(nb.mit_vs_best(p, f)),
@@ -140,6 +140,7 @@ def _setup(sweeps: Mapping[str, Sweep], p: Sweep, d: dict[str, Any]) -> dict[str
     relaunch, shutdown = nb.relaunches(sweeps)
     ncell, dev = nb.determinism(p)
     wall, ticks = nb.launch_times(p.meta)
+    checked, inproc_dev = nb.inproc_check(sweeps)
     return {
         "duration": d["duration"],
         "T": d["T"],
@@ -156,22 +157,18 @@ def _setup(sweeps: Mapping[str, Sweep], p: Sweep, d: dict[str, Any]) -> dict[str
         "paper_meta": p.meta,
         "relaunch": [f"`{s}` {i}: {w} (`{fo}`)" for s, i, w, fo in relaunch],
         "relaunch_shutdown": shutdown,
-        "inproc_checked": sum(s.meta.get("inproc_checked", 0) for s in sweeps.values()),
-        "inproc_dev": max(s.meta.get("inproc_dev_max") or 0 for s in sweeps.values()),
+        "inproc_checked": checked,
+        "inproc_dev": inproc_dev,
         "det_cells": ncell,
         "det_dev": dev,
     }
 
 
-def _claims(p: Sweep, n: int) -> dict[str, Any]:
+def _claims(p: Sweep) -> dict[str, Any]:
     """Headline findings and §2: who beats whom, velocity, gains, other plants."""
     won = {SHORT[a]: {SHORT[b]: rw.beats(p, a, b) for b in (BASE, FIX1, FL)} for a in ADAPTIVE}
-    fin = [rw.val(p, "final", controller=BASE, trajectory=x, plant=NOMINAL) for x in p.trajectories]
-    kxm = [r["kx_max"] for r in rw.sel(p, controller=PAPER, plant=NOMINAL)]
     paper_runs = rw.sel(p, controller=PAPER)
-    others = [pl for pl in p.plants if pl != NOMINAL]
-    differ = nb.claims_differ(p)
-    gains = nb.actuator_gains(p, [pl for pl, _ in differ])
+    elsewhere = nb.claims_elsewhere(p)
     same, total = nb.same_ranking(p)
     return {
         "base_k": p.ctl_defs[BASE]["params"]["kx"],
@@ -186,20 +183,11 @@ def _claims(p: Sweep, n: int) -> dict[str, Any]:
         "won_fl": {a: cell_list(p, bs["fl"]) for a, bs in won.items()},
         "fl_beats_fix1": len(rw.beats(p, FL, FIX1)),
         "fl_ratio": nb.ratio_range(p, FL, FIX1),
-        "base_final": (min(fin), max(fin)),
+        "base_final": nb.span(v for v, _ in rw.per_traj(p, BASE, "final")),
         "tvw": {SHORT[a]: len(rw.more(p, a, BASE, "tv_w")) for a in ADAPTIVE},
         "tvw_fl": {SHORT[a]: len(rw.more(p, a, FL, "tv_w")) for a in ADAPTIVE},
-        "velocity": [
-            {
-                "law": a,
-                "metric": nm,
-                "worse": len(rw.more(p, a, BASE, key)),
-                "below_fl": n - len(rw.more(p, a, FL, key)),
-            }
-            for a in ADAPTIVE
-            for key, nm in (("tv_v", "v"), ("tv_w", "ω"))
-        ],
-        "paper_kx_max": (min(kxm), max(kxm)),
+        "velocity": nb.velocity_counts(p),
+        "paper_kx_max": nb.span(r["kx_max"] for r in rw.sel(p, controller=PAPER, plant=NOMINAL)),
         "mit_smoother": len(rw.more(p, PAPER, MIT, "tv_w")),
         "iae": per_traj(p, "iae"),
         "tv_w": per_traj(p, "tv_w"),
@@ -212,12 +200,10 @@ def _claims(p: Sweep, n: int) -> dict[str, Any]:
         "mit_finals": "; ".join(
             f"{pl} {sig(a)}–{sig(b)}" for pl, (a, b) in nb.final_gain_range(p, MIT).items()
         ),
-        "robot_plants": len(others),
-        "robot_same": len(others) - len(differ),
-        "robot_differ": "; ".join(f"{pl} ({', '.join(cs)})" for pl, cs in differ),
-        "robot_gains": ", ".join(sig(g) for g in gains.values())
-        if differ and len(gains) == len(differ)
-        else "",
+        "robot_plants": elsewhere["plants"],
+        "robot_same": elsewhere["same"],
+        "robot_differ": "; ".join(f"{pl} ({', '.join(cs)})" for pl, cs in elsewhere["differ"]),
+        "robot_gains": ", ".join(sig(g) for g in elsewhere["gains"]),
         "rank_same": same,
         "rank_total": total,
         "ranks": "; ".join(f"{x}: {' < '.join(rw.rank(p, x, NOMINAL))}" for x in p.trajectories),
@@ -270,10 +256,10 @@ def _failures(p: Sweep, results: Results) -> dict[str, Any]:
         "mit_bad": cell_list(p, nb.status_cells(r for r in bad if r["controller"] == MIT))
         or "none",
         "extent": {
-            x: {w: nb.ref_extent(p, results, x, w) for w in ("y", "w")} for x in p.trajectories
+            x: {w: rw.ref_extent(p, results, x, w) for w in ("y", "w")} for x in p.trajectories
         },
         "w_extents": ", ".join(
-            f"{sig(nb.ref_extent(p, results, x, 'w'))} rad/s ({x})" for x in p.trajectories
+            f"{sig(rw.ref_extent(p, results, x, 'w'))} rad/s ({x})" for x in p.trajectories
         ),
         "g_low": p.plant_fields.get(g_low, {}).get("gain_w", math.nan),
         "g_low_mit": {k: rw.val(p, k, controller=MIT, **circle) for k in ("kx", "ky", "iae")},

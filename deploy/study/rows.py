@@ -1,6 +1,7 @@
 """The sweeps' rows: a finished sweep as :class:`Sweep`, selection and per-cell aggregation
 (mean over the seeds, spread, worst status), the comparisons of two controllers over the paper
-sweep's (trajectory, plant) cells, and which runs' logs the page reads.  Pure: rows in, plain
+sweep's (trajectory, plant) cells, which runs' logs the page reads and the numbers read from
+them (gains over time, the reference's extent).  Pure: rows in, plain
 values out.
 """
 
@@ -199,7 +200,7 @@ def n_ticks(sw: Sweep) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
-# the logs the page reads
+# the logs the page reads, and the numbers read from them
 # ---------------------------------------------------------------------------------------------
 
 
@@ -235,3 +236,64 @@ def log_rows(p: Sweep, t: Sweep) -> list[tuple[str, Row]]:
     need += [(p.name, r) for r in nominal]
     need += [(t.name, r) for rs in moved.values() for r in rs]
     return need
+
+
+def settle_time(t: np.ndarray, k: np.ndarray, frac: float = SETTLE_FRAC) -> float:
+    """First time after which k stays within ``frac`` of its total change of its final value."""
+    k = np.asarray(k, dtype=float)
+    ok = np.isfinite(k)
+    if not ok.any():
+        return math.nan
+    t, k = np.asarray(t, dtype=float)[ok], k[ok]
+    change = abs(k[-1] - k[0])
+    if change == 0:
+        return float(t[0])
+    out = np.nonzero(np.abs(k - k[-1]) > frac * change)[0]
+    if len(out) == 0:
+        return float(t[0])
+    return float(t[min(out[-1] + 1, len(t) - 1)])
+
+
+def gain_stats(t: np.ndarray, k: np.ndarray) -> dict[str, float]:
+    """First, largest, smallest and final value of a gain series, and its settle time."""
+    k = np.asarray(k, dtype=float)
+    return {
+        "first": float(k[0]),
+        "max": float(np.nanmax(k)),
+        "min": float(np.nanmin(k)),
+        "final": float(k[-1]),
+        "settle": settle_time(t, k),
+    }
+
+
+def gain_rows(p: Sweep, results: Results) -> list[dict[str, Any]]:
+    """Per trajectory, adaptive controller and gain axis, the :func:`gain_stats` of the
+    nominal run of the first seed (from its log)."""
+    out = []
+    for t in p.trajectories:
+        for c in GAIN_CTLS:
+            r = sel(p, controller=c, trajectory=t, plant=NOMINAL, seed=p.seeds[0])
+            if not r:
+                continue
+            res = results[(p.name, r[0]["log"], r[0]["robot"])]
+            ctl = next(iter(res.cmd))
+            for ax in ("kx", "ky"):
+                out.append(
+                    {
+                        "trajectory": t,
+                        "controller": c,
+                        "gain": ax,
+                        **gain_stats(res.t, res.cmd[ctl][ax]),
+                    }
+                )
+    return out
+
+
+def ref_extent(p: Sweep, results: Results, traj: str, what: str) -> float:
+    """max |yd − cy| (what = 'y') or max |ωd| ('w') of a trajectory, from the log of the
+    nominal k = 0.1 run of the first seed."""
+    r = sel(p, controller=BASE, trajectory=traj, plant=NOMINAL, seed=p.seeds[0])
+    if not r:
+        return math.nan
+    res = results[(p.name, r[0]["log"], r[0]["robot"])]
+    return float(np.nanmax(np.abs(res.ref[what])))

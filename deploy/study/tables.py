@@ -226,8 +226,11 @@ def best_fixed_table(r: dict[str, Any]) -> str:
                 *(sig(bestf[0]), sig(bf), b(m["final"], bf), b(m1["final"], bf)),
             ]
         )
-    head = ["trajectory", "plant", "best k (IAE)", "its IAE", "`mit` IAE", "`mit k0=1` IAE"]
-    head += ["best k (final)", "its final ρ", "`mit` final ρ", "`mit k0=1` final ρ"]
+    head = ["trajectory", "plant"]
+    for key in ("iae", "final"):
+        name = METRIC_TITLES[key]
+        by = "IAE" if key == "iae" else "final"
+        head += [f"best k ({by})", f"its {name}", f"`{MIT}` {name}", f"`{MITK1}` {name}"]
     return markdown(head, rows, left_of(2))
 
 
@@ -239,7 +242,8 @@ def diverged_table(p: Sweep, div: list[rw.Row]) -> str:
         for r in sorted(div, key=lambda r: r["run"])
         if r["seed"] == p.seeds[0]
     ]
-    head = ["trajectory", "plant", "max ρ", "final ρ", "min kx", "min ky", "reason", "log, robot"]
+    head = ["trajectory", "plant", *(METRIC_TITLES[k] for k in ("max", "final"))]
+    head += ["min kx", "min ky", "reason", "log, robot"]
     return markdown(head, rows, left_at({0, 1, 6, 7}))
 
 
@@ -251,5 +255,6 @@ def not_ok_table(bad: list[dict[str, Any]]) -> str:
         ]
         for b in bad
     ]
-    head = ["controller", "trajectory", "plant", "runs", "final ρ", "max ρ", "ω saturated"]
+    head = ["controller", "trajectory", "plant", "runs"]
+    head += [METRIC_TITLES[k] for k in ("final", "max", "sat_w")]
     return markdown(head, rows, left_of(3))
