@@ -1,9 +1,10 @@
 """``zentrack study``: the reproduction page docs/reproduction.md, from the sweeps' results.
 
-:mod:`.numbers` computes every number the page states (pure functions of the sweeps' rows),
-:mod:`.figures` draws its figures from the runs' logs, :mod:`.render` fills ``template.md``
-(the page's prose) with them, and :mod:`.cli` is the command (run or read the sweeps, read
-the logs, write the page).
+:mod:`.rows` holds a finished sweep (:class:`Sweep`) and its selection and per-cell
+aggregation, :mod:`.numbers` computes every number the page states (pure functions of the
+sweeps' rows), :mod:`.tables` formats cells and lays out the tables, :mod:`.figures` draws
+the figures from the runs' logs, :mod:`.render` fills ``template.md`` (the page's prose), and
+:mod:`.cli` is the command (run or read the sweeps, read the logs, write the page).
 """
 
 from zentrack.deploy.study.cli import (
