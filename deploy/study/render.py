@@ -1,0 +1,289 @@
+"""The reproduction page: the numbers of :mod:`.numbers`, formatted, filled into ``template.md``.
+
+Why jinja2 and not ``string.Template``: the prose has conditionals (a relaunch sentence only
+when a launch was retried; "not in: …" only when a law lost a cell; the list of laws that
+change under translation only when there are any; a figure block only when its figures exist)
+and loops (a bullet per adaptive law and per velocity metric, a line per figure), which
+``string.Template`` cannot express without moving sentences back into Python.  The template
+holds every sentence; this module gathers the numbers of :mod:`.numbers`, formatted by
+:mod:`.tables` (cells, lists of cells, tables), and computes nothing the page states.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import asdict
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+from zentrack.analysis.metrics import metric_heading
+from zentrack.analysis.table import sig
+from zentrack.control.laws import FlParams, MitParams, PaperParams
+from zentrack.control.limits import LimitParams
+from zentrack.control.spec import StartParams
+from zentrack.deploy.study import numbers as nb
+from zentrack.deploy.study import rows as rw
+from zentrack.deploy.study.rows import (
+    ADAPTIVE,
+    BASE,
+    FIX1,
+    FL,
+    MAIN_CTLS,
+    MIT,
+    MITK1,
+    NOMINAL,
+    PAPER,
+    Results,
+    Sweep,
+)
+from zentrack.deploy.study.tables import (
+    SHORT,
+    best_fixed_table,
+    cell_list,
+    claims_table,
+    controllers_table,
+    ctl,
+    diverged_table,
+    gains_table,
+    nominal_table,
+    not_ok_table,
+    per_traj,
+    per_trajectory_tables,
+    plants_table,
+    source,
+    sweeps_table,
+    translation_tables,
+)
+
+#: the plant of §5's saturation argument: the one with ω actuator gain 0.5
+LOW_GAIN = 0.5
+
+# ---------------------------------------------------------------------------------------------
+# the page
+# ---------------------------------------------------------------------------------------------
+
+
+def figure_links(figures: Mapping[str, list[Path]], out: Path) -> dict[str, list[dict[str, str]]]:
+    """Per kind, each figure's stem and its path relative to the page's folder."""
+    links: dict[str, list[dict[str, str]]] = {}
+    for kind, paths in figures.items():
+        for path in paths:
+            rel = path.relative_to(out.parent) if path.is_relative_to(out.parent) else path
+            links.setdefault(kind, []).append({"stem": path.stem, "rel": rel.as_posix()})
+    return links
+
+
+def context(
+    sweeps: Mapping[str, Sweep],
+    results: Results,
+    figures: Mapping[str, list[Path]],
+    folder: str,
+    out: Path,
+    generated: str,
+) -> dict[str, Any]:
+    """Everything the template fills in: the numbers of :mod:`.numbers`, formatted."""
+    p, t, f = sweeps["paper"], sweeps["translation"], sweeps["fixed_gains"]
+    missing = [c for c in MAIN_CTLS if c not in p.controllers]
+    if missing:
+        raise SystemExit(f"zentrack study: the paper sweep lacks controllers {missing}")
+    n = len(rw.cells(p))
+    d = p.definition
+    seed0 = p.seeds[0]
+    return {
+        "generated": generated,
+        "folder": folder,
+        "host": p.meta.get("host"),
+        "cores": p.meta.get("cpu_count"),
+        "version": p.meta.get("zentrack_version"),
+        "n": n,
+        "n_traj": len(p.trajectories),
+        "trajs": "/".join(p.trajectories),
+        "seed0": seed0,
+        "m": {k: metric_heading(k) for k in ("iae", "final")},
+        **_setup(sweeps, p, d),
+        **_claims(p),
+        **_translation(t),
+        **_best_fixed(p, f),
+        **_failures(p, results),
+        "tables": {
+            "sweeps": sweeps_table(sweeps),
+            "controllers": controllers_table(p),
+            "plants": plants_table(p),
+            "nominal_iae": nominal_table(p, ["iae"]),
+            "nominal_final": nominal_table(p, ["final"]),
+            "nominal_velocity": nominal_table(p, ["tv_v", "tv_w", "sat_w"]),
+            "iae_all": per_trajectory_tables(p, "iae", MAIN_CTLS),
+            "gains": gains_table(rw.gain_rows(p, results)),
+            "claims": claims_table(p),
+            "translation": translation_tables(t),
+            "best_fixed": best_fixed_table(nb.mit_vs_best(p, f)),
+            "diverged": diverged_table(p, rw.sel(p, controller=PAPER, status="diverged")),
+            "not_ok": not_ok_table(nb.not_ok_cells(p)),
+        },
+        "source": {
+            "nominal": source(p, plant=NOMINAL, controller=list(MAIN_CTLS)),
+            "gains": source(p, plant=NOMINAL, controller=list(rw.GAIN_CTLS), seed=seed0),
+            "best": source(p, controller=[BASE, FIX1, MIT, MITK1], seed=f.seeds[0]),
+        },
+        "figs": figure_links(figures, out),
+    }
+
+
+def _setup(sweeps: Mapping[str, Sweep], p: Sweep, d: dict[str, Any]) -> dict[str, Any]:
+    """§1: the run's parameters, the launches, the checks."""
+    start = asdict(StartParams())
+    start.update(d.get("defaults", {}).get("start", {}))
+    relaunch, shutdown = nb.relaunches(sweeps)
+    ncell, dev = nb.determinism(p)
+    wall, ticks = nb.launch_times(p.meta)
+    checked, inproc_dev = nb.inproc_check(sweeps)
+    return {
+        "duration": d["duration"],
+        "T": d["T"],
+        "ticks": rw.n_ticks(p),
+        "rate": 1 / d["T"],
+        "start": start,
+        "limits": LimitParams(),
+        "law": {"paper": PaperParams(), "mit": MitParams(), "fl": FlParams()},
+        "status": d["status"],
+        "robots_per_launch": d["robots_per_launch"],
+        "jobs": p.meta["jobs"],
+        "launch_wall": wall,
+        "launch_ticks": ticks,
+        "paper_meta": p.meta,
+        "relaunch": [f"`{s}` {i}: {w} (`{fo}`)" for s, i, w, fo in relaunch],
+        "relaunch_shutdown": shutdown,
+        "inproc_checked": checked,
+        "inproc_dev": inproc_dev,
+        "det_cells": ncell,
+        "det_dev": dev,
+    }
+
+
+def _claims(p: Sweep) -> dict[str, Any]:
+    """Headline findings and §2: who beats whom, velocity, gains, other plants."""
+    won = {SHORT[a]: {SHORT[b]: rw.beats(p, a, b) for b in (BASE, FIX1, FL)} for a in ADAPTIVE}
+    paper_runs = rw.sel(p, controller=PAPER)
+    elsewhere = nb.claims_elsewhere(p)
+    same, total = nb.same_ranking(p)
+    return {
+        "base_k": p.ctl_defs[BASE]["params"]["kx"],
+        "beats": {a: {b: len(cs) for b, cs in bs.items()} for a, bs in won.items()},
+        "lost_base": {
+            a: cell_list(p, [c for c in rw.cells(p) if c not in bs["base"]])
+            for a, bs in won.items()
+        },
+        "won_fix1": {
+            a: cell_list(p, bs["fix1"]) if len(bs["fix1"]) <= 8 else "" for a, bs in won.items()
+        },
+        "won_fl": {a: cell_list(p, bs["fl"]) for a, bs in won.items()},
+        "fl_beats_fix1": len(rw.beats(p, FL, FIX1)),
+        "fl_ratio": nb.ratio_range(p, FL, FIX1),
+        "base_final": nb.span(v for v, _ in rw.per_traj(p, BASE, "final")),
+        "tvw": {SHORT[a]: len(rw.more(p, a, BASE, "tv_w")) for a in ADAPTIVE},
+        "tvw_fl": {SHORT[a]: len(rw.more(p, a, FL, "tv_w")) for a in ADAPTIVE},
+        "velocity": nb.velocity_counts(p),
+        "paper_kx_max": nb.span(r["kx_max"] for r in rw.sel(p, controller=PAPER, plant=NOMINAL)),
+        "mit_smoother": len(rw.more(p, PAPER, MIT, "tv_w")),
+        "iae": per_traj(p, "iae"),
+        "tv_w": per_traj(p, "tv_w"),
+        "paper_axis": rw.PAPER_AXIS,
+        "settle_frac": rw.SETTLE_FRAC,
+        "gain_over": nb.above_axis(paper_runs),
+        "gain_negative": len(nb.negative_gain(paper_runs)),
+        "paper_runs": len(paper_runs),
+        "mit_kmax": nb.max_gain(p, MIT),
+        "mit_finals": "; ".join(
+            f"{pl} {sig(a)}–{sig(b)}" for pl, (a, b) in nb.final_gain_range(p, MIT).items()
+        ),
+        "robot_plants": elsewhere["plants"],
+        "robot_same": elsewhere["same"],
+        "robot_differ": "; ".join(f"{pl} ({', '.join(cs)})" for pl, cs in elsewhere["differ"]),
+        "robot_gains": ", ".join(sig(g) for g in elsewhere["gains"]),
+        "rank_same": same,
+        "rank_total": total,
+        "ranks": "; ".join(f"{x}: {' < '.join(rw.rank(p, x, NOMINAL))}" for x in p.trajectories),
+    }
+
+
+def _translation(t: Sweep) -> dict[str, Any]:
+    """§3."""
+    tr = nb.translation_facts(t)
+    invariant, changed = nb.translation_changed(tr["dev"])
+    return {
+        "tr": tr,
+        "moved": " and ".join(t.offsets[1:]),
+        "moved_list": ", ".join(f"{o} m" for o in t.offsets[1:]),
+        "far": t.offsets[-1],
+        "tr_dev": ", ".join(f"{ctl(c)} {sig(v)}" for c, v in tr["dev"].items()),
+        "tr_invariant": invariant,
+        "tr_others": [ctl(c) for c in changed],
+    }
+
+
+def _best_fixed(p: Sweep, f: Sweep) -> dict[str, Any]:
+    """§4."""
+    best = nb.mit_vs_best(p, f)
+    lost = nb.mit_lost(best)
+    return {
+        "scan": ", ".join(sig(k) for k in nb.scan_gains(f)),
+        "best": best,
+        "best_lost": cell_list(p, lost) if len(lost) < best["n"] else "any cell",
+        "why": nb.best_fixed_why(p, f, best),
+    }
+
+
+def _failures(p: Sweep, results: Results) -> dict[str, Any]:
+    """Headline findings 5 and 6, and §5."""
+    div = rw.sel(p, controller=PAPER, status="diverged")
+    mit_unconv, others_unconv = nb.unconverged_elsewhere(p, MIT)
+    bad = nb.not_ok_runs(p)
+    g_low = nb.plant_with_gain(p, LOW_GAIN)
+    circle = {"trajectory": "circle", "plant": g_low}
+    return {
+        "div": {SHORT[c]: v for c, v in nb.count_status(p, "diverged").items()},
+        "unconv": {SHORT[c]: v for c, v in nb.count_status(p, "unconverged").items()},
+        "runs_of": {SHORT[c]: len(rw.sel(p, controller=c)) for c in MAIN_CTLS},
+        "div_cells": cell_list(p, nb.status_cells(div)),
+        "div_negative": nb.negative_min_gain(div),
+        "mit_unconv": ", ".join(mit_unconv) or "–",
+        "others_unconv": ", ".join(map(ctl, others_unconv)) or "no other controller",
+        "bad_runs": len(bad),
+        "mit_bad": cell_list(p, nb.status_cells(r for r in bad if r["controller"] == MIT))
+        or "none",
+        "extent": {
+            x: {w: rw.ref_extent(p, results, x, w) for w in ("y", "w")} for x in p.trajectories
+        },
+        "w_extents": ", ".join(
+            f"{sig(rw.ref_extent(p, results, x, 'w'))} rad/s ({x})" for x in p.trajectories
+        ),
+        "g_low": p.plant_fields.get(g_low, {}).get("gain_w", math.nan),
+        "g_low_mit": {k: rw.val(p, k, controller=MIT, **circle) for k in ("kx", "ky", "iae")},
+        "g_low_base_iae": rw.val(p, "iae", controller=BASE, **circle),
+    }
+
+
+def environment() -> jinja2.Environment:
+    env = jinja2.Environment(
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        undefined=jinja2.StrictUndefined,
+        autoescape=False,
+    )
+    env.filters["g"] = sig
+    return env
+
+
+def template_text() -> str:
+    return resources.files("zentrack.deploy.study").joinpath("template.md").read_text("utf-8")
+
+
+def render(ctx: Mapping[str, Any], template: str | None = None) -> str:
+    """The page: ``template`` (default: the package's template.md) filled with ``ctx``."""
+    text = environment().from_string(template or template_text()).render(**ctx)
+    return text.rstrip() + "\n"
