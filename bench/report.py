@@ -12,6 +12,7 @@ from typing import Any
 from bench import hop as _hop
 from bench import lockstep as _lockstep
 from bench._common import REPO, RESULTS
+from zentrack.analysis.table import left_of, markdown
 
 DOC = REPO / "docs" / "performance.md"
 BEGIN, END = "<!-- bench:begin -->", "<!-- bench:end -->"
@@ -22,12 +23,10 @@ def _load(name: str) -> dict[str, Any] | None:
     return json.loads(p.read_text()) if p.is_file() else None
 
 
-def _row(cells: list[Any]) -> str:
-    return "| " + " | ".join("—" if c is None else str(c) for c in cells) + " |"
-
-
 def _table(header: list[str], rows: list[list[Any]]) -> list[str]:
-    return [_row(header), _row(["---"] * len(header)), *(_row(r) for r in rows)]
+    """A Markdown table through the one renderer (analysis/table.py); None is "—"."""
+    cells = [["—" if c is None else str(c) for c in r] for r in rows]
+    return markdown(header, cells, left_of(len(header))).split("\n")
 
 
 def _rows(r: dict[str, Any], known: tuple[str, ...]) -> list[tuple[str, Any]]:

@@ -49,7 +49,6 @@ interrupted.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
@@ -57,7 +56,6 @@ import signal
 import socket
 import threading
 import time
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +63,7 @@ from zentrack.control.spec import n_ticks
 from zentrack.deploy.children import Children
 from zentrack.deploy.operator import OperatorSession
 from zentrack.deploy.policy import Heartbeats, RestartPolicy
+from zentrack.deploy.runfiles import child_record, metadata, summary_rows, write_json
 from zentrack.deploy.scenario import (
     Scenario,
     home,
@@ -555,25 +554,10 @@ class Launcher:
             shutil.copyfile(self.source, rd / "scenario.toml")
         resolved = scenario_to_dict(self.sc)
         (rd / "scenario.json").write_text(json.dumps(resolved, indent=2) + "\n")
-        meta = {
-            "scenario": resolved,
-            "scenario_file": str(self.source) if self.source else None,
-            "overrides": list(self.args.overrides),
-            "timing": self.sc.timing,
-            "host": self.host or None,
-            "started": datetime.now().astimezone().isoformat(timespec="seconds"),
-            "argv": list(self.args.argv),
-            "run_dir": str(rd),
-        }
-        (rd / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n")
+        write_json(rd / "metadata.json", metadata(resolved, self.source, self.args, self.host, rd))
 
     def write_summaries(self) -> None:
-        rows = []
-        for c in self.children:
-            for s in c.summaries:
-                rows.append({"label": c.label, "rc": c.rc, "restarts": c.restarts, **s})
-        with contextlib.suppress(OSError):
-            (self.run_dir / "summaries.json").write_text(json.dumps(rows, indent=2) + "\n")
+        write_json(self.run_dir / "summaries.json", summary_rows(self.children))
 
     def result(self) -> dict[str, Any]:
         """What ``result.json`` holds (docs/runtime.md "result.json")."""
@@ -586,29 +570,11 @@ class Launcher:
             "robots": [r.name for r in self.sc.robots],
             "robots_done": sorted(self.robots_done),
             "run_s": self._t_done,
-            "children": [
-                {
-                    "label": c.label,
-                    "kind": c.kind,
-                    "robot": c.robot,
-                    "robots": list(c.robots),
-                    "host": c.host,
-                    "remote": c.remote,
-                    "pid": c.pid,
-                    "rc": c.rc,
-                    "restarts": c.restarts,
-                    "restart_log": [list(x) for x in c.restart_log],
-                    "failed": c.failed,
-                }
-                for c in self.children
-            ],
+            "children": [child_record(c) for c in self.children],
         }
 
     def write_result(self) -> None:
-        tmp = self.run_dir / "result.json.tmp"
-        with contextlib.suppress(OSError):
-            tmp.write_text(json.dumps(self.result(), indent=2) + "\n")
-            os.replace(tmp, self.run_dir / "result.json")
+        write_json(self.run_dir / "result.json", self.result(), atomic=True)
 
 
 __all__ = ["Launcher", "free_port"]
