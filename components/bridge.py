@@ -39,6 +39,7 @@ import zenoh
 
 from zentrack.components.backend import Backend
 from zentrack.components.bridge_options import (
+    CMD_VEL_TYPES,
     RELIABILITIES,
     TRANSPORTS,
     BridgeOptions,
@@ -72,11 +73,14 @@ class ZenohCdrLink:
         cmd_topic = resolve_topic(opts.namespace, opts.cmd_vel)
         odom_topic = resolve_topic(opts.namespace, opts.odom)
         self.rmw = opts.transport == "rmw-zenoh"
+        self.stamped = opts.cmd_vel_type == "TwistStamped"
+        self.frame_id = opts.cmd_frame_id
         if self.rmw:
             domain = opts.domain_id
             if domain is None:
                 domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
-            self.cmd_where = cdr.rmw_zenoh_key(cmd_topic, cdr.TWIST_TYPE, domain)
+            cmd_type = cdr.TWIST_STAMPED_TYPE if self.stamped else cdr.TWIST_TYPE
+            self.cmd_where = cdr.rmw_zenoh_key(cmd_topic, cmd_type, domain)
             # any type hash: a distro whose Odometry hash differs still reaches us
             odom_key = cdr.rmw_zenoh_key(odom_topic, cdr.ODOMETRY_TYPE, domain)
             self.odom_where = odom_key.rsplit("/", 1)[0] + "/*"
@@ -109,7 +113,14 @@ class ZenohCdrLink:
         self._on_odom(s)
 
     def send(self, v: float, w: float) -> None:
-        payload = cdr.encode_twist(cdr.Twist((v, 0.0, 0.0), (0.0, 0.0, w)))
+        lin, ang = (v, 0.0, 0.0), (0.0, 0.0, w)
+        if self.stamped:  # the system clock: ROS time unless a driver uses sim time
+            sec, nanosec = cdr.stamp_of(time.time_ns())
+            payload = cdr.encode_twist_stamped(
+                cdr.TwistStamped(sec, nanosec, self.frame_id, lin, ang)
+            )
+        else:
+            payload = cdr.encode_twist(cdr.Twist(lin, ang))
         if self.rmw:
             self._seq += 1
             att = cdr.encode_rmw_zenoh_attachment(self._seq, time.time_ns(), self._gid)
@@ -254,6 +265,10 @@ def add_ros2_args(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--transport", choices=TRANSPORTS, default=None, help="default: rclpy")
     g.add_argument("--namespace", default=None, help="ROS namespace of the topics, e.g. /robot1")
     g.add_argument("--cmd-vel", dest="cmd_vel", default=None, help="Twist topic (cmd_vel)")
+    g.add_argument("--cmd-vel-type", dest="cmd_vel_type", choices=CMD_VEL_TYPES, default=None,
+                   help="Twist or TwistStamped (Jazzy's diff_drive_controller) (Twist)")  # fmt: skip
+    g.add_argument("--cmd-frame-id", dest="cmd_frame_id", default=None,
+                   help="TwistStamped header.frame_id (base_link)")  # fmt: skip
     g.add_argument("--odom", default=None, help="Odometry topic (odom)")
     g.add_argument("--odom-reliability", choices=RELIABILITIES, default=None,
                    help="odometry subscriber QoS (best_effort)")  # fmt: skip
@@ -276,7 +291,8 @@ def options_from(r: Robot, args: argparse.Namespace) -> BridgeOptions:
     flags = {
         k: getattr(args, k)
         for k in (
-            "transport", "namespace", "cmd_vel", "odom", "odom_reliability",
+            "transport", "namespace", "cmd_vel", "cmd_vel_type", "cmd_frame_id", "odom",
+            "odom_reliability",
             "cmd_vel_reliability", "depth", "odom_timeout", "base_offset", "domain_id",
             "bridge_namespace", "node_name",
         )

@@ -17,8 +17,9 @@ Frames (REP 103/105: x forward, z up, yaw counter-clockwise from x):
   odometry sample of the run *is* the scenario's start pose, wherever the robot was put
   down), or ``[x, y, theta]`` (the odom frame's pose in the world frame);
 - v and ω are ``twist.twist.linear.x`` and ``twist.twist.angular.z`` (in the child frame: a
-  body velocity does not depend on where the frames are); the commanded Twist carries v in
-  ``linear.x`` and ω in ``angular.z``, everything else 0.
+  body velocity does not depend on where the frames are); the commanded Twist (or
+  TwistStamped, ``cmd_vel_type``, in ``cmd_frame_id``) carries v in ``linear.x`` and ω in
+  ``angular.z``, everything else 0.
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ from zentrack.control.kinematics import BasePose
 from zentrack.messages.ros2 import yaw_from_quaternion
 
 Transport = Literal["rclpy", "zenoh-ros2dds", "rmw-zenoh"]
+#: the message on ``cmd_vel``: ROS 2 Jazzy's diff_drive_controller takes TwistStamped
+CmdVelType = Literal["Twist", "TwistStamped"]
+CMD_VEL_TYPES: tuple[str, ...] = typing.get_args(CmdVelType)
 Reliability = Literal["reliable", "best_effort"]
 TRANSPORTS: tuple[str, ...] = typing.get_args(Transport)
 RELIABILITIES: tuple[str, ...] = typing.get_args(Reliability)
@@ -49,6 +53,11 @@ class BridgeOptions:
     #: ROS namespace of the robot's topics ("" = none): "/robot1" → /robot1/cmd_vel
     namespace: str = ""
     cmd_vel: str = "cmd_vel"
+    #: ``TwistStamped``: stamped with the robot's clock (rclpy: the node's clock, so
+    #: ``use_sim_time`` holds; the Zenoh transports: the system clock, ROS time's default)
+    #: in ``cmd_frame_id``
+    cmd_vel_type: CmdVelType = "Twist"
+    cmd_frame_id: str = "base_link"
     odom: str = "odom"
     #: QoS.  A best-effort subscriber matches reliable and best-effort publishers alike; a
     #: reliable publisher matches both kinds of subscriber

@@ -2,7 +2,7 @@
 
 Imported only for that transport (rclpy is the optional ``ros2`` extra:
 ``pip install -e '.[ros2]'``); the rest of zentrack never imports it.  The node subscribes
-``nav_msgs/msg/Odometry`` and publishes ``geometry_msgs/msg/Twist``; it spins in its own
+``nav_msgs/msg/Odometry`` and publishes ``geometry_msgs/msg/Twist`` (or ``TwistStamped``); it spins in its own
 thread on a private rclpy context, with rclpy's signal handlers off (SIGINT/SIGTERM stay
 with the bridge, which stops the robot first).
 """
@@ -62,12 +62,14 @@ class RclpyLink:
     ) -> None:
         require_rclpy()
         import rclpy
-        from geometry_msgs.msg import Twist
+        from geometry_msgs.msg import Twist, TwistStamped
         from nav_msgs.msg import Odometry
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        self._Twist = Twist
+        self._stamped = opts.cmd_vel_type == "TwistStamped"
+        self._Twist = TwistStamped if self._stamped else Twist
+        self._frame_id = opts.cmd_frame_id
         self._on_odom = on_odom
         self._on_reject = on_reject
         self.ctx = rclpy.Context()
@@ -82,7 +84,7 @@ class RclpyLink:
             node_name, namespace=ns, context=self.ctx, start_parameter_services=False
         )
         self.pub = self.node.create_publisher(
-            Twist, opts.cmd_vel, _qos(opts.cmd_vel_reliability, opts.depth)
+            self._Twist, opts.cmd_vel, _qos(opts.cmd_vel_reliability, opts.depth)
         )
         self.sub = self.node.create_subscription(
             Odometry, opts.odom, self._odom, _qos(opts.odom_reliability, opts.depth)
@@ -125,8 +127,13 @@ class RclpyLink:
 
     def send(self, v: float, w: float) -> None:
         m = self._Twist()
-        m.linear.x = float(v)
-        m.angular.z = float(w)
+        t = m
+        if self._stamped:  # the node's clock: ROS time (sim time when use_sim_time is set)
+            m.header.stamp = self.node.get_clock().now().to_msg()
+            m.header.frame_id = self._frame_id
+            t = m.twist
+        t.linear.x = float(v)
+        t.angular.z = float(w)
         self.pub.publish(m)
 
     def close(self) -> None:

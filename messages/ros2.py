@@ -1,10 +1,12 @@
-"""ROS 2 wire formats for ``geometry_msgs/msg/Twist`` and ``nav_msgs/msg/Odometry``.
+"""ROS 2 wire formats for ``geometry_msgs/msg/Twist``, ``geometry_msgs/msg/TwistStamped`` and
+``nav_msgs/msg/Odometry``.
 
 Pure Python (stdlib only; rclpy is never imported here). This module gives:
 
-* Frozen dataclasses :class:`Twist` and :class:`Odometry` (flat, documented fields).
-* A CDR codec: :func:`encode_twist`, :func:`decode_twist`, :func:`encode_odometry`,
-  :func:`decode_odometry`.
+* Frozen dataclasses :class:`Twist`, :class:`TwistStamped` and :class:`Odometry` (flat,
+  documented fields).
+* A CDR codec: :func:`encode_twist`, :func:`decode_twist`, :func:`encode_twist_stamped`,
+  :func:`decode_twist_stamped`, :func:`encode_odometry`, :func:`decode_odometry`.
 * Planar-quaternion helpers :func:`yaw_from_quaternion`, :func:`quaternion_from_yaw`.
 * Zenoh key expressions for ROS 2 traffic that is already on Zenoh, in both forms
   (:func:`bridge_key` and :func:`rmw_zenoh_key`), plus the rmw_zenoh attachment codec
@@ -20,6 +22,9 @@ little-endian, after a 4-byte encapsulation header ``00 01 00 00`` (representati
 counts the NUL terminator, then UTF-8 bytes, then the NUL.
 
 ``Twist`` is 52 bytes: the header, then six float64 (linear xyz, angular xyz).
+
+``TwistStamped`` is the header, ``int32 sec``, ``uint32 nanosec``, ``frame_id``, padding to 8,
+then the six float64 of the twist.
 
 ``Odometry`` is the header, then ``int32 sec``, ``uint32 nanosec``, ``frame_id``; padding
 to 4; ``child_frame_id``; padding to 8; then 85 float64: position xyz, orientation xyzw,
@@ -100,23 +105,28 @@ __all__ = [
     "CDR_LE_HEADER",
     "ODOMETRY_TYPE",
     "RMW_ZENOH_ATTACHMENT_SIZE",
+    "TWIST_STAMPED_TYPE",
     "TWIST_TYPE",
     "CdrError",
     "Odometry",
     "RmwZenohAttachment",
     "RosType",
     "Twist",
+    "TwistStamped",
     "bridge_key",
     "dds_type_name",
     "decode_odometry",
     "decode_rmw_zenoh_attachment",
     "decode_twist",
+    "decode_twist_stamped",
     "encode_odometry",
     "encode_rmw_zenoh_attachment",
     "encode_twist",
+    "encode_twist_stamped",
     "odometry_padding_spans",
     "quaternion_from_yaw",
     "rmw_zenoh_key",
+    "stamp_of",
     "yaw_from_quaternion",
 ]
 
@@ -169,6 +179,42 @@ class Twist:
 
 
 @dataclass(frozen=True)
+class TwistStamped:
+    """``geometry_msgs/msg/TwistStamped`` (what ROS 2 Jazzy's diff_drive_controller takes on
+    ``cmd_vel`` by default), flattened: ``header.stamp`` (``stamp_sec`` int32,
+    ``stamp_nanosec`` uint32), ``header.frame_id``, then the twist's ``linear`` and ``angular``.
+    """
+
+    stamp_sec: int = 0
+    stamp_nanosec: int = 0
+    frame_id: str = ""
+    linear: tuple[float, float, float] = _ZERO3
+    angular: tuple[float, float, float] = _ZERO3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "linear", _vec(self.linear, 3, "linear"))
+        object.__setattr__(self, "angular", _vec(self.angular, 3, "angular"))
+        _check_header(self)
+
+
+def _check_header(m: TwistStamped | Odometry) -> None:
+    """The header fields of a stamped message: ints (an integral float is taken), a str."""
+    for name in ("stamp_sec", "stamp_nanosec"):
+        v = getattr(m, name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            try:
+                iv = int(v)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{name}: expected an int, got {v!r}") from exc
+            if iv != v:
+                raise ValueError(f"{name}: expected an int, got {v!r}")
+            object.__setattr__(m, name, iv)
+    for name in ("frame_id", "child_frame_id"):
+        if hasattr(m, name) and not isinstance(getattr(m, name), str):
+            raise ValueError(f"{name}: expected a str, got {getattr(m, name)!r}")
+
+
+@dataclass(frozen=True)
 class Odometry:
     """``nav_msgs/msg/Odometry``, flattened.
 
@@ -206,19 +252,7 @@ class Odometry:
             ("twist_covariance", 36),
         ):
             object.__setattr__(self, name, _vec(getattr(self, name), n, name))
-        for name in ("stamp_sec", "stamp_nanosec"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                try:
-                    iv = int(v)
-                except (TypeError, ValueError) as exc:
-                    raise ValueError(f"{name}: expected an int, got {v!r}") from exc
-                if iv != v:
-                    raise ValueError(f"{name}: expected an int, got {v!r}")
-                object.__setattr__(self, name, iv)
-        for name in ("frame_id", "child_frame_id"):
-            if not isinstance(getattr(self, name), str):
-                raise ValueError(f"{name}: expected a str, got {getattr(self, name)!r}")
+        _check_header(self)
 
 
 # --------------------------------------------------------------------------- quaternions
@@ -404,6 +438,35 @@ def decode_twist(data: bytes | bytearray | memoryview) -> Twist:
     return Twist(linear, angular)
 
 
+def encode_twist_stamped(t: TwistStamped) -> bytes:
+    """``geometry_msgs/msg/TwistStamped`` as CDR bytes."""
+    w = _Writer()
+    w.int32(t.stamp_sec, "stamp_sec")
+    w.uint32(t.stamp_nanosec, "stamp_nanosec")
+    w.string(t.frame_id, "frame_id")
+    w.float64s(t.linear, "linear")
+    w.float64s(t.angular, "angular")
+    return bytes(w.buf)
+
+
+def decode_twist_stamped(data: bytes | bytearray | memoryview) -> TwistStamped:
+    """Parse CDR bytes of a ``geometry_msgs/msg/TwistStamped``; raises :class:`CdrError`."""
+    r = _Reader(data, "TwistStamped")
+    sec = r.int32("stamp_sec")
+    nanosec = r.uint32("stamp_nanosec")
+    frame_id = r.string("frame_id")
+    linear = r.vec3("linear")
+    angular = r.vec3("angular")
+    r.finish()
+    return TwistStamped(sec, nanosec, frame_id, linear, angular)
+
+
+def stamp_of(t_ns: int) -> tuple[int, int]:
+    """A time in nanoseconds as ``builtin_interfaces/Time`` (sec, nanosec)."""
+    sec, nanosec = divmod(t_ns, 1_000_000_000)
+    return sec, nanosec
+
+
 def _write_odometry(o: Odometry) -> _Writer:
     w = _Writer()
     w.int32(o.stamp_sec, "stamp_sec")
@@ -484,7 +547,11 @@ ODOMETRY_TYPE = RosType(
     "nav_msgs/msg/Odometry",
     "RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0",
 )
-_KNOWN_TYPES = {t.name: t for t in (TWIST_TYPE, ODOMETRY_TYPE)}
+TWIST_STAMPED_TYPE = RosType(
+    "geometry_msgs/msg/TwistStamped",
+    "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
+)
+_KNOWN_TYPES = {t.name: t for t in (TWIST_TYPE, TWIST_STAMPED_TYPE, ODOMETRY_TYPE)}
 
 _TYPE_NAME_RE = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/msg/([A-Z][A-Za-z0-9]*)$")
 _TYPE_HASH_RE = re.compile(r"^RIHS01_[0-9a-f]{64}$")

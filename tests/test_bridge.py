@@ -246,12 +246,15 @@ class FakeCdrRobot:
         rate: float = 50.0,
         pose0: tuple[float, float, float] = (3.0, -2.0, 1.0),
         rmw: bool = False,
+        stamped: bool = False,
     ) -> None:
         self.pose = BasePose(*pose0)
         self.v = self.w = 0.0
         self.t_last = time.monotonic()
         self.rmw = rmw
+        self.stamped = stamped
         self.twists: list[tuple[float, float, float, bytes | None]] = []
+        self.headers: list[tuple[int, str]] = []  # TwistStamped: (stamp ns, frame_id)
         self.bad_twists = 0
         self.published = 0
         self.lock = threading.Lock()
@@ -272,11 +275,17 @@ class FakeCdrRobot:
         t = time.monotonic()
         att = sample.attachment.to_bytes() if sample.attachment is not None else None
         try:
-            tw = cdr.decode_twist(sample.payload.to_bytes())
+            if self.stamped:
+                ts = cdr.decode_twist_stamped(sample.payload.to_bytes())
+                tw = cdr.Twist(ts.linear, ts.angular)
+            else:
+                tw = cdr.decode_twist(sample.payload.to_bytes())
         except cdr.CdrError:
             self.bad_twists += 1
             return
         with self.lock:
+            if self.stamped:
+                self.headers.append((ts.stamp_sec * 10**9 + ts.stamp_nanosec, ts.frame_id))
             self._advance(t)
             self.v, self.w = tw.linear[0], tw.angular[2]
             self.twists.append((t, self.v, self.w, att))
@@ -558,16 +567,21 @@ def test_cdr_robot_stale_odometry_malformed_cdr_and_killed_controller(launch, rt
 
 
 @pytest.mark.integration
-def test_rmw_zenoh_keys_and_attachment(launch, rt) -> None:
+@pytest.mark.parametrize("cmd_vel_type", ["Twist", "TwistStamped"])
+def test_rmw_zenoh_keys_and_attachment(launch, rt, cmd_vel_type) -> None:
     """--transport rmw-zenoh: CDR on rmw_zenoh data keys; every Twist carries rmw_zenoh's
-    33-byte attachment (sequence number from 1, source timestamp, GID)."""
+    33-byte attachment (sequence number from 1, source timestamp, GID).  TwistStamped (ROS 2
+    Jazzy's diff_drive_controller): its type's key, stamped at sending in ``base_link``."""
     sets = ["--set", "duration=3", "--set", "robots.0.backend_options.transport=rmw-zenoh",
-            "--set", "robots.0.backend_options.domain_id=7"]  # fmt: skip
+            "--set", "robots.0.backend_options.domain_id=7",
+            "--set", f"robots.0.backend_options.cmd_vel_type={cmd_vel_type}"]  # fmt: skip
     lc = launch(BRIDGE_CIRCLE, *sets, name="rmw")
-    cmd_key = cdr.rmw_zenoh_key("/cmd_vel", cdr.TWIST_TYPE, 7)
+    stamped = cmd_vel_type == "TwistStamped"
+    cmd_type = cdr.TWIST_STAMPED_TYPE if stamped else cdr.TWIST_TYPE
+    cmd_key = cdr.rmw_zenoh_key("/cmd_vel", cmd_type, 7)
     odom_key = cdr.rmw_zenoh_key("/odom", cdr.ODOMETRY_TYPE, 7)
     with rt.client_session(lc.endpoint) as s:
-        robot = FakeCdrRobot(s, cmd_key, odom_key, rmw=True)
+        robot = FakeCdrRobot(s, cmd_key, odom_key, rmw=True, stamped=stamped)
         try:
             rc = lc.child.wait(60)
         finally:
@@ -583,6 +597,14 @@ def test_rmw_zenoh_keys_and_attachment(launch, rt) -> None:
     assert len(atts) == summ["ticks"] + 2 and robot.twists[-1][1:3] == (0.0, 0.0)
     assert any(v > 0 for _, v, _, _ in robot.twists), "the robot was driven"
     assert json.loads((lc.out / "scenario.json").read_text())["robots"][0]["backend"] == "ros2"
+    assert robot.bad_twists == 0
+    if stamped:  # the stamp is the sending time, as the attachment's source timestamp
+        assert len(robot.headers) == len(atts) and {f for _, f in robot.headers} == {"base_link"}
+        assert all(
+            abs(st - a.source_timestamp_ns) < 1e9
+            for (st, _), a in zip(robot.headers, atts, strict=True)
+        )
+        assert [st for st, _ in robot.headers] == sorted(st for st, _ in robot.headers)
 
 
 @pytest.mark.integration

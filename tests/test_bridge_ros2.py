@@ -52,9 +52,9 @@ class FakeRosRobot:
     """A ROS 2 node playing a differential-drive robot: Twist in on /cmd_vel, exact unicycle
     kinematics, Odometry out on /odom at ``rate`` Hz (reliable, as RosAria publishes)."""
 
-    def __init__(self, rate: float, pose0: tuple[float, float, float]) -> None:
+    def __init__(self, rate: float, pose0: tuple[float, float, float], stamped: bool) -> None:
         import rclpy
-        from geometry_msgs.msg import Twist
+        from geometry_msgs.msg import Twist, TwistStamped
         from nav_msgs.msg import Odometry
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -72,8 +72,12 @@ class FakeRosRobot:
         self.v = self.w = 0.0
         self.t_last = time.monotonic()
         self.twists: list[tuple[float, float, float]] = []
+        #: TwistStamped: (stamp in s, frame_id, wall time at receipt) of each
+        self.stamps: list[tuple[float, str, float]] = []
         self.odom_published = 0
-        self.sub = self.node.create_subscription(Twist, "/cmd_vel", self._on_cmd, qos)
+        self.stamped = stamped
+        cls = TwistStamped if stamped else Twist
+        self.sub = self.node.create_subscription(cls, "/cmd_vel", self._on_cmd, qos)
         self.pub = self.node.create_publisher(Odometry, "/odom", qos)
         self.timer = self.node.create_timer(1.0 / rate, self._publish)
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -94,10 +98,14 @@ class FakeRosRobot:
 
     def _on_cmd(self, msg: Any) -> None:
         t = time.monotonic()
+        twist = msg.twist if self.stamped else msg
         with self.lock:
             self._advance(t)
-            self.v, self.w = msg.linear.x, msg.angular.z
+            self.v, self.w = twist.linear.x, twist.angular.z
             self.twists.append((t, self.v, self.w))
+            if self.stamped:
+                st = msg.header.stamp
+                self.stamps.append((st.sec + st.nanosec * 1e-9, msg.header.frame_id, time.time()))
 
     def _publish(self) -> None:
         from zentrack.messages.ros2 import quaternion_from_yaw
@@ -151,15 +159,16 @@ class Canary:
         return self.worst
 
 
-def drive(out: Path, duration: float, kill_at: float) -> int:
+def drive(out: Path, duration: float, kill_at: float, cmd_vel_type: str) -> int:
     """Inside the namespace: the robot node, then ``zentrack launch``; SIGKILL the controller
     ``kill_at`` s after the start; write result.json."""
-    robot = FakeRosRobot(ODOM_RATE, POSE0)
+    robot = FakeRosRobot(ODOM_RATE, POSE0, stamped=cmd_vel_type == "TwistStamped")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     argv = [sys.executable, "-m", "zentrack", "launch", str(BRIDGE_CIRCLE), "--out",
-            str(out / "run"), "--port", str(port), "--set", f"duration={duration}"]  # fmt: skip
+            str(out / "run"), "--port", str(port), "--set", f"duration={duration}",
+            "--set", f"robots.r1.backend_options.cmd_vel_type={cmd_vel_type}"]  # fmt: skip
     t_start = time.monotonic()
     lc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
@@ -199,6 +208,7 @@ def drive(out: Path, duration: float, kill_at: float) -> int:
         robot.close()
     with robot.lock:
         twists = list(robot.twists)
+        stamps = list(robot.stamps)
     result = {
         "rc": rc,
         "t_start": t_start,
@@ -207,6 +217,7 @@ def drive(out: Path, duration: float, kill_at: float) -> int:
         "stall": stall,
         "load": load,
         "twists": twists,
+        "stamps": stamps,
         "odom_published": robot.odom_published,
         "pose_final": list(robot.pose),
         "launcher": "".join(lines),
@@ -243,7 +254,12 @@ def mcap_counts(path: Path) -> Counter[str]:
         return Counter(ch.topic for _, ch, _ in make_reader(f).iter_messages())
 
 
-def test_rclpy_robot_drives_the_circle_and_stops_on_a_dead_controller(tmp_path, rt) -> None:
+@pytest.mark.parametrize("cmd_vel_type", ["Twist", "TwistStamped"])
+def test_rclpy_robot_drives_the_circle_and_stops_on_a_dead_controller(
+    tmp_path, rt, cmd_vel_type
+) -> None:
+    """``TwistStamped``: what ROS 2 Jazzy's diff_drive_controller takes; the robot node here
+    subscribes that type, and every command carries the bridge node's clock and base_link."""
     pytest.importorskip(
         "rclpy", reason="rclpy is not installed: the optional ros2 extra (pip install -e "
         "'.[test,ros2]')",
@@ -257,7 +273,7 @@ def test_rclpy_robot_drives_the_circle_and_stops_on_a_dead_controller(tmp_path, 
     argv = [
         "unshare", "--net", "--", "sh", "-c", 'ip link set lo up && exec "$@"', "sh",
         sys.executable, __file__, "drive", "--out", str(tmp_path),
-        "--duration", str(DURATION), "--kill-at", str(KILL_AT),
+        "--duration", str(DURATION), "--kill-at", str(KILL_AT), "--cmd-vel-type", cmd_vel_type,
     ]  # fmt: skip
     p = subprocess.Popen(
         argv, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -329,6 +345,15 @@ def test_rclpy_robot_drives_the_circle_and_stops_on_a_dead_controller(tmp_path, 
         f"test wall time {wall:.1f} s"
     )
     assert err < 0.10
+    stamps = res["stamps"]
+    if cmd_vel_type == "TwistStamped":
+        assert len(stamps) == len(twists) and {f for _, f, _ in stamps} == {"base_link"}
+        st = [s for s, _, _ in stamps]
+        assert st == sorted(st), "stamps never go back"
+        # the node's clock is the system clock here: a stamp is its sending time
+        assert all(abs(recv - s) < 5.0 for s, _, recv in stamps)
+    else:
+        assert stamps == []
     assert all(vw == (0.0, 0.0) for vw in after), "moved again after the deadman"
     assert twists[-1][1:] == [0.0, 0.0] and bridge["ros2"]["zero_twists_sent"] >= 2
     # timing, judged only when the machine kept time: a 100 Hz sleeper next to the robot node
@@ -353,5 +378,6 @@ if __name__ == "__main__":
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--duration", type=float, default=DURATION)
     ap.add_argument("--kill-at", type=float, default=KILL_AT)
+    ap.add_argument("--cmd-vel-type", default="Twist")
     a = ap.parse_args()
-    sys.exit(drive(a.out, a.duration, a.kill_at))
+    sys.exit(drive(a.out, a.duration, a.kill_at, a.cmd_vel_type))

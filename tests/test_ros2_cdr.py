@@ -20,22 +20,27 @@ from zentrack.messages.ros2 import (
     CDR_LE_HEADER,
     ODOMETRY_TYPE,
     RMW_ZENOH_ATTACHMENT_SIZE,
+    TWIST_STAMPED_TYPE,
     TWIST_TYPE,
     CdrError,
     Odometry,
     RmwZenohAttachment,
     Twist,
+    TwistStamped,
     bridge_key,
     dds_type_name,
     decode_odometry,
     decode_rmw_zenoh_attachment,
     decode_twist,
+    decode_twist_stamped,
     encode_odometry,
     encode_rmw_zenoh_attachment,
     encode_twist,
+    encode_twist_stamped,
     odometry_padding_spans,
     quaternion_from_yaw,
     rmw_zenoh_key,
+    stamp_of,
     yaw_from_quaternion,
 )
 
@@ -564,9 +569,78 @@ def _type_description_json(package: str, name: str) -> dict:
 @pytest.mark.ros2
 @pytest.mark.parametrize(
     ("ros_type", "package", "name"),
-    [(TWIST_TYPE, "geometry_msgs", "Twist"), (ODOMETRY_TYPE, "nav_msgs", "Odometry")],
+    [
+        (TWIST_TYPE, "geometry_msgs", "Twist"),
+        (TWIST_STAMPED_TYPE, "geometry_msgs", "TwistStamped"),
+        (ODOMETRY_TYPE, "nav_msgs", "Odometry"),
+    ],
 )
 def test_type_hashes_match_installed_interfaces(ros, ros_type, package, name):
     described = _type_description_json(package, name)
     hashes = {h["type_name"]: h["hash_string"] for h in described["type_hashes"]}
     assert hashes[ros_type.name] == ros_type.type_hash
+
+
+# --------------------------------------------------------------------------- TwistStamped
+
+STAMPED = [
+    TwistStamped(),
+    TwistStamped(12, 345_000_000, "base_link", (0.5, 0.0, 0.0), (0.0, 0.0, -0.25)),
+    TwistStamped(-(2**31), 2**32 - 1, "bás", (1e308, -0.0, 5e-324), (math.pi, 0.0, 1 / 3)),
+    TwistStamped(2**31 - 1, 0, "abc", (1.0, 2.0, 3.0), (4.0, 5.0, 6.0)),  # no padding
+]
+
+
+def _stamped_padding(t: TwistStamped) -> tuple[int, int]:
+    """[start, end) of the alignment padding before the twist's float64s (absolute)."""
+    start = 4 + 4 + 4 + 4 + len(t.frame_id.encode()) + 1
+    return start, start + (-(start - 4)) % 8
+
+
+def test_twist_stamped_bytes_by_hand():
+    t = STAMPED[1]
+    b = encode_twist_stamped(t)
+    body = struct.pack("<iII", 12, 345_000_000, 10) + b"base_link\x00"
+    body += bytes(-len(body) % 8) + struct.pack("<6d", 0.5, 0, 0, 0, 0, -0.25)
+    assert b == CDR_LE_HEADER + body
+    assert decode_twist_stamped(b) == t
+    assert _stamped_padding(STAMPED[3])[0] == _stamped_padding(STAMPED[3])[1]
+
+
+@pytest.mark.parametrize("t", STAMPED)
+def test_twist_stamped_round_trip_and_truncation(t):
+    b = encode_twist_stamped(t)
+    assert decode_twist_stamped(b) == t
+    for n in range(len(b)):
+        with pytest.raises(CdrError):
+            decode_twist_stamped(b[:n])
+
+
+def test_twist_stamped_refuses_bad_values():
+    with pytest.raises(CdrError, match="stamp_sec"):
+        encode_twist_stamped(TwistStamped(stamp_sec=2**31))
+    with pytest.raises(CdrError, match="linear"):
+        encode_twist_stamped(TwistStamped(linear=(math.nan, 0.0, 0.0)))
+    with pytest.raises(ValueError, match="stamp_nanosec"):
+        TwistStamped(stamp_nanosec=0.5)
+    assert stamp_of(12_345_000_000) == (12, 345_000_000)
+
+
+@pytest.mark.ros2
+@pytest.mark.parametrize("t", STAMPED)
+def test_twist_stamped_identical_to_rclpy_outside_padding(ros, t):
+    serialization = ros[0]
+    from geometry_msgs.msg import TwistStamped as RosTwistStamped
+
+    m = RosTwistStamped()
+    m.header.stamp.sec, m.header.stamp.nanosec = t.stamp_sec, t.stamp_nanosec
+    m.header.frame_id = t.frame_id
+    m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = t.linear
+    m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = t.angular
+    theirs = bytearray(serialization.serialize_message(m))
+    ours = encode_twist_stamped(t)
+    assert decode_twist_stamped(bytes(theirs)) == t
+    start, end = _stamped_padding(t)
+    theirs[start:end] = bytes(end - start)  # Fast-CDR leaves padding uninitialised
+    assert ours == bytes(theirs)
+    assert serialization.deserialize_message(ours, RosTwistStamped) == m
