@@ -124,7 +124,7 @@ class ControllerNode(RobotNode):
         self.state_pub = SeqPublisher(session, self.keys.state(self.name))
         self.publishers = [self.state_pub, self.cmd_pub]
 
-    def subscriptions(self) -> list[tuple[str, Any]]:
+    def topics(self) -> list[tuple[str, Any]]:
         return [(TOPIC_POSE, self.on_pose), (TOPIC_REFERENCE, self.on_ref)]
 
     def done_detail(self) -> str:

@@ -1,4 +1,9 @@
-"""Code the robot-side processes share beyond :mod:`zentrack.components.common`.
+"""The Node context every component process runs on, and the code robot-side processes
+share beyond :mod:`zentrack.components.common`.
+
+- :class:`Node` / :class:`RobotNode` and :func:`serve_nodes` / :func:`serve`: a component is
+  its callbacks and its core; the lifetime rules (subscribers before the token, the ``done``
+  Event last, undeclare, session close, one summary line) are written once, here.
 
 - :func:`load_scenario_arg`: ``--scenario FILE`` (TOML as written by a user, or the resolved
   JSON the launcher writes into the run folder) plus ``--set`` overrides.
@@ -17,9 +22,10 @@ import json
 import os
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
@@ -27,10 +33,12 @@ __all__ = [
     "ByRobot",
     "Counts",
     "LivenessWatch",
+    "Node",
     "RobotNode",
     "add_scenario_args",
     "load_scenario_arg",
     "robot_names",
+    "serve",
     "serve_nodes",
 ]
 
@@ -223,47 +231,110 @@ class ByRobot:
             self.sub.undeclare()
 
 
-class RobotNode:
-    """What a robot-side component (trajectory, controller) is for one robot: its callbacks
-    and its core.  The lifetime rules every such process follows live here and in
-    :func:`serve_nodes`, not in each component: subscribers before the liveliness token
-    (*alive means answering*), the ``done`` Event as the very last message (the logger's
-    drain waits for it), then the token goes, the session closes, one summary line.
+Callback = Callable[[Any], None]
 
-    A subclass sets ``component``, ``name`` and ``token_key``, lists its subscriptions in
-    :meth:`subscriptions` and says what it did in :meth:`done_detail` / :meth:`counters`;
-    its callbacks take ``self.lock`` while they publish (so ``done`` is really last) and record
-    the stamp they answered in ``self.last_stamp``."""
+
+class Node:
+    """What every component process is on its session, whatever it serves: its callbacks and
+    its core.  The lifetime rules live here and in :func:`serve`, not in each component:
+    subscribers first, then the liveliness token (*alive means answering*); at the end the
+    subscribers go, then the node's last words (a robot node's ``done`` Event: the logger's
+    drain waits for it), then the token; the session closes; one summary line.
+
+    A subclass sets ``component``, lists its subscriptions (key expression, callback) in
+    :meth:`subscriptions`, names its token in :attr:`token_key` and prints its
+    :meth:`summary`.  :meth:`run` is what the node does while the process lives: by default
+    it waits for SIGINT/SIGTERM; a node with a loop of its own (the sim's ticks) sets
+    ``has_loop`` and runs it there — in a thread of its own when a process serves several.
+    ``rc``: the node's exit status (the process exits with the largest)."""
 
     component = "node"
+    has_loop = False
+
+    def __init__(self, name: str, stop: Any, log: Any) -> None:
+        self.name = name
+        self.stop = stop
+        self.log = log
+        self.subs: list[Any] = []
+        self.token: Any = None
+        self.rc = 0
+
+    @property
+    def token_key(self) -> str:
+        raise NotImplementedError
+
+    def subscriptions(self) -> list[tuple[str, Callback]]:
+        """(key expression, callback) for each subscriber this node declares."""
+        return []
+
+    def subscribe(self, session: zenoh.Session) -> None:
+        self.subs = [session.declare_subscriber(k, cb) for k, cb in self.subscriptions()]
+
+    def announce(self, session: zenoh.Session) -> None:
+        """After every subscriber of the process: the liveliness token."""
+        self.token = session.liveliness().declare_token(self.token_key)
+
+    def run(self) -> None:
+        self.stop.wait()
+        self.log.info("stopping (signal %s)", self.stop.signum)
+
+    def last_words(self) -> None:
+        """The node's final messages: after its subscribers went, before its token goes."""
+
+    def close(self) -> None:
+        for s in self.subs:
+            with contextlib.suppress(Exception):  # the session may already be closed
+                s.undeclare()
+        self.last_words()
+        if self.token is not None:
+            self.token.undeclare()
+
+    def summary(self) -> None:
+        """The node's ``ZENTRACK_SUMMARY`` line (after the session closed)."""
+
+
+class RobotNode(Node):
+    """A :class:`Node` for one robot (trajectory, controller, sim): its subscriptions are
+    per-robot topics (:meth:`topics`), on its own keys — or, with several robots in a
+    process, one :class:`ByRobot` subscriber per topic for all of them — and its last word is
+    the ``done`` Event on the robot's ``event`` key.
+
+    A subclass sets ``component`` and ``name``, lists its topics in :meth:`topics` and says
+    what it did in :meth:`done_detail` / :meth:`counters`; its callbacks take ``self.lock``
+    while they publish (so ``done`` is really last) and record the stamp they answered in
+    ``self.last_stamp``."""
 
     def __init__(self, session: zenoh.Session, keys: Any, name: str, stop: Any, log: Any) -> None:
         from zentrack.components.common import Rejections, SeqPublisher
 
+        super().__init__(name, stop, log)
         self.keys = keys
         self.robot: str = keys.robot
-        self.name = name
-        self.stop = stop
-        self.log = log
         self.rejections = Rejections(log)
         self.received = Counts()
         self.lock = threading.Lock()
         self.ev_pub = SeqPublisher(session, keys.event)
         self.publishers: list[Any] = []  # the data publishers, for the summary
         self.last_stamp = 0.0
-        self.subs: list[Any] = []
-        self.token: Any = None
 
     @property
     def token_key(self) -> str:
         return str(self.keys.alive(self.component, self.name))
 
-    def subscriptions(self) -> list[tuple[str, Callable[[Any], None]]]:
-        """(topic, callback) for each per-robot topic this node listens to."""
+    def topics(self) -> list[tuple[str, Callback]]:
+        """(topic, callback) for each per-robot topic this node listens to (``cmd``: every
+        controller's commands)."""
         raise NotImplementedError
+
+    def subscriptions(self) -> list[tuple[str, Callback]]:
+        return [(topic_key(self.keys, topic), cb) for topic, cb in self.topics()]
 
     def done_detail(self) -> str:
         return ""
+
+    def head(self) -> dict[str, Any]:
+        """Summary fields between ``robot`` and ``published``."""
+        return {}
 
     def counters(self) -> dict[str, Any]:
         return {}
@@ -279,33 +350,25 @@ class RobotNode:
             return None
         return decode_or_reject(kind, sample, self.rejections)
 
-    def subscribe(self, session: zenoh.Session) -> None:
-        self.subs = [
-            session.declare_subscriber(self.keys.of(topic), cb)
-            for topic, cb in self.subscriptions()
-        ]
+    def put_event(self, stamp: float, kind: str, detail: str) -> None:
+        """An Event of this node on its robot's ``event`` key."""
+        from zentrack.messages.wire import Event, event_source
 
-    def announce(self, session: zenoh.Session) -> None:
-        self.token = session.liveliness().declare_token(self.token_key)
-
-    def close(self) -> None:
-        from zentrack.messages.wire import EVENT_DONE, Event, event_source
-
-        for s in self.subs:
-            with contextlib.suppress(Exception):
-                s.undeclare()
-        with self.lock:  # the very last message: the logger's drain waits for it
-            self.ev_pub.put(
-                Event(
-                    stamp=self.last_stamp,
-                    seq=self.ev_pub.next_seq(),
-                    kind=EVENT_DONE,
-                    detail=self.done_detail(),
-                    source=event_source(self.component, self.name),
-                )
+        self.ev_pub.put(
+            Event(
+                stamp=stamp,
+                seq=self.ev_pub.next_seq(),
+                kind=kind,
+                detail=detail,
+                source=event_source(self.component, self.name),
             )
-        if self.token is not None:
-            self.token.undeclare()
+        )
+
+    def last_words(self) -> None:
+        from zentrack.messages.wire import EVENT_DONE
+
+        with self.lock:  # the very last message: the logger's drain waits for it
+            self.put_event(self.last_stamp, EVENT_DONE, self.done_detail())
 
     def summary(self) -> None:
         from zentrack.components.common import print_summary
@@ -314,6 +377,7 @@ class RobotNode:
             self.component,
             self.name,
             robot=self.robot,
+            **self.head(),
             published={p.key: p.count for p in (*self.publishers, self.ev_pub)},
             received=self.received.snapshot(),
             rejected=dict(self.rejections.counts),
@@ -321,37 +385,120 @@ class RobotNode:
         )
 
 
-def serve_nodes(args: Any, log: Any, make: Callable[[zenoh.Session, Any], list[RobotNode]]) -> int:
-    """The body of a trajectory or controller process: open the session, build the nodes
-    (one per robot served), subscribe them — each on its own keys, or with several robots one
-    :class:`ByRobot` subscriber per topic — declare their tokens, wait for SIGINT/SIGTERM,
-    then undeclare, ``done``, tokens, session, summaries (:class:`RobotNode`)."""
-    from zentrack.components.common import StopSignal, open_session, zenoh_config
-    from zentrack.messages.wire import every_robot
+def topic_key(keys: Any, topic: str) -> str:
+    """The key of one robot's topic (``cmd``: every controller's, ``…/cmd/*``)."""
+    from zentrack.messages.wire import TOPIC_CMD
 
-    stop = StopSignal()
-    with open_session(zenoh_config(args)) as session:
-        nodes = make(session, stop)
-        shared: list[ByRobot] = []
-        if len(nodes) == 1:
-            nodes[0].subscribe(session)
-        else:
-            by_topic: dict[str, dict[str, Callable[[Any], None]]] = {}
-            for n in nodes:
-                for topic, cb in n.subscriptions():
-                    by_topic.setdefault(topic, {})[n.robot] = cb
-            shared = [
-                ByRobot(session, args.prefix, every_robot(args.prefix, topic), handlers)
-                for topic, handlers in by_topic.items()
-            ]
+    return str(keys.cmd_any if topic == TOPIC_CMD else keys.of(topic))
+
+
+def every_robot_key(prefix: str, topic: str) -> str:
+    """The key of a topic of every robot (``cmd``: every controller's, ``…/*/cmd/*``)."""
+    from zentrack.messages.wire import TOPIC_CMD, every_robot
+
+    return every_robot(prefix, topic, "*" if topic == TOPIC_CMD else None)
+
+
+N = TypeVar("N", bound=Node)
+
+
+def serve_nodes(
+    args: Any,
+    log: Any,
+    make: Callable[[zenoh.Session, Any], Sequence[N]],
+    stop: Any = None,
+) -> int:
+    """The body of a component process: its session (:func:`open_session` of the flags), a
+    stop signal (default: :class:`StopSignal` with its watchdog), then :func:`serve`."""
+    from zentrack.components.common import StopSignal, open_session, zenoh_config
+
+    stop = StopSignal() if stop is None else stop
+    return serve(open_session(zenoh_config(args)), args.prefix, log, make, stop)
+
+
+def serve(
+    opened: AbstractContextManager[Any],
+    prefix: str,
+    log: Any,
+    make: Callable[[Any, Any], Sequence[N]],
+    stop: Any,
+) -> int:
+    """The lifetime of a process' nodes on one session (``opened``: a context manager that
+    gives the session and closes it): build the nodes (one per robot served, or the one
+    node of the process), subscribe them — each on its own keys, or with several robots one
+    :class:`ByRobot` subscriber per topic — declare their tokens, run them (wait for the stop
+    signal; a node with a loop runs it, several in a thread each), then undeclare, last words
+    (``done``), tokens, session, summaries (:class:`Node`).  An error is logged and the exit
+    status is 1; the nodes still close and print their summaries.  Returns the largest
+    ``rc``."""
+    nodes: list[N] = []
+    try:
+        with opened as session:
+            nodes = list(make(session, stop))
+            shared: list[ByRobot] = []
+            try:
+                shared = _subscribe(session, prefix, nodes)
+                for n in nodes:
+                    n.announce(session)
+                _run(nodes, stop, log)
+            except Exception as e:
+                log.error("%s failed: %s: %s", nodes[0].component, type(e).__name__, e)
+                for n in nodes:
+                    n.rc = max(n.rc, 1)
+            finally:
+                for b in shared:
+                    b.undeclare()
+                for n in nodes:
+                    n.close()
+    finally:
         for n in nodes:
-            n.announce(session)
+            n.summary()
+    return max((n.rc for n in nodes), default=0)
+
+
+def _subscribe(session: Any, prefix: str, nodes: Sequence[Node]) -> list[ByRobot]:
+    """Every node's subscribers; robot nodes of a process serving several robots share one
+    :class:`ByRobot` per topic.  The shared subscribers (to undeclare first)."""
+    robots = [n for n in nodes if isinstance(n, RobotNode)]
+    if len(robots) < 2:
+        robots = []
+    for n in nodes:
+        if n not in robots:
+            n.subscribe(session)
+    by_topic: dict[str, dict[str, Callback]] = {}
+    for r in robots:
+        for topic, cb in r.topics():
+            by_topic.setdefault(topic, {})[r.robot] = cb
+    return [
+        ByRobot(session, prefix, every_robot_key(prefix, topic), handlers)
+        for topic, handlers in by_topic.items()
+    ]
+
+
+#: longest the main thread blocks at once joining the nodes' threads: CPython runs a signal
+#: handler only once the main thread is back in the interpreter
+JOIN_SLICE = 0.2
+
+
+def _run(nodes: Sequence[Node], stop: Any, log: Any) -> None:
+    if len(nodes) == 1:
+        nodes[0].run()
+        return
+    if not any(n.has_loop for n in nodes):
         stop.wait()
         log.info("stopping (signal %s)", stop.signum)
-        for b in shared:
-            b.undeclare()
-        for n in nodes:
-            n.close()
-    for n in nodes:
-        n.summary()
-    return 0
+        return
+
+    def one(n: Node) -> None:
+        try:
+            n.run()
+        except Exception as e:  # one robot's failure must not hide the others' summaries
+            log.error("%s: %s: %s", n.name, type(e).__name__, e)
+            n.rc = max(n.rc, 1)
+
+    threads = [threading.Thread(target=one, args=(n,), name=f"node-{n.name}") for n in nodes]
+    for t in threads:
+        t.start()
+    for t in threads:
+        while t.is_alive():
+            t.join(JOIN_SLICE)

@@ -114,7 +114,7 @@ class TrajectoryNode(RobotNode):
         self.ref_pub = SeqPublisher(session, keys.reference)
         self.publishers = [self.ref_pub]
 
-    def subscriptions(self) -> list[tuple[str, Any]]:
+    def topics(self) -> list[tuple[str, Any]]:
         return [(TOPIC_POSE, self.on_pose)]
 
     def done_detail(self) -> str:

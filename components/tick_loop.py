@@ -1,0 +1,396 @@
+"""One robot's run and its tick loops (lockstep, realtime) over a :class:`Backend`.
+
+:class:`Robot` is the state shared between the tick loop and Zenoh's callback threads (the
+scenario's robot, its plant, the safety layer's state, pending selects); :class:`Outputs` is
+what it publishes (Pose, Applied, Events); :func:`run_lockstep` and :func:`run_realtime` are
+the loops (timing: components/sim.py, docs/runtime.md), :class:`PlantBackend` the simulated
+plant under the realtime loop.  The process around them — subscribers, token, waits, ``done``,
+summary — is :class:`~zentrack.components.sim.SimNode` on the Node context
+(components/node.py); the ROS 2 bridge runs the same loop over its own backend.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Iterable
+from typing import Any
+
+import zenoh
+
+from zentrack.components.backend import Backend
+from zentrack.components.common import Rejections, SeqPublisher, Ticker
+from zentrack.components.node import load_scenario_arg
+from zentrack.control import supervisor as sup
+from zentrack.control.laws import PoseIn
+from zentrack.control.plant import plant_init, plant_measure, plant_step
+from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
+from zentrack.control.spec import initial_pose, n_ticks
+from zentrack.messages.wire import Applied, Event, Keys, Pose, Select, Twist, event_source
+
+#: a select stamped within this of a tick's stamp belongs to that tick (as in simulate.py)
+STAMP_EPS = 1e-9
+#: longest the main thread blocks at once (see Robot.wait_until)
+WAIT_SLICE = 0.2
+#: realtime: how many recent poses' publish times a robot keeps (a command answering an
+#: older one is stale by far: 64 ticks is 6.4 s at 10 Hz, cmd_timeout is 0.3 s)
+POSE_TIMES_KEPT = 64
+#: realtime: how many answer round trips per controller the summary's percentiles cover
+RTT_KEPT = 10_000
+#: the deadman wakes this long after a command's cmd_timeout (decide() needs age > timeout)
+STALE_EPS = 1e-4
+
+
+class Robot:
+    """One robot's run: its scenario, plant, safety layer and selection — the state shared
+    between its tick loop and Zenoh's callback threads (``cond`` guards it)."""
+
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        log: Any,
+        component: str = "sim",
+        robot: str | None = None,
+        name: str | None = None,
+    ) -> None:
+        robot = args.robot if robot is None else robot
+        self.log = log
+        self.component = component  # "sim" or "bridge": liveliness token, Event.source
+        if args.scenario:
+            sc = load_scenario_arg(args.scenario, args.overrides)
+        else:
+            sel = args.selected or "fixed"
+            doc = {
+                "name": "standalone",
+                "robots": [
+                    {
+                        "name": robot,
+                        "selected": sel,
+                        "controllers": [{"name": sel, "law": "fixed"}],
+                    }
+                ],
+            }
+            sc = load_scenario_arg_dict(doc, args.overrides)
+        self.sc = sc
+        self.spec = sc.robot(robot)
+        self.T = sc.T
+        self.n = n_ticks(sc.duration, sc.T)
+        self.timing = args.timing or sc.timing
+        self.lockstep_timeout = sc.lockstep_timeout
+        self.name = name or args.name or robot
+        self.source = event_source(component, self.name)
+        selected = args.selected or self.spec.selected or self.spec.controllers[0].name
+        self.keys = Keys(robot, args.prefix)
+        self.safety = self.spec.safety
+        self.plant = plant_init(self.spec.plant, initial_pose(self.spec), sc.seed)
+
+        self.cond = threading.Condition()
+        self.sv = sup.init(selected)
+        self.k = -1  # tick in progress (pose published, waiting for the answer)
+        self.t0 = time.monotonic()  # realtime clock origin (reset at tick 0)
+        self.selects: list[tuple[float, int, str]] = []
+        self.arrivals = 0
+        self.alive: set[str] = set()
+        #: malformed input of the robot's callbacks and of its backend, per key
+        self.rejections = Rejections(log)
+        self.stats = {"ticks": 0, "dropouts": 0, "late_answers": 0}
+        #: realtime: when (robot clock) each recent pose went out, by seq — a command's age
+        #: counts from its pose's (one clock, this robot's; see control/supervisor.py)
+        self.pose_times: dict[int, float] = {}
+        #: realtime: pose out → its answer in, per controller (s, this robot's clock only: the
+        #: round trip through every host on the way, whatever their clocks say); the last
+        #: RTT_KEPT of each, so an hours-long session does not grow without bound
+        self.answer_rtt: dict[str, deque[float]] = {}
+        #: realtime: the tick clock starts this long after "go" (s).  A process serving
+        #: several robots spreads them over the period (robot i of n at i·T/n): their ticks,
+        #: and the answers they wait for, do not all queue for one GIL at the same instant
+        self.phase = 0.0
+
+    # ---- the callbacks' core (Zenoh threads) ----------------------------------------------
+
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def on_twist(self, controller: str, tw: Twist) -> None:
+        """A decoded command of ``controller`` (the key names the source, not the payload)."""
+        with self.cond:
+            if self.timing == "realtime":
+                now, since = self.now(), self.pose_times.get(tw.pose_seq)
+                if since is not None:
+                    rtts = self.answer_rtt.get(controller)
+                    if rtts is None:
+                        rtts = self.answer_rtt[controller] = deque(maxlen=RTT_KEPT)
+                    rtts.append(now - since)
+                self.sv, recorded = sup.on_cmd_at(
+                    self.sv, self.safety, controller, tw.v, tw.w, tw.pose_seq, since, now
+                )
+                if not recorded:
+                    return
+            else:
+                self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, self.k * self.T)
+            if controller == self.sv.selected and tw.pose_seq == self.k:
+                self.cond.notify_all()
+            elif controller == self.sv.selected and tw.pose_seq < self.k:
+                self.stats["late_answers"] += 1
+
+    def on_select(self, sel: Select) -> None:
+        """A decoded Select: it takes effect at its tick (:meth:`due_selects`)."""
+        with self.cond:
+            self.arrivals += 1
+            self.selects.append((sel.stamp, self.arrivals, sel.controller))
+            self.cond.notify_all()
+
+    def on_alive(self, key: str, alive: bool) -> None:
+        name = key.rsplit("/", 1)[1]
+        with self.cond:
+            (self.alive.add if alive else self.alive.discard)(name)
+        self.log.info("controller %s %s", name, "alive" if alive else "gone")
+
+    # ---- tick-loop helpers (main thread, called with self.cond held) --------------------
+
+    def due_selects(self, k: int) -> list[tuple[str, str]]:
+        """on_select for every select due at tick k, in (stamp, arrival) order; the events."""
+        tk = k * self.T
+        due = sorted(s for s in self.selects if s[0] <= tk + STAMP_EPS)
+        self.selects = [s for s in self.selects if s[0] > tk + STAMP_EPS]
+        events = []
+        for _, _, name in due:
+            self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive))
+            events.append(("select" if ok else "select_refused", reason))
+        return events
+
+    def wait_until(self, pred: Any, timeout: float) -> bool:
+        """``cond.wait_for`` in bounded slices (called with the condition held): CPython runs
+        a signal handler only once the main thread is back in the interpreter."""
+        deadline = time.monotonic() + timeout
+        while not pred():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            self.cond.wait(min(left, WAIT_SLICE))
+        return True
+
+    def answered(self, k: int) -> bool:
+        cmd = self.sv.latest.get(self.sv.selected)
+        return cmd is not None and cmd.pose_seq == k
+
+    def stale_at(self) -> float:
+        """Monotonic time when the selected controller's latest command goes stale (inf: no
+        command yet, or the deadman already holds the robot)."""
+        cmd = self.sv.latest.get(self.sv.selected)
+        if cmd is None or self.sv.deadman:
+            return math.inf
+        return self.t0 + cmd.since + self.safety.cmd_timeout + STALE_EPS
+
+    def wait_answer(self, k: int, deadline: float, stop: threading.Event, after_gap: bool) -> None:
+        """Realtime: wait until the selected controller answers tick k, the next tick is due,
+        or its latest command goes stale — then the deadman acts at once, not at the next
+        tick (a robot stops at most ``cmd_timeout`` after the pose of the last command it
+        applied, plus the time to its next pose).  A command already stale when the pose went
+        out decides at once too — except right after ticks without a pose (``after_gap``:
+        drop-outs, or a frozen process), which nobody could answer: then the controller gets
+        the tick to answer."""
+        t_pose = time.monotonic()
+        while True:
+            stale = self.stale_at()
+            if stale <= t_pose and not after_gap:
+                return
+            until = deadline if stale <= t_pose else min(deadline, stale)
+            if self.wait_until(lambda: self.answered(k) or stop.is_set(), until - time.monotonic()):
+                return
+            now = time.monotonic()
+            if now >= deadline or t_pose < self.stale_at() <= now:
+                return
+
+
+def rtt_stats(values: Iterable[float]) -> dict[str, float]:
+    """p50 / p99 / max of round trips, in ms (nearest rank)."""
+    v = sorted(values)
+
+    def rank(q: float) -> float:
+        return round(1e3 * v[min(len(v) - 1, max(0, math.ceil(q * len(v)) - 1))], 3)
+
+    return {"n": len(v), "p50": rank(0.5), "p99": rank(0.99), "max": round(1e3 * v[-1], 3)}
+
+
+def load_scenario_arg_dict(doc: dict[str, Any], overrides: list[str]) -> Any:
+    from zentrack.components.scenario import load_scenario
+
+    return load_scenario(doc, overrides)
+
+
+class Outputs:
+    """What a robot publishes: Pose, Applied and (through ``event``, its node's publisher)
+    Events, each logged.  A backend gets it to say what happened (``events``)."""
+
+    def __init__(self, session: zenoh.Session, robot: Robot, event: SeqPublisher) -> None:
+        k = robot.keys
+        self.robot = robot
+        self.pose = SeqPublisher(session, k.pose)
+        self.applied = SeqPublisher(session, k.applied)
+        self.event = event
+
+    def events(self, stamp: float, events: tuple[tuple[str, str], ...] | list) -> None:
+        for kind, detail in events:
+            level = 30 if kind in ("deadman", "select_refused", "timeout") else 20
+            self.robot.log.log(level, "t=%.2f %s: %s", stamp, kind, detail)
+            self.event.put(
+                Event(
+                    stamp=stamp,
+                    seq=self.event.next_seq(),
+                    kind=kind,
+                    detail=detail,
+                    source=self.robot.source,
+                )
+            )
+
+    def put_pose(self, k: int, stamp: float, p: Any) -> None:
+        self.pose.put(Pose(stamp=stamp, seq=k, x=p.x, y=p.y, theta=p.theta, v=p.v, w=p.w))
+
+    def put_applied(self, k: int, stamp: float, d: sup.Decision) -> None:
+        self.applied.put(
+            Applied(
+                stamp=stamp,
+                seq=self.applied.next_seq(),
+                v=d.v,
+                w=d.w,
+                controller=d.source,
+                saturated=d.saturated,
+                pose_seq=k,
+                selected=d.selected,
+                sat_v=d.sat_v,
+                sat_w=d.sat_w,
+                cmd_seq=d.cmd_seq,
+            )
+        )
+
+
+def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
+    """The robot is the clock.  Returns True when all ticks ran.  Each tick is
+    ``control/robot.py``'s, as in ``zentrack simulate``: only the answers come over Zenoh.
+
+    Tick k's Applied (and its Events) go out just after pose k+1, not before it: the next
+    pose is on the critical path of the run, the record of the last decision is not (readers
+    align Applied by ``pose_seq``; each key's order is unchanged)."""
+    held = (0.0, 0.0)
+    deferred: tuple[int, float, sup.Decision] | None = None
+
+    def flush() -> None:
+        nonlocal deferred
+        if deferred is not None:
+            k_, tk_, dec_ = deferred
+            deferred = None
+            out.put_applied(k_, tk_, dec_)
+            out.events(tk_, dec_.events)
+
+    try:
+        for k in range(r.n):
+            if stop.is_set():
+                return False
+            tk = k * r.T
+            with r.cond:
+                ev = r.due_selects(k)
+                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, held))
+                r.sv, r.plant = rs.sv, rs.plant
+            r.stats["ticks"] += 1
+            if p is None:  # drop-out: nothing published, the last command is held
+                flush()
+                out.events(tk, [*ev, *ev2])
+                r.stats["dropouts"] += 1
+                r.plant = dropout_tick(r.spec, rs, r.T).plant
+                continue
+            with r.cond:
+                r.k = k
+            out.put_pose(k, tk, p)
+            flush()
+            out.events(tk, [*ev, *ev2])
+            with r.cond:
+                r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+                if stop.is_set():
+                    return False
+                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, held), k, r.T)
+                r.sv, r.plant, held = rs.sv, rs.plant, rs.held
+            deferred = (k, tk, dec)
+        return True
+    finally:
+        flush()
+
+
+class PlantBackend(Backend):
+    """The simulated plant: tick k's command is integrated over the tick (at the start of tick
+    k + 1, over the ticks since the last one); a drop-out holds the last command.  After a gap
+    longer than ``cmd_timeout`` (the process was frozen or starved: ticks skipped) the command
+    is held for ``cmd_timeout`` only, then zero — what a robot's own deadman allows."""
+
+    def __init__(self, r: Robot) -> None:
+        self.r = r
+        self.held = (0.0, 0.0)
+        self.k_prev: int | None = None
+
+    def measure(self, k: int) -> PoseIn | None:
+        r = self.r
+        if self.k_prev is not None:
+            dt = (k - self.k_prev) * r.T
+            hold = min(dt, max(r.T, r.safety.cmd_timeout))
+            r.plant = plant_step(r.spec.plant, r.plant, self.held[0], self.held[1], hold)
+            if dt > hold:
+                r.plant = plant_step(r.spec.plant, r.plant, 0.0, 0.0, dt - hold)
+        self.k_prev = k
+        return plant_measure(r.spec.plant, r.plant)
+
+    def actuate(self, k: int, v: float, w: float) -> None:
+        self.held = (v, w)
+
+
+def run_realtime(
+    r: Robot, out: Outputs, stop: threading.Event, backend: Backend | None = None
+) -> tuple[bool, Ticker]:
+    """10 Hz on the monotonic clock.  Returns (all ticks ran, the ticker)."""
+    be = PlantBackend(r) if backend is None else backend
+    if r.phase > 0 and stop.wait(r.phase):  # see Robot.phase
+        return False, Ticker(r.T, stop)
+    ticker = Ticker(r.T, stop)
+    with r.cond:
+        r.t0 = ticker.start
+    while True:
+        k = ticker.wait_next()
+        if k is None:
+            return False, ticker
+        if k >= r.n:
+            return True, ticker
+        tk = k * r.T
+        with r.cond:
+            ev = r.due_selects(k)
+            r.sv, ev2 = sup.begin_tick(r.sv)
+        out.events(tk, [*ev, *ev2])
+        p = be.measure(k)
+        r.stats["ticks"] += 1
+        if p is None:
+            r.stats["dropouts"] += 1
+            be.dropout(k)
+            continue
+        with r.cond:
+            after_gap = r.k >= 0 and k - r.k > 1
+            r.k = k
+            r.pose_times[k] = r.now()
+            r.pose_times.pop(k - POSE_TIMES_KEPT, None)
+        out.put_pose(k, tk, p)
+        with r.cond:
+            r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
+            r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k)
+        be.actuate(k, dec.v, dec.w)
+        out.put_applied(k, tk, dec)
+        out.events(tk, dec.events)
+
+
+__all__ = [
+    "Outputs",
+    "PlantBackend",
+    "Robot",
+    "rtt_stats",
+    "run_lockstep",
+    "run_realtime",
+]
