@@ -30,6 +30,7 @@ import threading
 import time
 from typing import Any
 
+from zentrack.components.node import Node
 from zentrack.messages.logfile import McapLog, run_metadata
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -363,14 +364,110 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class LoggerNode(Node):
+    """The logger on the Node context: its callback (:meth:`Recorder.on_sample`: every data
+    sample), its liveliness watch (declared before the token, like any subscriber) and its
+    core, the recorder and the drain.  It runs until SIGINT/SIGTERM, then drains (see the
+    module's docstring); its last words: the recorder writes what is buffered, before the
+    token goes.  Its summary finishes the MCAP file."""
+
+    component = "logger"
+
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        name: str,
+        own_key: str,
+        mlog: McapLog,
+        ignore: tuple[str, ...],
+        stop: Any,
+        log: Any,
+    ) -> None:
+        super().__init__(name, stop, log)
+        self.args = args
+        self.own_key = own_key
+        self.mlog = mlog
+        self.ignore = ignore
+        self.rec = Recorder(mlog, args.queue_size, args.write_delay, log)
+        self.watch = AliveWatch(own_key, args.prefix)
+        self.rec.on_event = self.watch.on_event
+        self.watch_keys = [alive_all(args.prefix), f"{args.prefix}/{RUN_CHUNK}/{TOPIC_ALIVE}/**"]
+        self.watchers: list[Any] = []
+        self.liveliness: Any = None
+        self.drain: dict[str, Any] = {}
+        self.t0 = time.monotonic()
+        self.finished = False
+
+    @property
+    def token_key(self) -> str:
+        return self.own_key
+
+    def subscriptions(self) -> list[tuple[str, Any]]:
+        return [(all_keys(self.args.prefix), self.rec.on_sample)]
+
+    def announce(self, session: Any) -> None:
+        self.liveliness = session.liveliness()
+        self.watchers = [
+            self.liveliness.declare_subscriber(k, self.watch.on_sample, history=True)
+            for k in self.watch_keys
+        ]
+        super().announce(session)
+        self.log.info("recording %s/** to %s", self.args.prefix, self.args.out)
+
+    def run(self) -> None:
+        super().run()
+        a = self.args
+        self.watch.query(self.liveliness, self.watch_keys, min(1.0, a.drain_timeout))
+        self.drain = _drain(self.watch, a.drain_timeout, a.drain_grace, self.ignore, self.log)
+
+    def last_words(self) -> None:
+        self.rec.stop()
+
+    def close(self) -> None:
+        super().close()
+        for w in self.watchers:
+            with contextlib.suppress(Exception):
+                w.undeclare()
+
+    def summary(self) -> None:
+        """Finish the MCAP file (once: also when the session never opened) and print the
+        summary line."""
+        if self.finished:
+            return
+        self.finished = True
+        from zentrack.components.common import print_summary
+
+        rec, log = self.rec, self.log
+        rec.stop()
+        if rec.error is not None:
+            self.rc = 1
+        extra = {
+            "received": rec.received,
+            "dropped": rec.drops.total,
+            "dropped_per_key": dict(rec.drops.counts),
+            "queue_size": rec.queue_size,
+            "queue_high_water": rec.high_water,
+            "drain": self.drain,
+            "duration_s": round(time.monotonic() - self.t0, 3),
+        }
+        try:
+            summary = self.mlog.close(extra)
+        except Exception as e:
+            log.error("could not finish %s: %s: %s", self.args.out, type(e).__name__, e)
+            summary = {**self.mlog.stats(), **extra}
+            self.rc = 1
+        if rec.drops.total:
+            log.warning(
+                "dropped %d samples (queue full or writer failure): %s",
+                rec.drops.total,
+                dict(rec.drops.counts),
+            )
+        print_summary("logger", self.name, out=self.args.out, **summary)
+
+
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.components.common import (
-        StopSignal,
-        open_session,
-        print_summary,
-        setup_logging,
-        zenoh_config,
-    )
+    from zentrack.components.common import StopSignal, setup_logging
+    from zentrack.components.node import serve_nodes
 
     args = build_parser().parse_args(argv)
     _fix_mmap_threshold()
@@ -409,64 +506,11 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         print(f"zentrack logger: --out {args.out}: {e}", file=sys.stderr)
         return 2
-    rec = Recorder(mlog, args.queue_size, args.write_delay, log)
-    watch = AliveWatch(own_key, args.prefix)
-    rec.on_event = watch.on_event
-    drain: dict[str, Any] = {}
-    summary: dict[str, Any] = {}
-    rc = 0
-    t0 = time.monotonic()
+    node = LoggerNode(args, name, own_key, mlog, ignore, stop, log)
     try:
-        with open_session(zenoh_config(args)) as session:
-            sub = session.declare_subscriber(all_keys(args.prefix), rec.on_sample)
-            liv = session.liveliness()
-            watch_keys = [alive_all(args.prefix), f"{args.prefix}/{RUN_CHUNK}/{TOPIC_ALIVE}/**"]
-            watchers = [
-                liv.declare_subscriber(k, watch.on_sample, history=True) for k in watch_keys
-            ]
-            token = liv.declare_token(own_key)
-            log.info("recording %s/** to %s", args.prefix, args.out)
-            stop.wait()
-            watch.query(liv, watch_keys, min(1.0, args.drain_timeout))
-            drain = _drain(watch, args.drain_timeout, args.drain_grace, ignore, log)
-            with contextlib.suppress(Exception):
-                sub.undeclare()
-            rec.stop()
-            with contextlib.suppress(Exception):
-                token.undeclare()
-            for w in watchers:
-                with contextlib.suppress(Exception):
-                    w.undeclare()
-    except Exception as e:
-        log.error("logger failed: %s: %s", type(e).__name__, e)
-        rc = 1
+        return serve_nodes(args, log, lambda session, stop: [node], stop)
     finally:
-        rec.stop()
-        if rec.error is not None:
-            rc = 1
-        extra = {
-            "received": rec.received,
-            "dropped": rec.drops.total,
-            "dropped_per_key": dict(rec.drops.counts),
-            "queue_size": rec.queue_size,
-            "queue_high_water": rec.high_water,
-            "drain": drain,
-            "duration_s": round(time.monotonic() - t0, 3),
-        }
-        try:
-            summary = mlog.close(extra)
-        except Exception as e:
-            log.error("could not finish %s: %s: %s", args.out, type(e).__name__, e)
-            summary = {**mlog.stats(), **extra}
-            rc = 1
-        if rec.drops.total:
-            log.warning(
-                "dropped %d samples (queue full or writer failure): %s",
-                rec.drops.total,
-                dict(rec.drops.counts),
-            )
-        print_summary("logger", name, out=args.out, **summary)
-    return rc
+        node.summary()  # a no-op once serve_nodes printed it; else the session never opened
 
 
 def _drain(
