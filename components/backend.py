@@ -1,8 +1,8 @@
 """The robot backend interface: the plant side of a robot process's realtime loop, and the
 registry of backends a scenario's ``backend = "<name>"`` can name.
 
-``components/sim.py`` runs the loop (ticker, selection, safety layer, command age, Applied and
-Events) over a :class:`Backend`: ``PlantBackend`` (same file) is the simulated robot, the ROS
+``components/tick_loop.py`` runs the loop (ticker, selection, safety layer, command age, Applied and
+Events) over a :class:`Backend`: ``PlantBackend`` (that file) is the simulated robot, the ROS
 2 bridge's ``RosRobot`` (``components/bridge.py``) a real one.  A new robot backend is a
 subclass of this plus a :class:`BackendKind` — built in, or from another package through the
 ``zentrack.backends`` entry point group (docs/extending.md).  Every backend but ``sim`` drives
@@ -54,7 +54,7 @@ def _options_as_dict(options: Mapping[str, Any] | None) -> dict[str, Any]:
 @dataclass(frozen=True)
 class BackendKind:
     """A robot backend as data.  ``make(session, outputs, robot, options, log)`` builds the
-    :class:`Backend` of one robot process (``robot``: components/sim.py's ``Robot`` — its
+    :class:`Backend` of one robot process (``robot``: components/tick_loop.py's ``Robot`` — its
     spec, period, safety; ``outputs``: where Events go); ``options(backend_options)`` checks
     the scenario's ``[robots.backend_options]`` (raise ``ValueError("field: why")``) and
     returns what ``make`` gets."""
@@ -78,7 +78,7 @@ def _ros2_options(options: Mapping[str, Any] | None) -> Any:
 
 
 def _make_sim(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
-    from zentrack.components.sim import PlantBackend
+    from zentrack.components.tick_loop import PlantBackend
 
     return PlantBackend(robot)
 

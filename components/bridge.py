@@ -2,7 +2,7 @@
 zentrack robot component, drop-in for ``zentrack sim``.
 
 It is the simulator's process with the plant swapped for the robot (components/sim.py's
-:func:`run_robot` and realtime loop, the same safety layer and selection): it publishes Pose,
+:func:`run_robot`, components/tick_loop.py's realtime loop, the same safety layer and selection): it publishes Pose,
 Applied and Events, subscribes ``cmd/*`` and ``select``, and on the ROS side subscribes
 ``nav_msgs/msg/Odometry`` (default ``odom``) and publishes ``geometry_msgs/msg/Twist``
 (default ``cmd_vel``).  At each tick (1/T on the drift-free ticker) the latest odometry is
