@@ -34,6 +34,7 @@ from zentrack.components.node import (
     robot_names,
     serve_nodes,
 )
+from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.lookahead import Ahead, plan
 from zentrack.control.spec import n_ticks
@@ -97,7 +98,8 @@ def trajectory_config(args: argparse.Namespace, robot: str) -> TrajectoryConfig:
         lookahead = 1 if args.timing == "lockstep" else 0
     if lookahead < 0:
         raise ValueError(f"--lookahead: must be >= 0, got {lookahead}")
-    return TrajectoryConfig(TrajectoryParams(**values), T, last_tick, lookahead)
+    params = convert(values, TrajectoryParams, at="trajectory")  # a flag's range: its annotation
+    return TrajectoryConfig(params, T, last_tick, lookahead)
 
 
 class TrajectoryNode(RobotNode):

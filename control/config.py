@@ -2,7 +2,7 @@
 
 The one type system of zentrack's configs is msgspec's, as for the wire messages: the config
 classes are annotated dataclasses (``Annotated[float, msgspec.Meta(gt=0)]`` for ranges,
-``Literal[...]`` for choices, ``__post_init__`` for rules across fields) and :func:`convert`
+``Literal[...]`` for choices, ``__post_init__`` for rules across fields only) and :func:`convert`
 is ``msgspec.convert(doc, type, strict=True)`` plus the two rules msgspec does not apply to
 dataclasses: an unknown key is an error, and so is a non-finite number (TOML has ``inf`` and
 ``nan``; no config field wants one).  msgspec's ``Expected `int`, got `bool` - at
@@ -45,14 +45,22 @@ class ConfigError(ValueError):
         self.reason = reason
 
 
-def convert(doc: Any, tp: type[T], what: str = "field") -> T:
+def convert(doc: Any, tp: type[T], what: str = "field", at: str = "") -> T:
     """``doc`` as a ``tp`` (strict: no str → number, no bool → int), or a :class:`ConfigError`
-    naming the field (``what``: the word for a key in messages: field, parameter, option)."""
-    _check(doc, mi.type_info(tp), "", what)
+    naming the field (``what``: the word for a key in messages: field, parameter, option;
+    ``at``: where ``doc`` is, put before the paths of its fields: ``trajectory`` gives
+    ``trajectory.period: must be > 0, got -1``).  A rule across fields (``__post_init__``)
+    that fails on ``doc`` itself names its fields in its own message."""
     try:
-        return msgspec.convert(doc, tp, strict=True)
-    except msgspec.ValidationError as e:
-        raise _explain(str(e), doc, tp) from None
+        _check(doc, mi.type_info(tp), "", what)
+        try:
+            return msgspec.convert(doc, tp, strict=True)
+        except msgspec.ValidationError as e:
+            raise _explain(str(e), doc, tp) from None
+    except ConfigError as e:
+        if not at or not e.path:
+            raise
+        raise ConfigError(_join(at, e.path), e.reason) from None
 
 
 def _join(path: str, key: object) -> str:
@@ -85,7 +93,7 @@ def _check(doc: Any, t: mi.Type, path: str, what: str) -> None:
         sub = t.value_type if isinstance(t, mi.DictType) else mi.AnyType()
         for k, v in doc.items():
             _check(v, sub, _join(path, k), what)
-    elif isinstance(doc, list):
+    elif isinstance(doc, list | tuple):
         for i, v in enumerate(doc):
             if isinstance(t, _ARRAYS):
                 item = t.item_type

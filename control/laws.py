@@ -20,9 +20,11 @@ import math
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
 
-from zentrack.control.config import ConfigError, convert
+import msgspec
+
+from zentrack.control.config import convert
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT, BasePose, point_h, wrap_angle
 from zentrack.control.limits import LimitParams, limit
 from zentrack.control.trajectories import RefSample
@@ -261,7 +263,7 @@ class MitParams:
     am: float = 1.0
     gamma: float = 2.0
     alpha: float = 0.01
-    k_min: float = 0.1
+    k_min: Annotated[float, msgspec.Meta(gt=0.0)] = 0.1
     k_max: float = 5.0
     T: float = T_DEFAULT
     #: do not adapt on a sample where the velocity limits would change the command
@@ -270,6 +272,7 @@ class MitParams:
     w_max: float = LimitParams.w_max
 
     def __post_init__(self) -> None:
+        """The rules across fields (the ranges of single fields are their annotations')."""
         if not 0.0 < self.k_min <= self.k_max:
             raise ValueError(
                 f"mit.k_min/k_max: need 0 < k_min <= k_max, got {self.k_min}, {self.k_max}"
@@ -359,15 +362,9 @@ class FlParams:
     """eqs. (12)-(13).  Applied at the axle midpoint: the base reference is the point
     ``hd − a·(cos θd, sin θd)``, so that h = hd when the base is on it with heading θd."""
 
-    zeta: float = 0.7
-    b: float = 10.0
+    zeta: Annotated[float, msgspec.Meta(gt=0.0, lt=1.0)] = 0.7
+    b: Annotated[float, msgspec.Meta(gt=0.0)] = 10.0
     a: float = A_DEFAULT
-
-    def __post_init__(self) -> None:
-        if not 0.0 < self.zeta < 1.0:
-            raise ValueError(f"fl.zeta: must lie in (0, 1), got {self.zeta}")
-        if not self.b > 0.0:
-            raise ValueError(f"fl.b: must be > 0, got {self.b}")
 
 
 def fl_init(p: FlParams) -> EmptyState:
@@ -434,11 +431,7 @@ def make_params(law: str, values: dict[str, Any] | None = None) -> Any:
     """A law's parameter dataclass from a plain dict, typed by its annotations
     (:func:`zentrack.control.config.convert`); a :class:`ConfigError` names the law and the
     parameter: ``fixed.kx: expected a number, got 'high'``, ``fixed.kz: unknown parameter``."""
-    lw = get_law(law)
-    try:
-        return convert(dict(values or {}), lw.params_type, "parameter")
-    except ConfigError as e:
-        raise ConfigError(f"{law}.{e.path}" if e.path else "", e.reason) from None
+    return convert(dict(values or {}), get_law(law).params_type, "parameter", at=law)
 
 
 @dataclass

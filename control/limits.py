@@ -3,27 +3,24 @@
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Annotated, Literal, NamedTuple
 
-LIMIT_MODES = ("clip", "scale")
+import msgspec
+
+LimitMode = Literal["clip", "scale"]
+LIMIT_MODES: tuple[str, ...] = typing.get_args(LimitMode)
 
 
 @dataclass(frozen=True)
 class LimitParams:
-    """|v| ≤ v_max (m/s), |ω| ≤ w_max (rad/s); mode ``clip`` or ``scale``."""
+    """|v| ≤ v_max (m/s), |ω| ≤ w_max (rad/s); mode ``clip`` or ``scale``.  The ranges are
+    the annotations', checked where a table becomes one (control/config.py)."""
 
-    v_max: float = 1.0
-    w_max: float = 0.6
-    mode: str = "clip"
-
-    def __post_init__(self) -> None:
-        if not (self.v_max > 0 and math.isfinite(self.v_max)):
-            raise ValueError(f"limits.v_max: must be a positive number, got {self.v_max}")
-        if not (self.w_max > 0 and math.isfinite(self.w_max)):
-            raise ValueError(f"limits.w_max: must be a positive number, got {self.w_max}")
-        if self.mode not in LIMIT_MODES:
-            raise ValueError(f"limits.mode: one of {LIMIT_MODES}, got {self.mode!r}")
+    v_max: Annotated[float, msgspec.Meta(gt=0.0)] = 1.0
+    w_max: Annotated[float, msgspec.Meta(gt=0.0)] = 0.6
+    mode: LimitMode = "clip"
 
 
 class Limited(NamedTuple):

@@ -30,8 +30,11 @@ model] → wheel slip (``slip``, ``slip_std``) on the ground motion; odometry no
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Annotated, Literal, NamedTuple
+
+import msgspec
 
 from zentrack.control.kinematics import BasePose, integrate_arc
 from zentrack.control.laws import PoseIn
@@ -39,7 +42,10 @@ from zentrack.control.laws import PoseIn
 if TYPE_CHECKING:
     import numpy as np
 
-PLANT_MODELS = ("kinematic", "dynamic")
+PlantModel = Literal["kinematic", "dynamic"]
+PLANT_MODELS: tuple[str, ...] = typing.get_args(PlantModel)
+#: the named sets of θ1…θ6 (:data:`THETA_SETS`)
+ThetaSet = Literal["p3dx_lrf", "p3dx_2018"]
 
 #: Identified dynamic parameters (θ1 … θ6) of the velocity-level model, by name.
 #: Units: θ1 [s], θ2 [s], θ3 [s·m/rad²], θ4 [1], θ5 [s/m], θ6 [1].
@@ -57,7 +63,7 @@ PLANT_MODELS = ("kinematic", "dynamic")
 #:     Robots, IntechOpen 2018, doi:10.5772/intechopen.79397, as quoted with that reference in
 #:     the AuRoRA toolbox's Pioneer3DX iParameters.m and, without it, in the same
 #:     cDynamicController.m: ``[0.5338; 0.2168; -0.0134; 0.9560; -0.0843; 1.0590]``.
-THETA_SETS: dict[str, tuple[float, float, float, float, float, float]] = {
+THETA_SETS: dict[ThetaSet, tuple[float, float, float, float, float, float]] = {
     "p3dx_lrf": (0.2604, 0.2509, -0.0005, 0.9965, 0.0026, 1.0768),
     "p3dx_2018": (0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590),
 }
@@ -71,85 +77,52 @@ MAX_DELAY_TICKS = 1000
 MAX_SUBSTEPS = 1000
 MAX_GAIN = 10.0
 
-
-def _number(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"plant.{name}: expected a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x):
-        raise ValueError(f"plant.{name}: must be finite, got {value!r}")
-    return x
-
-
-def _integer(name: str, value: object, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"plant.{name}: expected an integer, got {value!r}")
-    if not lo <= value <= hi:
-        raise ValueError(f"plant.{name}: must be in [{lo}, {hi}], got {value!r}")
-    return value
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Gain = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_GAIN)]
 
 
 @dataclass(frozen=True)
 class PlantParams:
-    """The simulated robot.  Defaults: the ideal kinematic plant, no disturbance."""
+    """The simulated robot.  Defaults: the ideal kinematic plant, no disturbance.
+
+    The types and ranges are the annotations', checked where a table becomes a
+    ``PlantParams`` (control/config.py: ``robots[0].plant.slip: must be < 1, got 1.0``);
+    ``__post_init__`` holds the rules across fields (θ: none or six, and the ones in use)."""
 
     #: ``kinematic`` (eq. 2, exact arc) or ``dynamic`` (Martins et al. 2008)
-    model: str = "kinematic"
+    model: PlantModel = "kinematic"
     #: named set of θ1…θ6 for the dynamic model (a key of :data:`THETA_SETS`)
-    theta_set: str = "p3dx_lrf"
+    theta_set: ThetaSet = "p3dx_lrf"
     #: explicit θ1…θ6 (six numbers); overrides ``theta_set`` when given
     theta: tuple[float, ...] = ()
     #: RK4 substeps per tick for the dynamic model
-    substeps: int = 10
+    substeps: Annotated[int, msgspec.Meta(ge=1, le=MAX_SUBSTEPS)] = 10
     #: actuator gain error: the executed command is (gain_v·v_cmd, gain_w·w_cmd)
-    gain_v: float = 1.0
-    gain_w: float = 1.0
+    gain_v: Gain = 1.0
+    gain_w: Gain = 1.0
     #: wheel slip: mean fraction of the motion lost over the ground, in [0, 1)
-    slip: float = 0.0
+    slip: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.0
     #: per-tick standard deviation of the slip fraction (seeded; the draw is clipped to [0, 1])
-    slip_std: float = 0.0
+    slip_std: NonNegative = 0.0
     #: command delay in whole ticks: the plant executes the command given d ticks earlier
-    delay_ticks: int = 0
+    delay_ticks: Annotated[int, msgspec.Meta(ge=0, le=MAX_DELAY_TICKS)] = 0
     #: odometry noise: std of the Gaussian added to the reported x and y (m) and theta (rad)
-    noise_xy: float = 0.0
-    noise_theta: float = 0.0
+    noise_xy: NonNegative = 0.0
+    noise_theta: NonNegative = 0.0
     #: probability per tick that no pose is reported (plant_measure returns None)
-    dropout: float = 0.0
+    dropout: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.model, str) or self.model not in PLANT_MODELS:
-            raise ValueError(f"plant.model: one of {PLANT_MODELS}, got {self.model!r}")
-        if not isinstance(self.theta_set, str) or self.theta_set not in THETA_SETS:
-            raise ValueError(f"plant.theta_set: one of {tuple(THETA_SETS)}, got {self.theta_set!r}")
-        if not isinstance(self.theta, list | tuple):
-            raise ValueError(f"plant.theta: expected a list of 6 numbers, got {self.theta!r}")
-        theta = tuple(_number(f"theta[{i}]", t) for i, t in enumerate(self.theta))
-        if len(theta) not in (0, 6):
-            raise ValueError(f"plant.theta: expected 6 numbers (θ1…θ6), got {len(theta)}")
-        object.__setattr__(self, "theta", theta)
+        if len(self.theta) not in (0, 6):
+            raise ValueError(f"plant.theta: expected 6 numbers (θ1…θ6), got {len(self.theta)}")
         for i in (0, 1, 3, 5):
             # θ1, θ2 divide; θ4, θ6 > 0 keep the velocity loops stable
             th = self.thetas[i]
             if not th > 0.0:
                 raise ValueError(
                     f"plant.theta: θ{i + 1} must be > 0, got {th!r}"
-                    + ("" if theta else f" (theta_set {self.theta_set!r})")
+                    + ("" if self.theta else f" (theta_set {self.theta_set!r})")
                 )
-        _integer("substeps", self.substeps, 1, MAX_SUBSTEPS)
-        _integer("delay_ticks", self.delay_ticks, 0, MAX_DELAY_TICKS)
-        for name in ("gain_v", "gain_w"):
-            g = _number(name, getattr(self, name))
-            if not 0.0 < g <= MAX_GAIN:
-                raise ValueError(f"plant.{name}: must be in (0, {MAX_GAIN}], got {g!r}")
-        s = _number("slip", self.slip)
-        if not 0.0 <= s < 1.0:
-            raise ValueError(f"plant.slip: must be in [0, 1), got {s!r}")
-        for name in ("slip_std", "noise_xy", "noise_theta"):
-            if _number(name, getattr(self, name)) < 0.0:
-                raise ValueError(f"plant.{name}: must be >= 0, got {getattr(self, name)!r}")
-        d = _number("dropout", self.dropout)
-        if not 0.0 <= d <= 1.0:
-            raise ValueError(f"plant.dropout: must be in [0, 1], got {d!r}")
 
     @property
     def thetas(self) -> tuple[float, ...]:

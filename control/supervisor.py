@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
+
+import msgspec
 
 from zentrack.control.limits import LimitParams, limit
 
@@ -27,11 +29,7 @@ from zentrack.control.limits import LimitParams, limit
 @dataclass(frozen=True)
 class SafetyParams:
     limits: LimitParams = field(default_factory=LimitParams)
-    cmd_timeout: float = 0.3
-
-    def __post_init__(self) -> None:
-        if not self.cmd_timeout > 0:
-            raise ValueError(f"safety.cmd_timeout: must be > 0, got {self.cmd_timeout}")
+    cmd_timeout: Annotated[float, msgspec.Meta(gt=0.0)] = 0.3
 
 
 class Cmd(NamedTuple):

@@ -17,7 +17,11 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
+
+import msgspec
+
+from zentrack.control.config import convert
 
 
 class RefSample(NamedTuple):
@@ -45,7 +49,7 @@ class TrajectoryParams:
     """
 
     shape: str = "circle"
-    period: float = 25.0
+    period: Annotated[float, msgspec.Meta(gt=0.0)] = 25.0
     cx: float = 0.0
     cy: float = 0.0
     r: float = 1.0
@@ -57,16 +61,13 @@ class TrajectoryParams:
     t0: float = 0.0
 
     def __post_init__(self) -> None:
+        """The shape must be registered (built in, or a plugin's: not a fixed Literal); the
+        ranges of the numbers are their annotations' (control/config.py)."""
         known = shapes()
         if self.shape not in known:
             raise ValueError(
                 f"trajectory.shape: unknown shape {self.shape!r}; one of {sorted(known)}"
             )
-        if not self.period > 0:
-            raise ValueError(f"trajectory.period: must be > 0, got {self.period}")
-        for name in ("period", "cx", "cy", "r", "ax", "ay", "phase", "t0"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"trajectory.{name}: must be finite, got {getattr(self, name)}")
 
 
 #: per-shape defaults that differ from the dataclass defaults
@@ -83,7 +84,7 @@ def default_trajectory(shape: str, **overrides: float) -> TrajectoryParams:
     if shape not in known:
         raise ValueError(f"trajectory.shape: unknown shape {shape!r}; one of {sorted(known)}")
     values: dict[str, Any] = {**known[shape].defaults, **overrides}
-    return TrajectoryParams(shape=shape, **values)
+    return convert({"shape": shape, **values}, TrajectoryParams, at="trajectory")
 
 
 _Pva = tuple[float, float, float, float, float, float]

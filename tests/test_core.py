@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from zentrack.control import supervisor as sup
+from zentrack.control.config import convert
 from zentrack.control.kinematics import BasePose, h_velocity, integrate_arc, point_h, wrap_angle
 from zentrack.control.laws import (
     LAWS,
@@ -215,7 +216,16 @@ def test_fl_is_defined_at_zero_velocity():
     out = Controller.create("fl").step(PoseIn(0.0, 0.0, 0.3), RefIn(0, 1.0, 0.5, 0, 0, 0, 0, 0))
     assert math.isfinite(out.v) and math.isfinite(out.w)
     with pytest.raises(ValueError, match="fl.zeta"):
-        FlParams(zeta=1.5)
+        make_params("fl", {"zeta": 1.5})
+    for values, message in (
+        ({"zeta": 1.5}, "fl.zeta: must be < 1, got 1.5"),
+        ({"zeta": 0.0}, "fl.zeta: must be > 0, got 0.0"),
+        ({"b": -1.0}, "fl.b: must be > 0, got -1.0"),
+    ):
+        with pytest.raises(ValueError) as e:
+            make_params("fl", values)
+        assert str(e.value) == message
+    assert make_params("fl", {"zeta": 0.5}) == FlParams(zeta=0.5)
 
 
 def test_registry_and_params():
@@ -251,7 +261,10 @@ def test_limits_clip_and_scale():
     assert (v, w) == pytest.approx((1.0, 0.15)) and sv and sw  # curvature w/v kept
     assert limit(math.nan, 0.0, LimitParams())[:2] == (0.0, 0.0)
     with pytest.raises(ValueError, match="limits.v_max"):
-        LimitParams(v_max=-1)
+        convert({"v_max": -1}, LimitParams, at="limits")
+    with pytest.raises(ValueError) as e:
+        convert({"mode": "round"}, LimitParams, at="limits")
+    assert str(e.value) == "limits.mode: one of ('clip', 'scale'), got 'round'"
 
 
 def test_supervisor_selection_deadman_and_refusal():

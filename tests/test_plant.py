@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import itertools
 import math
+import typing
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from zentrack.control.config import convert
 from zentrack.control.kinematics import BasePose
 from zentrack.control.plant import (
     THETA_SETS,
     PlantParams,
     PlantState,
+    ThetaSet,
     plant_init,
     plant_measure,
     plant_step,
@@ -301,9 +304,16 @@ def test_the_cited_p3dx_parameters():
     assert THETA_SETS["p3dx_2018"] == (0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590)
     assert PlantParams().thetas == THETA_SETS["p3dx_lrf"]
     assert PlantParams(theta_set="p3dx_2018").thetas == THETA_SETS["p3dx_2018"]
-    p = PlantParams(theta=[1, 2, 3, 4, 5, 6])  # a list (TOML) becomes a tuple of floats
+    p = plant_params({"theta": [1, 2, 3, 4, 5, 6]})  # a list (TOML) becomes a tuple of floats
     assert p.theta == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0) and p.thetas == p.theta
+    assert all(type(t) is float for t in p.theta)
     hash(p)
+    assert set(typing.get_args(ThetaSet)) == set(THETA_SETS)  # the Literal names every set
+
+
+def plant_params(table: dict) -> PlantParams:
+    """A ``plant`` table as the scenario loader converts it (errors name ``plant.<field>``)."""
+    return convert({"plant": table}, RobotSpec).plant
 
 
 @pytest.mark.parametrize(
@@ -312,7 +322,7 @@ def test_the_cited_p3dx_parameters():
         ({"model": "bicycle"}, "plant.model"),
         ({"theta_set": "p2dx"}, "plant.theta_set"),
         ({"theta": (1.0, 2.0)}, "plant.theta"),
-        ({"theta": (1.0, 2.0, 3.0, 4.0, 5.0, math.nan)}, "plant.theta"),
+        ({"theta": [1.0, 2.0, 3.0, 4.0, 5.0, math.nan]}, "plant.theta"),
         ({"theta": (0.0, 0.25, 0.0, 1.0, 0.0, 1.0)}, "plant.theta"),
         ({"theta": (0.26, 0.25, 0.0, -1.0, 0.0, 1.0)}, "plant.theta"),
         ({"theta": "abc"}, "plant.theta"),
@@ -336,7 +346,28 @@ def test_the_cited_p3dx_parameters():
 )
 def test_bad_fields_are_named(kwargs, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.") + r"(\[\d\])?:"):
-        PlantParams(**kwargs)
+        plant_params(kwargs)
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"model": "bicycle"}, "plant.model: one of ('dynamic', 'kinematic'), got 'bicycle'"),
+        ({"substeps": 0}, "plant.substeps: must be >= 1, got 0"),
+        ({"substeps": 2000}, "plant.substeps: must be <= 1000, got 2000"),
+        ({"gain_v": 0.0}, "plant.gain_v: must be > 0, got 0.0"),
+        ({"gain_v": 11.0}, "plant.gain_v: must be <= 10, got 11.0"),
+        ({"slip": 1.0}, "plant.slip: must be < 1, got 1.0"),
+        ({"noise_xy": -0.01}, "plant.noise_xy: must be >= 0, got -0.01"),
+        ({"dropout": 1.5}, "plant.dropout: must be <= 1, got 1.5"),
+        ({"delay_ticks": True}, "plant.delay_ticks: expected an integer, got True"),
+        ({"theta": [1.0, 2.0]}, "plant: plant.theta: expected 6 numbers (θ1…θ6), got 2"),
+    ],
+)
+def test_messages_name_the_field_and_the_bound(table, message):
+    with pytest.raises(ValueError) as e:
+        plant_params(table)
+    assert str(e.value) == message
 
 
 def test_a_scenario_can_select_the_dynamic_plant():
