@@ -35,38 +35,62 @@ shared by the robot's own identities (controllers and the trajectory put their `
 there; the logger's drain relies on them), so the ``Event.source`` field is not authenticated.  Queries, queryables,
 replies and deletes are denied to everyone.
 
-The builders return dicts (only :meth:`TlsFiles.client_section` reads a file: the CA);
-:meth:`SecurityPlan.for_scenario` writes the files.  There is no module-level state.
+Three modules: here the plan (:class:`SecurityPlan`: one run's identities, credentials and
+files); components/credentials.py who is who (identities, credentials, private files);
+components/zenoh_acl.py what each may do, as typed Zenoh config structures (the ACL, the
+router's and the clients' configs; only :meth:`TlsFiles.client_tls` reads a file: the CA).
+The names of all three are importable from here.  :meth:`SecurityPlan.for_scenario` writes
+the files.  There is no module-level state.
 """
 
 from __future__ import annotations
 
-import base64
 import contextlib
 import json
-import os
-import secrets
 import shutil
-import stat
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from zentrack.messages.wire import (
-    RUN_CHUNK,
-    TOPIC_ALIVE,
-    Keys,
-    all_keys,
-    check_name,
-    check_prefix,
+from zentrack.components.credentials import (
+    ROBOT_ROLES,
+    ROLES,
+    RUN_ROLES,
+    Credential,
+    Identity,
+    dictionary_text,
+    new_password,
+    private_dir,
+    scrub_env,
+    write_private,
 )
+from zentrack.components.zenoh_acl import (
+    ALIVE_COMPONENTS,
+    AccessControl,
+    PeerRouters,
+    RouterConfig,
+    TlsFiles,
+    access_control,
+    acl_config,
+    client_config,
+    client_table,
+    publish_keys,
+    read_keys,
+    router_config,
+    router_table,
+    to_builtins,
+    token_keys,
+)
+from zentrack.messages.wire import check_name, check_prefix
 
 __all__ = [
     "ALIVE_COMPONENTS",
+    "ROBOT_ROLES",
     "ROLES",
+    "RUN_ROLES",
     "Credential",
     "Identity",
     "PeerRouters",
@@ -82,372 +106,6 @@ __all__ = [
     "token_keys",
     "write_private",
 ]
-
-#: identities tied to one robot
-ROBOT_ROLES = ("robot", "controller", "trajectory")
-#: identities of the run (one each)
-RUN_ROLES = ("operator", "logger")
-ROLES = ROBOT_ROLES + RUN_ROLES
-
-#: the ``<component>`` chunks of liveliness keys each role may declare tokens on
-#: (``<p>/<r>/alive/<component>/<name>``; run roles: ``<p>/@run/alive/<component>/<name>``)
-ALIVE_COMPONENTS: Mapping[str, tuple[str, ...]] = MappingProxyType(
-    {
-        "robot": ("sim", "bridge", "robot"),
-        "controller": ("controller",),
-        "trajectory": ("trajectory",),
-        "operator": ("launcher", "operator"),
-        "logger": ("logger",),
-    }
-)
-
-#: Zenoh ACL message kinds (zenoh 1.x ``AclMessage``)
-READ_MESSAGES = ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query")
-RECEIVE_MESSAGES = ("put", "liveliness_token")
-
-PASSWORD_BYTES = 24
-DIR_MODE = 0o700
-FILE_MODE = 0o600
-
-
-# ---------------------------------------------------------------------------------------------
-# identities and credentials
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, order=True)
-class Identity:
-    """One process identity: ``role`` plus, for robot roles, ``robot`` (and ``name`` for a
-    controller).  Its Zenoh user name is :attr:`user` (``.`` separates the parts: names never
-    contain a ``.``, and a ``:`` would break the dictionary file)."""
-
-    role: str
-    robot: str | None = None
-    name: str | None = None
-
-    def __post_init__(self) -> None:
-        if self.role not in ROLES:
-            raise ValueError(f"unknown role {self.role!r}: one of {', '.join(ROLES)}")
-        if self.role in RUN_ROLES:
-            if self.robot is not None or self.name is not None:
-                raise ValueError(f"role {self.role!r} is run-level: no robot or name")
-            return
-        if self.robot is None:
-            raise ValueError(f"role {self.role!r} needs a robot")
-        check_name(self.robot, "robot name")
-        if self.role == "controller":
-            if self.name is None:
-                raise ValueError("role 'controller' needs a controller name")
-            check_name(self.name, "controller name")
-        elif self.name is not None:
-            raise ValueError(f"role {self.role!r} takes no name (one per robot)")
-
-    @property
-    def user(self) -> str:
-        parts = [self.role, self.robot, self.name]
-        return ".".join(p for p in parts if p is not None)
-
-
-class Credential:
-    """A user name and its password.  ``repr``/``str`` never show the password."""
-
-    __slots__ = ("_password", "user")
-
-    def __init__(self, user: str, password: str) -> None:
-        if not user or ":" in user or any(c.isspace() for c in user):
-            raise ValueError("user names may not be empty or contain ':' or whitespace")
-        if not password or any(c.isspace() for c in password):
-            raise ValueError("passwords may not be empty or contain whitespace")
-        self.user = user
-        self._password = password
-
-    @property
-    def password(self) -> str:
-        return self._password
-
-    def __repr__(self) -> str:
-        return f"Credential(user={self.user!r}, password='***')"
-
-    __str__ = __repr__
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, Credential):
-            return NotImplemented
-        return self.user == other.user and secrets.compare_digest(self._password, other._password)
-
-    def __hash__(self) -> int:
-        return hash(self.user)
-
-    def __reduce__(self) -> Any:  # no pickling: it would carry the password out of the run
-        raise TypeError("Credential objects are not picklable")
-
-
-def new_password(nbytes: int = PASSWORD_BYTES) -> str:
-    """A random password from :mod:`secrets` (URL-safe base64: no ':' and no whitespace)."""
-    return secrets.token_urlsafe(nbytes)
-
-
-@dataclass(frozen=True)
-class TlsFiles:
-    """PEM files for ``tls/…`` endpoints (``transport/link/tls``).
-
-    The router needs all three; clients only need the CA that signed the router's certificate
-    (embedded in their config, see :meth:`client_section`).  With ``enable_mtls`` the router also asks clients for a
-    certificate signed by that CA (then give each client host ``connect_certificate`` /
-    ``connect_private_key`` in its own config; not generated here)."""
-
-    root_ca_certificate: Path
-    listen_certificate: Path | None = None
-    listen_private_key: Path | None = None
-    enable_mtls: bool = False
-    #: what a router presents when it dials another one (mutual TLS between hosts' routers)
-    connect_certificate: Path | None = None
-    connect_private_key: Path | None = None
-
-    def router_section(self) -> dict[str, Any]:
-        if self.listen_certificate is None or self.listen_private_key is None:
-            raise ValueError("a TLS router needs listen_certificate and listen_private_key")
-        out: dict[str, Any] = {
-            "root_ca_certificate": str(self.root_ca_certificate),
-            "listen_certificate": str(self.listen_certificate),
-            "listen_private_key": str(self.listen_private_key),
-        }
-        if self.enable_mtls:
-            out["enable_mtls"] = True
-        if self.connect_certificate is not None and self.connect_private_key is not None:
-            out["connect_certificate"] = str(self.connect_certificate)
-            out["connect_private_key"] = str(self.connect_private_key)
-        return out
-
-    def client_section(self) -> dict[str, Any]:
-        """Clients get the CA itself (``root_ca_certificate_base64``: base64 of the PEM), so a
-        client config file is self-contained and can be copied to another host as is."""
-        pem = Path(self.root_ca_certificate).read_bytes()
-        return {"root_ca_certificate_base64": base64.b64encode(pem).decode("ascii")}
-
-
-@dataclass(frozen=True)
-class PeerRouters:
-    """A run across hosts (docs/deployment.md): how this host's router and the other hosts' routers
-    authenticate each other.  Every router holds a certificate of the site's CA and asks the
-    other for one (mutual TLS on the ``tls/…`` endpoints between hosts), and they share one
-    router user (usrpwd: in each router's dictionary, and what a router presents when it
-    dials).  ``connect``: the other routers this one dials."""
-
-    credential: Credential
-    connect: tuple[str, ...] = ()
-    #: the other routers' certificate common names: their ACL subject (a router that dials
-    #: presents the password, so only the listening side could match it by user name)
-    common_names: tuple[str, ...] = ()
-
-
-# ---------------------------------------------------------------------------------------------
-# key expressions per role (built from the wire contract, never hand-written)
-# ---------------------------------------------------------------------------------------------
-
-
-def _run_base(prefix: str) -> str:
-    return f"{check_prefix(prefix)}/{RUN_CHUNK}"
-
-
-def read_keys(prefix: str) -> list[str]:
-    """What every authenticated identity may subscribe to.  ``@run`` is a verbatim chunk in
-    Zenoh 1.x (``**`` never matches it), so it is listed on its own."""
-    return [all_keys(prefix), f"{_run_base(prefix)}/**"]
-
-
-def publish_keys(prefix: str, ident: Identity, robots: Iterable[str] = ()) -> list[str]:
-    """The keys ``ident`` may put on (``robots``: every robot of the run, for the operator)."""
-    if ident.role == "robot":
-        k = Keys(ident.robot or "", prefix)
-        return [k.pose, k.applied, k.event]
-    if ident.role == "controller":
-        k = Keys(ident.robot or "", prefix)
-        return [k.cmd(ident.name or ""), k.state(ident.name or ""), k.event]
-    if ident.role == "trajectory":
-        k = Keys(ident.robot or "", prefix)
-        return [k.reference, k.event]
-    if ident.role == "operator":  # select, and the launcher's Events (a component failed)
-        return [k for r in robots for k in (Keys(r, prefix).select, Keys(r, prefix).event)]
-    return []  # logger: read-only
-
-
-def token_keys(prefix: str, ident: Identity) -> list[str]:
-    """The liveliness keys ``ident`` may declare tokens on."""
-    comps = ALIVE_COMPONENTS[ident.role]
-    if ident.role in RUN_ROLES:
-        return [f"{_run_base(prefix)}/{TOPIC_ALIVE}/{c}/*" for c in comps]
-    k = Keys(ident.robot or "", prefix)
-    if ident.role == "controller":
-        return [k.alive_controller(ident.name or "")]
-    return [f"{k.base}/{TOPIC_ALIVE}/{c}/*" for c in comps]
-
-
-# ---------------------------------------------------------------------------------------------
-# config builders (pure)
-# ---------------------------------------------------------------------------------------------
-
-
-def _rule(rid: str, messages: Sequence[str], flows: Sequence[str], keys: Sequence[str]) -> dict:
-    return {
-        "id": rid,
-        "permission": "allow",
-        "messages": list(messages),
-        "flows": list(flows),
-        "key_exprs": list(keys),
-    }
-
-
-def acl_config(
-    prefix: str,
-    identities: Sequence[Identity],
-    robots: Sequence[str],
-    peer_names: Sequence[str] = (),
-) -> dict:
-    """The router's ``access_control`` block: default deny, one subject per user name.
-
-    ``peer_names``: the certificate common names of the other hosts' routers (a run across
-    hosts) — they forward what their own clients were allowed to put (their ACL checked it), so
-    they may subscribe, put and declare tokens on every key of the run."""
-    if not identities:
-        raise ValueError("no identities")
-    reads = read_keys(prefix)
-    users = [i.user for i in identities]
-    rules = [
-        _rule("read", READ_MESSAGES, ("ingress", "egress"), reads),
-        _rule("receive", RECEIVE_MESSAGES, ("egress",), reads),
-    ]
-    subjects: list[dict[str, Any]] = [{"id": "authenticated", "usernames": users}]
-    policies: list[dict[str, Any]] = [
-        {"id": "authenticated-read", "rules": ["read", "receive"], "subjects": ["authenticated"]}
-    ]
-    if peer_names:
-        rules.append(_rule("peer-router", RECEIVE_MESSAGES, ("ingress",), reads))
-        subjects.append({"id": "peer-router", "cert_common_names": list(peer_names)})
-        policies.append(
-            {
-                "id": "peer-router",
-                "rules": ["read", "receive", "peer-router"],
-                "subjects": ["peer-router"],
-            }
-        )
-    for ident in identities:
-        own: list[str] = []
-        pub = publish_keys(prefix, ident, robots)
-        if pub:
-            rules.append(_rule(f"put:{ident.user}", ("put",), ("ingress",), pub))
-            own.append(f"put:{ident.user}")
-        rules.append(
-            _rule(
-                f"token:{ident.user}",
-                ("liveliness_token",),
-                ("ingress",),
-                token_keys(prefix, ident),
-            )
-        )
-        own.append(f"token:{ident.user}")
-        subjects.append({"id": f"user:{ident.user}", "usernames": [ident.user]})
-        policies.append(
-            {"id": f"own:{ident.user}", "rules": own, "subjects": [f"user:{ident.user}"]}
-        )
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    }
-
-
-def router_config(
-    listen: Sequence[str],
-    dictionary_file: Path | str,
-    acl: Mapping[str, Any],
-    tls: TlsFiles | None = None,
-    peer: PeerRouters | None = None,
-) -> dict[str, Any]:
-    """The run router's Zenoh config.  It holds no client password (those are in the
-    dictionary file); with ``peer`` (a run across hosts) it holds the routers' shared one,
-    which it presents when it dials another host's router."""
-    usrpwd: dict[str, Any] = {"dictionary_file": str(dictionary_file)}
-    if peer is not None:
-        usrpwd |= {"user": peer.credential.user, "password": peer.credential.password}
-    transport: dict[str, Any] = {"auth": {"usrpwd": usrpwd}}
-    if tls is not None:
-        transport["link"] = {"tls": tls.router_section()}
-    out: dict[str, Any] = {
-        "mode": "router",
-        "listen": {"endpoints": list(listen)},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": transport,
-        "access_control": dict(acl),
-    }
-    if peer is not None and peer.connect:
-        out["connect"] = {"endpoints": list(peer.connect)}
-    return out
-
-
-def client_config(
-    connect: Sequence[str], cred: Credential, tls: TlsFiles | None = None
-) -> dict[str, Any]:
-    """A component's Zenoh config: client of the run router, with its own credentials.
-    Client mode matters: a peer would listen and accept unauthenticated direct links."""
-    transport: dict[str, Any] = {"auth": {"usrpwd": {"user": cred.user, "password": cred.password}}}
-    if tls is not None:
-        transport["link"] = {"tls": tls.client_section()}
-    return {
-        "mode": "client",
-        "connect": {"endpoints": list(connect)},
-        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": transport,
-    }
-
-
-def dictionary_text(creds: Iterable[Credential]) -> str:
-    return "".join(f"{c.user}:{c.password}\n" for c in creds)
-
-
-# ---------------------------------------------------------------------------------------------
-# files
-# ---------------------------------------------------------------------------------------------
-
-
-def write_private(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` with mode 0600 (created so; never follows a symlink)."""
-    flags = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0)
-    fd = os.open(path, flags, FILE_MODE)
-    try:
-        os.fchmod(fd, FILE_MODE)  # an existing file keeps its mode on O_CREAT: force it
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            fd = -1
-            f.write(text)
-    finally:
-        if fd >= 0:
-            os.close(fd)
-    return path
-
-
-def _private_dir(path: Path) -> Path:
-    path.mkdir(mode=DIR_MODE, parents=True, exist_ok=True)
-    st = path.lstat()
-    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
-        raise ValueError(f"{path} is not a directory")
-    if st.st_uid != os.getuid():
-        raise PermissionError(f"{path} is not owned by this user")
-    os.chmod(path, DIR_MODE)
-    return path
-
-
-def scrub_env(env: Mapping[str, str]) -> dict[str, str]:
-    """A copy of ``env`` for a secure component's process, without the variables that would
-    make Zenoh log its configuration (``RUST_LOG``: at debug level Zenoh prints the whole
-    config, password included) or load another one (``ZENOH_*``)."""
-    return {k: v for k, v in env.items() if k != "RUST_LOG" and not k.startswith("ZENOH_")}
-
-
-# ---------------------------------------------------------------------------------------------
-# the plan
-# ---------------------------------------------------------------------------------------------
 
 
 def _identities(robots: Mapping[str, Sequence[str]]) -> list[Identity]:
@@ -573,11 +231,18 @@ class SecurityPlan:
         return self.directory / "clients" / f"{ident.user}.json5"
 
     def acl(self) -> dict[str, Any]:
+        return to_builtins(self._access_control())
+
+    def _access_control(self) -> AccessControl:
         peers = self.peer.common_names if self.peer is not None else ()
-        return acl_config(self.prefix, self.identities, list(self.robots), peers)
+        return access_control(self.prefix, self.identities, list(self.robots), peers)
 
     def router_config(self) -> dict[str, Any]:
-        return router_config(self.listen, self.dictionary_path, self.acl(), self.tls, self.peer)
+        return to_builtins(self._router_table())
+
+    def _router_table(self) -> RouterConfig:
+        acl = self._access_control()
+        return router_table(self.listen, self.dictionary_path, acl, self.tls, self.peer)
 
     @property
     def _client_tls(self) -> TlsFiles | None:
@@ -588,7 +253,8 @@ class SecurityPlan:
         self, role: str, robot: str | None = None, name: str | None = None
     ) -> dict[str, Any]:
         """The client config dict of one identity (contains its password)."""
-        return client_config(self.connect, self.credential(role, robot, name), self._client_tls)
+        cred = self.credential(role, robot, name)
+        return to_builtins(client_table(self.connect, cred, self._client_tls))
 
     def component_args(
         self, role: str, robot: str | None = None, name: str | None = None
@@ -613,13 +279,14 @@ class SecurityPlan:
 
     def write(self) -> None:
         """(Re)write every file of the plan: directory 0700, files 0600."""
-        _private_dir(self.directory)
-        clients = _private_dir(self.directory / "clients")
+        private_dir(self.directory)
+        clients = private_dir(self.directory / "clients")
         creds = list(self._creds.values()) + ([self.peer.credential] if self.peer else [])
         write_private(self.dictionary_path, dictionary_text(creds))
         write_private(self.router_config_path, json.dumps(self.router_config(), indent=2) + "\n")
         for ident, cred in self._creds.items():
-            text = json.dumps(client_config(self.connect, cred, self._client_tls), indent=2) + "\n"
+            conf = to_builtins(client_table(self.connect, cred, self._client_tls))
+            text = json.dumps(conf, indent=2) + "\n"
             write_private(clients / f"{ident.user}.json5", text)
 
     def remove(self) -> None:
