@@ -198,6 +198,42 @@ def test_acl_is_accepted_by_zenoh_and_rejects_nonsense() -> None:
         SecurityPlan.for_scenario(PREFIX, {"r1": ["a", "a"]}, "tcp/127.0.0.1:1")
 
 
+def test_typed_configs_always_write_what_the_security_depends_on() -> None:
+    """The configs are typed structures (components/zenoh_acl.py) that leave unset fields out:
+    deny by default, no scouting and client mode are written whatever the defaults."""
+    from zentrack.components.zenoh_acl import (
+        AccessControl,
+        access_control,
+        client_table,
+        router_config,
+        router_table,
+        to_builtins,
+    )
+
+    ids = [Identity("robot", "r1"), Identity("controller", "r1", "c"), Identity("logger")]
+    acl = access_control(PREFIX, ids, ["r1"])
+    assert isinstance(acl, AccessControl) and acl.default_permission == "deny"
+    table = to_builtins(acl)
+    assert table == acl_config(PREFIX, ids, ["r1"])
+    assert {"enabled": True, "default_permission": "deny"}.items() <= table.items()
+    assert table["rules"][0] == {
+        "id": "read",
+        "permission": "allow",
+        "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+        "flows": ["ingress", "egress"],
+        "key_exprs": [f"{PREFIX}/**", f"{PREFIX}/@run/**"],
+    }
+    assert {"id": "user:logger", "usernames": ["logger"]} in table["subjects"]
+    no_scouting = {"multicast": {"enabled": False}, "gossip": {"enabled": False}}
+    router = to_builtins(router_table(["tcp/127.0.0.1:1"], "/d/users.txt", acl))
+    assert router["mode"] == "router" and router["scouting"] == no_scouting
+    assert "connect" not in router and "link" not in router["transport"]
+    assert router_config(["tcp/127.0.0.1:1"], "/d/users.txt", table) == router  # a table too
+    client = to_builtins(client_table(["tcp/127.0.0.1:1"], Credential("logger", "pw")))
+    assert client["mode"] == "client" and client["scouting"] == no_scouting
+    assert client["transport"] == {"auth": {"usrpwd": {"user": "logger", "password": "pw"}}}
+
+
 # ---------------------------------------------------------------------------------------------
 # real sessions
 # ---------------------------------------------------------------------------------------------
