@@ -58,10 +58,11 @@ RECEIVE_MESSAGES: tuple[AclMessage, ...] = ("put", "liveliness_token")
 class _Table(msgspec.Struct, frozen=True, omit_defaults=True):
     """A table of a Zenoh config.  A field with a default is left out when it has it (so
     only optional fields have one: None, or a False that Zenoh's default means too); what
-    the security depends on — deny by default, no scouting — has none: always written."""
+    the security depends on — deny by default, no scouting — has none: always written.
+    Each table repeats the options (mypy reads ``frozen`` per class)."""
 
 
-class AclRule(_Table):
+class AclRule(_Table, frozen=True, omit_defaults=True):
     id: str
     permission: Literal["allow", "deny"]
     messages: tuple[AclMessage, ...]
@@ -69,19 +70,19 @@ class AclRule(_Table):
     key_exprs: tuple[str, ...]
 
 
-class AclSubject(_Table):
+class AclSubject(_Table, frozen=True, omit_defaults=True):
     id: str
     usernames: tuple[str, ...] | None = None
     cert_common_names: tuple[str, ...] | None = None
 
 
-class AclPolicy(_Table):
+class AclPolicy(_Table, frozen=True, omit_defaults=True):
     id: str
     rules: tuple[str, ...]
     subjects: tuple[str, ...]
 
 
-class AccessControl(_Table):
+class AccessControl(_Table, frozen=True, omit_defaults=True):
     enabled: bool
     default_permission: Literal["allow", "deny"]
     rules: tuple[AclRule, ...]
@@ -89,7 +90,7 @@ class AccessControl(_Table):
     policies: tuple[AclPolicy, ...]
 
 
-class RouterTls(_Table):
+class RouterTls(_Table, frozen=True, omit_defaults=True):
     root_ca_certificate: str
     listen_certificate: str
     listen_private_key: str
@@ -98,38 +99,38 @@ class RouterTls(_Table):
     connect_private_key: str | None = None
 
 
-class ClientTls(_Table):
+class ClientTls(_Table, frozen=True, omit_defaults=True):
     root_ca_certificate_base64: str
 
 
-class Link(_Table):
+class Link(_Table, frozen=True, omit_defaults=True):
     tls: RouterTls | ClientTls
 
 
-class UsrPwd(_Table):
+class UsrPwd(_Table, frozen=True, omit_defaults=True):
     user: str | None = None
     password: str | None = None
     dictionary_file: str | None = None
 
 
-class Auth(_Table):
+class Auth(_Table, frozen=True, omit_defaults=True):
     usrpwd: UsrPwd
 
 
-class Transport(_Table):
+class Transport(_Table, frozen=True, omit_defaults=True):
     auth: Auth
     link: Link | None = None
 
 
-class Endpoints(_Table):
+class Endpoints(_Table, frozen=True, omit_defaults=True):
     endpoints: tuple[str, ...]
 
 
-class Switch(_Table):
+class Switch(_Table, frozen=True, omit_defaults=True):
     enabled: bool
 
 
-class Scouting(_Table):
+class Scouting(_Table, frozen=True, omit_defaults=True):
     multicast: Switch
     gossip: Switch
 
@@ -138,7 +139,7 @@ class Scouting(_Table):
 NO_SCOUTING = Scouting(multicast=Switch(enabled=False), gossip=Switch(enabled=False))
 
 
-class RouterConfig(_Table):
+class RouterConfig(_Table, frozen=True, omit_defaults=True):
     mode: Literal["router"]
     listen: Endpoints
     scouting: Scouting
@@ -147,7 +148,7 @@ class RouterConfig(_Table):
     connect: Endpoints | None = None
 
 
-class ClientConfig(_Table):
+class ClientConfig(_Table, frozen=True, omit_defaults=True):
     """Client mode matters: a peer would listen and accept unauthenticated direct links."""
 
     mode: Literal["client"]
