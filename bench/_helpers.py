@@ -40,6 +40,7 @@ from zentrack.components.common import (
     open_session,
     zenoh_config,
 )
+from zentrack.components.scenario import add_set_flag
 from zentrack.messages.wire import Keys, Pose, Reference, Twist, encode
 
 RESULT_TAG = "BENCH_RESULT"
@@ -376,7 +377,7 @@ def simulate(args: argparse.Namespace) -> int:
     from zentrack.deploy.scenario import load_scenario
     from zentrack.deploy.simulate_cmd import simulate_scenario
 
-    sc = load_scenario(args.scenario, args.set)
+    sc = load_scenario(args.scenario, args.overrides)
     best = math.inf
     for _ in range(args.repeat):
         t0 = time.perf_counter()
@@ -437,7 +438,7 @@ def genlog(args: argparse.Namespace) -> int:
     from zentrack.messages.wire import Applied, ControllerState, Event, Keys
 
     t_begin = time.perf_counter()
-    sc = load_scenario(args.scenario, args.set)
+    sc = load_scenario(args.scenario, args.overrides)
     results = [simulate_one(sc, r) for r in sc.robots]
     t_sim = time.perf_counter() - t_begin
     meta = {
@@ -872,7 +873,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--min-ms", type=float, default=5.0)
     p = sub.add_parser("simulate")
     p.add_argument("scenario")
-    p.add_argument("--set", action="append", default=[])
+    add_set_flag(p)
     p.add_argument("--repeat", type=int, default=3)
     p = sub.add_parser("writer")
     p.add_argument("--n", type=int, default=200_000)
@@ -880,7 +881,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, default=20000)
     p = sub.add_parser("genlog")
     p.add_argument("scenario")
-    p.add_argument("--set", action="append", default=[])
+    add_set_flag(p)
     p.add_argument("--out", required=True)
     p = sub.add_parser("rawread")
     p.add_argument("file")
