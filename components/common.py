@@ -198,7 +198,11 @@ class StopSignal:
         # way to see where a process is stuck when a native call holds the GIL, so neither
         # the handler above nor the watchdog below can run.  The launcher sends it before
         # SIGKILL; a user can send it any time (``kill -USR1 PID``); the process goes on.
-        faulthandler.register(self.DUMP_SIGNAL, file=sys.stderr, all_threads=True)
+        # (the process's own fd 2, which the launcher reads, even when sys.stderr is replaced)
+        with contextlib.suppress(AttributeError, ValueError, OSError):
+            faulthandler.register(
+                self.DUMP_SIGNAL, file=sys.__stderr__ or sys.stderr, all_threads=True
+            )
         if grace is not None:
             r, w = os.pipe()
             os.set_blocking(w, False)
