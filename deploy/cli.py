@@ -1,7 +1,8 @@
 """The ``zentrack`` command: one console script, one subcommand per job or component.
 
-Each subcommand lives in its own module exposing ``main(argv) -> int``; this module only
-dispatches (lazily, so ``zentrack simulate`` never imports Zenoh).
+Each subcommand lives in its own module exposing ``main(argv) -> int`` (or names its function:
+``module:function``, several commands sharing one module); this module only dispatches
+(lazily, so ``zentrack simulate`` never imports Zenoh).
 """
 
 from __future__ import annotations
@@ -32,6 +33,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("zentrack.deploy.sweep", "run a grid of scenarios in lockstep, one table"),
     "study": ("zentrack.deploy.study", "regenerate docs/reproduction.md from sweeps it runs"),
     "schema": ("zentrack.messages.schema_cmd", "print the wire contract's JSON Schemas"),
+    "echo": ("zentrack.deploy.introspect:echo_main", "print a key's messages, decoded (--json)"),
+    "hz": (
+        "zentrack.deploy.introspect:hz_main",
+        "a key's rate (wall clock) and period from its messages' stamps",
+    ),
+    "top": (
+        "zentrack.deploy.introspect:top_main",
+        "a live run per component: alive, rates, latency, events, CPU/RSS, restarts",
+    ),
 }
 
 
@@ -57,12 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     if cmd not in COMMANDS:
         print(f"zentrack: unknown command {cmd!r}\n\n{usage()}", file=sys.stderr)
         return 2
+    name, _, func = COMMANDS[cmd][0].partition(":")
     try:
-        module = importlib.import_module(COMMANDS[cmd][0])
+        module = importlib.import_module(name)
     except ModuleNotFoundError as e:
         print(f"zentrack {cmd}: not available in this install ({e})", file=sys.stderr)
         return 2
-    return int(module.main(rest) or 0)
+    return int(getattr(module, func or "main")(rest) or 0)
 
 
 if __name__ == "__main__":

@@ -95,6 +95,10 @@ class Keys:
     def cmd_any(self) -> str:
         return f"{self.base}/{TOPIC_CMD}/*"
 
+    @property
+    def state_any(self) -> str:
+        return f"{self.base}/{TOPIC_STATE}/*"
+
     def state(self, controller: str) -> str:
         return f"{self.base}/{TOPIC_STATE}/{check_name(controller, 'controller name')}"
 
@@ -165,6 +169,35 @@ def alive_all(prefix: str = DEFAULT_PREFIX) -> str:
 def run_alive(prefix: str, component: str, name: str) -> str:
     """Liveliness key of a run-level component (logger, launcher) not tied to one robot."""
     return f"{check_prefix(prefix)}/{RUN_CHUNK}/{TOPIC_ALIVE}/{check_name(component)}/{check_name(name)}"
+
+
+def run_alive_all(prefix: str = DEFAULT_PREFIX) -> str:
+    """Every run-level liveliness token (logger, launcher): ``<prefix>/@run/alive/**`` — a
+    ``*`` never matches the ``@run`` chunk, so :func:`alive_all` does not see these."""
+    return f"{check_prefix(prefix)}/{RUN_CHUNK}/{TOPIC_ALIVE}/**"
+
+
+@dataclass(frozen=True)
+class AliveKey:
+    """A liveliness token: ``robot`` is None for a run-level one (:func:`run_alive`)."""
+
+    robot: str | None
+    component: str
+    name: str
+
+
+def parse_alive(key: str, prefix: str = DEFAULT_PREFIX) -> AliveKey:
+    """Parse a token ``<prefix>/<robot>/alive/<component>/<name>`` (or ``<prefix>/@run/…``);
+    raises :class:`WireError` for anything else."""
+    check_prefix(prefix)
+    rest = key[len(prefix) + 1 :].split("/") if key.startswith(prefix + "/") else []
+    if len(rest) != 4 or rest[1] != TOPIC_ALIVE or not all(NAME_RE.match(c) for c in rest[2:]):
+        raise WireError(f"key {key!r} is not a liveliness token under {prefix!r}")
+    if rest[0] == RUN_CHUNK:
+        return AliveKey(None, rest[2], rest[3])
+    if not NAME_RE.match(rest[0]):
+        raise WireError(f"key {key!r}: bad robot chunk {rest[0]!r}")
+    return AliveKey(rest[0], rest[2], rest[3])
 
 
 @dataclass(frozen=True)
