@@ -267,7 +267,8 @@ class Observer:
             while len(seen) > POSE_MEMORY:
                 seen.popitem(last=False)
         elif isinstance(msg, Twist):
-            t_pose = self._poses.get(pk.robot, {}).get(msg.pose_seq)
+            seen_by = self._poses.get(pk.robot)
+            t_pose = seen_by.get(msg.pose_seq) if seen_by is not None else None
             if t_pose is not None and t >= t_pose:
                 self.latency.setdefault(key, []).append(t - t_pose)
         elif isinstance(msg, Event):

@@ -410,7 +410,9 @@ def test_echo_hz_and_top_against_a_live_run(launch, procs, rt, tmp_path) -> None
         out = run_tool(procs, rt, "hz", "r1/pose", "--count", "20", "--connect", ep)
         last = [x for x in out if x.startswith("r1/pose: rate")][-1]
         print(last)  # the wall-clock rate: printed, never judged
-        m = re.search(r"\((\d+) msgs\) \| stamp period mean (\S+) s min (\S+) max (\S+)", last)
+        m = re.search(
+            r"\(wall, (\d+) msgs\) \| stamp period mean (\S+) s min (\S+) max (\S+)", last
+        )
         assert m, last
         assert int(m.group(1)) == 20
         assert [float(x) for x in m.groups()[1:]] == [T, T, T], "the period of the stamps is T"
