@@ -44,6 +44,7 @@ from zentrack.messages.wire import (
     WireError,
     decode_key,
     every_robot,
+    parse_key,
 )
 
 # ---------------------------------------------------------------------------------------------
@@ -275,8 +276,6 @@ class Observer:
             self.events[(pk.robot, msg.source, msg.kind)] += 1
 
     def _data_key(self, key: str) -> bool:
-        from zentrack.messages.wire import parse_key
-
         try:
             self.parsed[key] = parse_key(key, self.prefix)
         except WireError:
