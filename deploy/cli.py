@@ -24,7 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("zentrack.components.sim", "robot simulator process (model, safety layer, selection)"),
     "bridge": ("zentrack.components.bridge", "robot bridge process (ROS 2), drop-in for sim"),
     "logger": ("zentrack.components.logger", "MCAP logger process"),
-    "view": ("zentrack.components.view", "live view: the run's keys served to Foxglove (WebSocket)"),
+    "view": ("zentrack.components.view", "live view of a run in Foxglove (WebSocket server)"),
     "router": ("zentrack.components.router", "a Zenoh router process (loopback, scouting off)"),
     "analyze": ("zentrack.analysis.cli", "metrics table, paper figures and report from a log"),
     "compare": ("zentrack.analysis.compare", "metrics of several logs side by side"),
