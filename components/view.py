@@ -175,10 +175,21 @@ def pose_in_frame(b: BaseFrame) -> PoseInFrame:
     )
 
 
+#: view_core's levels (foxglove LogLevel values) -> the SDK's enum members
+LOG_LEVELS = {
+    0: LogLevel.Unknown,
+    1: LogLevel.Debug,
+    2: LogLevel.Info,
+    3: LogLevel.Warning,
+    4: LogLevel.Error,
+    5: LogLevel.Fatal,
+}
+
+
 def log_message(line: LogLine) -> Log:
     return Log(
         timestamp=stamp_ts(line.stamp),
-        level=LogLevel(line.level),
+        level=LOG_LEVELS.get(line.level, LogLevel.Unknown),
         message=line.message,
         name=line.name,
     )
@@ -245,6 +256,8 @@ class View:
         self.only = only
         self.channels = channels
         self.rejections = Rejections(log)
+        #: view messages the SDK refused (per Foxglove topic)
+        self.unsent = Rejections(log)
         self.received = Counts()
         self.ignored = 0
         self.states: dict[str, RobotState] = {}
@@ -277,7 +290,7 @@ class View:
                 try:
                     self.channels.publish(out, now)
                 except Exception as e:  # a value Foxglove refuses: count it, go on
-                    self.rejections.reject(out.topic, f"{type(e).__name__}: {e}")
+                    self.unsent.reject(out.topic, f"{type(e).__name__}: {e}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -347,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         received=view.received.snapshot(),
         rejected=dict(view.rejections.counts),
         ignored=view.ignored,
+        unsent=dict(view.unsent.counts),
         sent=dict(view.channels.sent),
     )
     return 0

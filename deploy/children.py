@@ -41,6 +41,9 @@ class Children:
     log_level: str = "INFO"
     host: str = ""
     plan: Any = None
+    #: ``--view PORT``: the live view's WebSocket port on ``view_host`` (None: no view)
+    view: int | None = None
+    view_host: str = "127.0.0.1"
 
     @property
     def prefix(self) -> str:
@@ -95,6 +98,14 @@ class Children:
                 c.argv = []
         return c
 
+    def view_child(self) -> Child:
+        """``zentrack view`` on this host (a client of its router: across hosts it sees every
+        host's keys through the routers).  No token: it is ready once it printed its
+        ``ZENTRACK_READY`` line, and the logger's drain never waits for it."""
+        argv = ["view", "--host", self.view_host, "--port", str(self.view)]
+        argv += self.common(None, "view")
+        return Child("view", "view", argv, host=self.host or None)
+
     def build(self) -> tuple[Child, list[Child], list[Child]]:
         rd = self.run_dir
         scen = str(rd / "scenario.json")
@@ -114,7 +125,7 @@ class Children:
             token=run_alive(self.prefix, "logger", LOGGER_NAME),
             restart=True,
         )
-        workers: list[Child] = []
+        workers: list[Child] = [self.view_child()] if self.view is not None else []
         robots: list[Child] = []
         launcher_token = run_alive(self.prefix, "launcher", LAUNCHER_NAME)
         for group in self.robot_groups():

@@ -95,6 +95,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="per-run credentials and a default-deny ACL for every process (also: secure = "
         "true in the scenario; docs/security.md)",
     )
+    ap.add_argument(
+        "--view",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
+        "(default 8765; docs/live-view.md)",
+    )
+    ap.add_argument(
+        "--view-host",
+        default="127.0.0.1",
+        metavar="ADDR",
+        help="the live view's address (default 127.0.0.1; 0.0.0.0: every interface)",
+    )
     return ap
 
 
@@ -122,6 +138,8 @@ def prepare(args: argparse.Namespace) -> tuple[Scenario, Path]:
             load_site(args.site, sc, args.host)
         except SiteError as e:
             raise ScenarioError(str(e)) from None
+    if getattr(args, "view", None) is not None and (args.secure or sc.secure):
+        raise ScenarioError("--view: not available in a secure run (no view identity yet)")
     if args.out:
         run_dir = Path(args.out)
     else:

@@ -153,8 +153,10 @@ class Launcher:
     def plan_children(self) -> Children:
         """What this host starts (deploy/children.py), once the router's endpoint is known."""
         return Children(
-            self.sc, self.run_dir, self.endpoint, self.args.log_level, self.host, self.plan
-        )
+            self.sc, self.run_dir, self.endpoint, self.args.log_level, self.host, self.plan,
+            view=getattr(self.args, "view", None),
+            view_host=getattr(self.args, "view_host", None) or "127.0.0.1",
+        )  # fmt: skip
 
     def build(self) -> tuple[Child, list[Child], list[Child]]:
         return self.plan_children().build()
