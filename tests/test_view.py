@@ -1,0 +1,265 @@
+"""The live view over real processes: a Foxglove-protocol WebSocket client (``websockets``,
+subprotocol ``foxglove.sdk.v1``) reads the advertised channels, subscribes and decodes the
+messages while a launched realtime run goes; the view never puts on the run's keys.
+
+- ``zentrack launch … --view PORT``: pose, reference, command and gain messages of the robot
+  arrive repeatedly, stamps stepping by T, values equal to the MCAP log's; the scene and the
+  fleet channels are advertised with Foxglove's well-known schemas; no message in the log,
+  no liveliness token and no publisher come from the view.
+- ``zentrack view`` beside a router: a malformed sample is dropped and counted (the view goes
+  on), ``--robot`` filters, SIGINT stops it cleanly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import json
+import signal
+import struct
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import pytest
+
+from zentrack.messages.wire import Keys, Pose, alive_all, encode
+
+websockets_sync = pytest.importorskip("websockets.sync.client")
+
+pytestmark = pytest.mark.integration
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+OP_MESSAGE_DATA = 0x01
+
+SCENARIO = """
+duration = {duration}
+T = 0.1
+timing = "realtime"
+
+[[robots]]
+name = "r1"
+selected = "fixed"
+trajectory = {{ shape = "circle", period = 25.0 }}
+start = {{ offset_x = -0.5, offset_y = -0.3, theta = 0.0 }}
+safety = {{ cmd_timeout = 0.3, limits = {{ v_max = 0.5, w_max = 0.6 }} }}
+backend = "sim"
+
+[[robots.controllers]]
+name = "fixed"
+law = "fixed"
+params = {{ kx = 1.0, ky = 1.0 }}
+"""
+
+
+@dataclass
+class FoxgloveClient:
+    """The client side of the Foxglove WebSocket protocol, enough to subscribe and decode:
+    text frames are JSON control messages (``serverInfo``, ``advertise``, ``unadvertise``),
+    binary frames with opcode 1 are Message Data (subscription id u32, log time u64, payload,
+    little endian)."""
+
+    ws: Any
+    channels: dict[str, dict[str, Any]] = field(default_factory=dict)
+    server_info: dict[str, Any] | None = None
+    #: subscription id -> topic
+    subs: dict[int, str] = field(default_factory=dict)
+    #: topic -> [(log_time, payload)]
+    messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=lambda: defaultdict(list))
+
+    def pump(self, timeout: float) -> None:
+        """Handle one frame (or return after ``timeout``)."""
+        try:
+            frame = self.ws.recv(timeout=timeout)
+        except TimeoutError:
+            return
+        if isinstance(frame, str):
+            msg = json.loads(frame)
+            if msg["op"] == "serverInfo":
+                self.server_info = msg
+            elif msg["op"] == "advertise":
+                for ch in msg["channels"]:
+                    self.channels[ch["topic"]] = ch
+            elif msg["op"] == "unadvertise":
+                gone = set(msg["channelIds"])
+                self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
+            return
+        if frame[0] == OP_MESSAGE_DATA:
+            sub, log_time = struct.unpack_from("<IQ", frame, 1)
+            self.messages[self.subs[sub]].append((log_time, bytes(frame[13:])))
+
+    def until(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not pred():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise AssertionError(
+                    f"{what}: not within {timeout} s; channels {sorted(self.channels)}, "
+                    f"messages { {t: len(m) for t, m in self.messages.items()} }"
+                )
+            self.pump(min(left, 0.5))
+
+    def subscribe(self, topics: list[str]) -> None:
+        subs = []
+        for topic in topics:
+            sid = len(self.subs) + 1
+            self.subs[sid] = topic
+            subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def json_messages(self, topic: str) -> list[dict[str, Any]]:
+        assert self.channels[topic]["encoding"] == "json"
+        return [json.loads(p) for _, p in self.messages[topic]]
+
+
+@contextlib.contextmanager
+def foxglove_client(url: str) -> Iterator[FoxgloveClient]:
+    """A connected client (the server is up: its ready line was out)."""
+    with websockets_sync.connect(
+        url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=30
+    ) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        yield FoxgloveClient(ws)
+
+
+def view_url(child: Any, timeout: float = 60) -> str:
+    line = child.wait_line(lambda s: "ZENTRACK_READY view " in s, timeout)
+    return line.split("ZENTRACK_READY view ", 1)[1].split()[0]
+
+
+def by_seq(msgs: list[Any]) -> dict[int, Any]:
+    return {m.seq: m for m in msgs}
+
+
+def test_launched_run_with_view(launch, rt, tmp_path: Path) -> None:
+    port = rt.free_port()
+    path = rt.write_scenario(tmp_path / "view.toml", SCENARIO.format(duration=6.0))
+    lc = launch(path, "--view", str(port))
+    url = view_url(lc.child)
+    assert url == f"ws://127.0.0.1:{port}"
+    data_topics = ["/r1/pose", "/r1/reference", "/r1/cmd/fixed", "/r1/gains/fixed"]
+    more = ["/r1/applied", "/r1/tracking", "/r1/errors", "/r1/scene", "/scene"]
+    with foxglove_client(url) as fox:
+        fox.until(lambda: all(t in fox.channels for t in data_topics + more), 60, "advertised")
+        assert fox.server_info is not None
+        fox.subscribe(data_topics + more)
+        with rt.client_session(lc.endpoint) as s:  # while the view is up: its tokens
+            tokens = [str(r.ok.key_expr) for r in s.liveliness().get(alive_all("zentrack"))]
+            tokens += [str(r.ok.key_expr) for r in s.liveliness().get("zentrack/@run/alive/**")]
+        fox.until(
+            lambda: all(len(fox.messages[t]) >= 15 for t in data_topics) and fox.messages["/scene"],
+            60,
+            "15 messages on each data channel",
+        )
+    assert lc.child.wait(90) == 0, lc.child.text[-6000:]
+
+    # advertised channels: JSON with the view's schemas, well-known Foxglove schemas
+    ch = fox.channels
+    for t, name in [
+        ("/r1/pose", "zentrack.view.Pose"),
+        ("/r1/reference", "zentrack.view.Reference"),
+        ("/r1/cmd/fixed", "zentrack.view.Twist"),
+        ("/r1/gains/fixed", "zentrack.view.ControllerState"),
+        ("/r1/tracking", "zentrack.view.Tracking"),
+    ]:
+        assert (ch[t]["encoding"], ch[t]["schemaName"]) == ("json", name), ch[t]
+        assert json.loads(ch[t]["schema"])["title"] == name
+    for t, name in [
+        ("/r1/scene", "foxglove.SceneUpdate"),
+        ("/scene", "foxglove.SceneUpdate"),
+        ("/r1/base", "foxglove.PoseInFrame"),
+    ]:
+        assert (ch[t]["encoding"], ch[t]["schemaName"]) == ("protobuf", name), ch[t]
+    if "/r1/events" in ch:
+        assert ch["/r1/events"]["schemaName"] == "foxglove.Log"
+    assert all(p for _, p in fox.messages["/r1/scene"])
+
+    # the decoded messages are the run's: stamps step by T, values equal the log's
+    log = rt.read_log(lc.mcap)
+    T = 0.1
+    for topic, key in [
+        ("/r1/pose", "zentrack/r1/pose"),
+        ("/r1/reference", "zentrack/r1/reference"),
+        ("/r1/cmd/fixed", "zentrack/r1/cmd/fixed"),
+        ("/r1/gains/fixed", "zentrack/r1/state/fixed"),
+    ]:
+        got = fox.json_messages(topic)
+        assert len(got) >= 15 and all(m["robot"] == "r1" for m in got)
+        stamps = [m["stamp"] for m in got]
+        steps = [round((b - a) / T, 6) for a, b in itertools.pairwise(stamps)]
+        assert all(s >= 1 and s == int(s) for s in steps), (topic, steps)
+        logged = by_seq(log.msgs(key))
+        for m in got:
+            want = logged[m["seq"]].to_dict()
+            assert {k: v for k, v in m.items() if k != "robot"} == want, topic
+    applied = by_seq(log.msgs("zentrack/r1/applied"))
+    for m in fox.json_messages("/r1/tracking"):
+        a = applied[m["pose_seq"]]
+        assert (m["v"], m["w"], m["saturated"]) == (a.v, a.w, a.saturated)
+    for m in fox.json_messages("/r1/gains/fixed"):
+        assert (m["kx"], m["ky"]) == (1.0, 1.0)
+
+    # read-only: no token, no publisher, nothing in the log from the view
+    assert not [t for t in tokens if "/view" in t], tokens
+    rows = json.loads((lc.out / "summaries.json").read_text())
+    view = next(r for r in rows if r.get("component") == "view")
+    assert view["published"] == {} and view["rc"] == 0 and view["rejected"] == {}
+    published = {k for r in rows for k in (r.get("published") or {})}
+    logger = next(r for r in rows if r.get("component") == "logger")
+    assert set(logger["channels"]) <= published | {"zentrack/r1/event"}
+    for k in logger["channels"]:  # every data message recorded comes from a run's publisher
+        if k.endswith("/event"):
+            continue  # the launcher's Events too (it prints no summary)
+        assert logger["channels"][k] == sum((r.get("published") or {}).get(k, 0) for r in rows)
+    sources = {e.source for e in log.msgs("zentrack/r1/event")}
+    assert not [s for s in sources if s.startswith("view")], sources
+    drain = logger["drain"]
+    assert not [t for t in drain["remaining"] + drain["no_done"] if "/view" in t], drain
+
+
+def test_view_beside_a_router_drops_malformed_and_filters(procs, rt) -> None:
+    rport, vport = rt.free_port(), rt.free_port()
+    endpoint = f"tcp/127.0.0.1:{rport}"
+    router = procs.start(rt.zentrack_argv("router", "--listen", endpoint))
+    router.wait_line(lambda s: "ZENTRACK_READY router" in s, 60)
+    view = procs.start(
+        rt.zentrack_argv(
+            "view", "--connect", endpoint, "--port", str(vport), "--robot", "a,b",
+        )
+    )  # fmt: skip
+    url = view_url(view)
+    with foxglove_client(url) as fox, rt.client_session(endpoint) as s:
+        ka, kc = Keys("a"), Keys("c")
+        s.put(ka.pose, b"\xc1 not msgpack")
+        s.put(ka.pose, msgpack.packb({"stamp": 0.0, "seq": 0, "x": float("nan")}))
+        s.put(kc.pose, encode(Pose(stamp=0.0, seq=0, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0)))
+        k = 0
+
+        def put_next() -> bool:
+            nonlocal k
+            s.put(ka.pose, encode(Pose(stamp=0.1 * k, seq=k, x=k, y=0.0, theta=0.0, v=0, w=0)))
+            k += 1
+            return "/a/pose" in fox.channels
+
+        fox.until(put_next, 30, "/a/pose advertised")
+        fox.subscribe(["/a/pose"])
+        fox.until(lambda: put_next() and len(fox.messages["/a/pose"]) >= 3, 30, "a's poses")
+        got = fox.json_messages("/a/pose")
+        seqs = [m["seq"] for m in got]
+        assert seqs == sorted(seqs) and all(m["x"] == m["seq"] for m in got)
+        assert not [t for t in fox.channels if t.startswith("/c/")]
+    view.proc.send_signal(signal.SIGINT)
+    assert view.wait(30) == 0, view.text[-4000:]
+    (summary,) = [
+        json.loads(line.split("ZENTRACK_SUMMARY", 1)[1])
+        for line in view.lines
+        if "ZENTRACK_SUMMARY" in line
+    ]
+    assert summary["published"] == {}
+    assert summary["rejected"] == {"zentrack/a/pose": 2}
+    assert summary["ignored"] >= 1  # robot c: not asked for
+    assert summary["robots"] == ["a"]
