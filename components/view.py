@@ -309,6 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT})"
     )
     ap.add_argument(
+        "--write-layout",
+        default=None,
+        metavar="FILE",
+        help="write the Foxglove layout (deploy/foxglove/zentrack-layout.json) to FILE and exit",
+    )
+    ap.add_argument(
         "--scene-rate",
         type=float,
         default=10.0,
@@ -320,6 +326,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.write_layout:
+        from zentrack.components.view_layout import layout_json
+
+        with open(args.write_layout, "w", encoding="utf-8") as f:
+            f.write(layout_json())
+        return 0
     name = args.name or "view"
     log = setup_logging(args.log_level, f"view/{name}")
     try:

@@ -253,3 +253,29 @@ def test_foxglove_adapters_encode() -> None:
     assert (ts.sec, ts.nsec) == (12, 345678900)
     q = view.yaw(math.pi / 2)
     assert q.encode()  # z = sin(pi/4), w = cos(pi/4)
+
+
+# -- the layout (components/view_layout.py, deploy/foxglove/zentrack-layout.json) ------------
+
+
+def test_layout_file_is_current_and_reads_the_views_channels() -> None:
+    import re
+    from pathlib import Path
+
+    vl = pytest.importorskip("zentrack.components.view_layout")
+    root = Path(__file__).resolve().parents[1]
+    text = (root / vl.LAYOUT_FILE).read_text()
+    assert text == vl.layout_json(), "regenerate: zentrack view --write-layout " + str(
+        vl.LAYOUT_FILE
+    )
+    doc = json.loads(text)
+    assert doc["variables"] == {"robot": "r1"}
+    values = re.findall(r'"value": "([^"]+)"', text)
+    assert len(values) >= 12
+    fields = vc.SCHEMAS["tracking"]["properties"]
+    for v in values:
+        m = re.fullmatch(r"/tracking\{robot==\$robot\}\.(\w+)", v)
+        assert m and m.group(1) in fields, v
+    panels = re.findall(r'"panelType": "(\w+)"', text)
+    assert sorted(set(panels)) == ["Log", "Plot", "StateTransitions", "ThreeDee"]
+    assert '"/scene"' in text and '"topicToRender": "/events"' in text
