@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from pathlib import Path
 
 import pytest
 
@@ -259,9 +261,6 @@ def test_foxglove_adapters_encode() -> None:
 
 
 def test_layout_file_is_current_and_reads_the_views_channels() -> None:
-    import re
-    from pathlib import Path
-
     vl = pytest.importorskip("zentrack.components.view_layout")
     root = Path(__file__).resolve().parents[1]
     text = (root / vl.LAYOUT_FILE).read_text()
@@ -279,3 +278,32 @@ def test_layout_file_is_current_and_reads_the_views_channels() -> None:
     panels = re.findall(r'"panelType": "(\w+)"', text)
     assert sorted(set(panels)) == ["Log", "Plot", "StateTransitions", "ThreeDee"]
     assert '"/scene"' in text and '"topicToRender": "/events"' in text
+
+
+# -- launch --view: the child (deploy/children.py, pure data) and the flag ---------------------
+
+
+def test_launch_view_child_and_flag(tmp_path) -> None:
+    from zentrack.deploy.children import Children
+    from zentrack.deploy.launch_cmd import build_parser, prepare
+    from zentrack.deploy.scenario import ScenarioError, load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    scenario = root / "deploy" / "sim_circle.toml"
+    sc = load_scenario(scenario)
+    _, workers, _ = Children(sc, tmp_path, "tcp/127.0.0.1:7447").build()
+    assert not [c for c in workers if c.kind == "view"]
+    _, workers, _ = Children(sc, tmp_path, "tcp/127.0.0.1:7447", view=9000).build()
+    (view,) = [c for c in workers if c.kind == "view"]
+    assert view.argv[:5] == ["view", "--host", "127.0.0.1", "--port", "9000"]
+    assert "--robot" not in view.argv and "tcp/127.0.0.1:7447" in view.argv
+    # no token (the launcher waits for its ready line), nothing it answers or puts
+    assert (view.tokens, view.outputs, view.inputs, view.restart) == ((), (), (), False)
+
+    ap = build_parser()
+    assert ap.parse_args([str(scenario)]).view is None
+    assert ap.parse_args([str(scenario), "--view"]).view == 8765
+    args = ap.parse_args([str(scenario), "--view", "9001", "--secure", "--out", str(tmp_path)])
+    assert args.view == 9001
+    with pytest.raises(ScenarioError, match="--view"):
+        prepare(args)
