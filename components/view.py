@@ -266,7 +266,8 @@ class View:
     def on_sample(self, sample: Any) -> None:
         key = str(sample.key_expr)
         if not wanted(robot_of(key, self.prefix), self.only):
-            self.ignored += 1
+            with self.lock:
+                self.ignored += 1
             return
         self.received.add(key)
         try:  # a wildcard or an invalid name in the key, an unknown topic
@@ -284,7 +285,11 @@ class View:
             return
         with self.lock:
             st = self.states.get(parsed.robot) or RobotState(parsed.robot)
-            self.states[parsed.robot], outs = step(st, parsed, msg)
+            try:
+                self.states[parsed.robot], outs = step(st, parsed, msg)
+            except Exception as e:  # a message the core cannot show: dropped, counted
+                self.rejections.reject(key, f"view: {type(e).__name__}: {e}")
+                return
             now = time.monotonic()
             for out in outs:
                 try:
