@@ -32,23 +32,25 @@ from pathlib import Path
 import zenoh
 
 from zentrack.analysis.live import (
-    Component,
     KeyStats,
     Observer,
-    ProcSample,
-    ProcUse,
-    alive_cell,
-    components,
-    components_of_result,
     decode_sample,
     format_message,
     format_rate,
     malformed_json,
     message_json,
+    resolve_key,
+)
+from zentrack.analysis.top import (
+    Component,
+    ProcSample,
+    ProcUse,
+    alive_cell,
+    components,
+    components_of_result,
     parse_stat,
     parse_status,
     proc_use,
-    resolve_key,
     top_json,
     top_rows,
     top_table,

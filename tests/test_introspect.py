@@ -31,19 +31,21 @@ import pytest
 from zentrack.analysis.live import (
     KeyStats,
     Observer,
+    decode_sample,
+    format_message,
+    format_rate,
+    message_json,
+    resolve_key,
+    short_key,
+)
+from zentrack.analysis.top import (
     ProcSample,
     alive_cell,
     components,
     components_of_result,
     cpu_percent,
-    decode_sample,
-    format_message,
-    format_rate,
-    message_json,
     parse_stat,
     parse_status,
-    resolve_key,
-    short_key,
     top_rows,
     top_table,
 )
@@ -343,7 +345,11 @@ def test_proc_texts_parse() -> None:
 
 def test_the_introspection_is_read_only() -> None:
     """No publisher, no token, no put: an observer changes nothing a run does."""
-    for path in (ROOT / "deploy" / "introspect.py", ROOT / "analysis" / "live.py"):
+    for path in (
+        ROOT / "deploy" / "introspect.py",
+        ROOT / "analysis" / "live.py",
+        ROOT / "analysis" / "top.py",
+    ):
         calls = {
             n.func.attr
             for n in ast.walk(ast.parse(path.read_text()))
