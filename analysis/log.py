@@ -14,6 +14,7 @@ from __future__ import annotations
 import gc
 import json
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import repeat
 from operator import attrgetter, is_, methodcaller
@@ -23,11 +24,11 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
-from zentrack.analysis.mcapread import decode_joined, iter_batches
+from zentrack.analysis.mcapread import Batch, IntactReader, decode_joined, iter_batches
+from zentrack.analysis.pieces import Piece, missing_pieces, run_files
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT
 from zentrack.control.simulate import SimResult
 from zentrack.messages.wire import (
-    DEFAULT_PREFIX,
     LOG_MALFORMED_PREFIX,
     LOG_METADATA_LOGGER,
     LOG_METADATA_RUN,
@@ -155,14 +156,20 @@ class RobotLog:
 
 @dataclass
 class RunLog:
+    #: the (first) file
     path: Path
     run: dict[str, str]
+    #: the logger's counts (of every logger process of the run, summed: :func:`merge_counts`)
     logger: dict[str, Any]
     #: the scenario table (``scenario`` of the run metadata; launcher metadata unwrapped)
     scenario: dict[str, Any] | None
     channels: dict[str, Channel]
     robots: dict[str, RobotLog]
     malformed: dict[str, int]
+    #: every file read, in order (the pieces of a split, a restarted logger's files)
+    paths: list[Path] = field(default_factory=list)
+    #: what the reader met on the way: files cut short, missing pieces
+    notes: list[str] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -243,58 +250,76 @@ class _Pending:
         self.__init__()  # type: ignore[misc]
 
 
-def read_log(path: str | Path) -> RunLog:
-    """Read and strictly decode every data channel of a zentrack MCAP log.
+def read_log(path: str | Path | Sequence[str | Path]) -> RunLog:
+    """Read and strictly decode every data channel of a zentrack MCAP log: one file, a run
+    folder or the files of one run (the pieces of a split, a restarted logger's files: read
+    in the order they were written, ``analysis/pieces.py``) — one run either way.
 
     The payloads of a channel are decoded ``BATCH`` at a time in one msgspec call
     (:func:`~zentrack.analysis.mcapread.decode_joined`: exactly what ``wire.decode`` keeps
     and refuses); the cyclic garbage collector is paused meanwhile (the decoded messages
-    hold no cycles, and its passes over a growing heap of them cost more than the decode)."""
+    hold no cycles, and its passes over a growing heap of them cost more than the decode).
+    A file cut short (a killed logger) is read up to its last complete chunk, with a note."""
+    sources = [path] if isinstance(path, str | Path) else list(path)
     paused = gc.isenabled()
     gc.disable()
     try:
-        return _read_log(Path(path))
+        return _read_log(run_files(sources))
     finally:
         if paused:
             gc.enable()
 
 
-def _read_log(path: Path) -> RunLog:
+def merge_counts(counts: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The ``zentrack.logger`` counts of several logger processes as one: numbers summed,
+    maps of numbers summed per key, anything else the last one's (one process: its own)."""
+    if len(counts) == 1:
+        return dict(counts[0])
+    out: dict[str, Any] = {}
+    for c in counts:
+        for k, v in c.items():
+            have = out.get(k)
+            if _number(v) and (k not in out or _number(have)):
+                out[k] = (have or 0) + v
+            elif isinstance(v, dict) and all(map(_number, v.values())) and isinstance(have, dict):
+                out[k] = {**have, **{kk: have.get(kk, 0) + vv for kk, vv in v.items()}}
+            else:
+                out[k] = v
+    out["loggers"] = len(counts)
+    return out
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _read_log(pieces: list[Piece]) -> RunLog:
     channels: dict[str, Channel] = {}
     malformed: dict[str, int] = {}
-    run: dict[str, str] = {}
-    logger: dict[str, Any] = {}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        for md in reader.iter_metadata():
+    runs: list[dict[str, str]] = []
+    loggers: dict[tuple[str, int], dict[str, Any]] = {}
+    notes = missing_pieces(pieces)
+    for piece in pieces:
+        with open(piece.path, "rb") as f:
+            if piece.complete:
+                reader = make_reader(f)
+                metas = list(reader.iter_metadata())
+                _read_batches(iter_batches(f, reader), piece.prefix, channels, malformed)
+            else:
+                intact = IntactReader(f)
+                _read_batches(intact.batches(), piece.prefix, channels, malformed)
+                metas = intact.metadata
+                notes.append(
+                    f"{piece.path.name} is cut short (a killed logger?): read up to its last "
+                    f"complete chunk ({intact.chunks} chunks"
+                    + (f", {intact.bad_chunks} bad ones skipped" if intact.bad_chunks else "")
+                    + "; zentrack recover makes a finished copy)"
+                )
+        for md in metas:
             if md.name == LOG_METADATA_RUN:
-                run = dict(md.metadata)
+                runs.append(dict(md.metadata))
             elif md.name == LOG_METADATA_LOGGER:
-                for k, v in md.metadata.items():
-                    try:
-                        logger[k] = json.loads(v)
-                    except ValueError:
-                        logger[k] = v
-        prefix = run.get("prefix") or DEFAULT_PREFIX
-        targets: dict[int, tuple[Channel, type[Message], _Pending] | None] = {}
-        for b in iter_batches(f, reader):
-            csum = np.concatenate(([0], np.cumsum(b.sizes))).tolist()
-            for j, cid in enumerate(b.channel):
-                lo, hi = b.bounds[j], b.bounds[j + 1]
-                if cid not in targets:
-                    targets[cid] = _target(b.channels[cid].topic, prefix, channels)
-                t = targets[cid]
-                if t is None:
-                    topic = b.channels[cid].topic
-                    malformed[topic] = malformed.get(topic, 0) + hi - lo
-                    continue
-                c, cls, pend = t
-                pend.add(b.data[csum[lo] : csum[hi]], b.sizes[lo:hi], b.log_time[lo:hi])
-                if pend.count >= BATCH:
-                    pend.flush_into(c, cls)
-        for t in targets.values():
-            if t is not None:
-                t[2].flush_into(t[0], t[1])
+                loggers[piece.logger] = {k: _json(v) for k, v in md.metadata.items()}
     robots: dict[str, RobotLog] = {}
     for c in channels.values():
         r = robots.setdefault(c.robot, RobotLog(c.robot))
@@ -312,7 +337,43 @@ def _read_log(path: Path) -> RunLog:
             r.cmd[c.controller] = c
         elif c.topic == TOPIC_STATE and c.controller:
             r.state[c.controller] = c
-    return RunLog(path, run, logger, _scenario(run), channels, robots, malformed)
+    run = runs[0] if runs else {}
+    logger = merge_counts(list(loggers.values())) if loggers else {}
+    paths = [p.path for p in pieces]
+    return RunLog(
+        paths[0], run, logger, _scenario(run), channels, robots, malformed, paths, notes
+    )
+def _json(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def _read_batches(
+    batches: Iterable[Batch], prefix: str, channels: dict[str, Channel], malformed: dict[str, int]
+) -> None:
+    """Decode one file's batches onto the run's channels (by key: a key's messages of every
+    file on one Channel, in file order)."""
+    targets: dict[int, tuple[Channel, type[Message], _Pending] | None] = {}
+    for b in batches:
+        csum = np.concatenate(([0], np.cumsum(b.sizes))).tolist()
+        for j, cid in enumerate(b.channel):
+            lo, hi = b.bounds[j], b.bounds[j + 1]
+            if cid not in targets:
+                targets[cid] = _target(b.channels[cid].topic, prefix, channels)
+            t = targets[cid]
+            if t is None:
+                topic = b.channels[cid].topic
+                malformed[topic] = malformed.get(topic, 0) + hi - lo
+                continue
+            c, cls, pend = t
+            pend.add(b.data[csum[lo] : csum[hi]], b.sizes[lo:hi], b.log_time[lo:hi])
+            if pend.count >= BATCH:
+                pend.flush_into(c, cls)
+    for t in targets.values():
+        if t is not None:
+            t[2].flush_into(t[0], t[1])
 
 
 def _target(

@@ -16,7 +16,7 @@ raise, with one typed, validating decode of the joined payloads.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from itertools import repeat
 from operator import attrgetter, is_not, not_
@@ -26,6 +26,10 @@ import msgspec
 import numpy as np
 from mcap.reader import McapReader
 from mcap.records import Channel as McapChannel
+from mcap.records import Chunk, DataEnd
+from mcap.records import Message as McapMessage
+from mcap.records import Metadata as McapMetadata
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from zentrack.messages.wire import _CAPS_MIN_SIZE, Message, WireError, decode
 
@@ -331,6 +335,58 @@ def iter_batches(f: IO[bytes], reader: McapReader) -> Iterator[Batch]:
 
 
 def _iter_unindexed(reader: McapReader) -> Iterator[Batch]:
+    yield from _batches_of((ch, m) for _, ch, m in reader.iter_messages(log_time_order=False))
+
+
+class IntactReader:
+    """A file without its summary (a logger killed mid-run) read in order, as ``zentrack
+    recover`` reads it: up to the first record cut short, skipping (and counting) a complete
+    chunk whose CRC or compression fails.  :meth:`batches` yields its messages;
+    ``metadata`` and ``error`` hold what was met on the way once it is exhausted."""
+
+    def __init__(self, f: IO[bytes]) -> None:
+        self._f = f
+        self.metadata: list[McapMetadata] = []
+        self.chunks = 0
+        self.bad_chunks = 0
+        self.error = ""
+
+    def _messages(self) -> Iterator[tuple[McapChannel, McapMessage]]:
+        chans: dict[int, McapChannel] = {}
+        it = StreamReader(self._f, emit_chunks=True).records
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                return
+            except Exception as e:  # cut short here: the intact part ends
+                self.error = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+                return
+            if isinstance(rec, Chunk):
+                try:
+                    inner = breakup_chunk(rec, validate_crc=True)
+                except Exception:
+                    self.bad_chunks += 1
+                    continue
+                self.chunks += 1
+            else:
+                inner = [rec]
+            for r in inner:
+                if isinstance(r, McapChannel):
+                    chans.setdefault(r.id, r)
+                elif isinstance(r, McapMessage) and r.channel_id in chans:
+                    yield chans[r.channel_id], r
+                elif isinstance(r, McapMetadata):
+                    self.metadata.append(r)
+                elif isinstance(r, DataEnd):
+                    return
+
+    def batches(self) -> Iterator[Batch]:
+        yield from _batches_of(self._messages())
+
+
+def _batches_of(messages: Iterable[tuple[McapChannel, McapMessage]]) -> Iterator[Batch]:
+    """Batches of 65 536 messages (channels of one topic as one channel)."""
     chans: dict[int, McapChannel] = {}
     payloads: list[bytes] = []
     cids: list[int] = []
@@ -347,7 +403,7 @@ def _iter_unindexed(reader: McapReader) -> Iterator[Batch]:
         return Batch(dict(chans), cs[bounds[:-1]].tolist(), bounds, data[_HEADER:], sizes, lt)
 
     first: dict[str, int] = {}
-    for _, ch, m in reader.iter_messages(log_time_order=False):
+    for ch, m in messages:
         cid = first.setdefault(ch.topic, ch.id)
         chans[cid] = ch
         payloads.append(m.data)

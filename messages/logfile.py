@@ -12,10 +12,12 @@ read are one layout and change together; the reader side is ``analysis/mcapread.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import platform
+import re
 import socket
 import struct
 import sys
@@ -52,6 +54,7 @@ from zentrack.messages.wire import (
     LOG_MALFORMED_PREFIX,
     LOG_MESSAGE_ENCODING,
     LOG_METADATA_LOGGER,
+    LOG_METADATA_PIECE,
     LOG_METADATA_RUN,
     LOG_PROFILE,
     LOG_SCHEMA_ENCODING,
@@ -425,6 +428,83 @@ class ChannelStats:
     decode: Any = _LIGHT_DECODE
 
 
+# ---------------------------------------------------------------------------------------------
+# long sessions: one run in several files (the pure rules; McapLog applies them)
+# ---------------------------------------------------------------------------------------------
+
+#: a log time no message reaches: no duration bound
+NEVER_NS = 2**64
+
+
+@dataclass(frozen=True)
+class Split:
+    """When the logger closes its file and goes on in the next piece (``--split-size``,
+    ``--split-duration``; both None: one file).  A piece is closed at a chunk boundary: before
+    the first message logged ``max_seconds`` or more after the piece's first one, or before
+    the first message after a chunk that brought the file to ``max_bytes`` (so a piece exceeds
+    ``max_bytes`` by less than one compressed chunk and its summary)."""
+
+    max_bytes: int | None = None
+    max_seconds: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_bytes is not None and self.max_bytes <= 0:
+            raise ValueError(f"split size must be > 0 bytes, got {self.max_bytes}")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise ValueError(f"split duration must be > 0 s, got {self.max_seconds}")
+
+    @property
+    def on(self) -> bool:
+        return self.max_bytes is not None or self.max_seconds is not None
+
+    def deadline(self, first_ns: int) -> int:
+        """The log time (ns) from which a message goes to the next piece, for a piece whose
+        first message was logged at ``first_ns``."""
+        if self.max_seconds is None:
+            return NEVER_NS
+        return first_ns + round(self.max_seconds * 1e9)
+
+    def full(self, size: int) -> bool:
+        """True when a piece of ``size`` bytes (written so far) is to be closed."""
+        return self.max_bytes is not None and size >= self.max_bytes
+
+
+#: ``<base>[.<restart>][.p<piece>].mcap``: ``run.mcap``, ``run.p001.mcap`` (a split), ``run.2.mcap``
+#: (the launcher's restarted logger), ``run.2.p001.mcap``
+PIECE_NAME = re.compile(r"^(?P<base>[^.]+)(?:\.(?P<restart>\d+))?(?:\.p(?P<piece>\d+))?\.mcap$")
+
+
+def piece_path(first: str, piece: int) -> str:
+    """The file of piece ``piece`` of a log started as ``first``: piece 0 is ``first`` itself
+    (a run that never splits is the one file it always was), piece k ``<first>.p<k>.mcap``
+    (``run.p001.mcap``; three digits or more, so one logger's pieces sort in order)."""
+    if piece == 0:
+        return first
+    root, ext = os.path.splitext(first)
+    return f"{root}.p{piece:03d}{ext or '.mcap'}"
+
+
+def parse_piece_name(name: str) -> tuple[str, int, int] | None:
+    """``(base, restart, piece)`` of a log file's name (0 where the name has no such part), or
+    None for a name the logger and the launcher never make."""
+    m = PIECE_NAME.match(name)
+    if m is None:
+        return None
+    return m["base"], int(m["restart"] or 0), int(m["piece"] or 0)
+
+
+def run_id(run: Mapping[str, str]) -> str:
+    """The run a log belongs to, from its ``zentrack.run`` record: every logger of one launch
+    (a restarted one too) is given the same ``scenario`` (the launcher's metadata.json, with
+    its run folder and start time), so that identifies the run; a logger without one is a run
+    of its own (host, prefix, logger name, start time)."""
+    text = run.get("scenario")
+    if text:
+        return "scenario:" + hashlib.sha256(text.encode()).hexdigest()[:16]
+    parts = (run.get(k, "") for k in ("host", "prefix", "logger", "start_time_ns"))
+    return "logger:" + "/".join(parts)
+
+
 @dataclass
 class McapLog:
     """The zentrack MCAP writer: one channel per key (created on its first sample), payloads
@@ -432,28 +512,31 @@ class McapLog:
     ``sequence`` = seq mod 2³²; zstd chunks, all indexes, chunk and data-section CRCs.
 
     ``flush_interval`` (s, None = never) closes the current chunk and flushes the file at that
-    period, bounding what a SIGKILL can lose (see ``zentrack recover``)."""
+    period, bounding what a SIGKILL can lose (see ``zentrack recover``).
+
+    ``split`` (a file path ``out`` only): a long session goes on in pieces (:class:`Split`,
+    :func:`piece_path`), each a complete MCAP file with every schema and channel (the same
+    ids), the ``zentrack.run`` record, a ``zentrack.piece`` record (run, piece index) and, at
+    its end, the ``zentrack.logger`` counts so far; the counts (and seq tracking) run on
+    across pieces."""
 
     out: str | IO[bytes]
     prefix: str = DEFAULT_PREFIX
     metadata: Mapping[str, str] = field(default_factory=dict)
     chunk_size: int = 256 * 1024
     flush_interval: float | None = 1.0
+    split: Split = field(default_factory=Split)
 
     def __post_init__(self) -> None:
         check_prefix(self.prefix)
-        if isinstance(self.out, str):
-            self._stream: IO[bytes] = open(self.out, "wb")  # noqa: SIM115 - closed in close()
-            self._own_stream = True
-        else:
-            self._stream = self.out
-            self._own_stream = False
-        self._writer = _ChunkedMcap(
-            self._stream, self.chunk_size, LOG_PROFILE, f"zentrack {_version()}"
-        )
-        self._writer.add_metadata(LOG_METADATA_RUN, dict(self.metadata))
-        self._stream.flush()
+        if self.split.on and not isinstance(self.out, str):
+            raise ValueError("a split log needs a file path (it opens a file per piece)")
+        #: the files written so far (the open one last)
+        self.paths: list[str] = []
+        self.piece = 0
+        self._run_id = run_id(self.metadata)
         self.channels: dict[str, ChannelStats] = {}
+        self._open(None)
         self._parsed: dict[str, ParsedKey | None] = {}
         self._schemas: dict[str, int] = {}
         self.unparsed: dict[str, int] = {}
@@ -461,6 +544,70 @@ class McapLog:
         self._malformed_channels: dict[str, int] = {}
         self._last_flush = time.monotonic()
         self.closed = False
+
+    # -- pieces -------------------------------------------------------------------------------
+
+    def _open(self, previous: _ChunkedMcap | None) -> None:
+        """Start piece ``self.piece``: its file, header, run and piece records, and (after the
+        first piece) every schema and channel of the previous one, with the same ids."""
+        if isinstance(self.out, str):
+            path = piece_path(self.out, self.piece)
+            self._stream: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in _finish_piece()
+            self._own_stream = True
+            self.paths.append(path)
+        else:
+            self._stream = self.out
+            self._own_stream = False
+        w = self._writer = _ChunkedMcap(
+            self._stream, self.chunk_size, LOG_PROFILE, f"zentrack {_version()}"
+        )
+        w.add_metadata(LOG_METADATA_RUN, dict(self.metadata))
+        prev = os.path.basename(self.paths[-2]) if len(self.paths) > 1 else ""
+        w.add_metadata(
+            LOG_METADATA_PIECE, {"run": self._run_id, "piece": str(self.piece), "previous": prev}
+        )
+        if previous is not None:
+            for sc in previous._schemas:
+                w.register_schema(sc.name, sc.encoding, sc.data)
+            for ch in previous._channels:
+                w.register_channel(ch.topic, ch.message_encoding, ch.schema_id, ch.metadata)
+        self._stream.flush()
+        #: data messages before this piece
+        self._before = self.messages
+        #: a data message logged at or after this time (ns) goes to :meth:`_at_roll` first:
+        #: 0 for the first one of a duration-bounded log, and once the piece is full
+        self._roll_ns = 0 if self.split.max_seconds is not None else NEVER_NS
+
+    def _at_roll(self, log_ns: int) -> None:
+        """A data message logged at ``log_ns`` >= ``_roll_ns``: unless it is the piece's first
+        (its duration starts), the piece is over (duration reached, or the file full) and the
+        message starts the next one."""
+        if self.messages > self._before:
+            self._next_piece()
+        self._roll_ns = self.split.deadline(log_ns)
+
+    def _check_size(self) -> None:
+        """At a chunk boundary: a full piece ends before the next data message."""
+        if self.split.max_bytes is not None and self.split.full(self._stream.tell()):
+            self._roll_ns = 0
+
+    def _next_piece(self) -> None:
+        w = self._writer
+        self._finish_piece(self.stats())
+        self.piece += 1
+        self._open(w)
+
+    def _finish_piece(self, counts: Mapping[str, Any]) -> None:
+        """The open chunk, the counts so far as the ``zentrack.logger`` record, the summary."""
+        try:
+            self._writer.add_metadata(
+                LOG_METADATA_LOGGER, {k: json.dumps(v, sort_keys=True) for k, v in counts.items()}
+            )
+            self._writer.finish()
+            self._stream.flush()
+        finally:
+            if self._own_stream:
+                self._stream.close()
 
     # -- writing ------------------------------------------------------------------------------
 
@@ -524,6 +671,8 @@ class McapLog:
         if ss is None:
             self._write_malformed(log_ns, key, payload)
             return False
+        if log_ns >= self._roll_ns:
+            self._at_roll(log_ns)
         stamp, seq, src = ss
         n = len(payload)
         w = self._writer
@@ -557,6 +706,7 @@ class McapLog:
             ch.last = seq
         if len(buf) > w._chunk_size:
             w.finish_chunk()
+            self._check_size()
         return True
 
     def _write_first(self, log_ns: int, key: str, payload: bytes) -> bool:
@@ -608,6 +758,7 @@ class McapLog:
     def flush(self) -> None:
         self._writer.flush()
         self._stream.flush()
+        self._check_size()
 
     @property
     def messages(self) -> int:
@@ -625,6 +776,7 @@ class McapLog:
             "seq_back": {k: c.seq_back for k, c in self.channels.items() if c.seq_back},
             "malformed": dict(self.malformed),
             "unparsed": dict(self.unparsed),
+            "pieces": self.piece + 1,
         }
 
     def close(self, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -633,15 +785,7 @@ class McapLog:
             return self.stats()
         self.closed = True
         st = {**self.stats(), **(extra or {})}
-        try:
-            self._writer.add_metadata(
-                LOG_METADATA_LOGGER, {k: json.dumps(v, sort_keys=True) for k, v in st.items()}
-            )
-            self._writer.finish()
-            self._stream.flush()
-        finally:
-            if self._own_stream:
-                self._stream.close()
+        self._finish_piece(st)
         return st
 
 

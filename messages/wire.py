@@ -596,6 +596,8 @@ LOG_PROFILE = "zentrack"
 LOG_METADATA_RUN = "zentrack.run"
 #: Metadata record written at close with the logger's counts (drops, gaps, malformed)
 LOG_METADATA_LOGGER = "zentrack.logger"
+#: Metadata record at the start of every file: which run it belongs to, its piece index
+LOG_METADATA_PIECE = "zentrack.piece"
 #: topic prefix of the channels holding samples whose key parsed but whose payload did not
 LOG_MALFORMED_PREFIX = "@malformed/"
 #: message encoding of those channels (raw bytes, no schema)
