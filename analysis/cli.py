@@ -1,9 +1,12 @@
-"""``zentrack analyze RUN.mcap [--out DIR] [--json]``: metrics, the paper's figures, a report.
+"""``zentrack analyze RUN.mcap|RUN_DIR [MORE.mcap …] [--out DIR] [--json]``: metrics, the
+paper's figures, a report.
 
 Reads a zentrack log with the mcap library and msgpack, aligns every robot's messages on its
-ticks and prints the metrics (the names and values of ``zentrack simulate``).  With ``--out``
-(default: ``analysis/`` beside the log) it writes PNG figures, ``metrics.json`` and
-``report.md``; ``--no-figures`` only prints.
+ticks and prints the metrics (the names and values of ``zentrack simulate``).  The log is one
+file, a run folder, or several files of one run (the pieces of a split, a restarted logger's
+files), read as one run in the order they were written (analysis/pieces.py).  With ``--out``
+(default: ``analysis/`` beside the log, or in the run folder) it writes PNG figures,
+``metrics.json`` and ``report.md``; ``--no-figures`` only prints.
 """
 
 from __future__ import annotations
@@ -13,11 +16,13 @@ import json
 import sys
 from pathlib import Path
 
+from zentrack.analysis.log import read_log
 from zentrack.analysis.metrics import format_table
+from zentrack.analysis.pieces import NotOneRun
 from zentrack.analysis.report import (
     AXIS_COLUMNS,
     EXTRA_COLUMNS,
-    analyze_run,
+    analyze_log,
     jsonable,
     print_table,
 )
@@ -25,34 +30,39 @@ from zentrack.analysis.report import (
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack analyze", description=__doc__.split("\n\n")[0])
-    ap.add_argument("log", help="a zentrack MCAP log (run.mcap)")
+    ap.add_argument(
+        "log",
+        nargs="+",
+        help="a zentrack MCAP log (run.mcap), a run folder, or the files of one run",
+    )
     ap.add_argument(
         "--out", metavar="DIR", help="output folder (default: analysis/ beside the log)"
     )
     ap.add_argument("--no-figures", action="store_true", help="print the metrics only")
     ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     args = ap.parse_args(argv)
-    path = Path(args.log)
-    if not path.is_file():
-        print(f"zentrack analyze: no such file {path}", file=sys.stderr)
-        return 2
-    out = None if args.no_figures else Path(args.out) if args.out else path.parent / "analysis"
+    paths = [Path(p) for p in args.log]
+    for path in paths:
+        if not path.exists():
+            print(f"zentrack analyze: no such file or folder {path}", file=sys.stderr)
+            return 2
+    first = paths[0]
+    beside = first if first.is_dir() else first.parent
+    out = None if args.no_figures else Path(args.out) if args.out else beside / "analysis"
     try:
-        rows = analyze_run(path, out)
+        log = read_log(paths)
+    except NotOneRun as e:
+        print(f"zentrack analyze: {e}", file=sys.stderr)
+        return 2
     except Exception as e:  # a broken log: say so, do not trace back
-        print(f"zentrack analyze: {path}: {type(e).__name__}: {e}", file=sys.stderr)
-        from zentrack.analysis.recover import scan
-
-        try:
-            sc = scan(path)
-        except Exception:
-            sc = None
-        if sc is not None and not sc.complete:
-            print(
-                f"  the file is cut short ({sc.messages} messages in complete chunks); "
-                f"try: zentrack recover {path} FIXED.mcap",
-                file=sys.stderr,
-            )
+        print(f"zentrack analyze: {first}: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    for note in log.notes:
+        print(f"zentrack analyze: note: {note}", file=sys.stderr)
+    try:
+        rows = analyze_log(log, out)
+    except Exception as e:
+        print(f"zentrack analyze: {first}: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
     if args.json:
         print(json.dumps(jsonable(rows), indent=2))

@@ -1,8 +1,9 @@
 """``zentrack compare A.mcap B.mcap … [--json] [--metrics iae,rms,…]``: the metrics of several
 runs side by side, per robot, with each run's difference to the first.
 
-Runs are matched by robot name (a robot missing from a run shows ``–``).  Columns are named
-after the logs (file stem, or the run folder's name for ``…/run.mcap``); differences are
+Each run is a log file or a run folder (a split run's pieces are read as one run).  Runs are
+matched by robot name (a robot missing from a run shows ``–``).  Columns are named after the
+logs (file stem, or the run folder's name for ``…/run.mcap`` and a folder); differences are
 ``<name> - <first>``.
 """
 
@@ -22,7 +23,10 @@ DEFAULT_METRICS = (*METRIC_NAMES, "settle_5cm", "effort_v", "effort_w", "lost")
 
 
 def run_label(path: Path, taken: set[str]) -> str:
-    name = path.parent.name if path.stem == "run" and path.parent.name else path.stem
+    if path.is_dir():
+        name = path.resolve().name
+    else:
+        name = path.parent.name if path.stem == "run" and path.parent.name else path.stem
     base, i = name, 2
     while name in taken:
         name = f"{base}#{i}"
@@ -102,7 +106,9 @@ def format_compare(rows: list[dict[str, Any]]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack compare", description=__doc__.split("\n\n")[0])
-    ap.add_argument("logs", nargs="+", help="two or more zentrack MCAP logs")
+    ap.add_argument(
+        "logs", nargs="+", help="two or more zentrack MCAP logs (a file or a run folder each)"
+    )
     ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
     ap.add_argument(
         "--metrics",
@@ -120,8 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"zentrack compare: unknown metric(s) {bad}", file=sys.stderr)
         return 2
     for p in args.logs:
-        if not Path(p).is_file():
-            print(f"zentrack compare: no such file {p}", file=sys.stderr)
+        if not Path(p).exists():
+            print(f"zentrack compare: no such file or folder {p}", file=sys.stderr)
             return 2
     try:
         rows = compare_rows(args.logs, metrics)

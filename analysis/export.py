@@ -1,5 +1,8 @@
-"""``zentrack export RUN.mcap --json OUT.mcap``: the log with JSON messages (Foxglove, any tool
-that reads MCAP + JSON Schema without a msgpack decoder).
+"""``zentrack export RUN.mcap|RUN_DIR [MORE.mcap …] --json OUT.mcap``: the log with JSON messages
+(Foxglove, any tool that reads MCAP + JSON Schema without a msgpack decoder).
+
+The files of one run (a run folder, the pieces of a split) go into one OUT file, in the order
+they were written (analysis/pieces.py), one channel per key.
 
 Every data channel is rewritten with ``message_encoding = "json"`` and the same JSON Schema
 (``jsonschema``); each message is the msgpack map as received, as a JSON object (every field,
@@ -14,6 +17,7 @@ import argparse
 import base64
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +25,10 @@ import msgpack
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
 
+from zentrack.analysis.pieces import run_files
 from zentrack.messages.wire import (
     LOG_MALFORMED_PREFIX,
+    LOG_METADATA_RUN,
     LOG_PROFILE,
     TOPIC_TYPES,
     WireError,
@@ -39,78 +45,112 @@ def _default(x: Any) -> Any:
     raise TypeError(type(x).__name__)
 
 
-def export_json(src: str | Path, dst: str | Path) -> dict[str, Any]:
-    """Rewrite ``src`` (msgpack channels) as ``dst`` (JSON channels); returns the counts."""
-    if Path(src).resolve() == Path(dst).resolve():
-        raise ValueError("export: OUT must differ from the input file")
-    with open(src, "rb") as f:
-        reader = make_reader(f)
-        metas = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
-        f.seek(0)
-        reader = make_reader(f)
-        prefix = next((m.get("prefix") for n, m in metas if n == "zentrack.run"), None)
-        with open(dst, "wb") as out:
-            w = Writer(
-                out,
-                compression=CompressionType.ZSTD,
-                index_types=IndexType.ALL,
-                enable_crcs=True,
-                enable_data_crcs=True,
-            )
-            w.start(profile=LOG_PROFILE, library="zentrack export")
-            for name, md in metas:
-                w.add_metadata(name, md)
-            schema_ids: dict[int, int] = {}
-            channel_ids: dict[int, int | None] = {}
-            channel_cls: dict[int, Any] = {}
-            written = skipped = 0
-            for schema, ch, msg in reader.iter_messages(log_time_order=False):
-                cid = channel_ids.get(ch.id, -1)
-                if cid == -1:
-                    cid = None
-                    cls = None
-                    if not ch.topic.startswith(LOG_MALFORMED_PREFIX) and schema is not None:
-                        try:
-                            pk = parse_key(ch.topic, prefix or ch.topic.split("/", 1)[0])
-                            cls = TOPIC_TYPES[pk.topic]
-                        except WireError:
-                            cls = None
-                    if cls is not None and schema is not None:
-                        if schema.id not in schema_ids:
-                            schema_ids[schema.id] = w.register_schema(
-                                schema.name, schema.encoding, schema.data
-                            )
-                        cid = w.register_channel(
-                            ch.topic, "json", schema_ids[schema.id], metadata=dict(ch.metadata)
-                        )
-                    channel_ids[ch.id] = cid
-                    channel_cls[ch.id] = cls
-                if cid is None:
-                    skipped += 1
-                    continue
-                try:
-                    decode(channel_cls[ch.id], msg.data)  # strict: the contract holds
-                    doc = msgpack.unpackb(msg.data, raw=False)
-                    data = json.dumps(doc, allow_nan=False, default=_default).encode()
-                except (WireError, ValueError, TypeError):
-                    skipped += 1
-                    continue
-                w.add_message(cid, msg.log_time, data, msg.publish_time, msg.sequence)
-                written += 1
-            info = {"source": str(src), "messages": written, "skipped": skipped}
-            w.add_metadata(EXPORT_METADATA, {k: json.dumps(v) for k, v in info.items()})
-            w.finish()
+def export_json(src: str | Path | Sequence[str | Path], dst: str | Path) -> dict[str, Any]:
+    """Rewrite ``src`` (msgpack channels: a file, a run folder or the files of one run) as
+    ``dst`` (JSON channels); returns the counts.  Metadata records: every one of a single
+    file; of several, the first file's run record and a ``zentrack.export`` listing them."""
+    sources = [src] if isinstance(src, str | Path) else list(src)
+    pieces = run_files(sources)
+    for p in pieces:
+        if Path(p.path).resolve() == Path(dst).resolve():
+            raise ValueError("export: OUT must differ from the input file")
+        if not p.complete:
+            raise ValueError(f"{p.path} is cut short: zentrack recover it first")
+    with open(dst, "wb") as out:
+        w = Writer(
+            out,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        w.start(profile=LOG_PROFILE, library="zentrack export")
+        schema_ids: dict[tuple[str, str, bytes], int] = {}
+        topic_ids: dict[str, int] = {}
+        written = skipped = 0
+        for i, piece in enumerate(pieces):
+            with open(piece.path, "rb") as f:
+                reader = make_reader(f)
+                metas = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
+                f.seek(0)
+                reader = make_reader(f)
+                if len(pieces) == 1:
+                    for name, md in metas:
+                        w.add_metadata(name, md)
+                elif i == 0:
+                    for name, md in metas:
+                        if name == LOG_METADATA_RUN:
+                            w.add_metadata(name, md)
+                channel_ids: dict[int, int | None] = {}
+                channel_cls: dict[int, Any] = {}
+                for schema, ch, msg in reader.iter_messages(log_time_order=False):
+                    cid = channel_ids.get(ch.id, -1)
+                    if cid == -1:
+                        cid, cls = _channel(w, schema, ch, piece.prefix, schema_ids, topic_ids)
+                        channel_ids[ch.id] = cid
+                        channel_cls[ch.id] = cls
+                    if cid is None:
+                        skipped += 1
+                        continue
+                    try:
+                        decode(channel_cls[ch.id], msg.data)  # strict: the contract holds
+                        doc = msgpack.unpackb(msg.data, raw=False)
+                        data = json.dumps(doc, allow_nan=False, default=_default).encode()
+                    except (WireError, ValueError, TypeError):
+                        skipped += 1
+                        continue
+                    w.add_message(cid, msg.log_time, data, msg.publish_time, msg.sequence)
+                    written += 1
+        names = [str(p.path) for p in pieces]
+        info: dict[str, Any] = {
+            "source": names[0] if len(names) == 1 else names,
+            "messages": written,
+            "skipped": skipped,
+        }
+        w.add_metadata(EXPORT_METADATA, {k: json.dumps(v) for k, v in info.items()})
+        w.finish()
     return info
+
+
+def _channel(
+    w: Writer,
+    schema: Any,
+    ch: Any,
+    prefix: str,
+    schema_ids: dict[tuple[str, str, bytes], int],
+    topic_ids: dict[str, int],
+) -> tuple[int | None, Any]:
+    """The output channel of an input channel (one per topic) and its message type; None for
+    the ``@malformed/…`` channels and keys that are not zentrack data keys."""
+    if ch.topic.startswith(LOG_MALFORMED_PREFIX) or schema is None:
+        return None, None
+    try:
+        cls = TOPIC_TYPES[parse_key(ch.topic, prefix).topic]
+    except WireError:
+        return None, None
+    skey = (schema.name, schema.encoding, bytes(schema.data))
+    if skey not in schema_ids:
+        schema_ids[skey] = w.register_schema(schema.name, schema.encoding, schema.data)
+    if ch.topic not in topic_ids:
+        topic_ids[ch.topic] = w.register_channel(
+            ch.topic, "json", schema_ids[skey], metadata=dict(ch.metadata)
+        )
+    return topic_ids[ch.topic], cls
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="zentrack export", description=__doc__.split("\n\n")[0])
-    ap.add_argument("log", help="a zentrack MCAP log (msgpack channels)")
+    ap.add_argument(
+        "log",
+        nargs="+",
+        help="a zentrack MCAP log (msgpack channels), a run folder, or the files of one run",
+    )
     ap.add_argument("--json", required=True, metavar="OUT.mcap", help="write JSON channels here")
     args = ap.parse_args(argv)
-    if not Path(args.log).is_file():
-        print(f"zentrack export: no such file {args.log}", file=sys.stderr)
-        return 2
+    for p in args.log:
+        if not Path(p).exists():
+            print(f"zentrack export: no such file or folder {p}", file=sys.stderr)
+            return 2
     try:
         info = export_json(args.log, args.json)
     except Exception as e:

@@ -340,9 +340,9 @@ def _read_log(pieces: list[Piece]) -> RunLog:
     run = runs[0] if runs else {}
     logger = merge_counts(list(loggers.values())) if loggers else {}
     paths = [p.path for p in pieces]
-    return RunLog(
-        paths[0], run, logger, _scenario(run), channels, robots, malformed, paths, notes
-    )
+    return RunLog(paths[0], run, logger, _scenario(run), channels, robots, malformed, paths, notes)
+
+
 def _json(text: str) -> Any:
     try:
         return json.loads(text)

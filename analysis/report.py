@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,10 +64,17 @@ def _robot_order(log: RunLog) -> list[str]:
     return [r for r in order if r in have] + sorted(r for r in have if r not in order)
 
 
-def analyze_run(mcap_path: str | Path, out_dir: str | Path | None) -> list[dict[str, Any]]:
-    """Metrics of every robot of a log; with ``out_dir``, also the figures (PNG),
+def analyze_run(
+    mcap_path: str | Path | Sequence[str | Path], out_dir: str | Path | None
+) -> list[dict[str, Any]]:
+    """Metrics of every robot of a log (a file, a run folder or the files of one run:
+    :func:`~zentrack.analysis.log.read_log`); with ``out_dir``, also the figures (PNG),
     ``metrics.json`` and ``report.md`` there.  Returns the rows (``zentrack analyze --json``)."""
-    log = read_log(mcap_path)
+    return analyze_log(read_log(mcap_path), out_dir)
+
+
+def analyze_log(log: RunLog, out_dir: str | Path | None) -> list[dict[str, Any]]:
+    """:func:`analyze_run` of a log already read."""
     rows, results = run_rows(log)
     if out_dir is not None:
         from zentrack.analysis.figures import write_figures
@@ -115,8 +123,9 @@ def render_report(log: RunLog, rows: list[dict[str, Any]], figs: list[Path], out
     lines = [f"# Run report: {log.name}", ""]
     if sc.get("description"):
         lines += [str(sc["description"]), ""]
+    files = str(log.path) if len(log.paths) < 2 else f"{log.path} and {len(log.paths) - 1} more"
     facts = [
-        ("log", str(log.path)),
+        ("log", files),
         ("timing", sc.get("timing", "?")),
         ("T", f"{log.T():g} s"),
         ("duration", f"{sc['duration']:g} s" if "duration" in sc else "?"),
@@ -166,6 +175,8 @@ def render_report(log: RunLog, rows: list[dict[str, Any]], figs: list[Path], out
             f"{lg.get('dropped', '?')} dropped (queue), malformed {lg.get('malformed', {})}, "
             f"unparsed keys {lg.get('unparsed', {})}.",
         ]
+    if log.notes:
+        lines += ["", "Reading the log:", "", *(f"- {n}" for n in log.notes)]
     ev_lines = _events(log)
     if ev_lines:
         lines += ["", "## Events", "", *ev_lines]

@@ -31,7 +31,7 @@ import time
 from typing import Any
 
 from zentrack.components.node import Node
-from zentrack.messages.logfile import McapLog, run_metadata
+from zentrack.messages.logfile import McapLog, Split, run_metadata
 from zentrack.messages.wire import (
     EVENT_DONE,
     RUN_CHUNK,
@@ -354,6 +354,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="uncompressed chunk size (bytes); the open chunk is held in memory",
     )
     ap.add_argument(
+        "--split-size",
+        type=_positive,
+        metavar="MB",
+        help="go on in the next file (FILE.p001.mcap, …) once a file holds this many MB "
+        "(10^6 bytes; at a chunk boundary, so a file exceeds it by less than one chunk)",
+    )
+    ap.add_argument(
+        "--split-duration",
+        type=_positive,
+        metavar="S",
+        help="go on in the next file once a file spans this long (s, by log time)",
+    )
+    ap.add_argument(
         "--write-delay",
         type=float,
         default=0.0,
@@ -362,6 +375,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_common_args(ap, robot=False)
     return ap
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0 (argparse names the flag when it fails)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def split_of(args: argparse.Namespace) -> Split:
+    """The roll-over rule of the flags (``--split-size`` in MB = 10^6 bytes)."""
+    size = None if args.split_size is None else max(1, round(args.split_size * 1e6))
+    return Split(max_bytes=size, max_seconds=args.split_duration)
 
 
 class LoggerNode(Node):
@@ -462,7 +492,7 @@ class LoggerNode(Node):
                 rec.drops.total,
                 dict(rec.drops.counts),
             )
-        print_summary("logger", self.name, out=self.args.out, **summary)
+        print_summary("logger", self.name, out=self.args.out, files=self.mlog.paths, **summary)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -502,6 +532,7 @@ def main(argv: list[str] | None = None) -> int:
             metadata=meta,
             chunk_size=args.chunk_size,
             flush_interval=args.flush_interval if args.flush_interval > 0 else None,
+            split=split_of(args),
         )
     except OSError as e:
         print(f"zentrack logger: --out {args.out}: {e}", file=sys.stderr)

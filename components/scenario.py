@@ -101,6 +101,16 @@ class Supervision:
 
 
 @dataclass(frozen=True)
+class Logging:
+    """The run's log (``[logging]``): a long session split into files (the logger's
+    ``--split-size`` MB / ``--split-duration`` s; unset: one file).  ``zentrack analyze`` reads
+    the run folder's files as one run (docs/logging.md "Long sessions")."""
+
+    split_size_mb: Positive | None = None
+    split_duration_s: Positive | None = None
+
+
+@dataclass(frozen=True)
 class HostScenario:
     """A machine of the run (``[hosts.<name>]``): its router's endpoints.
 
@@ -139,6 +149,7 @@ class Scenario:
     operator_host: str = ""
     robots: tuple[RobotScenario, ...] = ()
     supervision: Supervision = field(default_factory=Supervision)
+    logging: Logging = field(default_factory=Logging)
 
     def robot(self, name: str) -> RobotScenario:
         for r in self.robots:
@@ -437,6 +448,7 @@ __all__ = [
     "TIMING_MODES",
     "ControllerScenario",
     "HostScenario",
+    "Logging",
     "RobotScenario",
     "Scenario",
     "ScenarioError",

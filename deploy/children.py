@@ -72,6 +72,16 @@ class Children:
             return []
         return ["--zenoh-config", str(self.plan.client_config_path(role, robot, name))]
 
+    def split_args(self) -> list[str]:
+        """The logger's roll-over flags of ``[logging]`` (none: one file)."""
+        lg = self.sc.logging
+        out: list[str] = []
+        if lg.split_size_mb is not None:
+            out += ["--split-size", repr(lg.split_size_mb)]
+        if lg.split_duration_s is not None:
+            out += ["--split-duration", repr(lg.split_duration_s)]
+        return out
+
     # -- the children ------------------------------------------------------------------------
 
     def router_child(self) -> Child:
@@ -110,6 +120,7 @@ class Children:
                 str(rd / "metadata.json"),
                 *self.common(None, LOGGER_NAME),
                 *self.auth("logger"),
+                *self.split_args(),
             ],
             token=run_alive(self.prefix, "logger", LOGGER_NAME),
             restart=True,
