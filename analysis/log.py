@@ -25,7 +25,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from zentrack.analysis.mcapread import Batch, IntactReader, decode_joined, iter_batches
-from zentrack.analysis.pieces import Piece, missing_pieces, run_files
+from zentrack.analysis.pieces import Piece, missing_pieces, others_beside, run_files
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT
 from zentrack.control.simulate import SimResult
 from zentrack.messages.wire import (
@@ -264,10 +264,20 @@ def read_log(path: str | Path | Sequence[str | Path]) -> RunLog:
     paused = gc.isenabled()
     gc.disable()
     try:
-        return _read_log(run_files(sources))
+        log = _read_log(run_files(sources))
     finally:
         if paused:
             gc.enable()
+    one = Path(sources[0])
+    if len(sources) == 1 and one.is_file():
+        others = others_beside(one, (p.name for p in one.parent.iterdir()))
+        if others:
+            log.notes.append(
+                f"read {one.name} only; its folder holds {len(others)} more file(s) of the "
+                f"run ({', '.join(others[:3])}{', …' if len(others) > 3 else ''}): give the "
+                f"folder to read them all"
+            )
+    return log
 
 
 def merge_counts(counts: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -109,6 +109,19 @@ def folder_files(names: Iterable[str]) -> list[str]:
     return sorted(n for n, v in parsed.items() if v is not None and v[0] == base)
 
 
+def others_beside(path: Path, names: Iterable[str]) -> list[str]:
+    """Log files of the same base as ``path`` among the names of its folder: given one file
+    of a split run, the analysis says that the folder holds the rest."""
+    mine = parse_piece_name(path.name)
+    if mine is None:
+        return []
+    return sorted(
+        n
+        for n in names
+        if n != path.name and (v := parse_piece_name(n)) is not None and v[0] == mine[0]
+    )
+
+
 def read_head(path: Path) -> Piece:
     """The run and piece of a log file, from the records before its first chunk (so a file
     cut short has them too).  A file of a logger before pieces (no ``zentrack.piece``) is

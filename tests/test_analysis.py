@@ -19,14 +19,16 @@ import pytest
 from mcap.reader import make_reader
 
 from zentrack.analysis.compare import compare_rows
+from zentrack.analysis.export import export_json
 from zentrack.analysis.log import Channel, align_seq, align_stamp, read_log, to_result
 from zentrack.analysis.mcapread import decode_many, present_counts
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_metrics
-from zentrack.analysis.report import analyze_run
+from zentrack.analysis.pieces import NotOneRun, Piece, folder_files, missing_pieces, order_pieces
+from zentrack.analysis.report import analyze_run, jsonable
 from zentrack.analysis.simlog import sim_messages
 from zentrack.deploy.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
-from zentrack.messages.logfile import McapLog
+from zentrack.messages.logfile import McapLog, Split
 from zentrack.messages.wire import (
     LOG_METADATA_RUN,
     MESSAGE_TYPES,
@@ -563,3 +565,154 @@ def test_decimate_keeps_the_drawn_extremes() -> None:
         assert np.nanmax(seg) == np.nanmax(inside) and np.nanmin(seg) == np.nanmin(inside)
     short = np.arange(10.0)
     assert decimate(short, short)[1] is not None and len(decimate(short, short)[0]) == 10
+
+
+# ---------------------------------------------------------------------------------------------
+# one run in several files: the pieces of a split, a restarted logger's files
+# ---------------------------------------------------------------------------------------------
+
+
+def _piece(
+    name: str,
+    run: str = "R",
+    logger: tuple[str, int] = ("logger", 1),
+    piece: int = 0,
+    complete: bool = True,
+) -> Piece:
+    return Piece(Path("/runs/x") / name, run, logger, piece, complete)
+
+
+def test_order_pieces_by_logger_start_then_piece() -> None:
+    """The order comes from the records, not the names (run.1.mcap sorts before run.mcap);
+    a cut piece and its recovered copy count once (the complete one); other runs refuse."""
+    given = [
+        _piece("run.1.p001.mcap", logger=("logger", 50), piece=1),
+        _piece("run.p001.mcap", piece=1),
+        _piece("run.1.mcap", logger=("logger", 50)),
+        _piece("run.mcap"),
+        _piece("run.p002.mcap", piece=2, complete=False),
+        _piece("fixed.mcap", piece=2),  # zentrack recover run.p002.mcap fixed.mcap
+    ]
+    names = [p.path.name for p in order_pieces(given)]
+    assert names == ["run.mcap", "run.p001.mcap", "fixed.mcap", "run.1.mcap", "run.1.p001.mcap"]
+    assert [p.path.name for p in order_pieces(reversed(given))] == names
+    with pytest.raises(NotOneRun, match="not one run"):
+        order_pieces([_piece("a.mcap"), _piece("b.mcap", run="other")])
+    with pytest.raises(NotOneRun, match="same piece"):
+        order_pieces([_piece("a.mcap"), _piece("b.mcap")])
+    assert missing_pieces(order_pieces([_piece("run.mcap"), _piece("run.p002.mcap", piece=2)]))
+    assert missing_pieces(order_pieces(given)) == []
+
+
+def test_folder_files_picks_the_run_by_name() -> None:
+    names = [
+        "run.mcap",
+        "run.p001.mcap",
+        "run.1.mcap",
+        "run.json.mcap",
+        "fixed.mcap",
+        "metadata.json",
+        "launch.log",
+    ]
+    assert folder_files(names) == ["run.1.mcap", "run.mcap", "run.p001.mcap"]
+    assert folder_files(["a.mcap", "a.p001.mcap", "x.json"]) == ["a.mcap", "a.p001.mcap"]
+    with pytest.raises(NotOneRun, match="several"):
+        folder_files(["a.mcap", "b.mcap"])
+    with pytest.raises(NotOneRun, match="no zentrack log"):
+        folder_files(["launch.log"])
+
+
+def _split_sim_log(
+    path: Path, scenario: str, split: Split, overrides: tuple = (), start_ns: str = "1"
+) -> list:
+    """:func:`sim_log` through a split writer (the launcher's metadata, a logger start)."""
+    sc = load_scenario(REPO / scenario, overrides)
+    results = simulate_scenario(sc)
+    meta = {"scenario": json.dumps({"scenario": scenario_to_dict(sc)}), "start_time_ns": start_ns}
+    log = McapLog(str(path), prefix=sc.prefix, metadata=meta, chunk_size=8 * 1024, split=split)
+    laws = {c.name: c.law for r in sc.robots for c in r.controllers}
+    for res in results:
+        for ns, key, msg in sim_messages(res, sc.prefix, laws):
+            assert log.write(ns, key, encode(msg))
+    log.close()
+    return log.paths
+
+
+def test_split_log_analyses_as_the_one_file(tmp_path: Path) -> None:
+    """The same lockstep run logged into one file and into pieces of a tiny bound: analyze
+    of the run folder (and of the files, in any order) gives the same rows (1e-12: in fact
+    equal), compare and export read the folder too."""
+    scen, over = "deploy/hotswap.toml", ("timing=lockstep",)
+    sim_log(tmp_path / "one.mcap", scen, over)
+    run = tmp_path / "run"
+    run.mkdir()
+    paths = _split_sim_log(run / "run.mcap", scen, Split(max_bytes=15_000, max_seconds=4.0), over)
+    assert len(paths) >= 3
+    for p in paths:  # every piece on its own a valid MCAP
+        with open(p, "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            assert reader.get_summary() is not None
+            assert sum(1 for _ in reader.iter_messages()) > 0
+    one = analyze_run(tmp_path / "one.mcap", None)
+    for src in (run, list(reversed(paths))):
+        rows = analyze_run(src, None)
+        assert [r["robot"] for r in rows] == [r["robot"] for r in one]
+        for a, b in zip(one, rows, strict=True):
+            assert a.keys() == b.keys()
+            for k, v in a.items():
+                if isinstance(v, float) and not math.isnan(v):
+                    assert abs(b[k] - v) <= 1e-12 * max(1.0, abs(v)), k
+                elif isinstance(v, float):
+                    assert math.isnan(b[k]), k
+                else:
+                    assert b[k] == v, k
+    la, lb = read_log(tmp_path / "one.mcap"), read_log(run)
+    assert {k: len(c) for k, c in la.channels.items()} == {
+        k: len(c) for k, c in lb.channels.items()
+    }
+    assert lb.logger == {**la.logger, "pieces": len(paths)} and lb.notes == []
+    assert lb.paths == [Path(p) for p in paths]
+    only = read_log(paths[0])
+    assert "give the folder" in only.notes[0]
+    r = subprocess.run(
+        [ZENTRACK, "analyze", str(run), "--json", "--no-figures"], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == jsonable(one)
+    table = compare_rows([tmp_path / "one.mcap", run])
+    assert all(r["run - one"] in (0, 0.0, None) for r in table if "run - one" in r)
+    out = tmp_path / "run.json.mcap"
+    info = export_json(run, out)
+    assert info["messages"] == sum(len(c) for c in la.channels.values())
+    with open(out, "rb") as f:
+        s = make_reader(f, validate_crcs=True).get_summary()
+    assert s is not None and len(s.channels) == len(la.channels)
+
+
+def test_restarted_logger_and_cut_piece_read_as_one_run(tmp_path: Path) -> None:
+    """A logger killed mid-run (its last piece cut short) and its restart (run.1.mcap, a later
+    start): one run, read in order, the cut piece up to its last complete chunk, with notes."""
+    scen = "deploy/paper_circle.toml"
+    first = _split_sim_log(tmp_path / "run.mcap", scen, Split(max_bytes=40_000), start_ns="10")
+    cut = Path(first[-1])
+    data = cut.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])  # a SIGKILL: no summary, a chunk half written
+    # the restarted logger: a later start, the same run (the launcher's metadata)
+    second = _split_sim_log(tmp_path / "run.1.mcap", scen, Split(max_bytes=40_000), start_ns="99")
+    log = read_log(tmp_path)
+    assert log.paths == [Path(p) for p in first + second]
+    assert any("cut short" in n for n in log.notes)
+    assert log.logger["loggers"] == 2  # counts of both logger processes, summed
+    r = subprocess.run(
+        [ZENTRACK, "analyze", str(tmp_path), "--no-figures"], capture_output=True, text=True
+    )
+    assert r.returncode == 0 and "cut short" in r.stderr, r.stderr
+    other = tmp_path / "other"
+    other.mkdir()
+    sim_log(other / "run.mcap", "deploy/mit_circle.toml")  # another run
+    r = subprocess.run(
+        [ZENTRACK, "analyze", str(tmp_path / "run.1.mcap"), str(other / "run.mcap")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "not one run" in r.stderr

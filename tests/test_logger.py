@@ -27,11 +27,20 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from zentrack.components.common import parse_summaries
-from zentrack.messages.logfile import McapLog, stamp_ns, stamp_seq
+from zentrack.messages.logfile import (
+    NEVER_NS,
+    McapLog,
+    Split,
+    parse_piece_name,
+    piece_path,
+    stamp_ns,
+    stamp_seq,
+)
 from zentrack.messages.wire import (
     EVENT_DONE,
     LOG_MALFORMED_PREFIX,
     LOG_METADATA_LOGGER,
+    LOG_METADATA_PIECE,
     LOG_METADATA_RUN,
     Applied,
     ControllerState,
@@ -134,6 +143,120 @@ def test_event_seq_is_tracked_per_source() -> None:
         log.write(0, k.event, ev(seq, src))
     st = log.close()
     assert st["seq_gaps"] == {k.event: 1} and st["seq_back"] == {}
+
+
+def test_split_rules() -> None:
+    """The roll-over rule and the piece names, without a file."""
+    off = Split()
+    assert not off.on and off.deadline(5) == NEVER_NS and not off.full(10**12)
+    sp = Split(max_bytes=1000, max_seconds=2.5)
+    assert sp.on and sp.deadline(10**9) == 10**9 + 2_500_000_000
+    assert not sp.full(999) and sp.full(1000)
+    for bad in ({"max_bytes": 0}, {"max_seconds": 0.0}, {"max_seconds": -1.0}):
+        with pytest.raises(ValueError, match="split"):
+            Split(**bad)
+    assert piece_path("/r/run.mcap", 0) == "/r/run.mcap"
+    assert piece_path("/r/run.mcap", 1) == "/r/run.p001.mcap"
+    assert piece_path("/r/run.2.mcap", 12) == "/r/run.2.p012.mcap"
+    assert piece_path("/r/run.mcap", 1234) == "/r/run.p1234.mcap"
+    names = [piece_path("run.mcap", k) for k in range(12)]
+    assert sorted(names) == names  # one logger's pieces sort in order
+    assert parse_piece_name("run.mcap") == ("run", 0, 0)
+    assert parse_piece_name("run.2.p012.mcap") == ("run", 2, 12)
+    assert parse_piece_name("run.p003.mcap") == ("run", 0, 3)
+    for other in ("run.json.mcap", "run.mcap.tmp", "a.b.mcap", "run.p.mcap"):
+        assert parse_piece_name(other) is None, other
+    with pytest.raises(ValueError, match="file path"):
+        McapLog(io.BytesIO(), split=sp)
+
+
+def _split_log(path: Path, split: Split, n: int = 3000) -> tuple[McapLog, list[tuple[str, int]]]:
+    """n ticks of two keys (a tick every 10 ms of log time) through a split McapLog."""
+    k = Keys("r1")
+    log = McapLog(
+        str(path),
+        metadata={"scenario": "{}", "start_time_ns": "7"},
+        chunk_size=4096,
+        flush_interval=None,
+        split=split,
+    )
+    sent: list[tuple[str, int]] = []
+    for i in range(n):
+        t = 10**9 + i * 10**7
+        assert log.write(t, k.pose, _pose(i))
+        sent.append((k.pose, i))
+        if i % 3 == 0:
+            ev = Event(stamp=i * 0.1, seq=i // 3, kind="tick", detail="", source="sim/r1")
+            assert log.write(t + 1, k.event, encode(ev))
+            sent.append((k.event, i // 3))
+        if i == 1500:
+            assert not log.write(t + 2, k.pose, b"\xc1")  # malformed: kept apart
+    return log, sent
+
+
+@pytest.mark.parametrize(
+    "split", [Split(max_bytes=20_000), Split(max_seconds=3.0), Split(30_000, 5.0)]
+)
+def test_split_pieces_are_complete_mcaps_holding_every_message_once(
+    tmp_path: Path, split: Split
+) -> None:
+    """Every piece is a finished MCAP (header, schemas, channels, metadata, summary, indexes,
+    CRCs) on its own; together they hold every message once, in order, seq running on."""
+    log, sent = _split_log(tmp_path / "run.mcap", split)
+    st = log.close({"dropped": 0})
+    paths = [Path(p) for p in log.paths]
+    assert len(paths) >= 3 and st["pieces"] == len(paths)
+    assert paths == [tmp_path / piece_path("run.mcap", i) for i in range(len(paths))]
+    assert sorted(tmp_path.iterdir()) == paths  # nothing else written
+    got: list[tuple[str, int]] = []
+    runs = set()
+    for i, path in enumerate(paths):
+        summary, msgs, meta = _read(path)
+        assert summary is not None and summary.statistics.chunk_count >= 1
+        assert summary.chunk_indexes and summary.metadata_indexes
+        topics = {c.topic: (cid, c) for cid, c in summary.channels.items()}
+        assert topics["zentrack/r1/pose"][0] == 1  # the same channel ids in every piece
+        for c in summary.channels.values():
+            if c.schema_id:
+                assert summary.schemas[c.schema_id].name.startswith("zentrack.")
+        piece = meta[LOG_METADATA_PIECE]
+        assert piece["piece"] == str(i)
+        assert piece["previous"] == (paths[i - 1].name if i else "")
+        runs.add(piece["run"])
+        assert meta[LOG_METADATA_RUN] == {"scenario": "{}", "start_time_ns": "7"}
+        counts = {k: json.loads(v) for k, v in meta[LOG_METADATA_LOGGER].items()}
+        assert counts["pieces"] == i + 1  # the counts so far
+        data = [(c.topic, m) for c, m in msgs if not c.topic.startswith("@")]
+        got += [(t, msgpack.unpackb(m.data)["seq"]) for t, m in data]
+        times = [m.log_time for _, m in data]
+        if split.max_seconds is not None:
+            assert max(times) - min(times) < split.max_seconds * 1e9
+        if split.max_bytes is not None and i < len(paths) - 1:
+            assert path.stat().st_size >= split.max_bytes  # never closed early by size...
+            assert path.stat().st_size < split.max_bytes + 2 * 4096 + 4096  # ...a chunk late
+    assert len(runs) == 1
+    assert got == sent  # none dropped, none twice, in order: the seqs run on across pieces
+    assert st["seq_gaps"] == {} and st["seq_back"] == {}
+    assert st["channels"] == dict(Counter(t for t, _ in sent))
+    assert st["malformed"] == {"zentrack/r1/pose": 1}
+
+
+def test_split_log_never_leaves_an_empty_piece(tmp_path: Path) -> None:
+    """A piece full (or past its duration) at the end: the next one is opened only for the
+    next message, so the last file is never empty."""
+    log = McapLog(
+        str(tmp_path / "run.mcap"),
+        chunk_size=256,
+        flush_interval=None,
+        split=Split(max_bytes=1, max_seconds=1.0),
+    )
+    for i in range(3):
+        log.write(i * 10**9, Keys("r1").pose, _pose(i))
+    log.flush()
+    log.close()
+    assert len(log.paths) == 3
+    for p in log.paths:
+        assert len(_read(Path(p))[1]) == 1
 
 
 def _light_cases() -> list[bytes]:
