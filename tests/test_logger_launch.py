@@ -143,3 +143,78 @@ def test_launched_realtime_hotswap(tmp_path: Path) -> None:
     assert row["lost"] == 0
     assert np.isfinite(row["iae"]) and row["iae"] > 0
     assert (tmp_path / "an" / "circle_gains.png").stat().st_size > 10_000
+
+
+def check_pieces(run_dir: Path) -> tuple[list[Path], Counter[str]]:
+    """The run folder's log pieces, each a valid MCAP on its own (CRCs, summary, schemas,
+    run and piece records): every message each publisher reports is in exactly one of them,
+    the seqs running on from piece to piece with no gap and no repeat."""
+    from zentrack.analysis.pieces import run_files
+    from zentrack.messages.wire import LOG_METADATA_PIECE
+
+    _, logger = published_counts(run_dir)
+    pieces = [p.path for p in run_files([run_dir])]
+    assert [p.name for p in pieces] == sorted(p.name for p in run_dir.glob("run*.mcap"))
+    assert logger["files"] == [str(p) for p in pieces] and logger["pieces"] == len(pieces)
+    counts: Counter[str] = Counter()
+    seqs: dict[tuple[str, str], list[int]] = defaultdict(list)
+    for i, path in enumerate(pieces):
+        for _ in StreamReader(str(path), validate_crcs=True).records:
+            pass
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            summary = reader.get_summary()
+            assert summary is not None and summary.chunk_indexes
+            for _, ch, msg in reader.iter_messages(log_time_order=False):
+                counts[ch.topic] += 1
+                d = msgpack.unpackb(msg.data)
+                seqs[(ch.topic, d.get("source", ""))].append(d["seq"])
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        assert meta[LOG_METADATA_PIECE]["piece"] == str(i)
+        assert json.loads(meta[LOG_METADATA_RUN]["scenario"])["run_dir"] == str(run_dir)
+    for (topic, src), s in seqs.items():
+        assert s == list(range(s[0], s[0] + len(s))), (topic, src)
+    assert logger["dropped"] == 0 and logger["channels"] == dict(counts)
+    return pieces, counts
+
+
+def test_launched_split_run_analyses_as_the_unsplit_run(circle_run: Path, tmp_path: Path) -> None:
+    """The lockstep paper-circle run again, its log split every 0.03 MB: ≥ 3 pieces holding
+    every published message once; analysed as one run it gives the unsplit run's rows."""
+    run = launch(tmp_path, "deploy/paper_circle.toml", "--set", "logging.split_size_mb=0.03")
+    pieces, counts = check_pieces(run)
+    assert len(pieces) >= 3
+    assert counts == published_counts(run)[0]
+    one = analyze_run(circle_run / "run.mcap", None)
+    split = analyze_run(run, None)
+    assert [r["robot"] for r in split] == [r["robot"] for r in one]
+    for a, b in zip(one, split, strict=True):
+        for k, v in a.items():
+            if isinstance(v, float) and np.isfinite(v):
+                assert abs(b[k] - v) <= 1e-12 * max(1.0, abs(v)), (a["robot"], k, v, b[k])
+            elif not isinstance(v, float):
+                assert b[k] == v, (a["robot"], k)
+
+
+def test_launched_realtime_split_by_duration(tmp_path: Path) -> None:
+    """An accelerated long session: a realtime hot-swap run whose log goes on in a new file
+    every second — ≥ 3 pieces, each valid, read as one run (the switches across pieces)."""
+    run = launch(
+        tmp_path,
+        "deploy/hotswap.toml",
+        "--set",
+        "duration=4",
+        "--set",
+        "robots.r1.switches.0.t=1.0",
+        "--set",
+        "robots.r1.switches.1.t=2.5",
+        "--set",
+        "logging.split_duration_s=1.0",
+        timeout=120,
+    )
+    pieces, counts = check_pieces(run)
+    assert len(pieces) >= 3
+    assert counts == {**published_counts(run)[0], "zentrack/r1/select": 2}
+    (row,) = analyze_run(run, None)
+    assert row["controller"] == "fixed>mit>fl" and row["switches"] == 2
+    assert row["lost"] == 0 and row["messages"] == sum(counts.values())
