@@ -21,6 +21,7 @@ BENCHMARKS = {
     "loop": "bench.loop",
     "lockstep": "bench.lockstep",
     "logger": "bench.logger_tp",
+    "long_session": "bench.long_session",
     "analysis": "bench.analysis_speed",
     "fleet": "bench.fleet",
     "memory": "bench.memory",

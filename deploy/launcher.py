@@ -5,7 +5,8 @@ and runs it to the end:
 
 1. the run folder (default ``runs/<scenario>-<YYYYmmdd-HHMMSS>/``): ``scenario.toml`` (the copy),
    ``scenario.json`` (resolved: overrides and timing applied; what every child reads),
-   ``metadata.json``, ``run.mcap``, ``launch.log`` (every child's output, prefixed
+   ``metadata.json``, ``run.mcap`` (and its pieces ``run.p001.mcap``, … with ``[logging]``
+   split bounds), ``launch.log`` (every child's output, prefixed
    ``[r1/sim] …``, also on stdout), ``summaries.json`` (the children's summary lines) and
    ``result.json`` (machine-readable: status, exit code, failures, robots done, every child's
    pid/exit/restarts; rewritten at "go", as robots finish and at the end);
