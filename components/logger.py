@@ -16,6 +16,9 @@ short.  The MCAP file is finished in ``finally``; then one ``ZENTRACK_SUMMARY`` 
 
 The file layout is described in ``docs/logging.md``; :class:`McapLog` (messages/logfile.py) is
 the one writer of it (tests and benchmarks build logs of in-process runs through it).
+``--split-size MB`` / ``--split-duration S``: a long session goes on in the next file
+(``run.p001.mcap``, …) at a chunk boundary, each file complete (``Split``, docs/logging.md
+"Long sessions"); ``zentrack analyze`` reads them as one run.
 """
 
 from __future__ import annotations

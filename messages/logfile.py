@@ -5,9 +5,11 @@ metadata).  Layout: docs/logging.md; the reader is ``zentrack.analysis.log.read_
 Below both the logger process (``components/logger.py``) and the analysis: neither imports
 the other for the file format.
 
-Why one file of ~700 lines: it is the log format in one place (the architecture issue asks for
-exactly that) — the writer's hot path, the channel/schema bookkeeping and the light stamp/seq
-read are one layout and change together; the reader side is ``analysis/mcapread.py``.
+Why one file of ~850 lines: it is the log format in one place (the architecture issue asks for
+exactly that) — the writer's hot path, the channel/schema bookkeeping, the light stamp/seq
+read and the pieces of a split log (:class:`Split`, :func:`piece_path`, the ``zentrack.piece``
+record) are one layout and change together; the reader side is ``analysis/mcapread.py`` (and
+``analysis/pieces.py``: which files make one run).
 """
 
 from __future__ import annotations

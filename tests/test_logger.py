@@ -1002,3 +1002,36 @@ def test_rate_20k_per_s(tmp_path: Path, router: str, client) -> None:
     for key, n in sent.items():
         assert summary["channels"].get(key, 0) + summary["dropped_per_key"].get(key, 0) == n
     assert summary["seq_gaps"] == {} or summary["dropped"] > 0
+
+
+def test_split_flags_from_the_scenario_and_bad_ones_fail_at_start(tmp_path: Path) -> None:
+    """``[logging]`` becomes the logger's flags (none by default); a bad bound fails at start,
+    naming the field or the flag."""
+    from zentrack.components.logger import build_parser, split_of
+    from zentrack.deploy.children import Children
+    from zentrack.deploy.scenario import ScenarioError, load_scenario
+
+    repo = Path(__file__).resolve().parent.parent
+    circle = repo / "deploy" / "paper_circle.toml"
+
+    def logger_argv(*over: str) -> list[str]:
+        sc = load_scenario(circle, over)
+        return Children(sc, tmp_path, "tcp/127.0.0.1:7447").build()[0].argv
+
+    plain = logger_argv()
+    assert "--split-size" not in plain and "--split-duration" not in plain
+    argv = logger_argv("logging.split_size_mb=0.5", "logging.split_duration_s=600")
+    args = build_parser().parse_args(argv[1:])
+    assert split_of(args) == Split(max_bytes=500_000, max_seconds=600.0)
+    assert split_of(build_parser().parse_args(plain[1:])) == Split()
+    with pytest.raises(ScenarioError, match=r"logging\.split_size_mb"):
+        load_scenario(circle, ["logging.split_size_mb=0"])
+    for flag, value in (("--split-size", "0"), ("--split-duration", "nan")):
+        r = subprocess.run(
+            [ZENTRACK, "logger", "--out", str(tmp_path / "x.mcap"), flag, value],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert r.returncode == 2 and f"argument {flag}" in r.stderr, r.stderr
+        assert not (tmp_path / "x.mcap").exists()
