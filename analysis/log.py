@@ -24,7 +24,9 @@ import numpy as np
 from mcap.reader import make_reader
 
 from zentrack.analysis.mcapread import decode_joined, iter_batches
+from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT
+from zentrack.control.limits import SAT_FLAGS, AccelParams
 from zentrack.control.simulate import SimResult
 from zentrack.messages.wire import (
     DEFAULT_PREFIX,
@@ -185,6 +187,20 @@ class RunLog:
                 if isinstance(v, int | float):
                     return float(v)
         return A_DEFAULT
+
+    def accel(self, robot: str) -> AccelParams | None:
+        """A robot's acceleration limits (scenario ``robots[].safety.accel``; None: none, or
+        not a valid table)."""
+        for r in (self.scenario or {}).get("robots", []) or []:
+            if isinstance(r, dict) and r.get("name") == robot:
+                safety = r.get("safety")
+                doc = safety.get("accel") if isinstance(safety, dict) else None
+                if isinstance(doc, dict):
+                    try:
+                        return convert(doc, AccelParams)
+                    except ConfigError:
+                        return None
+        return None
 
     def loss(self) -> dict[str, int]:
         """Messages missing per channel (seq gaps), for every channel."""
@@ -478,7 +494,7 @@ def to_result(log: RunLog, robot: str) -> SimResult:
     applied: dict[str, np.ndarray] = {}
     for k in ("v", "w"):
         applied[k] = _ffill(_take(ap.col(k), ai), have, 0.0) if ap else np.zeros(n)
-    for flag in ("sat_v", "sat_w"):
+    for flag in SAT_FLAGS:
         applied[flag] = (
             _take(ap.col(flag, bool, False), ai, False) if ap else np.zeros(n, dtype=bool)
         )
@@ -497,6 +513,7 @@ def to_result(log: RunLog, robot: str) -> SimResult:
         trajectory=shape,
         supervisor=None,  # type: ignore[arg-type]
         final_states={},
+        accel=log.accel(robot),
     )
     res.late = late_answers(r, ticks, ai, selected)  # type: ignore[attr-defined]
     return res

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from zentrack.control.limits import SAT_FLAGS
+
 #: the metric names shared by ``zentrack simulate --json`` and ``zentrack analyze --json``
 METRIC_NAMES = (
     "iae",
@@ -142,6 +144,8 @@ EXTRA_METRIC_NAMES = (
     "effort_v",
     "effort_w",
     "saturated",
+    "sat_dv",
+    "sat_dw",
     "deadman",
     "timeouts",
     "late",
@@ -216,8 +220,9 @@ def axis_metrics(t: np.ndarray, e: np.ndarray, suffix: str) -> dict[str, float]:
 
 def extra_metrics(res: Any) -> dict[str, Any]:
     """The EXTRA_METRIC_NAMES of one robot's run: per-axis errors, settling time to 5 cm,
-    control effort ∫v² dt and ∫ω² dt (applied), saturated ticks, deadman and lockstep-timeout
-    ticks, controller switches.  ``late`` (answers missing or after the robot decided) is only
+    control effort ∫v² dt and ∫ω² dt (applied), saturated ticks (any limit), ticks where the
+    acceleration limit changed v (ω) (``sat_dv``, ``sat_dw``: 0 without acceleration limits),
+    deadman and lockstep-timeout ticks, controller switches.  ``late`` (answers missing or after the robot decided) is only
     known from a log; in process it is the timeout count."""
     ex = res.ref["x"] - res.h["x"]
     ey = res.ref["y"] - res.h["y"]
@@ -229,13 +234,17 @@ def extra_metrics(res: Any) -> dict[str, Any]:
     source = np.asarray(res.source, dtype=object)
     selected = list(res.selected)
     timeouts = int(np.count_nonzero(source == "timeout"))
+    no = np.zeros(len(t), dtype=bool)
+    sat = {f: np.asarray(res.applied.get(f, no), dtype=bool) for f in SAT_FLAGS}
     return {
         **axis_metrics(t, ex, "x"),
         **axis_metrics(t, ey, "y"),
         "settle_5cm": settling_time(t[ok], rho, 0.05),
         "effort_v": trapezoid(v[okc] ** 2, t[okc]),
         "effort_w": trapezoid(w[okc] ** 2, t[okc]),
-        "saturated": int(np.count_nonzero(res.applied["sat_v"] | res.applied["sat_w"])),
+        "saturated": int(np.count_nonzero(np.logical_or.reduce(list(sat.values())))),
+        "sat_dv": int(np.count_nonzero(sat["sat_dv"])),
+        "sat_dw": int(np.count_nonzero(sat["sat_dw"])),
         "deadman": int(np.count_nonzero(source == "deadman")),
         "timeouts": timeouts,
         "late": int(getattr(res, "late", timeouts)),

@@ -30,6 +30,8 @@ EXTRA_COLUMNS = [
     "effort_v",
     "effort_w",
     "saturated",
+    "sat_dv",
+    "sat_dw",
     "deadman",
     "timeouts",
     "late",
@@ -144,8 +146,9 @@ def render_report(log: RunLog, rows: list[dict[str, Any]], figs: list[Path], out
         _md_table(rows, AXIS_COLUMNS),
         "",
         "settle_5cm: time after which ρ stays below 5 cm (– if never); effort_v/effort_w ="
-        " ∫v² dt, ∫ω² dt; saturated: ticks with any limit active; deadman/timeouts: ticks with"
-        " zero twist for that reason; late: ticks whose selected controller's answer was missing"
+        " ∫v² dt, ∫ω² dt; saturated: ticks with any limit active; sat_dv/sat_dw: ticks where"
+        " the acceleration limit changed v/ω (0 without acceleration limits); deadman/timeouts:"
+        " ticks stopping (zero twist, or a ramp to it) for that reason; late: ticks whose selected controller's answer was missing"
         " or arrived after the robot decided; switches: controller changes; lost: messages"
         " missing by seq; rejected: samples that failed strict decoding.",
         "",

@@ -118,6 +118,9 @@ def sim_messages(
             seq_cmd[c] += 1
         sat_v = bool(res.applied["sat_v"][k])
         sat_w = bool(res.applied["sat_w"][k])
+        # only a robot with acceleration limits says whether they acted (as the robot does)
+        sat_dv = bool(res.applied["sat_dv"][k]) if res.accel is not None else None
+        sat_dw = bool(res.applied["sat_dw"][k]) if res.accel is not None else None
         yield (
             at(),
             k_.applied,
@@ -127,12 +130,14 @@ def sim_messages(
                 v=float(res.applied["v"][k]),
                 w=float(res.applied["w"][k]),
                 controller=res.source[k],
-                saturated=sat_v or sat_w,
+                saturated=sat_v or sat_w or bool(sat_dv) or bool(sat_dw),
                 pose_seq=k,
                 selected=res.selected[k],
                 sat_v=sat_v,
                 sat_w=sat_w,
                 cmd_seq=None if res.source[k] in ("deadman", "timeout", "none") else k,
+                sat_dv=sat_dv,
+                sat_dw=sat_dw,
             ),
         )
         seq_app += 1

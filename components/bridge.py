@@ -52,6 +52,7 @@ from zentrack.components.bridge_options import (
 )
 from zentrack.components.common import setup_logging
 from zentrack.components.sim import Outputs, Robot, add_robot_args, run_robot
+from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.spec import initial_pose
 from zentrack.messages import ros2 as cdr
@@ -219,7 +220,11 @@ class RosRobot(Backend):
         self.send(v, w)
 
     def dropout(self, k: int) -> None:
-        self.send(0.0, 0.0)  # no (fresh) odometry: stop the robot
+        # no (fresh) odometry: stop the robot (with acceleration limits: a ramp to zero)
+        r = self.r
+        with r.cond:
+            r.sv, v, w = sup.stop_step(r.sv, r.safety, r.T)
+        self.send(v, w)
 
     def send(self, v: float, w: float) -> None:
         try:

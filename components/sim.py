@@ -211,6 +211,8 @@ class SimNode(RobotNode):
             extra["answer_rtt_ms"] = {c: rtt_stats(v) for c, v in sorted(r.answer_rtt.items())}
         if self.backend is not None:
             extra.update(self.backend.summary())
+        if r.safety.accel is not None:  # ticks the acceleration limits changed v, ω
+            extra.update(sat_dv=sv.sat_dv, sat_dw=sv.sat_dw)
         return {
             "switches": sv.switches,
             "deadman_events": sv.deadman_events,

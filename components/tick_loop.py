@@ -251,6 +251,7 @@ class Outputs:
         self.pose.put(Pose(stamp=stamp, seq=k, x=p.x, y=p.y, theta=p.theta, v=p.v, w=p.w))
 
     def put_applied(self, k: int, stamp: float, d: sup.Decision) -> None:
+        accel = self.robot.safety.accel is not None
         self.applied.put(
             Applied(
                 stamp=stamp,
@@ -264,6 +265,9 @@ class Outputs:
                 sat_v=d.sat_v,
                 sat_w=d.sat_w,
                 cmd_seq=d.cmd_seq,
+                # only a robot with acceleration limits says whether they acted
+                sat_dv=d.sat_dv if accel else None,
+                sat_dw=d.sat_dw if accel else None,
             )
         )
 
@@ -275,7 +279,6 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
     Tick k's Applied (and its Events) go out just after pose k+1, not before it: the next
     pose is on the critical path of the run, the record of the last decision is not (readers
     align Applied by ``pose_seq``; each key's order is unchanged)."""
-    held = (0.0, 0.0)
     deferred: tuple[int, float, sup.Decision] | None = None
 
     def flush() -> None:
@@ -293,7 +296,7 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             tk = k * r.T
             with r.cond:
                 ev = r.due_selects(k)
-                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, held))
+                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv))
                 r.sv, r.plant = rs.sv, rs.plant
             r.stats["ticks"] += 1
             if p is None:  # drop-out: nothing published, the last command is held
@@ -311,8 +314,8 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
                 r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
                 if stop.is_set():
                     return False
-                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, held), k, r.T)
-                r.sv, r.plant, held = rs.sv, rs.plant, rs.held
+                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv), k, r.T)
+                r.sv, r.plant = rs.sv, rs.plant
             deferred = (k, tk, dec)
         return True
     finally:
@@ -380,7 +383,7 @@ def run_realtime(
         out.put_pose(k, tk, p)
         with r.cond:
             r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
-            r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k)
+            r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k, r.T)
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
         out.events(tk, dec.events)

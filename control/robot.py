@@ -6,8 +6,8 @@ construction, not only by test.
 A tick k: :func:`start_tick` (a select that is due takes effect, the plant is measured: a
 pose, or ``None`` for a drop-out); then either :func:`dropout_tick` (nothing was published:
 the base holds the command it applied last, over the tick) or, once the controllers answered,
-:func:`end_tick` (the supervisor decides on tick k's answers, the plant moves under the
-decision for one period).  Where the answers come from — in-process calls or Zenoh — is the
+:func:`end_tick` (the supervisor decides on tick k's answers — selection, velocity and
+acceleration limits, timeout — and the plant moves under the decision for one period).  Where the answers come from — in-process calls or Zenoh — is the
 caller's business; so are the selects (they need the set of live controllers).
 """
 
@@ -23,11 +23,16 @@ from zentrack.control.spec import RobotSpec
 
 @dataclass(frozen=True)
 class RobotState:
-    """The robot between ticks: its plant, its supervisor, the command its base holds."""
+    """The robot between ticks: its plant and its supervisor (whose last decision is the
+    command the base holds)."""
 
     plant: Any
     sv: sup.SupervisorState
-    held: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def held(self) -> tuple[float, float]:
+        """The command the base holds: the supervisor's last decision."""
+        return self.sv.applied
 
 
 def start_tick(
@@ -46,9 +51,9 @@ def dropout_tick(spec: RobotSpec, s: RobotState, T: float) -> RobotState:
 def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
     """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``) and move
     the plant under the decision for one period."""
-    sv, dec = sup.decide_lockstep(s.sv, spec.safety, k)
+    sv, dec = sup.decide_lockstep(s.sv, spec.safety, k, T)
     plant = plant_step(spec.plant, s.plant, dec.v, dec.w, T)
-    return RobotState(plant, sv, (dec.v, dec.w)), dec
+    return RobotState(plant, sv), dec
 
 
 __all__ = ["RobotState", "dropout_tick", "end_tick", "start_tick"]

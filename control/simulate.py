@@ -20,6 +20,7 @@ import numpy as np
 from zentrack.control import supervisor as sup
 from zentrack.control.kinematics import T_DEFAULT, BasePose, point_h
 from zentrack.control.laws import PoseIn, RefIn
+from zentrack.control.limits import SAT_FLAGS, AccelParams
 from zentrack.control.plant import plant_init
 from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
 from zentrack.control.spec import (  # re-exported: the run's specification lives there
@@ -58,12 +59,14 @@ class SimResult:
     ref: dict[str, np.ndarray]  # t, x, y, vx, vy, theta, v, w
     cmd: dict[str, dict[str, np.ndarray]]  # controller -> v, w, ex, ey, kx, ky
     extra: dict[str, dict[str, np.ndarray]]  # controller -> law-specific series
-    applied: dict[str, np.ndarray]  # v, w, sat_v, sat_w
+    applied: dict[str, np.ndarray]  # v, w, sat_v, sat_w, sat_dv, sat_dw
     source: list[str]
     selected: list[str]
     trajectory: str
     supervisor: sup.SupervisorState
     final_states: dict[str, Any]
+    #: the robot's acceleration limits (None: none; a log's: from its scenario)
+    accel: AccelParams | None = None
 
 
 def simulate_robot(
@@ -94,8 +97,8 @@ def simulate_robot(
     cmd = {c: {k: np.empty(n) for k in ("v", "w", "ex", "ey", "kx", "ky")} for c in names}
     extra: dict[str, dict[str, np.ndarray]] = {c: {} for c in names}
     applied = {k: np.empty(n) for k in ("v", "w")}
-    applied["sat_v"] = np.zeros(n, dtype=bool)
-    applied["sat_w"] = np.zeros(n, dtype=bool)
+    for flag in SAT_FLAGS:
+        applied[flag] = np.zeros(n, dtype=bool)
     source: list[str] = []
     selected_at: list[str] = []
 
@@ -132,6 +135,7 @@ def simulate_robot(
         rs, dec = end_tick(robot, replace(rs, sv=sv), k, T)
         applied["v"][k], applied["w"][k] = dec.v, dec.w
         applied["sat_v"][k], applied["sat_w"][k] = dec.sat_v, dec.sat_w
+        applied["sat_dv"][k], applied["sat_dw"][k] = dec.sat_dv, dec.sat_dw
         source.append(dec.source)
         selected_at.append(dec.selected)
 
@@ -149,6 +153,7 @@ def simulate_robot(
         trajectory=robot.trajectory.shape,
         supervisor=rs.sv,
         final_states={c: ctrl.state for c, ctrl in ctrls.items()},
+        accel=robot.safety.accel,
     )
 
 
@@ -171,7 +176,8 @@ def _record_dropout(
         for arr in cmd[c].values():
             arr[k] = math.nan
     applied["v"][k], applied["w"][k] = held
-    applied["sat_v"][k] = applied["sat_w"][k] = False
+    for flag in SAT_FLAGS:
+        applied[flag][k] = False
 
 
 def translated(robot: RobotSpec, dx: float, dy: float) -> RobotSpec:

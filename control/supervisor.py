@@ -12,7 +12,13 @@ The supervisor decides, at each tick, which twist reaches the actuator:
   other host's clock is involved); a command answering an older tick than the latest one kept
   for that controller is ignored (counted ``old_cmds``);
 - in lockstep a missing answer → zero twist, reason ``timeout``;
-- velocity limits always; nothing non-finite is ever returned.
+- velocity limits always; nothing non-finite is ever returned;
+- acceleration limits when ``SafetyParams.accel`` is set (default: none), after the velocity
+  limits: per tick of period T, v moves from the twist decided last (``applied``, explicit
+  state) by at most dv·T, ω by dω·T.  The deadman's and the timeout's zero twist is then a
+  ramp to zero at the deceleration limits (still reported as ``deadman`` / ``timeout``): at
+  rest ⌈|v|/(dv_decel·T)⌉ (and ⌈|ω|/(dω_decel·T)⌉) decisions after the first zero one
+  (docs/control.md states the stop bound).
 """
 
 from __future__ import annotations
@@ -23,13 +29,15 @@ from typing import Annotated, NamedTuple
 
 import msgspec
 
-from zentrack.control.limits import LimitParams, limit
+from zentrack.control.limits import AccelParams, LimitParams, Ramped, limit, ramp
 
 
 @dataclass(frozen=True)
 class SafetyParams:
     limits: LimitParams = field(default_factory=LimitParams)
     cmd_timeout: Annotated[float, msgspec.Meta(gt=0.0)] = 0.3
+    #: acceleration limits (None: none, the spec's safety layer); ``accel = {}``: a Pioneer's
+    accel: AccelParams | None = None
 
 
 class Cmd(NamedTuple):
@@ -55,6 +63,12 @@ class SupervisorState:
     old_cmds: int = 0
     #: realtime: commands already older than ``cmd_timeout`` when they arrived (never usable)
     stale_cmds: int = 0
+    #: the twist decided last — what the base applies until the next decision, and where the
+    #: acceleration limits' ramp starts
+    applied: tuple[float, float] = (0.0, 0.0)
+    #: decisions whose v (ω) the acceleration limit changed
+    sat_dv: int = 0
+    sat_dw: int = 0
 
 
 class Decision(NamedTuple):
@@ -67,10 +81,14 @@ class Decision(NamedTuple):
     events: tuple[tuple[str, str], ...]  # (kind, detail)
     #: the tick the applied command answered (None for a zero twist of the safety layer)
     cmd_seq: int | None = None
+    #: the acceleration limit changed v (ω): always False without ``SafetyParams.accel``
+    sat_dv: bool = False
+    sat_dw: bool = False
 
     @property
     def saturated(self) -> bool:
-        return self.sat_v or self.sat_w
+        """Any limit, velocity or acceleration, changed the command."""
+        return self.sat_v or self.sat_w or self.sat_dv or self.sat_dw
 
 
 def init(selected: str) -> SupervisorState:
@@ -134,13 +152,34 @@ def begin_tick(s: SupervisorState) -> tuple[SupervisorState, tuple[tuple[str, st
     return replace(s, selected=s.pending, pending=None, switches=s.switches + 1), ev
 
 
+def _accel(
+    s: SupervisorState, p: SafetyParams, v: float, w: float, T: float | None
+) -> tuple[SupervisorState, Ramped]:
+    """The acceleration limits (if any) on a velocity-limited twist, from the twist decided
+    last; the result is recorded as the one decided now."""
+    if p.accel is None:
+        r = Ramped(v, w, False, False)
+    elif T is None:
+        raise ValueError("safety.accel: acceleration limits need the tick period T")
+    else:
+        r = ramp(v, w, s.applied, p.accel, T)
+        if r.sat_dv or r.sat_dw:
+            s = replace(s, sat_dv=s.sat_dv + r.sat_dv, sat_dw=s.sat_dw + r.sat_dw)
+    return replace(s, applied=(r.v, r.w)), r
+
+
 def decide(
-    s: SupervisorState, p: SafetyParams, now: float, pose_seq: int | None = None
+    s: SupervisorState,
+    p: SafetyParams,
+    now: float,
+    pose_seq: int | None = None,
+    T: float | None = None,
 ) -> tuple[SupervisorState, Decision]:
     """Realtime decision: the selected controller's latest command unless it is stale.
 
     ``pose_seq`` (optional) is the current tick; a command answering an older tick is still used
-    while it is younger than ``cmd_timeout``.
+    while it is younger than ``cmd_timeout``.  ``T``: the tick period, the time a decision
+    holds (needed with acceleration limits: one decision per tick, each at most one step).
     """
     cmd = s.latest.get(s.selected)
     events: list[tuple[str, str]] = []
@@ -149,24 +188,54 @@ def decide(
         if not s.deadman:
             events.append(("deadman", f"no valid command from {s.selected!r} (last {age})"))
             s = replace(s, deadman=True, deadman_events=s.deadman_events + 1)
-        return s, Decision(0.0, 0.0, "deadman", s.selected, False, False, tuple(events))
+        s, r = _accel(s, p, 0.0, 0.0, T)
+        ev = tuple(events)
+        return s, Decision(
+            r.v, r.w, "deadman", s.selected, False, False, ev, None, r.sat_dv, r.sat_dw
+        )
     if s.deadman:
         events.append(("deadman_clear", f"commands from {s.selected!r} resumed"))
         s = replace(s, deadman=False)
     lim = limit(cmd.v, cmd.w, p.limits)
+    s, r = _accel(s, p, lim.v, lim.w, T)
     return s, Decision(
-        lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, tuple(events), cmd.pose_seq
+        r.v,
+        r.w,
+        s.selected,
+        s.selected,
+        lim.sat_v,
+        lim.sat_w,
+        tuple(events),
+        cmd.pose_seq,
+        r.sat_dv,
+        r.sat_dw,
     )
 
 
 def decide_lockstep(
-    s: SupervisorState, p: SafetyParams, pose_seq: int
+    s: SupervisorState, p: SafetyParams, pose_seq: int, T: float | None = None
 ) -> tuple[SupervisorState, Decision]:
-    """Lockstep decision: the selected controller's answer to tick ``pose_seq``, else zero."""
+    """Lockstep decision: the selected controller's answer to tick ``pose_seq``, else zero
+    (``T``: as for :func:`decide`)."""
     cmd = s.latest.get(s.selected)
     if cmd is None or cmd.pose_seq != pose_seq:
         s = replace(s, timeouts=s.timeouts + 1)
         ev = (("timeout", f"no answer from {s.selected!r} to tick {pose_seq}"),)
-        return s, Decision(0.0, 0.0, "timeout", s.selected, False, False, ev)
+        s, r = _accel(s, p, 0.0, 0.0, T)
+        return s, Decision(
+            r.v, r.w, "timeout", s.selected, False, False, ev, None, r.sat_dv, r.sat_dw
+        )
     lim = limit(cmd.v, cmd.w, p.limits)
-    return s, Decision(lim.v, lim.w, s.selected, s.selected, lim.sat_v, lim.sat_w, (), pose_seq)
+    s, r = _accel(s, p, lim.v, lim.w, T)
+    return s, Decision(
+        r.v, r.w, s.selected, s.selected, lim.sat_v, lim.sat_w, (), pose_seq, r.sat_dv, r.sat_dw
+    )
+
+
+def stop_step(
+    s: SupervisorState, p: SafetyParams, T: float
+) -> tuple[SupervisorState, float, float]:
+    """A tick the robot must stop without a decision (a bridge without fresh odometry): zero
+    twist, or with acceleration limits one deceleration step toward it.  Returns (state, v, ω)."""
+    s, r = _accel(s, p, 0.0, 0.0, T)
+    return s, r.v, r.w

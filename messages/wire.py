@@ -347,6 +347,8 @@ class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
     sat_v: bool | None = None
     sat_w: bool | None = None
     cmd_seq: Int64 | None = None
+    sat_dv: bool | None = None
+    sat_dw: bool | None = None
 
     KIND: ClassVar[str] = "Applied"
     DOC: ClassVar[str] = (
@@ -356,13 +358,16 @@ class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
         "v": "m/s, applied forward velocity",
         "w": "rad/s, applied yaw rate",
         "controller": "source controller, or a reason: 'deadman', 'timeout', 'none'",
-        "saturated": "true when a velocity limit changed the command",
+        "saturated": "true when a limit (velocity or acceleration) changed the command",
         "pose_seq": "optional: seq of the tick's Pose",
         "selected": "optional: controller selected at this tick",
         "sat_v": "optional: true when the v limit changed the command",
         "sat_w": "optional: true when the w limit changed the command",
         "cmd_seq": "optional: pose_seq of the command applied (its information is "
         "pose_seq - cmd_seq ticks old); absent for a zero twist of the safety layer",
+        "sat_dv": "optional: true when the acceleration limit changed v (absent: the robot "
+        "has no acceleration limits)",
+        "sat_dw": "optional: true when the acceleration limit changed w (absent: as sat_dv)",
     }
 
 
