@@ -381,6 +381,10 @@ def check_robot(log: Any, sc: Any, robot: str, tol: float = 1e-9) -> dict[str, A
     assert [a.selected for a in applied] == [res.selected[k] for k in ticks]
     assert np.max(np.abs(np.array([a.v for a in applied]) - res.applied["v"][ticks])) <= tol
     assert np.max(np.abs(np.array([a.w for a in applied]) - res.applied["w"][ticks])) <= tol
+    for flag in ("sat_v", "sat_w", "sat_dv", "sat_dw"):
+        assert [bool(getattr(a, flag)) for a in applied] == res.applied[flag][ticks].tolist()
+    # the acceleration flags are on the wire only when the robot has acceleration limits
+    assert all((a.sat_dv is None) == (res.accel is None) for a in applied)
     return got
 
 

@@ -24,7 +24,7 @@ from zentrack.control.laws import (
     paper_init,
     paper_step,
 )
-from zentrack.control.limits import LimitParams, limit
+from zentrack.control.limits import AccelParams, LimitParams, limit, ramp_to
 from zentrack.control.simulate import ControllerSpec, RobotSpec, simulate_robot, translated
 from zentrack.control.trajectories import SHAPES, default_trajectory, sample
 
@@ -326,3 +326,174 @@ def test_a_command_stale_on_arrival_is_counted_not_recorded():
     assert not ok and s.latest["a"].pose_seq == 10 and s.stale_cmds == 2
     s, ok = sup.on_cmd_at(s, p, "a", 0.2, 0.0, 12, since=2.0, now=2.25)  # within the bound
     assert ok and s.latest["a"].v == 0.2
+
+
+# ---- acceleration limits (SafetyParams.accel) ------------------------------------------------
+
+T = 0.1
+ACCEL = sup.SafetyParams(accel=AccelParams())
+
+
+def test_accel_params_from_a_table_and_their_errors():
+    assert convert({}, sup.SafetyParams).accel is None  # off unless a scenario asks
+    on = convert({"accel": {}}, sup.SafetyParams)
+    assert on.accel == AccelParams() and on.accel.decel() == (on.accel.dv, on.accel.dw)
+    assert math.isclose(on.accel.dw, math.radians(100.0))  # a Pioneer 3-DX's 100 °/s²
+    p = convert({"accel": {"dv": 0.5, "dv_decel": 1.0}}, sup.SafetyParams).accel
+    assert p is not None and p.decel() == (1.0, p.dw)
+    with pytest.raises(ValueError, match=r"^safety\.accel\.dv: must be > 0, got 0"):
+        convert({"accel": {"dv": 0}}, sup.SafetyParams, at="safety")
+    with pytest.raises(ValueError, match=r"^safety\.accel\.jerk: unknown field"):
+        convert({"accel": {"jerk": 1.0}}, sup.SafetyParams, at="safety")
+
+
+def _lockstep(s, p, cmds):
+    """One lockstep decision per (v, w) answer (None: no answer → timeout)."""
+    out = []
+    for k, c in enumerate(cmds):
+        if c is not None:
+            s = sup.on_cmd(s, "a", c[0], c[1], k, k * T)
+        s, d = sup.decide_lockstep(s, p, k, T)
+        out.append(d)
+    return s, out
+
+
+def test_a_step_command_ramps_at_the_acceleration_limit():
+    """0 → (1 m/s, 0.6 rad/s) at once: v grows by dv·T a tick, ω by dω·T, until the command
+    (the velocity limits' own values) is reached; each limited tick is flagged and counted."""
+    a = ACCEL.accel
+    n = 60
+    s, ds = _lockstep(sup.init("a"), ACCEL, [(5.0, 3.0)] * n)  # beyond the velocity limits
+    v = np.array([d.v for d in ds])
+    w = np.array([d.w for d in ds])
+    k = np.arange(1, n + 1)
+    np.testing.assert_allclose(v, np.minimum(k * a.dv * T, ACCEL.limits.v_max), rtol=1e-9)
+    np.testing.assert_allclose(w, np.minimum(k * a.dw * T, ACCEL.limits.w_max), rtol=1e-9)
+    ramp_v = math.ceil(ACCEL.limits.v_max / (a.dv * T))
+    ramp_w = math.ceil(ACCEL.limits.w_max / (a.dw * T))
+    assert v[ramp_v - 1] == ACCEL.limits.v_max and v[ramp_v - 2] < ACCEL.limits.v_max
+    assert [d.sat_dv for d in ds] == [True] * (ramp_v - 1) + [False] * (n - ramp_v + 1)
+    assert [d.sat_dw for d in ds] == [True] * (ramp_w - 1) + [False] * (n - ramp_w + 1)
+    assert all(d.sat_v and d.sat_w and d.saturated for d in ds)  # the velocity limits too
+    assert (s.sat_dv, s.sat_dw) == (ramp_v - 1, ramp_w - 1)
+    assert s.applied == (ds[-1].v, ds[-1].w)
+
+
+def test_without_accel_limits_the_decisions_are_todays():
+    """accel None: every decision is the velocity-limited command or an instant zero, never
+    flagged by the acceleration limit (the spec's safety layer)."""
+    rng = np.random.default_rng(1)
+    cmds = [None if rng.random() < 0.2 else tuple(rng.normal(0, 2, 2)) for _ in range(200)]
+    _, ds = _lockstep(sup.init("a"), sup.SafetyParams(), cmds)
+    for c, d in zip(cmds, ds, strict=True):
+        want = (0.0, 0.0, False, False) if c is None else tuple(limit(*c, LimitParams()))
+        assert (d.v, d.w, d.sat_v, d.sat_w) == want
+        assert not (d.sat_dv or d.sat_dw)
+        assert d.source == ("timeout" if c is None else "a")
+
+
+def _at_speed(p):
+    """Realtime: commands (1 m/s, -0.6 rad/s) answering ticks 0..49 until the base is at them."""
+    s = sup.init("a")
+    for k in range(50):
+        s = sup.on_cmd(s, "a", 1.0, -0.6, k, since=k * T)
+        s, d = sup.decide(s, p, now=k * T + 0.02, pose_seq=k, T=T)
+    assert (d.v, d.w) == (1.0, -0.6)
+    return s, 49 * T
+
+
+@pytest.mark.parametrize("decel", [None, 0.8])
+def test_deadman_ramps_to_zero_within_the_stated_bound(decel):
+    """The last command's pose at t0; the deadman's first decision once it is older than
+    cmd_timeout; then one decision a tick: each at most one deceleration step from the last,
+    all reported as 'deadman', zero at the n-th, n = ⌈|v|/(dv_decel·T)⌉ (or ω's)."""
+    p = sup.SafetyParams(accel=AccelParams(dv_decel=decel))
+    s, t0 = _at_speed(p)
+    dv, dw = p.accel.decel()
+    n = max(math.ceil(1.0 / (dv * T)), math.ceil(0.6 / (dw * T)))
+    s, d = sup.decide(s, p, now=t0 + p.cmd_timeout, T=T)
+    assert d.source == "a"  # not stale yet
+    prev, ds = (d.v, d.w), []
+    for j in range(n + 5):
+        s, d = sup.decide(s, p, now=t0 + p.cmd_timeout + 1e-3 + j * T, T=T)
+        assert d.source == "deadman" and d.cmd_seq is None
+        assert abs(d.v - prev[0]) <= dv * T * (1 + 1e-9)
+        assert abs(d.w - prev[1]) <= dw * T * (1 + 1e-9)
+        prev = (d.v, d.w)
+        ds.append(d)
+    stopped = [j for j, d in enumerate(ds) if (d.v, d.w) == (0.0, 0.0)]
+    assert stopped and stopped[0] == n - 1, "at rest at the n-th deadman decision"
+    assert stopped == list(range(n - 1, n + 5)), "and stays at rest"
+    assert ds[0].events[0][0] == "deadman" and all(not d.events for d in ds[1:])
+    assert all(d.sat_dv for d in ds[: math.ceil(1.0 / (dv * T)) - 1])
+    assert s.deadman_events == 1
+
+
+def test_nan_and_huge_commands_with_accel_limits():
+    """A non-finite command never moves the robot (the last finite one ages into the
+    deadman's ramp); huge valid ones are held to the velocity and acceleration limits."""
+    p = ACCEL
+    s, t0 = _at_speed(p)
+    k0 = round(t0 / T) + 1
+    prev = s.applied
+    for j in range(60):
+        k = k0 + j
+        s = sup.on_cmd(s, "a", math.nan if j % 2 else math.inf, 0.0, k, since=k * T)
+        s, d = sup.decide(s, p, now=k * T + 0.02, pose_seq=k, T=T)
+        assert abs(d.v - prev[0]) <= p.accel.dv * T * (1 + 1e-9)
+        prev = (d.v, d.w)
+    assert (d.v, d.w, d.source) == (0.0, 0.0, "deadman")
+    for j, (v, w) in enumerate([(1e308, -1e308), (-1e300, 5.0), (0.0, -50.0)] * 20):
+        k = k0 + 60 + j
+        s = sup.on_cmd(s, "a", v, w, k, since=k * T)
+        s, d = sup.decide(s, p, now=k * T + 0.02, pose_seq=k, T=T)
+        assert abs(d.v - prev[0]) <= p.accel.dv * T * (1 + 1e-9)
+        assert abs(d.w - prev[1]) <= p.accel.dw * T * (1 + 1e-9)
+        assert abs(d.v) <= p.limits.v_max and abs(d.w) <= p.limits.w_max
+        prev = (d.v, d.w)
+
+
+def test_ramp_through_zero_with_a_separate_deceleration():
+    """Reversing: the base stops at the deceleration limit, then speeds up the other way at
+    the acceleration limit in the time left of the tick."""
+    up, down = 0.3, 0.6
+    assert ramp_to(0.01, -1.0, up, down, T) == pytest.approx(-up * (T - 0.01 / down))
+    assert ramp_to(-0.01, 1.0, up, down, T) == pytest.approx(up * (T - 0.01 / down))
+    assert ramp_to(0.5, -1.0, up, down, T) == pytest.approx(0.5 - down * T)
+    assert ramp_to(0.5, 1.0, up, down, T) == pytest.approx(0.5 + up * T)
+    assert ramp_to(0.0, -1.0, up, down, T) == pytest.approx(-up * T)
+    assert ramp_to(0.5, 0.49, up, down, T) == 0.49  # within a step: the command itself
+    with pytest.raises(ValueError, match="safety.accel"):
+        sup.decide(sup.init("a"), ACCEL, now=0.0)  # a ramp needs the period
+
+
+def test_bridge_stop_step_ramps_with_accel_and_is_zero_without():
+    s, _ = _at_speed(ACCEL)
+    s2, v, w = sup.stop_step(s, ACCEL, T)
+    assert (v, w) == pytest.approx((1.0 - ACCEL.accel.dv * T, -0.6 + ACCEL.accel.dw * T))
+    assert s2.applied == (v, w)
+    s3, v, w = sup.stop_step(s, sup.SafetyParams(), T)
+    assert (v, w) == (0.0, 0.0) and s3.applied == (0.0, 0.0)
+
+
+def test_simulate_with_accel_limits_holds_them_at_the_actuator():
+    """In process (what the lockstep processes run): the applied command never changes by
+    more than a step; the limit acts (and is flagged) at the start; accel off is the paper's
+    run, flagged never."""
+    base = RobotSpec(
+        name="r1",
+        controllers=(ControllerSpec("mit", "mit"),),
+        start=replace(RobotSpec().start, offset_x=-0.5, offset_y=0.3),
+    )
+    on = replace(base, safety=ACCEL)
+    off_res = simulate_robot(base, duration=10.0)
+    res = simulate_robot(on, duration=10.0)
+    assert res.accel == ACCEL.accel and off_res.accel is None
+    dv = np.abs(np.diff(np.concatenate([[0.0], res.applied["v"]])))
+    dw = np.abs(np.diff(np.concatenate([[0.0], res.applied["w"]])))
+    assert dv.max() <= ACCEL.accel.dv * T * (1 + 1e-9)
+    assert dw.max() <= ACCEL.accel.dw * T * (1 + 1e-9)
+    assert res.applied["sat_dv"].any() and not off_res.applied["sat_dv"].any()
+    assert not off_res.applied["sat_dw"].any()
+    assert res.supervisor.sat_dv == int(res.applied["sat_dv"].sum())
+    assert not np.array_equal(res.applied["v"], off_res.applied["v"])

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from zentrack.control import supervisor as sup
-from zentrack.control.limits import LimitParams, limit
+from zentrack.control.limits import AccelParams, LimitParams, limit
 from zentrack.messages import MESSAGE_TYPES, WireError, decode, encode, parse_key
 
 scalars = st.one_of(
@@ -86,3 +86,36 @@ def test_supervisor_output_always_within_limits(cmds, now):
     s, d = sup.decide(s, p, now)
     assert math.isfinite(d.v) and math.isfinite(d.w)
     assert abs(d.v) <= p.limits.v_max and abs(d.w) <= p.limits.w_max
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    cmds=st.lists(
+        st.tuples(st.sampled_from(["a", "b"]), floats, floats, st.floats(0, 10), st.booleans()),
+        max_size=30,
+    ),
+    dv_decel=st.none() | st.floats(0.05, 5.0),
+)
+def test_accel_limits_hold_whatever_the_commands(cmds, dv_decel):
+    """With acceleration limits, every decision (realtime or lockstep, command, deadman or
+    timeout) is finite, within the velocity limits, and at most one step from the last."""
+    p = sup.SafetyParams(accel=AccelParams(dv_decel=dv_decel))
+    T = 0.1
+    up_v, up_w = p.accel.dv, p.accel.dw
+    down_v, down_w = p.accel.decel()
+    s = sup.init("a")
+    prev = (0.0, 0.0)
+    for k, (name, v, w, t, lockstep) in enumerate(cmds):
+        s = sup.on_cmd(s, name, v, w, k, t)
+        if lockstep:
+            s, d = sup.decide_lockstep(s, p, k, T)
+        else:
+            s, d = sup.decide(s, p, t + 0.05, k, T)
+        assert math.isfinite(d.v) and math.isfinite(d.w)
+        assert abs(d.v) <= p.limits.v_max and abs(d.w) <= p.limits.w_max
+        assert abs(d.v - prev[0]) <= max(up_v, down_v) * T * (1 + 1e-9)
+        assert abs(d.w - prev[1]) <= max(up_w, down_w) * T * (1 + 1e-9)
+        if abs(d.v) > abs(prev[0]) and d.v * prev[0] >= 0:  # speeding up: the accel limit
+            assert abs(d.v) - abs(prev[0]) <= up_v * T * (1 + 1e-9)
+        prev = (d.v, d.w)
+        assert s.applied == prev

@@ -68,9 +68,11 @@ def test_the_other_paper_scenarios_equal_simulate(launch, rt, name) -> None:
         rt.check_robot(log, sc, r.name)
 
 
-def test_plant_realism_and_pose_dropouts_equal_simulate(launch, rt) -> None:
+@pytest.mark.parametrize("accel", [False, True], ids=["no_accel", "accel"])
+def test_plant_realism_and_pose_dropouts_equal_simulate(launch, rt, accel) -> None:
     """Dynamic model, slip, delay, odometry noise and pose drop-outs (nothing published, the
-    last command held): still equal to the in-process run."""
+    last command held): still equal to the in-process run — and so with the acceleration
+    limits (a Pioneer's defaults: ``safety.accel = {}``), their flags and counts included."""
     overrides = [
         "duration=10",
         "defaults.plant.model=dynamic",
@@ -80,14 +82,25 @@ def test_plant_realism_and_pose_dropouts_equal_simulate(launch, rt) -> None:
         "defaults.plant.dropout=0.1",
         "seed=7",
     ]
+    if accel:
+        overrides.append("defaults.safety.accel={}")
     scenario = rt.DEPLOY / "paper_circle.toml"
     sc = load_scenario(scenario, overrides)
     lc = launch(scenario, *[a for o in overrides for a in ("--set", o)])
     finished(lc)
     log = rt.read_log(lc.mcap)
+    sims = {s["robot"]: s for s in parse_summaries(lc.child.text) if s["component"] == "sim"}
     for r in sc.robots:
         rt.check_robot(log, sc, r.name)
         assert len(log.msgs(f"zentrack/{r.name}/pose")) < n_ticks(sc.duration, sc.T)
+        assert (r.safety.accel is not None) == accel
+        if accel:
+            res = simulate_one(sc, r)
+            assert res.applied["sat_dv"].any() or res.applied["sat_dw"].any(), "limits acted"
+            got = (sims[r.name]["sat_dv"], sims[r.name]["sat_dw"])
+            assert got == (res.supervisor.sat_dv, res.supervisor.sat_dw)
+        else:
+            assert "sat_dv" not in sims[r.name]
 
 
 THREE_BY_THREE = """
