@@ -21,7 +21,8 @@ component's documented extra rules).  Then:
 - zero crashes: every process answers a final valid marker per subscriber, then exits 0 on
   SIGINT with its summary;
 - nothing out of limits reached the actuator: every Applied the sim published (all of them are
-  in the MCAP: the logger's count equals the sim's) is finite, |v| ≤ v_max, |ω| ≤ w_max;
+  in the MCAP: the logger's count equals the sim's) is finite, |v| ≤ v_max, |ω| ≤ w_max, and
+  (the scenario enables acceleration limits) changes from the one before by ≤ dv·T, dω·T;
 - every rejection counted, exactly: each component's ``rejected`` per key == the ledger's
   count of inputs it had to reject on that key; the logger's ``malformed``/``unparsed`` per key
   == the ledger's; ``received`` ≥ what was sent (== on keys only the fuzzer uses);
@@ -93,6 +94,8 @@ timing = "realtime"
 name = "r1"
 selected = "fixed"
 trajectory = { shape = "circle" }
+# acceleration limits on (a Pioneer's defaults): the fuzzed commands meet both kinds of limit
+safety = { accel = {} }
 [[robots.controllers]]
 name = "fixed"
 law = "fixed"
@@ -571,17 +574,21 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
         cmd_key = st.sampled_from(cmd_keys + bad_cmd_keys)
         batches(st.tuples(cmd_key, payloads(Twist)), lambda kp: ledger.put(kp[0], kp[1], "cmd"))
         # marker: a valid command from ghost answering the robot's latest tick (the robot
-        # refuses a command whose pose is older than cmd_timeout) is applied as is; answered
-        # again at each new tick until it shows, so a slow test process cannot make it stale
-        t_m = time.monotonic()
-        for _ in range(100):
-            t_m, last = applied.wait_for(lambda a: a.pose_seq is not None, 30, after=t_m)
+        # refuses a command whose pose is older than cmd_timeout) is applied as is, once the
+        # acceleration limits' ramp has reached it; answered again at each new tick until it
+        # shows, so a slow test process cannot make it stale
+        t_m = t_first = time.monotonic()
+        for _ in range(300):
+            applied.wait_for(lambda a: a.pose_seq is not None, 30, after=t_m)
+            t_m, last = applied.snapshot()[-1]  # the latest tick: an answer to it is fresh
             marker = Twist(
                 stamp=0.0, seq=9, v=0.31415, w=-0.2718, controller=GHOST, pose_seq=last.pose_seq
             )
             ledger.put(K.cmd(GHOST), encode(marker), "marker")
-            with contextlib.suppress(AssertionError):
-                applied.wait_for(lambda a: a.controller == GHOST and a.v == 0.31415, 0.5, t_m)
+            if any(
+                t > t_first and a.controller == GHOST and a.v == 0.31415
+                for t, a in applied.snapshot()
+            ):
                 break
         else:
             raise AssertionError("the ghost's marker command was never applied")
@@ -683,7 +690,9 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
     # -- nothing out of limits ever reached the actuator -----------------------------------------
     from zentrack.deploy.scenario import load_scenario
 
-    lim = load_scenario(tmp_path / "fuzz.toml").robot("r1").safety.limits
+    safety = load_scenario(tmp_path / "fuzz.toml").robot("r1").safety
+    lim, acc, T = safety.limits, safety.accel, load_scenario(tmp_path / "fuzz.toml").T
+    assert acc is not None
     log = rt.read_log(sysm["mcap"])
     app = log.msgs(K.applied)
     assert len(app) == sums["sim/r1"]["published"][K.applied] == lg["channels"][K.applied]
@@ -692,10 +701,22 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
     assert not bad, bad[:5]
     ghost_applied = [a for a in app if a.controller == GHOST]
     assert any(a.saturated for a in ghost_applied), "the huge valid commands were clipped"
+    # the acceleration limits held at the actuator: each decision one step at most from the last
+    # (the robot's first decision starts from rest)
+    seq = sorted(app, key=lambda a: a.seq)
+    assert [a.seq for a in seq] == list(range(len(seq)))
+    steps = list(zip([(0.0, 0.0), *((a.v, a.w) for a in seq)], seq, strict=False))
+    jumps = [(p, a) for p, a in steps if abs(a.v - p[0]) > acc.dv * T * (1 + 1e-9)]
+    jumps += [(p, a) for p, a in steps if abs(a.w - p[1]) > acc.dw * T * (1 + 1e-9)]
+    assert not jumps, jumps[:5]
+    assert all(a.sat_dv is not None and a.sat_dw is not None for a in app)
+    assert any(a.sat_dv for a in ghost_applied), "the huge valid commands were ramped"
+    assert sums["sim/r1"]["sat_dv"] == sum(a.sat_dv for a in app)
     assert all(math.isfinite(p.x) and math.isfinite(p.y) for p in log.msgs(K.pose))
     print(
         f"applied: {len(app)} ticks, {len(ghost_applied)} from the fuzzed key, "
-        f"{sum(a.saturated for a in app)} saturated, max |v| {max(abs(a.v) for a in app):.3f}, "
+        f"{sum(a.saturated for a in app)} saturated ({sum(a.sat_dv for a in app)} by the v "
+        f"acceleration limit), max |v| {max(abs(a.v) for a in app):.3f}, "
         f"max |w| {max(abs(a.w) for a in app):.3f}; controller stats "
         + json.dumps(
             {
