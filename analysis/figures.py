@@ -4,8 +4,11 @@ Per trajectory shape, like Osmankovic & Velagic (2013) Figs. 2–13:
 
 - ``<shape>_paths.png``: paths of the point h against the reference (Figs. 2, 6, 10);
 - ``<shape>_errors.png``: x̃ = xd − x and ỹ = yd − y of h over time (Figs. 3, 7, 11);
-- ``<shape>_velocities.png``: applied v and ω over time (Figs. 4, 8, 12);
-- ``<shape>_gains.png``: kx and ky of the selected controller over time (Figs. 5, 9, 13).
+- ``<shape>_velocities.png``: applied v and ω over time (Figs. 4, 8, 12), with a dot at every
+  tick where an acceleration limit changed the command;
+- ``<shape>_gains.png``: kx and ky of the selected controller over time (Figs. 5, 9, 13);
+- ``<shape>_accel.png`` (only when a robot has acceleration limits): the applied command's
+  change per tick, Δv/T and Δω/T, against the limits' band.
 """
 
 from __future__ import annotations
@@ -167,6 +170,71 @@ def plot_pair(
     return fig
 
 
+def has_accel(res: Any) -> bool:
+    """The run had acceleration limits (configured, or flagged in its Applied messages)."""
+    flags = (res.applied.get(f) for f in ("sat_dv", "sat_dw"))
+    return getattr(res, "accel", None) is not None or any(
+        f is not None and bool(np.any(f)) for f in flags
+    )
+
+
+def mark_accel(fig: Figure, results: list[Any]) -> None:
+    """On a velocities figure's v and ω axes: a dot at each tick where the acceleration limit
+    changed that channel (``sat_dv``, ``sat_dw``)."""
+    marked = False
+    for ax, flag, key in zip(fig.axes, ("sat_dv", "sat_dw"), ("v", "w"), strict=False):
+        for i, res in enumerate(results):
+            m = res.applied.get(flag)
+            if m is None or not np.any(m):
+                continue
+            m = np.asarray(m, dtype=bool)
+            ax.plot(
+                res.t[m],
+                res.applied[key][m],
+                linestyle="none",
+                marker=".",
+                markersize=3,
+                color=COLORS[i % len(COLORS)],
+            )
+            marked = True
+    if marked:
+        fig.axes[0].plot([], [], ".", color="grey", label="acceleration-limited tick")
+        fig.axes[0].legend(loc="best", fontsize="small")
+
+
+def accel_series(res: Any, key: str) -> np.ndarray:
+    """Δ/Δt of the applied command (``v`` or ``w``) at each tick, from rest before tick 0."""
+    t = np.asarray(res.t, dtype=float)
+    x = np.asarray(res.applied[key], dtype=float)
+    if len(t) < 2:
+        return np.full(len(t), np.nan)
+    dt = np.diff(t, prepend=t[0] - (t[1] - t[0]))
+    return np.diff(x, prepend=0.0) / dt
+
+
+def plot_accel(results: list[Any], labels: list[str], title: str) -> Figure:
+    """Δv/T and Δω/T of the applied command, and the first configured robot's limits: its
+    acceleration and deceleration values dashed (±), shaded up to the larger."""
+    fig = plot_pair(
+        results,
+        labels,
+        [("dv", lambda r: accel_series(r, "v")), ("dw", lambda r: accel_series(r, "w"))],
+        ("Δv/T [m/s²]", "Δω/T [rad/s²]"),
+        title,
+        zero_line=True,
+    )
+    acc = next((r.accel for r in results if getattr(r, "accel", None) is not None), None)
+    if acc is not None:
+        for ax, up, down in zip(fig.axes, (acc.dv, acc.dw), acc.decel(), strict=True):
+            ax.axhspan(-max(up, down), max(up, down), color="grey", alpha=0.12, linewidth=0)
+            for y in {up, down}:
+                ax.axhline(y, color="black", linestyle="--", linewidth=0.8)
+                ax.axhline(-y, color="black", linestyle="--", linewidth=0.8)
+        fig.axes[0].plot([], [], "--", color="black", label="acceleration limits")
+        fig.axes[0].legend(loc="best", fontsize="small")
+    return fig
+
+
 def write_figures(
     results: list[Any], out_dir: str | Path, labels: list[str] | None = None
 ) -> list[Path]:
@@ -210,6 +278,9 @@ def write_figures(
                 f"Controller gains, {title}",
             ),
         }
+        if any(has_accel(r) for r in rs):
+            mark_accel(figs["velocities"], rs)
+            figs["accel"] = plot_accel(rs, ls, f"Change per tick of the applied command, {title}")
         for kind, fig in figs.items():
             p = out / f"{shape}_{kind}.png"
             fig.savefig(p)

@@ -84,6 +84,9 @@ def assert_rows_equal(expected: list[dict], got: list[dict]) -> None:
         # pose drop-outs and a dynamic plant: ticks without messages, noisy poses
         ("deploy/paper_circle.toml", ("defaults.plant.dropout=0.1", "seed=3")),
         ("deploy/mit_circle.toml", ("defaults.plant.model=dynamic",)),
+        # acceleration limits (a Pioneer's), with drop-outs: their flags read back from the log
+        ("deploy/hotswap.toml", ("timing=lockstep", "defaults.safety.accel={}")),
+        ("deploy/paper_circle.toml", ("defaults.safety.accel={}", "defaults.plant.dropout=0.1")),
     ],
 )
 def test_log_metrics_equal_simulate(tmp_path: Path, scenario: str, overrides: tuple) -> None:
@@ -107,6 +110,9 @@ def test_log_metrics_equal_simulate(tmp_path: Path, scenario: str, overrides: tu
         np.testing.assert_array_equal(np.isfinite(back.pose["x"]), ok)
         np.testing.assert_array_equal(back.ref["x"][ok], res.ref["x"][:n][ok])
         np.testing.assert_array_equal(back.applied["v"], res.applied["v"][:n])
+        for flag in ("sat_v", "sat_w", "sat_dv", "sat_dw"):
+            np.testing.assert_array_equal(back.applied[flag], res.applied[flag][:n])
+        assert back.accel == res.accel
         for c in res.cmd:
             np.testing.assert_array_equal(back.cmd[c]["kx"], res.cmd[c]["kx"][:n])
         assert back.selected == res.selected[:n]
@@ -173,6 +179,56 @@ def test_figures_and_report(tmp_path: Path) -> None:
         assert f"(circle_{kind}.png)" in report
     assert "| fixed |" in report and "iae" in report
     assert json.loads((out / "metrics.json").read_text())[0]["robot"] == "fixed"
+
+
+def test_acceleration_limits_in_metrics_and_figures(tmp_path: Path) -> None:
+    """With ``safety.accel``: the extra columns count the ticks the limits acted (0 without),
+    the velocities figure marks them, an acceleration figure shows Δv/T within the band."""
+    sim_log(tmp_path / "off.mcap", "deploy/paper_circle.toml")
+    results = sim_log(
+        tmp_path / "on.mcap", "deploy/paper_circle.toml", ("defaults.safety.accel={}",)
+    )
+    off = analyze_run(tmp_path / "off.mcap", tmp_path / "off")
+    on = analyze_run(tmp_path / "on.mcap", tmp_path / "on")
+    assert all(r["sat_dv"] == r["sat_dw"] == 0 for r in off)
+    for res, row in zip(results, on, strict=True):
+        assert row["sat_dv"] == int(res.applied["sat_dv"].sum()) == res.supervisor.sat_dv
+        assert row["sat_dw"] == int(res.applied["sat_dw"].sum()) == res.supervisor.sat_dw
+        assert row["saturated"] >= max(row["sat_dv"], row["sat_dw"])
+    assert sum(r["sat_dv"] + r["sat_dw"] for r in on) > 0
+    assert not (tmp_path / "off" / "circle_accel.png").exists()
+    png = tmp_path / "on" / "circle_accel.png"
+    assert png.stat().st_size > 20_000 and _colours(png) > 50
+    assert "(circle_accel.png)" in (tmp_path / "on" / "report.md").read_text()
+    from zentrack.analysis.figures import (
+        accel_series,
+        mark_accel,
+        plot_accel,
+        plot_pair,
+        write_figures,
+    )
+
+    log = read_log(tmp_path / "on.mcap")
+    back = [to_result(log, r.robot) for r in results]
+    fig = plot_accel(back, [r.robot for r in back], "t")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "acceleration limits" in labels
+    # the velocities figure: one dot per limited tick, on the axis of the channel limited
+    series = [("v", lambda r: r.applied["v"]), ("w", lambda r: r.applied["w"])]
+    vel = plot_pair(back, [r.robot for r in back], series, ("v", "w"), "t")
+    before = [len(ax.lines) for ax in vel.axes]
+    mark_accel(vel, back)
+    dots = [
+        sum(len(ln.get_xdata()) for ln in ax.lines[b:] if ln.get_marker() == ".")
+        for ax, b in zip(vel.axes, before, strict=True)
+    ]
+    assert dots == [sum(r["sat_dv"] for r in on), sum(r["sat_dw"] for r in on)]
+    acc = results[0].accel
+    for r in back:
+        assert np.nanmax(np.abs(accel_series(r, "v"))) <= acc.dv * (1 + 1e-6)
+        assert np.nanmax(np.abs(accel_series(r, "w"))) <= acc.dw * (1 + 1e-6)
+    paths = write_figures(back, tmp_path / "again")
+    assert (tmp_path / "again" / "circle_accel.png") in paths
 
 
 def test_compare(tmp_path: Path) -> None:
