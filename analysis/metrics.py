@@ -171,7 +171,7 @@ def _finite(*arrays: np.ndarray) -> np.ndarray:
 
 def result_row(res: Any) -> dict[str, Any]:
     """The metrics row of one robot's :class:`~zentrack.control.simulate.SimResult` — from an
-    in-process run or rebuilt from a log (``analysis.log.to_result``): ρ from the reference
+    in-process run or rebuilt from a log (``analysis.align.to_result``): ρ from the reference
     and the point h, TV and saturation counts from the applied command, the final gains of the
     last selected controller.  Same names and values as ``zentrack simulate --json``."""
     last = res.selected[-1]

@@ -11,7 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from zentrack.analysis.log import RunLog, read_log, to_result
+from zentrack.analysis.align import to_result
+from zentrack.analysis.log import RunLog, read_log
 from zentrack.analysis.metrics import (
     EXTRA_METRIC_NAMES,
     METRIC_NAMES,

@@ -627,7 +627,8 @@ def rawread(args: argparse.Namespace) -> int:
 
 def readlog(args: argparse.Namespace) -> int:
     """zentrack.analysis.log.read_log (strict decode of every message) and to_result, timed."""
-    from zentrack.analysis.log import read_log, to_result
+    from zentrack.analysis.align import to_result
+    from zentrack.analysis.log import read_log
 
     t0 = time.perf_counter()
     log = read_log(args.file)

@@ -89,7 +89,8 @@ def _wait_ready(log: Path, timeout: float) -> None:
 def one_delay(net: Any, delay_ms: float, duration: float, work: Path) -> dict[str, Any]:
     import json
 
-    from zentrack.analysis.log import read_log, to_result
+    from zentrack.analysis.align import to_result
+    from zentrack.analysis.log import read_log
     from zentrack.analysis.metrics import result_row
 
     work.mkdir(parents=True, exist_ok=True)

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from zentrack.analysis.align import align_seq, align_stamp, to_result
 from zentrack.analysis.compare import compare_rows
 from zentrack.analysis.export import export_json
-from zentrack.analysis.log import Channel, align_seq, align_stamp, read_log, to_result
+from zentrack.analysis.log import Channel, read_log
 from zentrack.analysis.mcapread import decode_many, present_counts
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_metrics
 from zentrack.analysis.pieces import NotOneRun, Piece, folder_files, missing_pieces, order_pieces

@@ -464,7 +464,8 @@ def one_host_variant(path: Path) -> str:
 
 
 def iae(mcap: Path) -> float:
-    from zentrack.analysis.log import read_log, to_result
+    from zentrack.analysis.align import to_result
+    from zentrack.analysis.log import read_log
     from zentrack.analysis.metrics import result_row
 
     return float(result_row(to_result(read_log(mcap), "r1"))["iae"])

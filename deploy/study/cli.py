@@ -63,7 +63,8 @@ def load_sweeps(folder: Path) -> dict[str, Sweep]:
 
 def read_results(sweeps: dict[str, Sweep]) -> dict[tuple[str, str, str], Any]:
     """The results of the runs whose logs the page reads (each log read once)."""
-    from zentrack.analysis.log import read_log, to_result
+    from zentrack.analysis.align import to_result
+    from zentrack.analysis.log import read_log
 
     logs: dict[Path, Any] = {}
     results: dict[tuple[str, str, str], Any] = {}
