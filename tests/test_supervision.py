@@ -17,6 +17,7 @@ import json
 import os
 import re
 import signal
+import time
 from typing import Any
 
 import pytest
@@ -170,8 +171,10 @@ def test_a_frozen_controller_is_found_hung_killed_and_restarted(launch, rt, tmp_
     lc, cm, cmds = start_run(launch, rt, tmp_path, hung_after=2.0)
     try:
         [pid] = pids_of(lc.child.text)
+        t_stop = time.monotonic()
         os.kill(pid, signal.SIGSTOP)  # frozen: its session and token stay
-        lc.child.wait_line(lambda x: f"{LABEL} is hung (nothing on" in x, 60)
+        line = lc.child.wait_line(lambda x: f"{LABEL} is hung (nothing on" in x, 60)
+        print(f"SIGSTOP -> hung after {time.monotonic() - t_stop:.2f} s: {line.strip()}")
         lc.child.wait_line(lambda x: f"{LABEL} exited with -9; restarting (1/3)" in x, 30)
         lc.child.wait_line(lambda x: f"started {LABEL} (pid" in x, 30)
         [_, new_pid] = pids_of(lc.child.text)
@@ -183,6 +186,7 @@ def test_a_frozen_controller_is_found_hung_killed_and_restarted(launch, rt, tmp_
     [ctl] = [c for c in res["children"] if c["label"] == LABEL]
     assert ctl["restarts"] == 1 and not ctl["failed"], ctl
     [(exit_at, start_at)] = ctl["restart_log"]
+    print(f"restart after the kill: waited {start_at - exit_at:.3f} s (delay 0.4 s)")
     assert start_at - exit_at >= 0.4, "the first restart waited its delay"
     log = rt.read_log(lc.mcap)
     kinds = [(e.kind, e.source) for e in log.msgs(K.event)]
@@ -206,6 +210,7 @@ def test_restarts_back_off_until_the_burst_is_used_up(launch, rt, tmp_path) -> N
         res = end_run(lc, cm)
     [ctl] = [c for c in res["children"] if c["label"] == LABEL]
     waits = [b - a for a, b in ctl["restart_log"]]
+    print(f"restart waits {[round(w, 3) for w in waits]} s (backoff 0.4, 0.8, 1.2)")
     # 0.4, doubled, then capped at 1.2
     assert len(waits) == 3 and waits[0] >= 0.4 and waits[1] >= 0.8 and waits[2] >= 1.2, waits
     assert ctl["failed"] and "not restarted again" in ctl["failed"], ctl
