@@ -392,13 +392,20 @@ def check_robot(log: Any, sc: Any, robot: str, tol: float = 1e-9) -> dict[str, A
 # two "hosts" on one machine (tests/netlab.py, shared with the benchmarks)
 # ---------------------------------------------------------------------------------------------
 
-_spec = importlib.util.spec_from_file_location(
-    "zentrack_netlab", Path(__file__).with_name("netlab.py")
-)
-assert _spec is not None and _spec.loader is not None
-netlab = importlib.util.module_from_spec(_spec)
-sys.modules["zentrack_netlab"] = netlab  # its dataclasses look their module up there
-_spec.loader.exec_module(netlab)
+
+def _helper(name: str, file: str) -> Any:
+    """A helper module of tests/ (they are scripts too, run in a namespace), loaded by path."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(file))
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # its dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+netlab = _helper("zentrack_netlab", "netlab.py")
+#: the Foxglove WebSocket client of the live-view tests (imports websockets only when used)
+foxglove = _helper("zentrack_foxglove_client", "foxglove_client.py")
 
 
 @contextlib.contextmanager
@@ -431,4 +438,5 @@ def rt() -> Any:
         check_robot=check_robot,
         two_hosts=two_hosts,
         netlab=netlab,
+        foxglove=foxglove,
     )

@@ -7,6 +7,7 @@ router.  Needs root (skips with the reason otherwise); the namespaces are remove
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import re
@@ -22,6 +23,7 @@ from typing import Any
 import pytest
 
 from zentrack.deploy.scenario import ScenarioError, load_scenario
+from zentrack.messages.wire import alive_all
 
 pytestmark = pytest.mark.integration
 
@@ -673,3 +675,104 @@ def test_trajectory_lookahead_feeds_a_robot_side_controller_across_a_slow_link(
     assert len(by_fl) == len(late), [a.source for a in late if a.source != "fl"][:10]
     assert sum(a.cmd_seq == a.k for a in by_fl) >= 0.9 * len(by_fl)
     assert summary_of(robot, "r1/sim")["stale_cmds"] == 0
+
+
+#: the liveliness tokens a client of ENDPOINT sees (a JSON list of key expressions)
+TOKENS = """
+import json, sys, zenoh
+conf = zenoh.Config()
+conf.insert_json5("mode", '"client"')
+conf.insert_json5("connect/endpoints", json.dumps([sys.argv[1]]))
+conf.insert_json5("scouting/multicast/enabled", "false")
+with zenoh.open(conf) as s:
+    keys = [str(r.ok.key_expr) for q in sys.argv[2:] for r in s.liveliness().get(q) if r.ok]
+print(json.dumps(keys), flush=True)
+"""
+
+
+def test_view_on_the_workstation_sees_the_robot_host(across, procs, rt) -> None:
+    """``--view`` on the workstation's launcher, the robot on the other host: a Foxglove
+    client inside the workstation's namespace (the view serves on its loopback) receives the
+    robot's poses and the commands of both controllers — ``fl`` beside the robot, ``mit`` on
+    the workstation — stamps stepping by T, values equal to the log's; the view published
+    nothing and declared no token."""
+    pytest.importorskip("websockets.sync.client")
+    T = load_scenario(SCENARIO).T
+    flags = ("--set", "timing=realtime", "--set", "duration=7")
+    topics = {  # Foxglove topic -> the run's key
+        "/r1/pose": "zentrack/r1/pose",
+        "/r1/reference": "zentrack/r1/reference",
+        "/r1/cmd/mit": "zentrack/r1/cmd/mit",
+        "/r1/cmd/fl": "zentrack/r1/cmd/fl",
+        "/r1/gains/mit": "zentrack/r1/state/mit",
+        "/r1/gains/fl": "zentrack/r1/state/fl",
+    }
+    port = rt.free_port()  # any port: the namespace has its own
+    client = [sys.executable, rt.foxglove.__file__]
+    with rt.two_hosts("v") as hosts:
+        robot = across(hosts, "robot", SCENARIO, *flags)
+        ws = across(hosts, "ws", SCENARIO, *flags, "--view", str(port))
+        url = rt.foxglove.view_url(ws.child, 120)
+        assert url == f"ws://127.0.0.1:{port}"
+        fox = procs.start(hosts.argv("ws", [*client, url, *topics]))
+        fox.wait_line(lambda s: '"op": "message"' in s and '"/r1/pose"' in s, 60)
+        probe = procs.start(  # while the view is up: the tokens, seen from either host
+            hosts.argv(
+                "robot",
+                [sys.executable, "-c", TOKENS, f"tcp/127.0.0.1:{robot.port}",
+                 alive_all("zentrack"), "zentrack/@run/alive/**"],
+            )
+        )  # fmt: skip
+        assert probe.wait(60) == 0, probe.text
+        assert ws.child.wait(120) == 0, ws.child.text[-6000:]
+        assert robot.child.wait(60) == 0, robot.child.text[-6000:]
+        assert fox.wait(30) == 0, fox.text[-4000:]  # the view closed the connection
+    events = [json.loads(s) for s in fox.lines if s.startswith("{")]
+    assert events[0]["op"] == "serverInfo" and events[-1]["op"] == "closed"
+    advertised = {e["topic"]: e for e in events if e["op"] == "advertise"}
+    for t in topics:
+        assert (advertised[t]["encoding"], advertised[t]["schemaName"]) == (
+            "json",
+            "zentrack.view." + {"pose": "Pose", "reference": "Reference", "cmd": "Twist",
+                                "gains": "ControllerState"}[t.split("/")[2]],
+        )  # fmt: skip
+    got: dict[str, list[dict[str, Any]]] = {t: [] for t in topics}
+    for e in events:
+        if e["op"] == "message":
+            got[e["topic"]].append(e["msg"])
+    log = rt.read_log(ws.out / "run.mcap")
+    print(
+        "view on the workstation: "
+        + ", ".join(f"{t} {len(m)} of {len(log.msgs(topics[t]))} logged" for t, m in got.items())
+    )
+    for topic, key in topics.items():
+        msgs = got[topic]
+        assert len(msgs) >= 15 and all(m["robot"] == "r1" for m in msgs), (topic, len(msgs))
+        steps = [round((b["stamp"] - a["stamp"]) / T, 6) for a, b in itertools.pairwise(msgs)]
+        assert all(s >= 1 and s == int(s) for s in steps), (topic, steps)
+        logged = {m.seq: m for m in log.msgs(key)}
+        for m in msgs:
+            assert {k: v for k, v in m.items() if k != "robot"} == logged[m["seq"]].to_dict()
+    # the placement: the poses and fl's commands were published on the robot host only
+    for run, mine, theirs in ((robot, "r1/sim", "r1/mit"), (ws, "r1/mit", "r1/sim")):
+        local = {c["label"] for c in run.result()["children"] if not c["remote"]}
+        assert mine in local and theirs not in local, (run.host, local)
+    assert "view" in {c["label"] for c in ws.result()["children"] if not c["remote"]}
+    assert summary_of(robot, "r1/sim")["published"]["zentrack/r1/pose"] >= 60
+    assert summary_of(robot, "r1/fl")["published"]["zentrack/r1/cmd/fl"] >= 15
+
+    # read-only: no token, no publisher, nothing in the log from the view
+    tokens = json.loads(probe.lines[-1])
+    assert any("/launcher/" in t for t in tokens) and not [t for t in tokens if "view" in t]
+    rows = [r for run in (robot, ws) for r in json.loads((run.out / "summaries.json").read_text())]
+    (view,) = [r for r in rows if r.get("component") == "view"]
+    assert view["published"] == {} and view["rc"] == 0 and view["rejected"] == {}
+    assert view["robots"] == ["r1"] and view["received"].get("zentrack/r1/pose", 0) >= 15
+    logger = next(r for r in rows if r.get("component") == "logger")
+    for k, n in logger["channels"].items():  # every message recorded comes from a publisher
+        if not k.endswith("/event"):  # the launchers' Events too (they print no summary)
+            assert n == sum((r.get("published") or {}).get(k, 0) for r in rows), k
+    sources = {e.source for e in log.msgs("zentrack/r1/event")}
+    assert not [s for s in sources if s.startswith("view")], sources
+    drain = logger["drain"]
+    assert not [t for t in drain["remaining"] + drain["no_done"] if "/view" in t], drain

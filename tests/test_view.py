@@ -12,15 +12,9 @@ messages while a launched realtime run goes; the view never puts on the run's ke
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import json
 import signal
-import struct
-import time
-from collections import defaultdict
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +23,9 @@ import pytest
 
 from zentrack.messages.wire import Keys, Pose, alive_all, encode
 
-websockets_sync = pytest.importorskip("websockets.sync.client")
+pytest.importorskip("websockets.sync.client")  # tests/foxglove_client.py's client
 
 pytestmark = pytest.mark.integration
-
-SUBPROTOCOL = "foxglove.sdk.v1"
-OP_MESSAGE_DATA = 0x01
 
 SCENARIO = """
 duration = {duration}
@@ -56,81 +47,6 @@ params = {{ kx = 1.0, ky = 1.0 }}
 """
 
 
-@dataclass
-class FoxgloveClient:
-    """The client side of the Foxglove WebSocket protocol, enough to subscribe and decode:
-    text frames are JSON control messages (``serverInfo``, ``advertise``, ``unadvertise``),
-    binary frames with opcode 1 are Message Data (subscription id u32, log time u64, payload,
-    little endian)."""
-
-    ws: Any
-    channels: dict[str, dict[str, Any]] = field(default_factory=dict)
-    server_info: dict[str, Any] | None = None
-    #: subscription id -> topic
-    subs: dict[int, str] = field(default_factory=dict)
-    #: topic -> [(log_time, payload)]
-    messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=lambda: defaultdict(list))
-
-    def pump(self, timeout: float) -> None:
-        """Handle one frame (or return after ``timeout``)."""
-        try:
-            frame = self.ws.recv(timeout=timeout)
-        except TimeoutError:
-            return
-        if isinstance(frame, str):
-            msg = json.loads(frame)
-            if msg["op"] == "serverInfo":
-                self.server_info = msg
-            elif msg["op"] == "advertise":
-                for ch in msg["channels"]:
-                    self.channels[ch["topic"]] = ch
-            elif msg["op"] == "unadvertise":
-                gone = set(msg["channelIds"])
-                self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
-            return
-        if frame[0] == OP_MESSAGE_DATA:
-            sub, log_time = struct.unpack_from("<IQ", frame, 1)
-            self.messages[self.subs[sub]].append((log_time, bytes(frame[13:])))
-
-    def until(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not pred():
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise AssertionError(
-                    f"{what}: not within {timeout} s; channels {sorted(self.channels)}, "
-                    f"messages { {t: len(m) for t, m in self.messages.items()} }"
-                )
-            self.pump(min(left, 0.5))
-
-    def subscribe(self, topics: list[str]) -> None:
-        subs = []
-        for topic in topics:
-            sid = len(self.subs) + 1
-            self.subs[sid] = topic
-            subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-
-    def json_messages(self, topic: str) -> list[dict[str, Any]]:
-        assert self.channels[topic]["encoding"] == "json"
-        return [json.loads(p) for _, p in self.messages[topic]]
-
-
-@contextlib.contextmanager
-def foxglove_client(url: str) -> Iterator[FoxgloveClient]:
-    """A connected client (the server is up: its ready line was out)."""
-    with websockets_sync.connect(
-        url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=30
-    ) as ws:
-        assert ws.subprotocol == SUBPROTOCOL
-        yield FoxgloveClient(ws)
-
-
-def view_url(child: Any, timeout: float = 60) -> str:
-    line = child.wait_line(lambda s: "ZENTRACK_READY view " in s, timeout)
-    return line.split("ZENTRACK_READY view ", 1)[1].split()[0]
-
-
 def by_seq(msgs: list[Any]) -> dict[int, Any]:
     return {m.seq: m for m in msgs}
 
@@ -139,11 +55,11 @@ def test_launched_run_with_view(launch, rt, tmp_path: Path) -> None:
     port = rt.free_port()
     path = rt.write_scenario(tmp_path / "view.toml", SCENARIO.format(duration=6.0))
     lc = launch(path, "--view", str(port))
-    url = view_url(lc.child)
+    url = rt.foxglove.view_url(lc.child)
     assert url == f"ws://127.0.0.1:{port}"
     data_topics = ["/r1/pose", "/r1/reference", "/r1/cmd/fixed", "/r1/gains/fixed"]
     more = ["/r1/applied", "/r1/tracking", "/r1/errors", "/r1/scene", "/scene"]
-    with foxglove_client(url) as fox:
+    with rt.foxglove.foxglove_client(url) as fox:
         fox.until(lambda: all(t in fox.channels for t in data_topics + more), 60, "advertised")
         assert fox.server_info is not None
         fox.subscribe(data_topics + more)
@@ -231,8 +147,8 @@ def test_view_beside_a_router_drops_malformed_and_filters(procs, rt) -> None:
             "view", "--connect", endpoint, "--port", str(vport), "--robot", "a,b",
         )
     )  # fmt: skip
-    url = view_url(view)
-    with foxglove_client(url) as fox, rt.client_session(endpoint) as s:
+    url = rt.foxglove.view_url(view)
+    with rt.foxglove.foxglove_client(url) as fox, rt.client_session(endpoint) as s:
         ka, kc = Keys("a"), Keys("c")
         s.put(ka.pose, b"\xc1 not msgpack")
         s.put(ka.pose, msgpack.packb({"stamp": 0.0, "seq": 0, "x": float("nan")}))
