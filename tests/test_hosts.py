@@ -730,6 +730,7 @@ def test_view_on_the_workstation_sees_the_robot_host(across, procs, rt) -> None:
     events = [json.loads(s) for s in fox.lines if s.startswith("{")]
     assert events[0]["op"] == "serverInfo" and events[-1]["op"] == "closed"
     advertised = {e["topic"]: e for e in events if e["op"] == "advertise"}
+    assert set(topics) <= set(advertised), sorted(advertised)
     for t in topics:
         assert (advertised[t]["encoding"], advertised[t]["schemaName"]) == (
             "json",
