@@ -105,8 +105,11 @@ class FoxgloveClient:
 def foxglove_client(url: str, open_timeout: float = 30) -> Iterator[FoxgloveClient]:
     """A connected client (the server is up: its ready line was out)."""
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
-    with connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=open_timeout) as ws:
+    with connect(
+        url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None, open_timeout=open_timeout
+    ) as ws:
         assert ws.subprotocol == SUBPROTOCOL
         yield FoxgloveClient(ws)
 
