@@ -46,6 +46,9 @@ class FoxgloveClient:
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=lambda: defaultdict(list))
     #: called with (op, detail) for each event handled (the script prints them)
     on_event: Callable[[str, dict[str, Any]], None] | None = None
+    #: what happened, in order (advertise topic#id, unadvertise, subscribe, message sub ids):
+    #: for the message of a failed wait
+    history: list[str] = field(default_factory=list)
 
     def _event(self, op: str, detail: dict[str, Any]) -> None:
         if self.on_event is not None:
@@ -65,26 +68,42 @@ class FoxgloveClient:
             elif msg["op"] == "advertise":
                 for ch in msg["channels"]:
                     self.channels[ch["topic"]] = ch
+                    self.history.append(f"advertise {ch['topic']}#{ch['id']}")
                     self._event("advertise", ch)
             elif msg["op"] == "unadvertise":
                 gone = set(msg["channelIds"])
+                self.history.append(f"unadvertise {sorted(gone)}")
                 self.channels = {t: c for t, c in self.channels.items() if c["id"] not in gone}
+            else:
+                self.history.append(f"op {msg['op']}: {frame[:200]}")
             return
         if frame[0] == OP_MESSAGE_DATA:
             sub, log_time = struct.unpack_from("<IQ", frame, 1)
             topic = self.subs[sub]
+            if not self.messages[topic]:
+                self.history.append(f"first message on sub {sub} ({topic})")
             payload = bytes(frame[13:])
             self.messages[topic].append((log_time, payload))
             self._event("message", {"topic": topic, "log_time": log_time, "payload": payload})
 
-    def until(self, pred: Callable[[], bool], timeout: float, what: str) -> None:
+    def until(
+        self,
+        pred: Callable[[], bool],
+        timeout: float,
+        what: str,
+        more: Callable[[], str] = lambda: "",
+    ) -> None:
+        """Handle frames until ``pred()``; fails after ``timeout`` with what was seen (and
+        ``more()``: e.g. the server's own output)."""
         deadline = time.monotonic() + timeout
         while not pred():
             left = deadline - time.monotonic()
             if left <= 0:
                 raise AssertionError(
-                    f"{what}: not within {timeout} s; channels {sorted(self.channels)}, "
-                    f"messages { {t: len(m) for t, m in self.messages.items()} }"
+                    f"{what}: not within {timeout} s; channels "
+                    f"{ {t: c['id'] for t, c in self.channels.items()} }, subs {self.subs}, "
+                    f"messages { {t: len(m) for t, m in self.messages.items()} }; "
+                    f"history {self.history[-40:]}\n{more()}"
                 )
             self.pump(min(left, 0.5))
 
@@ -94,6 +113,7 @@ class FoxgloveClient:
             sid = len(self.subs) + 1
             self.subs[sid] = topic
             subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
+        self.history.append(f"subscribe {subs}")
         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def json_messages(self, topic: str) -> list[dict[str, Any]]:

@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import pytest
 
@@ -108,7 +109,7 @@ GIL_HELD = textwrap.dedent(
     import ctypes, sys
     from zentrack.components.common import StopSignal
 
-    stop = StopSignal(grace=0.5)
+    stop = StopSignal(grace=None if sys.argv[2] == "none" else float(sys.argv[2]))
 
     def hold_the_gil():
         libc = ctypes.PyDLL(None)
@@ -124,27 +125,40 @@ GIL_HELD = textwrap.dedent(
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc mutex")
 def test_a_held_gil_still_dumps_the_stacks_on_sigusr1() -> None:
+    """SIGUSR1 until a dump shows the main thread inside the native lock (from then on it
+    holds the GIL: no Python code runs); then SIGINT cannot stop it — not the handler, not the
+    watchdog (grace 0.5 s) — and SIGUSR1 still dumps."""
+    lock_line = next(
+        i for i, line in enumerate(GIL_HELD.splitlines(), 1) if "never returns" in line
+    )
     p = subprocess.Popen(
-        [sys.executable, "-c", GIL_HELD, "HOLDING"],
+        [sys.executable, "-c", GIL_HELD, "HOLDING", "0.5"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    assert p.stdout is not None and p.stdout.readline().strip() == "HOLDING"
-    p.send_signal(signal.SIGINT)
-    with pytest.raises(subprocess.TimeoutExpired):
-        p.wait(timeout=1.0)  # neither the handler nor the watchdog can run
-    p.send_signal(signal.SIGUSR1)  # faulthandler's C handler needs no GIL
-    assert p.stderr is not None
-    lines = []
-    for line in p.stderr:
-        lines.append(line)
-        if "hold_the_gil" in line:
-            break
-    p.kill()
-    p.communicate()
-    err = "".join(lines)
-    assert "hold_the_gil" in err and "zentrack: stopping" not in err, err
+    try:
+        assert p.stdout is not None and p.stdout.readline().strip() == "HOLDING"
+        assert p.stderr is not None
+
+        def dump() -> str:
+            """SIGUSR1, then the dump's line of the main thread's innermost frame."""
+            p.send_signal(signal.SIGUSR1)  # faulthandler's C handler needs no GIL
+            for line in p.stderr:
+                if "in hold_the_gil" in line:
+                    return line
+            raise AssertionError("the process ended without a dump")
+
+        deadline = time.monotonic() + 30
+        while f"line {lock_line} in hold_the_gil" not in dump():
+            assert time.monotonic() < deadline, "never seen inside the lock"
+        p.send_signal(signal.SIGINT)
+        with pytest.raises(subprocess.TimeoutExpired):
+            p.wait(timeout=1.0)  # neither the handler nor the watchdog can run
+        assert f"line {lock_line} in hold_the_gil" in dump(), "still dumps while stuck"
+    finally:
+        p.kill()
+        p.communicate()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc mutex")
@@ -156,7 +170,8 @@ def test_the_launcher_logs_the_stacks_of_a_child_it_must_kill(tmp_path) -> None:
 
     out = Output(tmp_path / "launch.log", quiet=True)
     sup = Supervisor(out, program=(sys.executable, "-c", GIL_HELD))
-    child = Child(label="stuck", kind="controller", argv=[READY_TAG])
+    # no watchdog (grace none): whether SIGINT lands before or inside the lock, it is stuck
+    child = Child(label="stuck", kind="controller", argv=[READY_TAG, "none"])
     exits: list[Exited] = []
     try:
         sup.spawn(child)

@@ -161,9 +161,14 @@ def test_view_beside_a_router_drops_malformed_and_filters(procs, rt) -> None:
             k += 1
             return "/a/pose" in fox.channels
 
-        fox.until(put_next, 30, "/a/pose advertised")
+        def view_output() -> str:
+            return f"puts {k}; the view's output:\n{view.text[-3000:]}"
+
+        fox.until(put_next, 30, "/a/pose advertised", view_output)
         fox.subscribe(["/a/pose"])
-        fox.until(lambda: put_next() and len(fox.messages["/a/pose"]) >= 3, 30, "a's poses")
+        fox.until(
+            lambda: put_next() and len(fox.messages["/a/pose"]) >= 3, 30, "a's poses", view_output
+        )
         got = fox.json_messages("/a/pose")
         seqs = [m["seq"] for m in got]
         assert seqs == sorted(seqs) and all(m["x"] == m["seq"] for m in got)
