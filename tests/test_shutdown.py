@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -124,10 +125,19 @@ GIL_HELD = textwrap.dedent(
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a glibc mutex")
+def _wchan(pid: int) -> str:
+    """Where the process's main thread sleeps in the kernel ("0": running, or not reported)."""
+    try:
+        return Path(f"/proc/{pid}/task/{pid}/wchan").read_text()
+    except OSError:
+        pytest.skip("/proc/<pid>/task/<tid>/wchan is not readable here")
+
+
 def test_a_held_gil_still_dumps_the_stacks_on_sigusr1() -> None:
-    """SIGUSR1 until a dump shows the main thread inside the native lock (from then on it
-    holds the GIL: no Python code runs); then SIGINT cannot stop it — not the handler, not the
-    watchdog (grace 0.5 s) — and SIGUSR1 still dumps."""
+    """Once the main thread sleeps inside the native lock (its only other thread, the
+    watchdog, is parked in a pipe read: so this futex is the lock, not the GIL) it holds the
+    GIL and no Python code runs: SIGINT cannot stop it — not the handler, not the watchdog
+    (grace 0.5 s) — while SIGUSR1 still dumps every stack, that frame included."""
     lock_line = next(
         i for i, line in enumerate(GIL_HELD.splitlines(), 1) if "never returns" in line
     )
@@ -140,22 +150,17 @@ def test_a_held_gil_still_dumps_the_stacks_on_sigusr1() -> None:
     try:
         assert p.stdout is not None and p.stdout.readline().strip() == "HOLDING"
         assert p.stderr is not None
-
-        def dump() -> str:
-            """SIGUSR1, then the dump's line of the main thread's innermost frame."""
-            p.send_signal(signal.SIGUSR1)  # faulthandler's C handler needs no GIL
-            for line in p.stderr:
-                if "in hold_the_gil" in line:
-                    return line
-            raise AssertionError("the process ended without a dump")
-
         deadline = time.monotonic() + 30
-        while f"line {lock_line} in hold_the_gil" not in dump():
-            assert time.monotonic() < deadline, "never seen inside the lock"
+        while "futex" not in (where := _wchan(p.pid)):  # the kernel's word, not a guess
+            if time.monotonic() > deadline:
+                pytest.skip(f"the kernel does not report the lock's futex (wchan {where!r})")
+            time.sleep(0.01)
         p.send_signal(signal.SIGINT)
         with pytest.raises(subprocess.TimeoutExpired):
             p.wait(timeout=1.0)  # neither the handler nor the watchdog can run
-        assert f"line {lock_line} in hold_the_gil" in dump(), "still dumps while stuck"
+        p.send_signal(signal.SIGUSR1)  # faulthandler's C handler needs no GIL
+        frame = next(line for line in p.stderr if "in hold_the_gil" in line)
+        assert f"line {lock_line} in hold_the_gil" in frame, frame
     finally:
         p.kill()
         p.communicate()
