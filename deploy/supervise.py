@@ -289,6 +289,15 @@ class Supervisor:
         t.daemon = True
         t.start()
 
+    def ask_stacks(self, c: Child, proc: subprocess.Popen[str] | None) -> None:
+        """SIGUSR1 to ``proc`` (``c``'s process): it writes every thread's stack, ``c.dumped``
+        is set once its output shows them.  Not a stop signal: ``c.signalled`` stays."""
+        c.dumped.clear()
+        # Popen.send_signal does nothing once the process is reaped (no reused pid)
+        if proc is not None:
+            with contextlib.suppress(ProcessLookupError):
+                proc.send_signal(StopSignal.DUMP_SIGNAL)
+
     def kill_hung(self, c: Child) -> None:
         """A hung child: its stacks (SIGUSR1; a SIGSTOPped process cannot write them), then
         SIGKILL, from a thread (the event loop goes on).  Not a stop: its exit is a crash, and
@@ -298,10 +307,7 @@ class Supervisor:
             return
 
         def kill() -> None:
-            c.dumped.clear()
-            # Popen.send_signal does nothing once the process is reaped (no reused pid)
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(StopSignal.DUMP_SIGNAL)
+            self.ask_stacks(c, proc)
             c.dumped.wait(DUMP_WAIT)
             with contextlib.suppress(ProcessLookupError):
                 proc.send_signal(signal.SIGKILL)
@@ -379,8 +385,7 @@ class Supervisor:
             if sig == signal.SIGKILL:
                 self.say(f"stacks of {[c.label for c in alive]} (SIGUSR1) before SIGKILL:")
                 for c in alive:
-                    c.dumped.clear()
-                    self.signal_child(c, StopSignal.DUMP_SIGNAL)
+                    self.ask_stacks(c, c.proc)
 
                 def dumping(c: Child) -> bool:
                     return c.running and not c.dumped.is_set()
