@@ -61,6 +61,7 @@ from zentrack.components.tick_loop import (
     run_lockstep,
     run_realtime,
 )
+from zentrack.control import shadow as shd
 from zentrack.messages.wire import EVENT_DONE, TOPIC_CMD, TOPIC_SELECT, Select, Twist
 
 MakeBackend = Callable[[zenoh.Session, Outputs], Backend]
@@ -213,6 +214,8 @@ class SimNode(RobotNode):
             extra.update(self.backend.summary())
         if r.safety.accel is not None:  # ticks the acceleration limits changed v, ω
             extra.update(sat_dv=sv.sat_dv, sat_dw=sv.sat_dw)
+        if r.shadow is not None:  # the candidates' shadow totals (control/shadow.py)
+            extra["shadow"] = shd.totals(r.shadow, r.T)
         return {
             "switches": sv.switches,
             "deadman_events": sv.deadman_events,

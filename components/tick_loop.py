@@ -24,6 +24,7 @@ import zenoh
 from zentrack.components.backend import Backend
 from zentrack.components.common import Rejections, SeqPublisher, Ticker
 from zentrack.components.node import load_scenario_arg
+from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
@@ -89,9 +90,11 @@ class Robot:
 
         self.cond = threading.Condition()
         self.sv = sup.init(selected)
+        #: the candidates' shadow scores (None: no ``[robots.shadow]``; control/shadow.py)
+        self.shadow = shd.init(self.spec.shadow, selected)
         self.k = -1  # tick in progress (pose published, waiting for the answer)
         self.t0 = time.monotonic()  # realtime clock origin (reset at tick 0)
-        self.selects: list[tuple[float, int, str]] = []
+        self.selects: list[tuple[float, int, str, bool]] = []  # stamp, arrival, name, force
         self.arrivals = 0
         self.alive: set[str] = set()
         #: malformed input of the robot's callbacks and of its backend, per key
@@ -140,7 +143,7 @@ class Robot:
         """A decoded Select: it takes effect at its tick (:meth:`due_selects`)."""
         with self.cond:
             self.arrivals += 1
-            self.selects.append((sel.stamp, self.arrivals, sel.controller))
+            self.selects.append((sel.stamp, self.arrivals, sel.controller, bool(sel.force)))
             self.cond.notify_all()
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -157,8 +160,9 @@ class Robot:
         due = sorted(s for s in self.selects if s[0] <= tk + STAMP_EPS)
         self.selects = [s for s in self.selects if s[0] > tk + STAMP_EPS]
         events = []
-        for _, _, name in due:
-            self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive))
+        for _, _, name, force in due:
+            gate = shd.refusal(self.shadow, name, self.T)
+            self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive), gate, force)
             events.append(("select" if ok else "select_refused", reason))
         return events
 
@@ -296,7 +300,7 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             tk = k * r.T
             with r.cond:
                 ev = r.due_selects(k)
-                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv))
+                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, r.shadow))
                 r.sv, r.plant = rs.sv, rs.plant
             r.stats["ticks"] += 1
             if p is None:  # drop-out: nothing published, the last command is held
@@ -314,8 +318,8 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
                 r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
                 if stop.is_set():
                     return False
-                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv), k, r.T)
-                r.sv, r.plant = rs.sv, rs.plant
+                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, r.shadow), k, r.T)
+                r.sv, r.plant, r.shadow = rs.sv, rs.plant, rs.shadow
             deferred = (k, tk, dec)
         return True
     finally:
@@ -384,9 +388,12 @@ def run_realtime(
         with r.cond:
             r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
             r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k, r.T)
+            r.shadow, sev = shd.score(
+                r.shadow, r.safety, r.T, r.sv.selected, r.sv.latest, k, r.now()
+            )
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
-        out.events(tk, dec.events)
+        out.events(tk, dec.events + sev)
 
 
 __all__ = [

@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.plant import plant_measure, plant_step
 from zentrack.control.spec import RobotSpec
@@ -28,6 +29,8 @@ class RobotState:
 
     plant: Any
     sv: sup.SupervisorState
+    #: the candidates' shadow scores (None: the robot has no ``[robots.shadow]``)
+    shadow: shd.ShadowState | None = None
 
     @property
     def held(self) -> tuple[float, float]:
@@ -49,11 +52,13 @@ def dropout_tick(spec: RobotSpec, s: RobotState, T: float) -> RobotState:
 
 
 def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
-    """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``) and move
-    the plant under the decision for one period."""
+    """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``), score
+    the candidates' answers (control/shadow.py; its Events join the decision's) and move the
+    plant under the decision for one period."""
     sv, dec = sup.decide_lockstep(s.sv, spec.safety, k, T)
+    sh, sev = shd.score(s.shadow, spec.safety, T, sv.selected, sv.latest, k)
     plant = plant_step(spec.plant, s.plant, dec.v, dec.w, T)
-    return RobotState(plant, sv), dec
+    return RobotState(plant, sv, sh), dec._replace(events=dec.events + sev) if sev else dec
 
 
 __all__ = ["RobotState", "dropout_tick", "end_tick", "start_tick"]

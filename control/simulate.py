@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.kinematics import T_DEFAULT, BasePose, point_h
 from zentrack.control.laws import PoseIn, RefIn
@@ -67,6 +68,8 @@ class SimResult:
     final_states: dict[str, Any]
     #: the robot's acceleration limits (None: none; a log's: from its scenario)
     accel: AccelParams | None = None
+    #: the candidates' shadow scores at the end (None: no ``[robots.shadow]``)
+    shadow: shd.ShadowState | None = None
 
 
 def simulate_robot(
@@ -86,7 +89,11 @@ def simulate_robot(
         raise ValueError(f"robots.{robot.name}.selected: {selected!r} is not one of {names}")
     ctrls = {c.name: make_controller(robot, c, T) for c in robot.controllers}
     n = n_ticks(duration, T)
-    rs = RobotState(plant_init(robot.plant, initial_pose(robot), seed), sup.init(selected))
+    rs = RobotState(
+        plant_init(robot.plant, initial_pose(robot), seed),
+        sup.init(selected),
+        shd.init(robot.shadow, selected),
+    )
     pending = sorted(switches)
     alive = frozenset(names)
 
@@ -106,7 +113,8 @@ def simulate_robot(
         tk = k * T
         sv = rs.sv
         while pending and pending[0][0] <= tk + 1e-12:
-            sv, _, _ = sup.on_select(sv, pending.pop(0)[1], alive)
+            name = pending.pop(0)[1]
+            sv, _, _ = sup.on_select(sv, name, alive, shd.refusal(rs.shadow, name, T))
         rs, p, _ = start_tick(robot, replace(rs, sv=sv))
         r = RefIn.from_sample(sample(robot.trajectory, tk))
         t[k] = tk
@@ -154,6 +162,7 @@ def simulate_robot(
         supervisor=rs.sv,
         final_states={c: ctrl.state for c, ctrl in ctrls.items()},
         accel=robot.safety.accel,
+        shadow=rs.shadow,
     )
 
 

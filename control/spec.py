@@ -14,6 +14,7 @@ from typing import Any
 from zentrack.control.kinematics import A_DEFAULT, BasePose, base_from_h
 from zentrack.control.laws import Controller, get_law, make_params
 from zentrack.control.plant import PlantParams
+from zentrack.control.shadow import ShadowParams
 from zentrack.control.supervisor import SafetyParams
 from zentrack.control.trajectories import TrajectoryParams, sample
 
@@ -56,6 +57,8 @@ class RobotSpec:
     safety: SafetyParams = field(default_factory=SafetyParams)
     plant: PlantParams = field(default_factory=PlantParams)
     a: float = A_DEFAULT
+    #: shadow trials and the promotion gate (None: off; control/shadow.py)
+    shadow: ShadowParams | None = None
 
 
 def initial_pose(robot: RobotSpec) -> BasePose:

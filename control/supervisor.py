@@ -132,16 +132,28 @@ def on_cmd_at(
 
 
 def on_select(
-    s: SupervisorState, controller: str, alive: frozenset[str] | set[str] | None
+    s: SupervisorState,
+    controller: str,
+    alive: frozenset[str] | set[str] | None,
+    gate: str | None = None,
+    force: bool = False,
 ) -> tuple[SupervisorState, bool, str]:
     """Request a switch at the next tick.  ``alive``: controllers known to be running (None:
-    do not check).  Returns (state, accepted, reason)."""
+    do not check).  ``gate``: why the promotion gate refuses this controller (None: it does
+    not; control/shadow.py ``refusal``) — the select is refused with that reason unless
+    ``force``; the gate never applies to the controller already selected.  Returns (state,
+    accepted, reason)."""
     if alive is not None and controller not in alive:
         reason = f"controller {controller!r} is not running (alive: {sorted(alive)})"
         return replace(s, refused_selects=s.refused_selects + 1), False, reason
     if controller == s.selected and s.pending is None:
         return s, True, f"{controller!r} already selected"
-    return replace(s, pending=controller), True, f"switch to {controller!r} at next tick"
+    note = ""
+    if gate is not None and controller != s.selected:
+        if not force:
+            return replace(s, refused_selects=s.refused_selects + 1), False, gate
+        note = f" (forced past the gate: {gate})"
+    return replace(s, pending=controller), True, f"switch to {controller!r} at next tick{note}"
 
 
 def begin_tick(s: SupervisorState) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:

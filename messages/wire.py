@@ -406,13 +406,24 @@ class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
 
 class Select(Message, frozen=True, kw_only=True, omit_defaults=True):
     controller: Text
+    #: True: past the robot's promotion gate; False is stored as None, so it is never on the
+    #: wire (a v1 Select's bytes are unchanged)
+    force: bool | None = None
 
     KIND: ClassVar[str] = "Select"
     DOC: ClassVar[str] = (
         "Operator request: apply this controller's commands from the first tick at or after "
         "its stamp (never before the next tick)."
     )
-    UNITS: ClassVar[dict[str, str]] = {"controller": "controller name to select"}
+    UNITS: ClassVar[dict[str, str]] = {
+        "controller": "controller name to select",
+        "force": "optional: true overrides the robot's promotion gate (shadow trials); "
+        "absent (never false on the wire): the gate applies",
+    }
+
+    def __post_init__(self) -> None:
+        if self.force is False:
+            msgspec.structs.force_setattr(self, "force", None)
 
 
 class Event(Message, frozen=True, kw_only=True, omit_defaults=True):
