@@ -12,9 +12,9 @@ latest answer is scored against what it would have been allowed to do (:func:`sc
     ``supervisor.on_cmd``, so on a robot it shows as ``late``; the check is here for callers
     that pass answers straight from a law.)
 ``saturated``
-    the velocity limits would not have changed it — or, with ``sat_window`` > 1, the fraction
-    of the last ``sat_window`` scored ticks in which they would have is at most
-    ``max_sat_fraction``.
+    the velocity limits would not have changed it — or, with ``sat_window`` > 1, they would
+    have in at most ``max_sat_fraction`` × ``sat_window`` of the last ``sat_window`` scored
+    ticks (this one included; at the start, of the fewer seen so far).
 ``rough``
     smooth: |Δv|, |Δω| from its previous scored answer (velocity-limited, as the base would
     see it) are within the acceleration limits of ``safety.accel`` (the larger of the
@@ -158,7 +158,7 @@ def _check(
         max_diff_w=max(sc.max_diff_w, diff_w),
     )
     lp = safety.limits
-    if lim.saturated and sum(recent) > p.max_sat_fraction * len(recent):
+    if lim.saturated and sum(recent) > p.max_sat_fraction * p.sat_window:
         what = (
             f"saturated v ({_fmt(abs(cmd.v))} > {_fmt(lp.v_max)})"
             if lim.sat_v
@@ -166,7 +166,7 @@ def _check(
         )
         if p.sat_window > 1:
             what += (
-                f"; {sum(recent)} of the last {len(recent)} ticks saturated "
+                f"; {sum(recent)} of the last {p.sat_window} ticks saturated "
                 f"(> {100 * p.max_sat_fraction:g} %)"
             )
         return sc, "saturated", what

@@ -4,7 +4,16 @@ Checks liveliness first: if ``<prefix>/<robot>/alive/controller/<controller>`` i
 it refuses (a clear message, exit 2) without touching the robot.  Otherwise it puts a Select on
 ``<prefix>/<robot>/select`` and waits (bounded by ``--timeout``) for the robot's Event that
 confirms it: ``switch`` (… -> controller), or ``select`` (already selected).  Exit 0 when
-confirmed, 2 when the robot refused it (``select_refused``), 1 without an answer.
+confirmed, 2 when the robot refused it (``select_refused``, the robot's reason printed), 1
+without an answer.
+
+Promotion gate (shadow trials, docs/control.md): a robot with ``[robots.shadow] gate_s > 0``
+refuses a candidate that has not passed its shadow checks for ``gate_s`` consecutive seconds;
+the refusal says why ("candidate 'mit' has passed 1.2 s of the 5.0 s gate; last failure at
+tick 37: saturated ω (0.9 > 0.6)"), exit 2.  ``--force`` puts the Select with ``force = true``:
+the robot accepts it past the gate (and says so in its ``select`` Event).  The robot enforces
+the gate — it holds the scores, deterministically in lockstep; this command asks nothing
+first and reports the robot's answer.
 """
 
 from __future__ import annotations
@@ -46,6 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         default=5.0,
         help="how long to wait for liveliness and for the robot's answer (s)",
     )
+    ap.add_argument(
+        "--force",
+        action="store_true",
+        help="select past the robot's promotion gate (shadow trials not yet passed)",
+    )
     add_common_args(ap, robot=False)
     args = ap.parse_args(argv)
     prog = "zentrack select"
@@ -57,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cond = threading.Condition()
     answer: list[tuple[int, str]] = []
+    note: list[str] = []  # the robot's accepting 'select' detail (forced past the gate: …)
     last_stamp = [0.0]
 
     def on_event(sample) -> None:
@@ -72,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
             res = (0, f"{c} is already selected")
         elif ev.kind == "select_refused" and f"'{c}'" in ev.detail:
             res = (2, f"the robot refused: {ev.detail}")
+        elif ev.kind == "select" and f"switch to '{c}'" in ev.detail and "forced" in ev.detail:
+            with cond:
+                note.append(ev.detail.split(" at next tick", 1)[-1].strip())
         if res is not None:
             with cond:
                 answer.append(res)
@@ -98,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         pub = SeqPublisher(session, keys.select)
         # the stamp: the robot's time base as last seen (0 if no pose yet): next tick anyway
-        pub.put(Select(stamp=last_stamp[0], seq=0, controller=args.controller))
+        pub.put(Select(stamp=last_stamp[0], seq=0, controller=args.controller, force=args.force))
         deadline = time.monotonic() + args.timeout
         with cond:
             while not answer and time.monotonic() < deadline:
@@ -114,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
     rc, text = answer[0]
+    if rc == 0 and note:
+        text += f" {note[0]}"
     print(f"{prog}: {args.robot}: {text}", file=sys.stderr if rc else sys.stdout)
     return rc
 
