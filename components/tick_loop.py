@@ -92,6 +92,9 @@ class Robot:
         self.sv = sup.init(selected)
         #: the candidates' shadow scores (None: no ``[robots.shadow]``; control/shadow.py)
         self.shadow = shd.init(self.spec.shadow, selected)
+        #: lockstep, shadow trials: live controllers that missed the last tick's wait — not
+        #: waited for again until they answer (a hung candidate costs one timeout, not one a tick)
+        self.lagging: set[str] = set()
         self.k = -1  # tick in progress (pose published, waiting for the answer)
         self.t0 = time.monotonic()  # realtime clock origin (reset at tick 0)
         self.selects: list[tuple[float, int, str, bool]] = []  # stamp, arrival, name, force
@@ -134,7 +137,8 @@ class Robot:
                     return
             else:
                 self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, self.k * self.T)
-            if controller == self.sv.selected and tw.pose_seq == self.k:
+            self.lagging.discard(controller)
+            if tw.pose_seq == self.k and (controller == self.sv.selected or self.shadow):
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
                 self.stats["late_answers"] += 1
@@ -180,6 +184,23 @@ class Robot:
     def answered(self, k: int) -> bool:
         cmd = self.sv.latest.get(self.sv.selected)
         return cmd is not None and cmd.pose_seq == k
+
+    def all_answered(self, k: int) -> bool:
+        """Lockstep: the selected controller answered tick k — and, with shadow trials, every
+        live controller did (so the candidates' scores are deterministic; control/shadow.py)."""
+        if not self.answered(k):
+            return False
+        if self.shadow is None:
+            return True
+        latest = self.sv.latest
+        waited = self.alive - self.lagging
+        return all(c in latest and latest[c].pose_seq == k for c in waited)
+
+    def note_lagging(self, k: int) -> None:
+        """After tick k's wait: the live controllers without an answer to it (see lagging)."""
+        if self.shadow is not None:
+            latest = self.sv.latest
+            self.lagging |= {c for c in self.alive if c not in latest or latest[c].pose_seq != k}
 
     def stale_at(self) -> float:
         """Monotonic time when the selected controller's latest command goes stale (inf: no
@@ -315,7 +336,8 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             flush()
             out.events(tk, [*ev, *ev2])
             with r.cond:
-                r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+                r.wait_until(lambda k=k: r.all_answered(k) or stop.is_set(), r.lockstep_timeout)
+                r.note_lagging(k)
                 if stop.is_set():
                     return False
                 rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, r.shadow), k, r.T)

@@ -338,3 +338,41 @@ def test_launched_select_refused_forced_and_accepted_after_the_gate(launch, rt, 
     log = rt.read_log(lc.mcap)
     kinds = [e.kind for e in log.msgs("zentrack/r1/event")]
     assert kinds.count("shadow") >= 3 and "select_refused" in kinds
+
+
+@pytest.mark.integration
+def test_launched_lockstep_gate_and_scores_equal_simulate(launch, rt, tmp_path) -> None:
+    """The scheduled select of the saturating candidate (``SIM``) through processes: refused
+    at the same tick, the run equal to ``zentrack simulate``, the sim's shadow totals equal to
+    the in-process ones (the scores are deterministic in lockstep)."""
+    toml = rt.write_scenario(tmp_path / "shadow_sim.toml", _toml(SIM))
+    sc = load_scenario(toml)
+    lc = launch(toml)
+    assert lc.child.wait(120) == 0, lc.child.text[-4000:]
+    log = rt.read_log(lc.mcap)
+    rt.check_robot(log, sc, "r1")
+    res = simulate_one(sc, sc.robots[0])
+    sim = next(
+        x for x in json.loads((lc.out / "summaries.json").read_text()) if x["component"] == "sim"
+    )
+    assert sim["refused_selects"] == 1 and sim["switches"] == 0
+    assert sim["shadow"] == shd.totals(res.shadow, sc.T)
+    refused = [e for e in log.msgs("zentrack/r1/event") if e.kind == "select_refused"]
+    assert len(refused) == 1 and refused[0].stamp == pytest.approx(1.0)
+    assert refused[0].detail.startswith("candidate 'hot' has passed 0.0 s of the 2.0 s gate")
+    assert "last failure at tick 9: saturated v (23.6 > 1)" in refused[0].detail
+
+
+def _toml(doc: dict) -> str:
+    """``SIM`` as TOML (the launcher takes a file)."""
+    r = doc["robots"][0]
+    lines = [f'name = "{doc["name"]}"', f"duration = {doc['duration']}", 'timing = "lockstep"']
+    lines += ["[[robots]]", f'name = "{r["name"]}"', f'selected = "{r["selected"]}"']
+    lines += [f"shadow = {{ gate_s = {r['shadow']['gate_s']} }}"]
+    for c in r["controllers"]:
+        params = ", ".join(f"{k} = {v}" for k, v in c["params"].items())
+        lines += ["[[robots.controllers]]", f'name = "{c["name"]}"', f'law = "{c["law"]}"']
+        lines += [f"params = {{ {params} }}"]
+    for s in r["switches"]:
+        lines += ["[[robots.switches]]", f"t = {s['t']}", f'controller = "{s["controller"]}"']
+    return "\n".join(lines) + "\n"
