@@ -4,7 +4,8 @@ The robot integrates the plant (control/plant.py), and its safety layer (control
 decides each tick which command reaches the actuator: only the selected controller's, limited,
 with a deadman.  It publishes Pose (seq k, stamp k·T at tick k), Applied (exactly one per tick
 with a pose) and Events (start, select, select_refused, switch, deadman, deadman_clear, timeout,
-done, stopped) on ``event``.
+done, stopped; with ``[robots.shadow]`` also ``shadow``: a candidate's pass/fail changed,
+control/shadow.py) on ``event``.
 
 Timing (see docs/runtime.md):
 
