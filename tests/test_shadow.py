@@ -338,6 +338,7 @@ def test_launched_select_refused_forced_and_accepted_after_the_gate(launch, rt, 
     log = rt.read_log(lc.mcap)
     kinds = [e.kind for e in log.msgs("zentrack/r1/event")]
     assert kinds.count("shadow") >= 3 and "select_refused" in kinds
+    assert "deadman" in kinds, "the forced, frozen candidate: the deadman held the robot"
 
 
 @pytest.mark.integration
