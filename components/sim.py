@@ -4,7 +4,8 @@ The robot integrates the plant (control/plant.py), and its safety layer (control
 decides each tick which command reaches the actuator: only the selected controller's, limited,
 with a deadman.  It publishes Pose (seq k, stamp k·T at tick k), Applied (exactly one per tick
 with a pose) and Events (start, select, select_refused, switch, deadman, deadman_clear, timeout,
-done, stopped) on ``event``.
+done, stopped; with ``[robots.shadow]`` also ``shadow``: a candidate's pass/fail changed,
+control/shadow.py) on ``event``.
 
 Timing (see docs/runtime.md):
 
@@ -61,6 +62,7 @@ from zentrack.components.tick_loop import (
     run_lockstep,
     run_realtime,
 )
+from zentrack.control import shadow as shd
 from zentrack.messages.wire import EVENT_DONE, TOPIC_CMD, TOPIC_SELECT, Select, Twist
 
 MakeBackend = Callable[[zenoh.Session, Outputs], Backend]
@@ -213,6 +215,8 @@ class SimNode(RobotNode):
             extra.update(self.backend.summary())
         if r.safety.accel is not None:  # ticks the acceleration limits changed v, ω
             extra.update(sat_dv=sv.sat_dv, sat_dw=sv.sat_dw)
+        if r.shadow is not None:  # the candidates' shadow totals (control/shadow.py)
+            extra["shadow"] = shd.totals(r.shadow, r.T)
         return {
             "switches": sv.switches,
             "deadman_events": sv.deadman_events,

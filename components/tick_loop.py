@@ -24,6 +24,7 @@ import zenoh
 from zentrack.components.backend import Backend
 from zentrack.components.common import Rejections, SeqPublisher, Ticker
 from zentrack.components.node import load_scenario_arg
+from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
@@ -89,9 +90,14 @@ class Robot:
 
         self.cond = threading.Condition()
         self.sv = sup.init(selected)
+        #: the candidates' shadow scores (None: no ``[robots.shadow]``; control/shadow.py)
+        self.shadow = shd.init(self.spec.shadow, selected)
+        #: lockstep, shadow trials: live controllers that missed the last tick's wait — not
+        #: waited for again until they answer (a hung candidate costs one timeout, not one a tick)
+        self.lagging: set[str] = set()
         self.k = -1  # tick in progress (pose published, waiting for the answer)
         self.t0 = time.monotonic()  # realtime clock origin (reset at tick 0)
-        self.selects: list[tuple[float, int, str]] = []
+        self.selects: list[tuple[float, int, str, bool]] = []  # stamp, arrival, name, force
         self.arrivals = 0
         self.alive: set[str] = set()
         #: malformed input of the robot's callbacks and of its backend, per key
@@ -131,7 +137,8 @@ class Robot:
                     return
             else:
                 self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, self.k * self.T)
-            if controller == self.sv.selected and tw.pose_seq == self.k:
+            self.lagging.discard(controller)
+            if tw.pose_seq == self.k and (controller == self.sv.selected or self.shadow):
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
                 self.stats["late_answers"] += 1
@@ -140,7 +147,7 @@ class Robot:
         """A decoded Select: it takes effect at its tick (:meth:`due_selects`)."""
         with self.cond:
             self.arrivals += 1
-            self.selects.append((sel.stamp, self.arrivals, sel.controller))
+            self.selects.append((sel.stamp, self.arrivals, sel.controller, bool(sel.force)))
             self.cond.notify_all()
 
     def on_alive(self, key: str, alive: bool) -> None:
@@ -157,8 +164,9 @@ class Robot:
         due = sorted(s for s in self.selects if s[0] <= tk + STAMP_EPS)
         self.selects = [s for s in self.selects if s[0] > tk + STAMP_EPS]
         events = []
-        for _, _, name in due:
-            self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive))
+        for _, _, name, force in due:
+            gate = shd.refusal(self.shadow, name, self.T)
+            self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive), gate, force)
             events.append(("select" if ok else "select_refused", reason))
         return events
 
@@ -176,6 +184,23 @@ class Robot:
     def answered(self, k: int) -> bool:
         cmd = self.sv.latest.get(self.sv.selected)
         return cmd is not None and cmd.pose_seq == k
+
+    def all_answered(self, k: int) -> bool:
+        """Lockstep: the selected controller answered tick k — and, with shadow trials, every
+        live controller did (so the candidates' scores are deterministic; control/shadow.py)."""
+        if not self.answered(k):
+            return False
+        if self.shadow is None:
+            return True
+        latest = self.sv.latest
+        waited = self.alive - self.lagging
+        return all(c in latest and latest[c].pose_seq == k for c in waited)
+
+    def note_lagging(self, k: int) -> None:
+        """After tick k's wait: the live controllers without an answer to it (see lagging)."""
+        if self.shadow is not None:
+            latest = self.sv.latest
+            self.lagging |= {c for c in self.alive if c not in latest or latest[c].pose_seq != k}
 
     def stale_at(self) -> float:
         """Monotonic time when the selected controller's latest command goes stale (inf: no
@@ -296,7 +321,7 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             tk = k * r.T
             with r.cond:
                 ev = r.due_selects(k)
-                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv))
+                rs, p, ev2 = start_tick(r.spec, RobotState(r.plant, r.sv, r.shadow))
                 r.sv, r.plant = rs.sv, rs.plant
             r.stats["ticks"] += 1
             if p is None:  # drop-out: nothing published, the last command is held
@@ -311,11 +336,12 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             flush()
             out.events(tk, [*ev, *ev2])
             with r.cond:
-                r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+                r.wait_until(lambda k=k: r.all_answered(k) or stop.is_set(), r.lockstep_timeout)
+                r.note_lagging(k)
                 if stop.is_set():
                     return False
-                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv), k, r.T)
-                r.sv, r.plant = rs.sv, rs.plant
+                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, r.shadow), k, r.T)
+                r.sv, r.plant, r.shadow = rs.sv, rs.plant, rs.shadow
             deferred = (k, tk, dec)
         return True
     finally:
@@ -384,9 +410,12 @@ def run_realtime(
         with r.cond:
             r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
             r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k, r.T)
+            r.shadow, sev = shd.score(
+                r.shadow, r.safety, r.T, r.sv.selected, r.sv.latest, k, r.now()
+            )
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
-        out.events(tk, dec.events)
+        out.events(tk, dec.events + sev)
 
 
 __all__ = [
