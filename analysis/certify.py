@@ -254,6 +254,8 @@ class Comparison:
             return f"{self.missing} of {self.n} ticks unanswered in one run"
         if self.worst_tick is None:
             return "no ticks"
+        if self.max_abs == 0.0:
+            return f"identical ({self.n} ticks)"
         return f"max |Δ| {self.max_abs:.3g} (tick {self.worst_tick})"
 
 
@@ -301,7 +303,7 @@ def check_determinism(path: str, base: RunRecord, repeat: RunRecord) -> Check:
         path,
         "determinism",
         PASS if c.ok else FAIL,
-        c.describe() if not c.ok else f"identical ({c.n} ticks)",
+        c.describe(),
         "base vs repeat, bit for bit",
         asdict(c),
     )

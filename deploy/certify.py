@@ -1,0 +1,610 @@
+"""``zentrack certify [--paths circle,lemniscate,lissajous] [--duration S] [--json OUT] [--port P]
+-- CMD…``: the conformance kit.  Starts a controller command (any executable speaking the wire
+contract), waits for its liveliness token, then plays robot and trajectory generator in
+lockstep — the plant, trajectory and safety layer of the pure core, in this process — and
+prints a pass/fail table per path × check (docs/certify.md).
+
+The harness opens its own Zenoh router session on a free loopback port (``--port``), scouting
+off; the controller connects to it.  Placeholders in CMD (in any argument, also inside
+``sh -c '…'``):
+
+- ``{endpoint}`` — ``tcp/127.0.0.1:P``;
+- ``{robots}`` — every run's robot name, comma-separated: ONE process serves them all, each
+  robot with its own state (zentrack's ``--robot r1,r2,…``);
+- ``{robot}`` — one robot: the command is started once PER RUN (7 per path), each process
+  serving one robot;
+- ``{prefix}`` — the key prefix (``zentrack``).
+
+Without any placeholder the zentrack component flags are appended:
+``--connect {endpoint} --robot {robots} --prefix {prefix} --timing lockstep``.  The same
+values are in the environment: ``ZENTRACK_ENDPOINT``, ``ZENTRACK_PREFIX``, ``ZENTRACK_ROBOTS``
+(and ``ZENTRACK_ROBOT`` with ``{robot}``).
+
+Exit status: 0 every check passed, 1 one failed, 2 usage or harness error (the command could
+not be started, never became alive, the port was taken).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import IO, Any
+
+from zentrack.analysis import certify as ck
+from zentrack.control import supervisor as sup
+from zentrack.control.kinematics import T_DEFAULT, BasePose
+from zentrack.control.laws import RefIn
+from zentrack.control.limits import LimitParams
+from zentrack.control.plant import plant_init
+from zentrack.control.robot import RobotState, end_tick, start_tick
+from zentrack.control.spec import RobotSpec, initial_pose, n_ticks
+from zentrack.control.trajectories import default_trajectory, sample, shapes
+from zentrack.messages.wire import (
+    DEFAULT_PREFIX,
+    TOPIC_CMD,
+    Keys,
+    Pose,
+    Reference,
+    Twist,
+    WireError,
+    alive_all,
+    decode,
+    encode,
+    every_robot,
+    parse_alive,
+    robot_of,
+)
+
+PLACEHOLDERS = ("{endpoint}", "{robots}", "{robot}", "{prefix}")
+#: a run stops waiting after this many ticks in a row without an answer (the rest unanswered)
+ABORT_AFTER = 3
+#: SIGINT → SIGTERM → SIGKILL, seconds between
+STOP_GRACE = 5.0
+
+
+class HarnessError(Exception):
+    """The harness could not certify (exit 2): not a verdict on the controller."""
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line
+# ---------------------------------------------------------------------------------------------
+
+
+def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
+    ap = argparse.ArgumentParser(
+        prog="zentrack certify",
+        description="Conformance kit: drive a controller command through lockstep runs and "
+        "check determinism, latency, robustness, limits and invariance.",
+        usage="zentrack certify [options] -- CMD [ARG …]",
+        epilog="Placeholders in CMD: {endpoint} {robots} {robot} {prefix} (docs/certify.md).",
+    )
+    ap.add_argument(
+        "--paths", default="circle,lemniscate,lissajous", help="comma-separated trajectories"
+    )
+    ap.add_argument("--duration", type=float, default=10.0, help="robot time per run (s)")
+    ap.add_argument("--json", default=None, metavar="OUT", help="write the JSON report here")
+    ap.add_argument("--port", type=int, default=None, help="the harness's loopback port")
+    ap.add_argument(
+        "--latency-bound",
+        type=float,
+        default=T_DEFAULT,
+        metavar="S",
+        help="latency passes when p99 ≤ S (default: the period T = %(default)g s)",
+    )
+    ap.add_argument(
+        "--tick-timeout",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="wait at most S for a tick's answer (the sim's lockstep_timeout; default %(default)g)",
+    )
+    ap.add_argument(
+        "--start-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="wait at most S for the controller's liveliness tokens (default %(default)g)",
+    )
+    ap.add_argument("--rtol", type=float, default=ck.RTOL, help="invariance: relative tolerance")
+    ap.add_argument("--atol", type=float, default=ck.ATOL, help="invariance: absolute tolerance")
+    ap.add_argument(
+        "--strict-rotation",
+        action="store_true",
+        help="the 33° rotation fails like the other invariances (default: informative)",
+    )
+    ap.add_argument("--log", default=None, metavar="FILE", help="the controller's output")
+    if "--" not in argv:
+        ap.print_usage(sys.stderr)
+        print("zentrack certify: the controller command goes after --", file=sys.stderr)
+        raise SystemExit(2)
+    i = argv.index("--")
+    args = ap.parse_args(argv[:i])
+    cmd = argv[i + 1 :]
+    if not cmd:
+        ap.error("no controller command after --")
+    args.paths = [p.strip() for p in args.paths.split(",") if p.strip()]
+    known = shapes()
+    bad = [p for p in args.paths if p not in known]
+    if bad or not args.paths:
+        ap.error(f"--paths: unknown {bad or 'none given'}; one of {sorted(known)}")
+    if len(set(args.paths)) != len(args.paths):
+        ap.error("--paths: a path named twice")
+    for name in ("duration", "latency_bound", "tick_timeout", "start_timeout"):
+        if not getattr(args, name) > 0:
+            ap.error(f"--{name.replace('_', '-')}: must be > 0")
+    if not (args.rtol >= 0 and args.atol >= 0):
+        ap.error("--rtol/--atol: must be >= 0")
+    text = " ".join(cmd)
+    if "{robot}" in text and "{robots}" in text:
+        ap.error("CMD: use {robot} (a process per run) or {robots} (one process), not both")
+    return args, cmd
+
+
+def expand(cmd: list[str], values: dict[str, str]) -> list[str]:
+    """CMD with its placeholders replaced (plain substitution, no other brace is touched)."""
+    out = []
+    for a in cmd:
+        for name, v in values.items():
+            a = a.replace("{" + name + "}", v)
+        out.append(a)
+    return out
+
+
+def plan_commands(
+    cmd: list[str], endpoint: str, prefix: str, robots: list[str]
+) -> list[tuple[list[str], list[str]]]:
+    """(argv, robots it serves) of every process to start."""
+    values = {"endpoint": endpoint, "prefix": prefix, "robots": ",".join(robots)}
+    text = " ".join(cmd)
+    if "{robot}" in text:
+        return [(expand(cmd, {**values, "robot": r}), [r]) for r in robots]
+    if not any(p in text for p in PLACEHOLDERS):
+        cmd = [*cmd, "--connect", "{endpoint}", "--robot", "{robots}", "--prefix", "{prefix}"]
+        cmd += ["--timing", "lockstep"]
+    return [(expand(cmd, values), list(robots))]
+
+
+# ---------------------------------------------------------------------------------------------
+# the controller's processes
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Child:
+    argv: list[str]
+    robots: list[str]
+    proc: subprocess.Popen[bytes]
+    exited: threading.Event = field(default_factory=threading.Event)
+
+    @property
+    def rc(self) -> int | None:
+        return self.proc.poll()
+
+
+def start_child(
+    argv: list[str], robots: list[str], env: dict[str, str], out: IO[bytes], notify: Any
+) -> Child:
+    try:
+        proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,  # its own group: stopped with everything it started
+        )
+    except OSError as e:
+        raise HarnessError(f"cannot start {shlex.join(argv)}: {e}") from None
+    child = Child(argv, robots, proc)
+
+    def reap() -> None:
+        proc.wait()
+        child.exited.set()
+        notify()
+
+    threading.Thread(target=reap, name=f"certify-reap-{proc.pid}", daemon=True).start()
+    return child
+
+
+def stop_children(children: list[Child]) -> None:
+    """SIGINT each process group, then SIGTERM, then SIGKILL, waiting on exits."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        live = [c for c in children if c.rc is None]
+        for c in live:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(c.proc.pid, sig)
+        deadline = time.monotonic() + STOP_GRACE
+        for c in live:
+            c.exited.wait(max(0.0, deadline - time.monotonic()))
+        if all(c.rc is not None for c in children):
+            return
+
+
+# ---------------------------------------------------------------------------------------------
+# the harness: one Zenoh router session, the answers, the runs
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Live:
+    """One run's robot while it is driven: its record and which tick is open."""
+
+    rec: ck.RunRecord
+    put_at: dict[int, float] = field(default_factory=dict)
+    open_tick: int | None = None
+    late: int = 0
+
+
+class Harness:
+    def __init__(self, session: Any, prefix: str) -> None:
+        self.session = session
+        self.prefix = prefix
+        self.cond = threading.Condition()
+        self.live: dict[str, Live] = {}
+        self.intruders: dict[str, str] = {}  # intruder robot -> the robust run's robot
+        self.names: dict[str, set[str]] = {}  # robot -> controller names alive
+        self.unknown = 0
+        self._subs = [
+            session.declare_subscriber(every_robot(prefix, TOPIC_CMD, "*"), self._on_cmd),
+            session.liveliness().declare_subscriber(
+                alive_all(prefix), self._on_token, history=True
+            ),
+        ]
+
+    def notify(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+    # ---- callbacks (Zenoh's threads) ----------------------------------------------------
+
+    def _on_token(self, sample: Any) -> None:
+        try:
+            ak = parse_alive(str(sample.key_expr), self.prefix)
+        except WireError:
+            return
+        if ak.robot is None or ak.component != "controller":
+            return
+        import zenoh
+
+        with self.cond:
+            names = self.names.setdefault(ak.robot, set())
+            if sample.kind == zenoh.SampleKind.PUT:
+                names.add(ak.name)
+            else:
+                names.discard(ak.name)
+            self.cond.notify_all()
+
+    def _on_cmd(self, sample: Any) -> None:
+        now = time.monotonic()
+        robot = robot_of(str(sample.key_expr), self.prefix)
+        payload = sample.payload.to_bytes()
+        with self.cond:
+            if robot in self.intruders:
+                self.live[self.intruders[robot]].rec.stray += 1
+                self.cond.notify_all()
+                return
+            lv = self.live.get(robot)
+            if lv is None:
+                self.unknown += 1
+                return
+            got = classify(payload)
+            rec = lv.rec
+            if got is None:
+                rec.invalid += 1
+            else:
+                k, v, w, valid = got
+                if not (math.isfinite(v) and math.isfinite(w)):
+                    rec.nonfinite += 1
+                elif not valid:
+                    rec.invalid += 1
+                if k not in lv.put_at:
+                    rec.stray += 1
+                elif rec.cmds[k] is not None:
+                    rec.duplicates += 1
+                elif lv.open_tick != k:
+                    lv.late += 1
+                else:
+                    rec.cmds[k] = (v, w)
+                    rec.latency.append(now - lv.put_at[k])
+            self.cond.notify_all()
+
+    # ---- readiness ------------------------------------------------------------------------
+
+    def wait_alive(self, robots: list[str], children: list[Child], timeout: float) -> dict[str, str]:
+        """robot -> the controller name of its token, once every robot has one."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                missing = [r for r in robots if not self.names.get(r)]
+                if not missing:
+                    return {r: sorted(self.names[r])[0] for r in robots}
+                dead = [c for c in children if c.exited.is_set()]
+                if dead:
+                    c = dead[0]
+                    raise HarnessError(
+                        f"{shlex.join(c.argv)} exited with {c.rc} before its liveliness token "
+                        f"(<prefix>/<robot>/alive/controller/<name>) for {missing[:3]}"
+                    )
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise HarnessError(
+                        f"no controller token within {timeout:g} s for {len(missing)} robots "
+                        f"(e.g. {self.prefix}/{missing[0]}/alive/controller/<name>)"
+                    )
+                self.cond.wait(left)
+
+    # ---- one run --------------------------------------------------------------------------
+
+    def drive(
+        self,
+        kind: ck.RunKind,
+        rec: ck.RunRecord,
+        spec: RobotSpec,
+        name: str,
+        child: Child,
+        T: float,
+        timeout: float,
+    ) -> None:
+        """Robot + trajectory in lockstep for one run: tick k's reference, then its pose;
+        wait for the answer (or ``timeout``); the supervisor decides; the plant moves."""
+        keys, tf = Keys(rec.robot, self.prefix), kind.transform
+        intruder = Keys(ck.intruder_robot(rec.path), self.prefix)
+        lv = Live(rec)
+        rec.cmds = [None] * rec.ticks
+        with self.cond:
+            self.live[rec.robot] = lv
+            if kind.robust:
+                self.intruders[intruder.robot] = rec.robot
+        pose_pub = self.session.declare_publisher(keys.pose)
+        ref_pub = self.session.declare_publisher(keys.reference)
+        p0 = initial_pose(spec)
+        x0, y0, th0 = tf.pose(p0.x, p0.y, p0.theta)
+        rs = RobotState(plant_init(spec.plant, BasePose(x0, y0, th0), 0), sup.init(name))
+        misses = 0
+        try:
+            for k in range(rec.ticks):
+                rs, p, _ = start_tick(spec, rs)
+                assert p is not None  # the ideal plant has no drop-outs
+                rec.poses.append(p)
+                stamp = k * T + tf.dt
+                r = tf.ref(RefIn.from_sample(sample(spec.trajectory, k * T)))
+                pose = Pose(stamp=stamp, seq=k, x=p.x, y=p.y, theta=p.theta, v=p.v, w=p.w)
+                ref = Reference(
+                    stamp=stamp,
+                    seq=k,
+                    t=r.t,
+                    x=r.x,
+                    y=r.y,
+                    vx=r.vx,
+                    vy=r.vy,
+                    theta=r.theta,
+                    v=r.v,
+                    w=r.w,
+                    shape=spec.trajectory.shape,
+                    pose_seq=k,
+                )
+                if kind.robust:
+                    for _kind, key, payload in ck.bad_inputs(keys, intruder, k, pose, ref):
+                        self.session.put(key, payload)
+                        rec.bad_sent += 1
+                ref_pub.put(encode(ref))
+                with self.cond:
+                    lv.open_tick = k
+                    lv.put_at[k] = time.monotonic()
+                pose_pub.put(encode(pose))
+                deadline = time.monotonic() + timeout
+                with self.cond:
+                    while rec.cmds[k] is None and not child.exited.is_set():
+                        left = deadline - time.monotonic()
+                        if left <= 0:
+                            break
+                        self.cond.wait(left)
+                    lv.open_tick = None
+                    cmd = rec.cmds[k]
+                sv = rs.sv
+                if cmd is not None:
+                    sv = sup.on_cmd(sv, name, cmd[0], cmd[1], k, stamp)
+                    misses = 0
+                else:
+                    misses += 1
+                rs, _dec = end_tick(spec, replace(rs, sv=sv), k, T)
+                if cmd is None and (child.exited.is_set() or misses >= ABORT_AFTER):
+                    why = (
+                        f"the controller exited ({child.rc}) at tick {k}"
+                        if child.exited.is_set()
+                        else f"no answer to {misses} ticks in a row (from tick {k - misses + 1})"
+                    )
+                    rec.aborted = why
+                    break
+        finally:
+            pose_pub.undeclare()
+            ref_pub.undeclare()
+
+    def close(self) -> None:
+        for s in self._subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+
+
+def classify(payload: bytes) -> tuple[int, float, float, bool] | None:
+    """(pose_seq, v, ω, valid) of a command: valid when the strict Twist decoder takes it;
+    otherwise read leniently (so a NaN command is seen as one), None when even that fails."""
+    try:
+        t = decode(Twist, payload)
+        return t.pose_seq, t.v, t.w, True
+    except WireError:
+        pass
+    import msgpack
+
+    try:
+        d = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:  # any malformed payload: not a command
+        return None
+    if not isinstance(d, dict):
+        return None
+    k, v, w = d.get("pose_seq"), d.get("v"), d.get("w")
+    if not isinstance(k, int) or isinstance(k, bool):
+        return None
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (v, w)):
+        return None
+    return k, float(v), float(w), False
+
+
+# ---------------------------------------------------------------------------------------------
+# main
+# ---------------------------------------------------------------------------------------------
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def open_router(port: int) -> Any:
+    import zenoh
+
+    from zentrack.components.common import zenoh_config
+
+    ns = argparse.Namespace(
+        zenoh_config=None,
+        mode="router",
+        connect=[],
+        listen=[f"tcp/127.0.0.1:{port}"],
+        scouting=False,
+    )
+    try:
+        return zenoh.open(zenoh_config(ns))
+    except Exception as e:  # the port is taken, …
+        raise HarnessError(f"cannot open the harness's router on port {port}: {e}") from None
+
+
+def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
+    T = T_DEFAULT
+    ticks = n_ticks(args.duration, T)
+    prefix = DEFAULT_PREFIX
+    port = args.port or free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    runs = [(path, kind) for path in args.paths for kind in ck.RUNS]
+    robots = [ck.run_robot(path, kind.name) for path, kind in runs]
+    plan = plan_commands(cmd, endpoint, prefix, robots)
+    env_base = {
+        **os.environ,
+        "ZENTRACK_ENDPOINT": endpoint,
+        "ZENTRACK_PREFIX": prefix,
+        "ZENTRACK_ROBOTS": ",".join(robots),
+    }
+    session = open_router(port)
+    harness = Harness(session, prefix)
+    children: list[Child] = []
+    t0 = time.monotonic()
+    try:
+        for argv, served in plan:
+            env = {**env_base, **({"ZENTRACK_ROBOT": served[0]} if len(plan) > 1 else {})}
+            children.append(start_child(argv, served, env, out, harness.notify))
+        of = {r: c for c in children for r in c.robots}
+        names = harness.wait_alive(robots, children, args.start_timeout)
+        t_ready = time.monotonic()
+        records: dict[tuple[str, str], ck.RunRecord] = {}
+        for (path, kind), robot in zip(runs, robots, strict=True):
+            spec = RobotSpec(name=robot, trajectory=default_trajectory(path))
+            rec = ck.RunRecord(path, kind.name, robot, ticks)
+            records[path, kind.name] = rec
+            harness.drive(kind, rec, spec, names[robot], of[robot], T, args.tick_timeout)
+        t_runs = time.monotonic()
+    finally:
+        stop_children(children)
+        harness.close()
+        with contextlib.suppress(Exception):
+            session.close()
+    limits = LimitParams()
+    checks = []
+    for path in args.paths:
+        by_run = {run: rec for (p, run), rec in records.items() if p == path}
+        checks += ck.path_checks(
+            path,
+            by_run,
+            args.latency_bound,
+            limits,
+            args.rtol,
+            args.atol,
+            args.strict_rotation,
+        )
+    rc = ck.exit_status(checks)
+    controllers = sorted(set(names.values()))
+    print(
+        f"certify: {shlex.join(cmd)} — controller {', '.join(controllers)}; "
+        f"{len(args.paths)} paths × {len(ck.RUNS)} runs × {ticks} ticks; "
+        f"{len(children)} process{'es' if len(children) != 1 else ''} "
+        f"(ready {t_ready - t0:.2f} s, runs {t_runs - t_ready:.2f} s)"
+    )
+    print(ck.render(checks))
+    failed = [c for c in checks if c.verdict == ck.FAIL]
+    print(f"{'PASS' if not failed else 'FAIL'}: {len(checks) - len(failed)}/{len(checks)} checks")
+    if args.json:
+        doc = ck.report(
+            checks,
+            records.values(),
+            version=1,
+            command=cmd,
+            processes=[{"argv": c.argv, "robots": len(c.robots), "rc": c.rc} for c in children],
+            controllers=controllers,
+            paths=args.paths,
+            duration=args.duration,
+            T=T,
+            ticks=ticks,
+            tolerance={"rtol": args.rtol, "atol": args.atol},
+            latency_bound=args.latency_bound,
+            tick_timeout=args.tick_timeout,
+            strict_rotation=args.strict_rotation,
+            runs_what={k.name: k.what for k in ck.RUNS},
+            unknown_answers=harness.unknown,
+            exit=rc,
+        )
+        Path(args.json).write_text(ck.dumps(doc))
+    return rc
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)  # unwinds through certify's finally: children stopped
+
+
+def main(argv: list[str] | None = None) -> int:
+    args, cmd = parse(list(sys.argv[1:] if argv is None else argv))
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
+    log_path = Path(args.log) if args.log else None
+    with contextlib.ExitStack() as stack:
+        if log_path is not None:
+            out = stack.enter_context(log_path.open("wb"))
+        else:
+            out = stack.enter_context(tempfile.TemporaryFile())
+        try:
+            return certify(args, cmd, out)
+        except HarnessError as e:
+            print(f"zentrack certify: {e}", file=sys.stderr)
+            out.flush()
+            out.seek(0)
+            tail = out.read()[-3000:].decode(errors="replace")
+            if tail.strip():
+                print("--- the controller's output (last lines) ---\n" + tail, file=sys.stderr)
+            return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
