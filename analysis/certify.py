@@ -268,7 +268,7 @@ def _same(a: float, b: float, rtol: float, atol: float) -> bool:
 
 
 def _diff(a: float, b: float) -> float:
-    if math.isnan(a) and math.isnan(b) or a == b:
+    if (math.isnan(a) and math.isnan(b)) or a == b:
         return 0.0
     d = abs(a - b)
     return d if math.isfinite(d) else math.inf
@@ -322,15 +322,16 @@ def percentile(xs: Sequence[float], q: float) -> float:
 
 
 def check_latency(path: str, records: Iterable[RunRecord], bound: float) -> Check:
-    """pose put → Twist received over every tick of the path's runs: p50/p99/max; pass if
-    every tick was answered and p99 ≤ ``bound``."""
+    """pose put → Twist received over every answered tick of the path's runs: p50/p99/max;
+    pass if p99 ≤ ``bound`` and every tick of the clean runs was answered (the robustness
+    run's unanswered ticks are the robustness check's)."""
     recs = list(records)
     lat = [x for r in recs for x in r.latency]
-    unanswered = sum(r.ticks - r.answered for r in recs)
+    unanswered = sum(r.ticks - r.answered for r in recs if r.run != "robust")
     p50, p99, mx = percentile(lat, 50), percentile(lat, 99), max(lat, default=math.nan)
     ok = bool(lat) and unanswered == 0 and p99 <= bound
     value = f"p50 {_ms(p50)} p99 {_ms(p99)} max {_ms(mx)}"
-    detail = f"bound: p99 ≤ {_ms(bound)}, every tick answered"
+    detail = f"bound: p99 ≤ {_ms(bound)}, every tick of the clean runs answered"
     if unanswered:
         detail += f"; {unanswered} ticks unanswered"
     data = {"p50": p50, "p99": p99, "max": mx, "n": len(lat), "unanswered": unanswered}

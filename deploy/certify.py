@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import math
 import os
 import shlex
@@ -324,7 +323,9 @@ class Harness:
 
     # ---- readiness ------------------------------------------------------------------------
 
-    def wait_alive(self, robots: list[str], children: list[Child], timeout: float) -> dict[str, str]:
+    def wait_alive(
+        self, robots: list[str], children: list[Child], timeout: float
+    ) -> dict[str, str]:
         """robot -> the controller name of its token, once every robot has one."""
         deadline = time.monotonic() + timeout
         with self.cond:
@@ -459,7 +460,9 @@ def classify(payload: bytes) -> tuple[int, float, float, bool] | None:
     k, v, w = d.get("pose_seq"), d.get("v"), d.get("w")
     if not isinstance(k, int) or isinstance(k, bool):
         return None
-    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in (v, w)):
+    if not isinstance(v, int | float) or not isinstance(w, int | float):
+        return None
+    if isinstance(v, bool) or isinstance(w, bool):
         return None
     return k, float(v), float(w), False
 
@@ -590,6 +593,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _terminate)
     log_path = Path(args.log) if args.log else None
     with contextlib.ExitStack() as stack:
+        out: IO[bytes]
         if log_path is not None:
             out = stack.enter_context(log_path.open("wb"))
         else:

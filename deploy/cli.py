@@ -33,7 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "recover": ("zentrack.analysis.recover", "recover a log cut short (e.g. after SIGKILL)"),
     "sweep": ("zentrack.deploy.sweep", "run a grid of scenarios in lockstep, one table"),
     "study": ("zentrack.deploy.study", "regenerate docs/reproduction.md from sweeps it runs"),
-    "certify": ("zentrack.deploy.certify", "conformance kit: check a controller command over the wire"),
+    "certify": (
+        "zentrack.deploy.certify",
+        "conformance kit: check a controller command over the wire",
+    ),
     "schema": ("zentrack.messages.schema_cmd", "print the wire contract's JSON Schemas"),
     "echo": ("zentrack.deploy.introspect:echo_main", "print a key's messages, decoded (--json)"),
     "hz": (

@@ -1,0 +1,270 @@
+"""``zentrack certify``: the pure checks on hand-made command series, then the kit's verdicts on
+the four built-in laws through real ``zentrack controller`` processes, and on a controller
+script (tests/data/certify_controller.py) that misbehaves."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from zentrack.analysis import certify as ck
+from zentrack.control.laws import RefIn
+from zentrack.control.limits import LimitParams
+from zentrack.deploy import certify as cli
+from zentrack.messages.wire import Keys, Pose, Reference, Twist, WireError, decode, encode
+
+SCRIPT = Path(__file__).parent / "data" / "certify_controller.py"
+PATHS = ("circle", "lemniscate", "lissajous")
+
+
+def rec(run: str, cmds: list, **kw: object) -> ck.RunRecord:
+    r = ck.RunRecord("circle", run, f"circle_{run}", len(cmds), cmds=list(cmds), **kw)  # type: ignore[arg-type]
+    r.latency = kw.get("latency", [0.001] * r.answered)  # type: ignore[assignment]
+    return r
+
+
+SERIES = [(0.1 * k, 0.5 - 0.05 * k) for k in range(10)]
+
+
+# ---------------------------------------------------------------------------------------------
+# pure: comparisons and checks
+# ---------------------------------------------------------------------------------------------
+
+
+def test_compare_identical_one_ulp_and_tolerance_edges() -> None:
+    assert ck.compare(SERIES, list(SERIES), 0.0, 0.0).ok
+    off = list(SERIES)
+    off[3] = (math.nextafter(off[3][0], 1.0), off[3][1])
+    c = ck.compare(SERIES, off, 0.0, 0.0)
+    assert not c.ok and c.worst_tick == 3 and 0 < c.max_abs < 1e-15
+    assert ck.compare(SERIES, off, 1e-6, 1e-9).ok
+    # the edge: |Δ| ≤ atol + rtol·max(|a|, |b|)
+    a = [(2.0, 0.0)]
+    assert ck.compare(a, [(2.0 + 0.9e-6 * 2.0, 0.0)], 1e-6, 0.0).ok
+    assert not ck.compare(a, [(2.0 + 1.1e-6 * 2.0, 0.0)], 1e-6, 0.0).ok
+    assert ck.compare([(0.0, 0.0)], [(0.0, 0.9e-9)], 1e-6, 1e-9).ok
+    assert not ck.compare([(0.0, 0.0)], [(0.0, 1.1e-9)], 1e-6, 1e-9).ok
+
+
+def test_compare_missing_nan_and_inf() -> None:
+    holes = [*SERIES[:4], None, *SERIES[5:]]
+    c = ck.compare(SERIES, holes, 1e-6, 1e-9)
+    assert not c.ok and c.missing == 1
+    assert not ck.compare(SERIES, SERIES[:7], 1e-6, 1e-9).ok, "a shorter run is missing ticks"
+    nan = [(0.1, math.nan)]
+    assert ck.compare(nan, list(nan), 0.0, 0.0).ok, "the same NaN at the same tick is identical"
+    assert not ck.compare(nan, [(0.1, 0.2)], 1.0, 1.0).ok
+    assert not ck.compare([(math.inf, 0.0)], [(1e308, 0.0)], 1.0, 1.0).ok
+    assert ck.compare([(math.inf, 0.0)], [(math.inf, 0.0)], 0.0, 0.0).ok
+
+
+def test_determinism_check() -> None:
+    base = rec("base", SERIES)
+    assert ck.check_determinism("circle", base, rec("repeat", SERIES)).verdict == ck.PASS
+    other = list(SERIES)
+    other[9] = (other[9][0], other[9][1] + 1e-12)
+    c = ck.check_determinism("circle", base, rec("repeat", other))
+    assert c.verdict == ck.FAIL and "tick 9" in c.value
+
+
+def test_latency_check_percentiles_bound_and_unanswered() -> None:
+    lat = [0.001 * (i + 1) for i in range(100)]  # 1 … 100 ms
+    assert ck.percentile(lat, 50) == pytest.approx(0.0505)
+    assert ck.percentile(lat, 99) == pytest.approx(0.09901)
+    runs = [rec("base", [(0.0, 0.0)] * 100, latency=lat)]
+    c = ck.check_latency("circle", runs, bound=0.1)
+    assert c.verdict == ck.PASS and c.data["max"] == pytest.approx(0.1)
+    assert ck.check_latency("circle", runs, bound=0.09).verdict == ck.FAIL
+    holes = [*[(0.0, 0.0)] * 99, None]
+    assert ck.check_latency("circle", [rec("base", holes)], 1.0).verdict == ck.FAIL
+    # the robustness run's unanswered ticks are the robustness check's, not latency's
+    robust_holes = [runs[0], rec("robust", holes)]
+    assert ck.check_latency("circle", robust_holes, 1.0).verdict == ck.PASS
+
+
+def test_limits_check_nonfinite_fails_saturation_informs() -> None:
+    lim = LimitParams(v_max=1.0, w_max=0.6)
+    cmds = [(2.0, 0.0), (0.0, 1.0), (0.5, 0.1), (0.5, 0.1)]
+    sat = ck.saturation(cmds, lim)
+    assert (sat["any"], sat["v"], sat["w"]) == (0.5, 0.25, 0.25)
+    base = rec("base", cmds)
+    c = ck.check_limits("circle", base, [base], lim)
+    assert c.verdict == ck.PASS and "50%" in c.value, "saturation never fails"
+    bad = rec("translate", cmds, nonfinite=1)
+    assert ck.check_limits("circle", base, [base, bad], lim).verdict == ck.FAIL
+    invalid = rec("repeat", cmds, invalid=2)
+    assert ck.check_limits("circle", base, [base, invalid], lim).verdict == ck.FAIL
+
+
+def test_robustness_check() -> None:
+    base = rec("base", SERIES)
+    assert ck.check_robustness("circle", rec("robust", SERIES, bad_sent=20), base).verdict == "pass"
+    for kw in ({"stray": 1}, {"duplicates": 1}, {"nonfinite": 1}, {"aborted": "exited"}):
+        r = rec("robust", SERIES, **kw)
+        assert ck.check_robustness("circle", r, base).verdict == ck.FAIL, kw
+    holes = [*SERIES[:9], None]
+    assert ck.check_robustness("circle", rec("robust", holes), base).verdict == ck.FAIL
+    poisoned = [*SERIES[:5], (9.0, 9.0), *SERIES[6:]]
+    c = ck.check_robustness("circle", rec("robust", poisoned), base)
+    assert c.verdict == ck.FAIL and "differ from the clean run" in c.value
+
+
+def test_path_checks_rotation33_informative_unless_strict() -> None:
+    turned = [(v + 0.01, w) for v, w in SERIES]
+    records = {r: rec(r, SERIES) for r in ck.RUN_NAMES}
+    records["rotate33"] = rec("rotate33", turned)
+    checks = ck.path_checks("circle", records, 0.1, LimitParams())
+    verdicts = {c.check: c.verdict for c in checks}
+    assert verdicts["rotation_33"] == ck.INFO
+    assert {v for k, v in verdicts.items() if k != "rotation_33"} == {ck.PASS}
+    assert ck.exit_status(checks) == 0
+    strict = ck.path_checks("circle", records, 0.1, LimitParams(), strict_rotation=True)
+    assert {c.check: c.verdict for c in strict}["rotation_33"] == ck.FAIL
+    assert ck.exit_status(strict) == 1
+    records["translate"] = rec("translate", turned)
+    checks = ck.path_checks("circle", records, 0.1, LimitParams())
+    assert [c.check for c in checks if c.verdict == ck.FAIL] == ["translation"]
+    assert "translation" in ck.render(checks) and "FAIL" in ck.render(checks)
+    doc = json.loads(ck.dumps(ck.report(checks, records.values(), exit=1)))
+    assert doc["passed"] is False and len(doc["checks"]) == len(ck.CHECKS)
+
+
+def test_transform() -> None:
+    quarter = ck.Transform(phi=math.pi / 2)
+    assert quarter.point(1.0, 0.0) == pytest.approx((0.0, 1.0))
+    about = ck.Transform(phi=0.7, center=(2.0, -1.0))
+    assert about.point(2.0, -1.0) == pytest.approx((2.0, -1.0)), "the centre stays"
+    r = RefIn(t=3.0, x=1.0, y=0.0, vx=0.0, vy=1.0, theta=3.0, v=1.0, w=0.2)
+    q = quarter.ref(r)
+    assert (q.x, q.y, q.vx, q.vy) == pytest.approx((0.0, 1.0, -1.0, 0.0))
+    assert q.theta == pytest.approx(3.0 + math.pi / 2 - 2 * math.pi), "wrapped"
+    assert (q.v, q.w, q.t) == (1.0, 0.2, 3.0)
+    shifted = ck.Transform(shift=(37.0, -21.0), dt=1000.0).ref(r)
+    assert (shifted.x, shifted.y, shifted.t, shifted.theta) == (38.0, -21.0, 1003.0, 3.0)
+
+
+def test_bad_inputs_are_all_malformed_for_the_strict_decoder() -> None:
+    keys, intruder = Keys("circle_robust"), Keys("circle_intruder")
+    seen = set()
+    for k in range(3 * len(ck.BAD_KINDS)):
+        pose = Pose(stamp=0.1 * k, seq=k, x=1.0, y=2.0, theta=0.3, v=0.0, w=0.0)
+        ref = Reference(
+            stamp=0.1 * k, seq=k, t=0.1 * k, x=1.0, y=2.0, vx=0.1, vy=0.2,
+            theta=0.5, v=0.2, w=0.0, shape="circle", pose_seq=k,
+        )  # fmt: skip
+        bad = ck.bad_inputs(keys, intruder, k, pose, ref)
+        assert bad == ck.bad_inputs(keys, intruder, k, pose, ref), "deterministic"
+        for kind, key, payload in bad:
+            seen.add(kind)
+            cls = Pose if key.endswith("/pose") else Reference
+            if key.startswith(intruder.base):
+                assert kind == "wrong_robot"
+                decode(cls, payload)  # valid, but for a robot nobody serves
+                continue
+            assert key in (keys.pose, keys.reference)
+            with pytest.raises(WireError):
+                decode(cls, payload)
+    assert seen == set(ck.BAD_KINDS)
+
+
+def test_classify_commands() -> None:
+    good = encode(Twist(stamp=0.0, seq=0, v=0.5, w=-0.1, controller="c", pose_seq=7))
+    assert cli.classify(good) == (7, 0.5, -0.1, True)
+    nan = encode(Twist(stamp=0.0, seq=0, v=0.5, w=math.nan, controller="c", pose_seq=7))
+    k, v, w, valid = cli.classify(nan)  # type: ignore[misc]
+    assert (k, v, valid) == (7, 0.5, False) and math.isnan(w)
+    assert cli.classify(b"\xc1garbage") is None
+    import msgpack
+
+    assert cli.classify(msgpack.packb({"pose_seq": "7", "v": 1.0, "w": 0.0})) is None
+
+
+def test_plan_commands_and_placeholders() -> None:
+    robots = ["circle_base", "circle_repeat"]
+    ((argv, served),) = cli.plan_commands(["ctl", "--law", "mit"], "tcp/x:1", "zt", robots)
+    assert argv == [
+        "ctl", "--law", "mit", "--connect", "tcp/x:1", "--robot", "circle_base,circle_repeat",
+        "--prefix", "zt", "--timing", "lockstep",
+    ]  # fmt: skip
+    assert served == robots
+    each = cli.plan_commands(["sh", "-c", "bin -e {endpoint} -r {robot}"], "tcp/x:1", "zt", robots)
+    assert [a for a, _ in each] == [
+        ["sh", "-c", "bin -e tcp/x:1 -r circle_base"],
+        ["sh", "-c", "bin -e tcp/x:1 -r circle_repeat"],
+    ]
+    one = cli.plan_commands(["bin", "{robots}", "{prefix}", "{other}"], "e", "zt", robots)
+    assert one == [(["bin", "circle_base,circle_repeat", "zt", "{other}"], robots)]
+    for bad in (["--paths", "circle"], ["--paths", "square", "--", "x"], ["--", "{robot}{robots}"]):
+        with pytest.raises(SystemExit) as e:
+            cli.parse(bad)
+        assert e.value.code == 2
+
+
+# ---------------------------------------------------------------------------------------------
+# integration: real processes over Zenoh on loopback
+# ---------------------------------------------------------------------------------------------
+
+
+def certify(procs, tmp_path: Path, rt, *args: str, cmd: list[str]) -> tuple[int, dict, str]:
+    out = tmp_path / "report.json"
+    # latency is measured and reported, but a CI machine's pauses must not decide a test:
+    # the bound is the tick timeout here (a tick without an answer still fails it)
+    argv = rt.zentrack_argv("certify", "--json", str(out), "--latency-bound", "2", *args, "--")
+    child = procs.start([*argv, *cmd])
+    rc = child.wait(timeout=120)
+    doc = json.loads(out.read_text()) if out.exists() else {}
+    return rc, doc, child.text
+
+
+def verdicts(doc: dict) -> dict[tuple[str, str], str]:
+    return {(c["path"], c["check"]): c["verdict"] for c in doc["checks"]}
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("law", ["fixed", "mit", "fl", "paper"])
+def test_builtin_laws(procs, tmp_path: Path, rt, law: str) -> None:
+    rc, doc, text = certify(procs, tmp_path, rt, cmd=rt.zentrack_argv("controller", "--law", law))
+    v = verdicts(doc)
+    assert set(v) == {(p, c) for p in PATHS for c in ck.CHECKS}, text
+    failed = {k for k, x in v.items() if x == ck.FAIL}
+    if law == "paper":  # the printed rule adapts on absolute positions
+        assert failed == {(p, "translation") for p in PATHS}, text
+        assert rc == 1
+    else:
+        assert failed == set(), text
+        assert rc == 0
+    assert {x for (p, c), x in v.items() if c == "rotation_33"} == {ck.INFO}
+    assert doc["processes"] == [{"argv": doc["processes"][0]["argv"], "robots": 21, "rc": 0}]
+    assert all(r["answered"] == r["ticks"] == 101 for r in doc["runs"]), text
+    assert ("PASS" if rc == 0 else "FAIL") + ": " in text
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(("mode", "fails"), [("nonfinite", "limits"), ("crash", "robustness")])
+def test_misbehaving_controller(procs, tmp_path: Path, rt, mode: str, fails: str) -> None:
+    cmd = [sys.executable, str(SCRIPT), "--connect", "{endpoint}", "--robot", "{robot}"]
+    rc, doc, text = certify(
+        procs, tmp_path, rt, "--paths", "circle", cmd=[*cmd, "--misbehave", mode]
+    )
+    v = verdicts(doc)
+    assert rc == 1, text
+    assert v["circle", fails] == ck.FAIL, text
+    # the rest of what it does conforms: deterministic, invariant (linear: even under 33°)
+    for check in ("determinism", "translation", "rotation_90", "time_shift"):
+        assert v["circle", check] == ck.PASS, (check, text)
+    rot33 = next(c for c in doc["checks"] if c["check"] == "rotation_33")
+    assert rot33["verdict"] == ck.INFO and rot33["data"]["ok"], text
+    assert len(doc["processes"]) == len(ck.RUNS), "{robot}: one process per run"
+
+
+@pytest.mark.integration
+def test_a_command_that_never_becomes_alive_is_a_harness_error(procs, tmp_path: Path, rt) -> None:
+    rc, doc, text = certify(
+        procs, tmp_path, rt, "--paths", "circle", cmd=[sys.executable, "-c", "print('bye')"]
+    )
+    assert rc == 2 and doc == {}, text
+    assert "exited with 0 before its liveliness token" in text and "bye" in text
