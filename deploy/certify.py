@@ -370,8 +370,11 @@ class Harness:
             self.live[rec.robot] = lv
             if kind.robust:
                 self.intruders[intruder.robot] = rec.robot
-        pose_pub = self.session.declare_publisher(keys.pose)
-        ref_pub = self.session.declare_publisher(keys.reference)
+        import zenoh
+
+        block = zenoh.CongestionControl.BLOCK  # as the components' publishers: never dropped
+        pose_pub = self.session.declare_publisher(keys.pose, congestion_control=block)
+        ref_pub = self.session.declare_publisher(keys.reference, congestion_control=block)
         p0 = initial_pose(spec)
         x0, y0, th0 = tf.pose(p0.x, p0.y, p0.theta)
         rs = RobotState(plant_init(spec.plant, BasePose(x0, y0, th0), 0), sup.init(name))
@@ -600,6 +603,9 @@ def main(argv: list[str] | None = None) -> int:
             out = stack.enter_context(tempfile.TemporaryFile())
         try:
             return certify(args, cmd, out)
+        except KeyboardInterrupt:  # the children were stopped on the way out
+            print("zentrack certify: interrupted", file=sys.stderr)
+            return 130
         except HarnessError as e:
             print(f"zentrack certify: {e}", file=sys.stderr)
             out.flush()
