@@ -162,7 +162,8 @@ def bad_inputs(
         elif kind == "not_a_map":
             out.append((kind, keys.pose, msgpack.packb([p["x"], p["y"], p["theta"]])))
         elif kind == "wrong_type":
-            out.append((kind, keys.pose, _pack({**p, "seq": STRAY_SEQ + k, "x": str(p["x"])})))
+            wrong = {**p, "seq": STRAY_SEQ + k, "x": str(p["x"] + 1.0)}  # answered: stray
+            out.append((kind, keys.pose, _pack(wrong)))
         elif kind == "nan_pose":
             out.append((kind, keys.pose, _pack({**p, "x": math.nan})))
         elif kind == "inf_ref":

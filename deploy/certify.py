@@ -534,10 +534,12 @@ def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
             harness.drive(kind, rec, spec, names[robot], of[robot], T, args.tick_timeout)
         t_runs = time.monotonic()
     finally:
+        t_stop = time.monotonic()
         stop_children(children)
         harness.close()
         with contextlib.suppress(Exception):
             session.close()
+        t_end = time.monotonic()
     limits = LimitParams()
     checks = []
     for path in args.paths:
@@ -557,7 +559,8 @@ def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
         f"certify: {shlex.join(cmd)} — controller {', '.join(controllers)}; "
         f"{len(args.paths)} paths × {len(ck.RUNS)} runs × {ticks} ticks; "
         f"{len(children)} process{'es' if len(children) != 1 else ''} "
-        f"(ready {t_ready - t0:.2f} s, runs {t_runs - t_ready:.2f} s)"
+        f"(ready {t_ready - t0:.2f} s, runs {t_runs - t_ready:.2f} s, "
+        f"stopped {t_end - t_stop:.2f} s)"
     )
     print(ck.render(checks))
     failed = [c for c in checks if c.verdict == ck.FAIL]

@@ -213,7 +213,11 @@ def certify(procs, tmp_path: Path, rt, *args: str, cmd: list[str]) -> tuple[int,
     out = tmp_path / "report.json"
     # latency is measured and reported, but a CI machine's pauses must not decide a test:
     # the bound is the tick timeout here (a tick without an answer still fails it)
-    argv = rt.zentrack_argv("certify", "--json", str(out), "--latency-bound", "2", *args, "--")
+    # 4 s of robot time (41 ticks; the CLI's default is 10 s): the printed law leaves the
+    # translated run's commands at tick 2 already, and every bad-input kind is sent ≥ 9 times
+    argv = rt.zentrack_argv(
+        "certify", "--json", str(out), "--latency-bound", "2", "--duration", "4", *args, "--"
+    )
     child = procs.start([*argv, *cmd])
     rc = child.wait(timeout=120)
     doc = json.loads(out.read_text()) if out.exists() else {}
@@ -239,7 +243,7 @@ def test_builtin_laws(procs, tmp_path: Path, rt, law: str) -> None:
         assert rc == 0
     assert {x for (p, c), x in v.items() if c == "rotation_33"} == {ck.INFO}
     assert doc["processes"] == [{"argv": doc["processes"][0]["argv"], "robots": 21, "rc": 0}]
-    assert all(r["answered"] == r["ticks"] == 101 for r in doc["runs"]), text
+    assert all(r["answered"] == r["ticks"] == 41 for r in doc["runs"]), text
     assert ("PASS" if rc == 0 else "FAIL") + ": " in text
 
 
