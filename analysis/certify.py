@@ -213,6 +213,8 @@ class RunRecord:
     duplicates: int = 0
     #: answers to a pose_seq that was no good tick of this run, or on the intruder's keys
     stray: int = 0
+    #: answers that came after their tick's timeout (the tick counts as unanswered)
+    late: int = 0
     #: malformed messages sent (robustness run)
     bad_sent: int = 0
     #: ticks driven before the run was cut short, and why (the controller exited …)
@@ -500,6 +502,7 @@ def report(checks: Sequence[Check], records: Iterable[RunRecord], **meta: Any) -
             "invalid": r.invalid,
             "duplicates": r.duplicates,
             "stray": r.stray,
+            "late": r.late,
             "bad_sent": r.bad_sent,
             "aborted": r.aborted,
             "latency_p50": percentile(r.latency, 50),

@@ -245,7 +245,6 @@ class Live:
     rec: ck.RunRecord
     put_at: dict[int, float] = field(default_factory=dict)
     open_tick: int | None = None
-    late: int = 0
 
 
 class Harness:
@@ -315,7 +314,7 @@ class Harness:
                 elif rec.cmds[k] is not None:
                     rec.duplicates += 1
                 elif lv.open_tick != k:
-                    lv.late += 1
+                    rec.late += 1
                 else:
                     rec.cmds[k] = (v, w)
                     rec.latency.append(now - lv.put_at[k])

@@ -8,6 +8,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -21,9 +22,13 @@ SCRIPT = Path(__file__).parent / "data" / "certify_controller.py"
 PATHS = ("circle", "lemniscate", "lissajous")
 
 
-def rec(run: str, cmds: list, **kw: object) -> ck.RunRecord:
-    r = ck.RunRecord("circle", run, f"circle_{run}", len(cmds), cmds=list(cmds), **kw)  # type: ignore[arg-type]
-    r.latency = kw.get("latency", [0.001] * r.answered)  # type: ignore[assignment]
+def rec(run: str, cmds: list, latency: list[float] | None = None, **kw: Any) -> ck.RunRecord:
+    """A hand-made run record of the circle path (``kw``: its counters, ``aborted``)."""
+    r = ck.RunRecord("circle", run, f"circle_{run}", len(cmds), cmds=list(cmds))
+    for name, value in kw.items():
+        assert hasattr(r, name), name
+        setattr(r, name, value)
+    r.latency = [0.001] * r.answered if latency is None else latency
     return r
 
 
