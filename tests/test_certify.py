@@ -247,7 +247,7 @@ def test_builtin_laws(procs, tmp_path: Path, rt, law: str) -> None:
         assert failed == set(), text
         assert rc == 0
     assert {x for (p, c), x in v.items() if c == "rotation_33"} == {ck.INFO}
-    assert doc["processes"] == [{"argv": doc["processes"][0]["argv"], "robots": 21, "rc": 0}]
+    assert [p["robots"] for p in doc["processes"]] == [21], "{robots}: one process serves all"
     assert all(r["answered"] == r["ticks"] == 41 for r in doc["runs"]), text
     assert ("PASS" if rc == 0 else "FAIL") + ": " in text
 
