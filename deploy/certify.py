@@ -245,6 +245,8 @@ class Live:
     rec: ck.RunRecord
     put_at: dict[int, float] = field(default_factory=dict)
     open_tick: int | None = None
+    #: ticks whose answer the robot's strict decoder would refuse (not applied: a timeout)
+    refused: set[int] = field(default_factory=set)
 
 
 class Harness:
@@ -318,6 +320,8 @@ class Harness:
                 else:
                     rec.cmds[k] = (v, w)
                     rec.latency.append(now - lv.put_at[k])
+                    if not valid:
+                        lv.refused.add(k)
             self.cond.notify_all()
 
     # ---- readiness ------------------------------------------------------------------------
@@ -419,7 +423,7 @@ class Harness:
                     lv.open_tick = None
                     cmd = rec.cmds[k]
                 sv = rs.sv
-                if cmd is not None:
+                if cmd is not None and k not in lv.refused:
                     sv = sup.on_cmd(sv, name, cmd[0], cmd[1], k, stamp)
                     misses = 0
                 else:
