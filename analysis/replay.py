@@ -1,0 +1,619 @@
+"""Replay and what-if from a log (pure: a :class:`~zentrack.analysis.log.RunLog` in, arrays and
+plain tables out; the CLI is ``deploy/replay_cmd.py``; docs/replay.md).
+
+**Open loop** (:func:`open_loop`): the logged poses and references of one robot, tick by tick,
+through a law — the logged controller's own (its parameters from the log's scenario, as the
+controller process built them: :func:`~zentrack.control.spec.law_params`) or another one, or
+the same one with changed parameters — and its commands diffed tick by tick against the logged
+commands of that controller.  The replayed controller steps on exactly the ticks the logged one
+answered (a Twist or ControllerState of that tick is in the log): drop-out ticks (no pose) and
+ticks it did not answer (realtime staleness, a controller started late, a gap while it was
+restarted) are not stepped, as the process did not step.  A controller *process* that started
+after tick 0 (``start_at``, a hot-swapped one) or was restarted (its Twist ``seq`` starts at 0
+again) begins with the law's initial state at its first answered tick — what a new process
+does; a controller whose first logged answer has ``seq`` > 0 (the log does not hold its
+start: a logger started late, a piece missing) is seeded from the logged ControllerState of
+that tick (:func:`state_from_log`: the state fields the message carries, ``kx``/``ky`` and the
+law's extras), else from the initial state (with a note).
+
+**Closed loop** (:func:`closed_loop`): the robot re-simulated from the log's first pose with a
+chosen plant (the scenario's, a plant table, an identified one) and law.  :func:`report`
+compares the logged, open-loop and closed-loop runs (metrics of ``analysis/metrics.py``, ρ over
+time, the closed loop's distance from the logged path).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from zentrack.analysis.align import align_seq, robot_started_in_log, tick_grid, to_result
+from zentrack.analysis.log import Channel, RunLog
+from zentrack.analysis.metrics import METRIC_NAMES, result_row, tracking_metrics
+from zentrack.analysis.table import left_of, markdown, sig
+from zentrack.control.config import ConfigError, convert
+from zentrack.control.laws import Controller, PoseIn, RefIn, get_law
+from zentrack.control.limits import limit
+from zentrack.control.plant import PlantParams
+from zentrack.control.simulate import SimResult, simulate_robot
+from zentrack.control.spec import ControllerSpec, RobotSpec, StartParams, law_params
+
+#: commands equal to this (absolute, m/s and rad/s) count as reproduced
+TOL = 1e-9
+
+_ROBOT_FIELDS = frozenset(f.name for f in fields(RobotSpec))
+_CONTROLLER_FIELDS = frozenset(f.name for f in fields(ControllerSpec))
+
+
+class ReplayError(ValueError):
+    """A log that cannot be replayed as asked; the message says why."""
+
+
+# ---------------------------------------------------------------------------------------------
+# what the log says about a robot
+# ---------------------------------------------------------------------------------------------
+
+
+def pick_robot(log: RunLog, robot: str | None) -> str:
+    """``robot`` if the log has its poses; without one, the log's only robot."""
+    have = sorted(n for n, r in log.robots.items() if r.pose is not None and r.pose.msgs)
+    if robot is None:
+        if len(have) != 1:
+            raise ReplayError(
+                f"{log.path}: give --robot (robots with poses in the log: {have or 'none'})"
+            )
+        return have[0]
+    if robot not in have:
+        raise ReplayError(f"{log.path}: no robot {robot!r} in the log (robots with poses: {have})")
+    return robot
+
+
+def _robot_table(log: RunLog, robot: str) -> dict[str, Any] | None:
+    for r in (log.scenario or {}).get("robots", []) or []:
+        if isinstance(r, dict) and r.get("name") == robot:
+            return r
+    return None
+
+
+def robot_spec(log: RunLog, robot: str) -> RobotSpec:
+    """The robot's specification from the log's scenario table (the resolved scenario the
+    launcher recorded; the fields of :class:`RobotSpec` only).  A log without a scenario (a
+    bridge log of another tool, say) gives the defaults with the log's ``a``."""
+    doc = _robot_table(log, robot)
+    if doc is None:
+        return RobotSpec(name=robot, a=log.a(robot))
+    table = {k: v for k, v in doc.items() if k in _ROBOT_FIELDS}
+    table["controllers"] = [
+        {k: v for k, v in c.items() if k in _CONTROLLER_FIELDS}
+        for c in doc.get("controllers", []) or []
+        if isinstance(c, dict)
+    ]
+    try:
+        return convert(table, RobotSpec, at=f"scenario robots.{robot}")
+    except (ConfigError, ValueError) as e:
+        raise ReplayError(f"{log.path}: the log's scenario does not load: {e}") from None
+
+
+def logged_law(log: RunLog, robot: str, controller: str) -> str | None:
+    """The law a logged controller ran: its ControllerState's ``law``, else the scenario's."""
+    st = log.robots[robot].state.get(controller)
+    if st is not None:
+        for m in st.msgs[:1]:
+            law = getattr(m, "law", None)
+            if law:
+                return str(law)
+    for c in robot_spec(log, robot).controllers:
+        if c.name == controller:
+            return c.law
+    return None
+
+
+def pick_controller(log: RunLog, robot: str, controller: str | None, law: str | None) -> str:
+    """The logged controller to diff against: ``controller``; else the only one; else the one
+    running ``law``; else the one selected first."""
+    r = log.robots[robot]
+    names = sorted(set(r.cmd) | set(r.state))
+    if not names:
+        raise ReplayError(f"{log.path}: robot {robot!r} has no logged controller commands")
+    if controller is not None:
+        if controller not in r.cmd:
+            raise ReplayError(
+                f"{log.path}: robot {robot!r} has no commands of controller {controller!r} "
+                f"(has {names})"
+            )
+        return controller
+    if len(names) == 1:
+        return names[0]
+    if law is not None:
+        same = [n for n in names if logged_law(log, robot, n) == law]
+        if len(same) == 1:
+            return same[0]
+    sel = to_result(log, robot).selected
+    if sel and sel[0] in names:
+        return sel[0]
+    raise ReplayError(f"{log.path}: robot {robot!r} has several controllers {names}: give one")
+
+
+def controller_spec(
+    log: RunLog, robot: str, controller: str, law: str, overrides: dict[str, Any] | None
+) -> ControllerSpec:
+    """The replayed controller: the logged entry's parameters when the law is the logged one
+    (as the controller process does), then ``overrides``."""
+    params: dict[str, Any] = {}
+    for c in robot_spec(log, robot).controllers:
+        if c.name == controller and c.law == law:
+            params = dict(c.params)
+    try:
+        return ControllerSpec(name=controller, law=law, params={**params, **(overrides or {})})
+    except ValueError as e:
+        raise ReplayError(str(e)) from None
+
+
+# ---------------------------------------------------------------------------------------------
+# open loop
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class OpenLoop:
+    """The replay of one controller over the logged poses and references."""
+
+    robot: str
+    controller: str
+    law: str
+    logged_law: str | None
+    params: dict[str, Any]
+    tol: float
+    t: np.ndarray
+    ticks: np.ndarray
+    #: the logged commands of ``controller`` (NaN where it did not answer, or the log lost it)
+    logged: dict[str, np.ndarray]
+    #: the replayed law's outputs (NaN where it was not stepped): v, w, ex, ey, kx, ky
+    replay: dict[str, np.ndarray]
+    #: where the replayed controller started from its initial state / a logged state
+    starts: list[dict[str, Any]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    dropouts: int = 0
+
+    @property
+    def dv(self) -> np.ndarray:
+        return self.replay["v"] - self.logged["v"]
+
+    @property
+    def dw(self) -> np.ndarray:
+        return self.replay["w"] - self.logged["w"]
+
+    def compared(self) -> np.ndarray:
+        return np.isfinite(self.dv) & np.isfinite(self.dw)
+
+    def summary(self) -> dict[str, Any]:
+        ok = self.compared()
+        dv, dw = np.abs(self.dv[ok]), np.abs(self.dw[ok])
+        bad = np.nonzero((np.abs(self.dv) > self.tol) | (np.abs(self.dw) > self.tol))[0]
+        first = int(bad[0]) if len(bad) else None
+        return {
+            "robot": self.robot,
+            "controller": self.controller,
+            "law": self.law,
+            "logged_law": self.logged_law,
+            "params": self.params,
+            "ticks": len(self.ticks),
+            "stepped": int(np.count_nonzero(np.isfinite(self.replay["v"]))),
+            "compared": int(np.count_nonzero(ok)),
+            "dropouts": self.dropouts,
+            "max_dv": float(dv.max()) if len(dv) else math.nan,
+            "max_dw": float(dw.max()) if len(dw) else math.nan,
+            "tol": self.tol,
+            "differing": len(bad),
+            "first_diff_tick": None if first is None else int(self.ticks[first]),
+            "first_diff_t": None if first is None else float(self.t[first]),
+            "reproduced": len(bad) == 0 and bool(ok.any()),
+            "starts": self.starts,
+            "notes": self.notes,
+        }
+
+
+def state_from_log(ctrl: Controller, msg: Any) -> Any:
+    """The law's initial state with every field the logged ControllerState carries for that
+    tick (``kx``, ``ky`` and the law's extras of the same name): the built-in laws log the
+    state they stepped from (gains in use, the model errors and sensitivities before the
+    update), so the replay continues exactly; counters (guards, projections) are logged after
+    the step and do not act on the commands."""
+    state = ctrl.law.init(ctrl.params)
+    try:
+        names = {f.name for f in fields(state)}
+    except TypeError:  # not a dataclass: nothing to seed
+        return state
+    known: dict[str, Any] = {"kx": msg.kx, "ky": msg.ky, **(msg.extra or {})}
+    changes: dict[str, Any] = {}
+    for k in names & set(known):
+        cur = getattr(state, k)
+        if isinstance(cur, int) and not isinstance(cur, bool):
+            continue  # counters: after the step, and without effect on the command
+        changes[k] = float(known[k])
+    return replace(state, **changes) if changes else state
+
+
+def _segments(tw: Channel | None, st: Channel | None) -> list[tuple[int, int]]:
+    """``(first pose_seq, its Twist seq)`` of each run of the controller process: a new one
+    where its Twist seq does not grow (a restarted process counts from 0)."""
+    ch = tw if tw is not None and tw.msgs else st
+    if ch is None or not ch.msgs:
+        return []
+    seq = ch.col("seq", np.int64)
+    ps = ch.col("pose_seq", np.int64)
+    new = np.ones(len(seq), dtype=bool)
+    new[1:] = seq[1:] <= seq[:-1]
+    return [(int(ps[i]), int(seq[i])) for i in np.nonzero(new)[0]]
+
+
+def open_loop(
+    log: RunLog,
+    robot: str | None = None,
+    law: str | None = None,
+    params: dict[str, Any] | None = None,
+    controller: str | None = None,
+    tol: float = TOL,
+) -> OpenLoop:
+    """Replay ``law`` (default: the logged controller's) over the logged poses and references
+    of ``robot`` and diff its commands against the logged ``controller``'s."""
+    robot = pick_robot(log, robot)
+    controller = pick_controller(log, robot, controller, law)
+    was = logged_law(log, robot, controller)
+    law = law or was
+    if law is None:
+        raise ReplayError(f"{log.path}: the law of {robot}/{controller} is not in the log: give --law")
+    get_law(law)
+    spec = robot_spec(log, robot)
+    cspec = controller_spec(log, robot, controller, law, params)
+    try:
+        p = law_params(spec, cspec, log.T())
+    except (ConfigError, ValueError) as e:
+        raise ReplayError(f"{law}: {e}") from None
+    ctrl = Controller(get_law(law), p)
+    r = log.robots[robot]
+    assert r.pose is not None
+    ticks, t, pi = tick_grid(log, r.pose, robot_started_in_log(r))
+    n = len(ticks)
+    notes: list[str] = []
+    if len(np.unique(r.pose.col("seq", np.int64))) < len(r.pose.msgs):
+        notes.append("poses with the same seq (a restarted robot?): the last one of each is used")
+    ref_i = _by_tick(r.reference, ticks)
+    tw, st = r.cmd.get(controller), r.state.get(controller)
+    tw_i, st_i = _by_tick(tw, ticks), _by_tick(st, ticks)
+    answered = (tw_i >= 0) | (st_i >= 0)
+    logged = {k: _take(tw.col(k), tw_i) if tw else np.full(n, math.nan) for k in ("v", "w")}
+    out = {k: np.full(n, math.nan) for k in ("v", "w", "ex", "ey", "kx", "ky")}
+    starts = {ps: s for ps, s in _segments(tw, st)}
+    starts_done: list[dict[str, Any]] = []
+    pcols = [r.pose.col(k) for k in ("x", "y", "theta", "v", "w")]
+    rcols = [r.reference.col(k) for k in RefIn._fields] if r.reference else []
+    missing_ref = 0
+    for i in range(n):
+        k = int(ticks[i])
+        if k in starts:
+            seq0 = starts[k]
+            how = "initial state"
+            if seq0 > 0 and law == was and st_i[i] >= 0 and st is not None:
+                ctrl.state = state_from_log(ctrl, st.msgs[st_i[i]])
+                how = "logged state"
+            else:
+                ctrl.reset()
+                if seq0 > 0:
+                    notes.append(
+                        f"tick {k}: the log does not hold the controller's start (Twist seq "
+                        f"{seq0}) and no logged state to seed from: started from the initial state"
+                    )
+            starts_done.append({"tick": k, "t": float(t[i]), "from": how, "twist_seq": seq0})
+        if not answered[i]:
+            continue
+        if pi[i] < 0 or ref_i[i] < 0:
+            missing_ref += 1
+            continue
+        j, q = pi[i], ref_i[i]
+        pose = PoseIn(*(float(c[j]) for c in pcols))
+        ref = RefIn(*(float(c[q]) for c in rcols))
+        o = ctrl.step(pose, ref)
+        for key in out:
+            out[key][i] = getattr(o, key)
+    if missing_ref:
+        notes.append(
+            f"{missing_ref} answered tick(s) without their pose or reference in the log: not stepped"
+        )
+    dropouts = int(np.count_nonzero(pi < 0))
+    return OpenLoop(
+        robot=robot,
+        controller=controller,
+        law=law,
+        logged_law=was,
+        params=_plain(p),
+        tol=tol,
+        t=t,
+        ticks=ticks,
+        logged=logged,
+        replay=out,
+        starts=starts_done,
+        notes=notes,
+        dropouts=dropouts,
+    )
+
+
+def _by_tick(ch: Channel | None, ticks: np.ndarray) -> np.ndarray:
+    if ch is None or not ch.msgs or not ch.has("pose_seq"):
+        return np.full(len(ticks), -1, dtype=np.int64)
+    return align_seq(ticks, ch.col("pose_seq", np.int64))
+
+
+def _take(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    out = np.full(len(idx), math.nan)
+    ok = idx >= 0
+    out[ok] = values[idx[ok]]
+    return out
+
+
+def _plain(p: Any) -> dict[str, Any]:
+    try:
+        return {f.name: getattr(p, f.name) for f in fields(p)}
+    except TypeError:
+        return {}
+
+
+# ---------------------------------------------------------------------------------------------
+# closed loop
+# ---------------------------------------------------------------------------------------------
+
+
+def load_plant_table(doc: dict[str, Any], where: str = "plant") -> PlantParams:
+    """A plant table (a ``[robots.plant]`` / sweep ``[[plants]]`` table, or a file holding one
+    under ``[plant]``) as :class:`PlantParams`; a sweep variant's ``label``/``name`` dropped."""
+    if isinstance(doc.get("plant"), dict):
+        doc = doc["plant"]
+    table = {k: v for k, v in doc.items() if k not in ("label", "name")}
+    try:
+        return convert(table, PlantParams, at=where)
+    except (ConfigError, ValueError) as e:
+        raise ReplayError(str(e)) from None
+
+
+def closed_loop(
+    log: RunLog,
+    robot: str | None = None,
+    law: str | None = None,
+    params: dict[str, Any] | None = None,
+    controller: str | None = None,
+    plant: PlantParams | None = None,
+) -> SimResult:
+    """The robot re-simulated in process from the log's first pose (at its tick, at rest) for
+    the log's duration with ``plant`` (default: the scenario's) under ``law`` alone (default:
+    the logged controller's, its parameters from the scenario, then ``params``)."""
+    robot = pick_robot(log, robot)
+    controller = pick_controller(log, robot, controller, law)
+    law = law or logged_law(log, robot, controller)
+    if law is None:
+        raise ReplayError(f"{log.path}: the law of {robot}/{controller} is not in the log: give --law")
+    r = log.robots[robot]
+    assert r.pose is not None
+    ticks, _, pi = tick_grid(log, r.pose, robot_started_in_log(r))
+    if int(ticks[0]) != 0:
+        raise ReplayError(
+            f"{log.path}: robot {robot!r}'s log starts at tick {int(ticks[0])}, not 0: a closed "
+            "loop re-simulates a run from its start"
+        )
+    spec = robot_spec(log, robot)
+    if _robot_table(log, robot) is None:
+        raise ReplayError(f"{log.path}: no scenario in the log: the trajectory is unknown")
+    first = r.pose.msgs[int(pi[pi >= 0][0])]
+    cspec = controller_spec(log, robot, controller, law, params)
+    run = replace(
+        spec,
+        start=StartParams(x=first.x, y=first.y, theta=first.theta),  # type: ignore[attr-defined]
+        controllers=(cspec,),
+        selected=controller,
+        plant=spec.plant if plant is None else plant,
+    )
+    T = log.T()
+    seed = (log.scenario or {}).get("seed", 0)
+    return simulate_robot(run, T=T, duration=float(ticks[-1]) * T, seed=int(seed or 0))
+
+
+def path_error(a: SimResult, b: SimResult) -> dict[str, float]:
+    """Distance between two runs' base positions tick by tick (ticks both have): RMS, max,
+    final [m]."""
+    n = min(len(a.t), len(b.t))
+    d = np.hypot(a.pose["x"][:n] - b.pose["x"][:n], a.pose["y"][:n] - b.pose["y"][:n])
+    d = d[np.isfinite(d)]
+    if not len(d):
+        return {"rms": math.nan, "max": math.nan, "final": math.nan}
+    return {"rms": float(np.sqrt(np.mean(d * d))), "max": float(d.max()), "final": float(d[-1])}
+
+
+# ---------------------------------------------------------------------------------------------
+# the report
+# ---------------------------------------------------------------------------------------------
+
+
+def _rho(res: SimResult) -> np.ndarray:
+    return np.hypot(res.ref["x"] - res.h["x"], res.ref["y"] - res.h["y"])
+
+
+def open_loop_row(log: RunLog, ol: OpenLoop) -> dict[str, Any]:
+    """The metrics of the open-loop replay: ρ is the logged one (the poses are the log's); the
+    velocity metrics are of the replayed commands after the robot's velocity limits."""
+    res = to_result(log, ol.robot)
+    lim = robot_spec(log, ol.robot).safety.limits
+    ok = np.isfinite(ol.replay["v"])
+    v = np.where(ok, ol.replay["v"], 0.0)
+    w = np.where(ok, ol.replay["w"], 0.0)
+    lv, lw, sv, sw = (np.empty(len(v)) for _ in range(4))
+    for i in range(len(v)):
+        out = limit(float(v[i]), float(w[i]), lim)
+        lv[i], lw[i], sv[i], sw[i] = out.v, out.w, out.sat_v and ok[i], out.sat_w and ok[i]
+    m = tracking_metrics(
+        res.t,
+        res.ref["x"] - res.h["x"],
+        res.ref["y"] - res.h["y"],
+        lv[ok],
+        lw[ok],
+        sv.astype(bool),
+        sw.astype(bool),
+        ol.replay["kx"],
+        ol.replay["ky"],
+    )
+    return {"robot": ol.robot, "controller": f"{ol.controller}:{ol.law}", "trajectory": res.trajectory, **m}
+
+
+@dataclass
+class Report:
+    """Logged vs open-loop vs closed-loop, as JSON-able data and Markdown."""
+
+    data: dict[str, Any]
+
+    def markdown(self) -> str:
+        d = self.data
+        s = d["open_loop"]
+        lines = [
+            f"# Replay of {d['log']} — robot {s['robot']}, controller {s['controller']}",
+            "",
+            f"Law replayed: `{s['law']}` (logged: `{s['logged_law']}`), parameters "
+            f"{_params_text(s['params'])}.",
+            "",
+            "## Open loop: the logged poses and references through the law",
+            "",
+            f"- ticks {s['ticks']}, stepped {s['stepped']}, compared {s['compared']}, "
+            f"drop-outs {s['dropouts']}",
+            f"- max |Δv| = {sig(s['max_dv'])} m/s, max |Δω| = {sig(s['max_dw'])} rad/s "
+            f"(tolerance {s['tol']:g})",
+            "- "
+            + (
+                "commands reproduced on every compared tick"
+                if s["reproduced"]
+                else f"{s['differing']} tick(s) differ; the first at tick {s['first_diff_tick']} "
+                f"(t = {sig(s['first_diff_t'])} s)"
+            ),
+        ]
+        lines += [f"- started at tick {x['tick']} from the {x['from']}" for x in s["starts"]]
+        lines += [f"- note: {n}" for n in s["notes"]]
+        rows = d["rows"]
+        cols = ["run", *METRIC_NAMES]
+        lines += ["", "## Metrics", ""]
+        lines.append(
+            markdown(
+                cols,
+                [[r["run"], *(sig(r.get(c)) for c in METRIC_NAMES)] for r in rows],
+                left_of(1),
+            )
+        )
+        if d.get("closed_loop"):
+            c = d["closed_loop"]
+            pe = c["path_error"]
+            lines += [
+                "",
+                "## Closed loop",
+                "",
+                f"Re-simulated from the first logged pose with the {c['plant_source']} plant "
+                f"({_params_text(c['plant'])}).",
+                "",
+                f"Distance from the logged path: RMS {sig(pe['rms'])} m, max {sig(pe['max'])} m, "
+                f"final {sig(pe['final'])} m.",
+            ]
+        return "\n".join(lines) + "\n"
+
+
+def _params_text(p: dict[str, Any]) -> str:
+    return ", ".join(f"{k} = {v}" for k, v in p.items()) or "defaults"
+
+
+def report(
+    log: RunLog,
+    ol: OpenLoop,
+    cl: SimResult | None = None,
+    plant: PlantParams | None = None,
+    plant_source: str = "scenario",
+) -> Report:
+    logged = to_result(log, ol.robot)
+    rows = [{"run": "logged", **result_row(logged)}, {"run": "open loop", **open_loop_row(log, ol)}]
+    data: dict[str, Any] = {
+        "log": str(log.path),
+        "open_loop": ol.summary(),
+        "rows": rows,
+        "series": {
+            "t": logged.t.tolist(),
+            "rho_logged": _rho(logged).tolist(),
+            "dv": ol.dv.tolist(),
+            "dw": ol.dw.tolist(),
+        },
+    }
+    if cl is not None:
+        rows.append({"run": "closed loop", **result_row(cl)})
+        data["series"]["rho_closed"] = _rho(cl).tolist()
+        data["closed_loop"] = {
+            "plant_source": plant_source,
+            "plant": _plain(plant) if plant is not None else {},
+            "path_error": path_error(cl, logged),
+        }
+    return Report(_jsonable(data))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def figure(rep: Report, path: Path) -> Path:
+    """ρ over time (logged, closed loop) and the open loop's command differences, one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = rep.data["series"]
+    t = np.asarray(s["t"], dtype=float)
+
+    def arr(key: str) -> np.ndarray:
+        return np.asarray([math.nan if v is None else v for v in s[key]], dtype=float)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a1.plot(t, arr("rho_logged"), label="logged")
+    if "rho_closed" in s:
+        a1.plot(t[: len(s["rho_closed"])], arr("rho_closed"), label="closed loop", ls="--")
+    a1.set_ylabel("ρ [m]")
+    a1.legend()
+    a2.plot(t, arr("dv"), label="Δv [m/s]")
+    a2.plot(t, arr("dw"), label="Δω [rad/s]")
+    a2.set_ylabel("replayed − logged")
+    a2.set_xlabel("t [s]")
+    a2.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+__all__ = [
+    "TOL",
+    "OpenLoop",
+    "ReplayError",
+    "Report",
+    "closed_loop",
+    "figure",
+    "load_plant_table",
+    "open_loop",
+    "path_error",
+    "pick_robot",
+    "report",
+    "robot_spec",
+    "state_from_log",
+]
