@@ -266,7 +266,9 @@ def open_loop(
     was = logged_law(log, robot, controller)
     law = law or was
     if law is None:
-        raise ReplayError(f"{log.path}: the law of {robot}/{controller} is not in the log: give --law")
+        raise ReplayError(
+            f"{log.path}: the law of {robot}/{controller} is not in the log: give --law"
+        )
     get_law(law)
     spec = robot_spec(log, robot)
     cspec = controller_spec(log, robot, controller, law, params)
@@ -394,7 +396,9 @@ def closed_loop(
     controller = pick_controller(log, robot, controller, law)
     law = law or logged_law(log, robot, controller)
     if law is None:
-        raise ReplayError(f"{log.path}: the law of {robot}/{controller} is not in the log: give --law")
+        raise ReplayError(
+            f"{log.path}: the law of {robot}/{controller} is not in the log: give --law"
+        )
     r = log.robots[robot]
     assert r.pose is not None
     ticks, _, pi = tick_grid(log, r.pose, robot_started_in_log(r))
@@ -463,7 +467,12 @@ def open_loop_row(log: RunLog, ol: OpenLoop) -> dict[str, Any]:
         ol.replay["kx"],
         ol.replay["ky"],
     )
-    return {"robot": ol.robot, "controller": f"{ol.controller}:{ol.law}", "trajectory": res.trajectory, **m}
+    return {
+        "robot": ol.robot,
+        "controller": f"{ol.controller}:{ol.law}",
+        "trajectory": res.trajectory,
+        **m,
+    }
 
 
 @dataclass
@@ -523,6 +532,12 @@ class Report:
         return "\n".join(lines) + "\n"
 
 
+def _changed(p: PlantParams) -> dict[str, Any]:
+    """The plant's fields that differ from the defaults (the ideal kinematic plant)."""
+    base = _plain(PlantParams())
+    return {k: v for k, v in _plain(p).items() if v != base.get(k)} or {"model": p.model}
+
+
 def _params_text(p: dict[str, Any]) -> str:
     return ", ".join(f"{k} = {v}" for k, v in p.items()) or "defaults"
 
@@ -552,7 +567,7 @@ def report(
         data["series"]["rho_closed"] = _rho(cl).tolist()
         data["closed_loop"] = {
             "plant_source": plant_source,
-            "plant": _plain(plant) if plant is not None else {},
+            "plant": _changed(plant) if plant is not None else {},
             "path_error": path_error(cl, logged),
         }
     return Report(_jsonable(data))

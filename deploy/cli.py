@@ -29,6 +29,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "router": ("zentrack.components.router", "a Zenoh router process (loopback, scouting off)"),
     "analyze": ("zentrack.analysis.cli", "metrics table, paper figures and report from a log"),
     "compare": ("zentrack.analysis.compare", "metrics of several logs side by side"),
+    "replay": ("zentrack.deploy.replay_cmd", "replay a log through a law: diff, what-if, re-sim"),
+    "identify": ("zentrack.deploy.identify_cmd", "identify a robot's plant from a log (TOML)"),
     "export": ("zentrack.analysis.export", "rewrite a log as JSON-encoded MCAP (Foxglove)"),
     "recover": ("zentrack.analysis.recover", "recover a log cut short (e.g. after SIGKILL)"),
     "sweep": ("zentrack.deploy.sweep", "run a grid of scenarios in lockstep, one table"),

@@ -1,0 +1,102 @@
+"""``zentrack identify LOG [--robot R] [--model kinematic|dynamic] [--max-delay N]
+[--out plant.toml] [--json]``: a robot's plant identified from its log.
+
+Fits the command delay (whole ticks), the static gains and the velocity time constants (and,
+where the log identifies them, the dynamic model's cross terms θ3, θ5) from the Applied
+commands and the measured velocities; prints the fit, its residuals and the pose drift of the
+identified plant re-simulating the log's commands; ``--out`` writes the plant table (TOML,
+usable as ``[robots.plant]``, as a sweep's ``[[plants]]`` entry with a ``label``, and as
+``zentrack replay --plant``).  The fitting is ``analysis/identify.py``; docs/replay.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import tomli_w
+
+from zentrack.analysis.identify import Identification, identify
+from zentrack.analysis.log import read_log
+from zentrack.analysis.replay import ReplayError
+from zentrack.analysis.table import left_of, sig, text
+
+
+def toml_text(ident: Identification, source: str) -> str:
+    """The plant table with a comment header saying where it comes from and how well it fits."""
+    d = ident.as_dict()
+    head = [
+        f"# plant of robot {ident.robot} identified from {source} (zentrack identify, "
+        f"model {ident.model})",
+        f"# delay {ident.delay_ticks} ticks; gain v {sig(ident.v.gain, 4)}, ω "
+        f"{sig(ident.w.gain, 4)}; τ v {sig(ident.v.tau, 4)} s, ω {sig(ident.w.tau, 4)} s",
+        f"# residual RMS v {sig(ident.v.sim_residual)} m/s, ω {sig(ident.w.sim_residual)} rad/s "
+        f"(simulated); pose drift RMS {sig(d['drift']['rms'])} m "
+        f"(nominal plant {sig(d['drift_nominal']['rms'])} m)",
+        "# usable as [robots.plant] in a scenario or, with a label, as a sweep's [[plants]]",
+    ]
+    head += [f"# note: {n}" for n in ident.notes]
+    return "\n".join(head) + "\n" + tomli_w.dumps(ident.plant_table())
+
+
+def summary(ident: Identification) -> str:
+    rows = [
+        [
+            ax.name,
+            sig(ax.gain, 4),
+            sig(ax.tau, 4),
+            sig(ax.residual),
+            sig(ax.sim_residual),
+            ax.method,
+        ]
+        for ax in (ident.v, ident.w)
+    ]
+    d = ident.as_dict()
+    lines = [
+        f"robot {ident.robot}: model {ident.model}, delay {ident.delay_ticks} ticks "
+        f"({ident.samples} samples, T = {ident.T:g} s)",
+        "",
+        text(["axis", "gain", "tau [s]", "resid 1-step", "resid sim", "method"], rows, left_of(1)),
+        "",
+        f"θ3 = {sig(ident.theta3)}, θ5 = {sig(ident.theta5)}",
+        f"pose drift (log's commands through the identified plant): RMS {sig(d['drift']['rms'])} m, "
+        f"max {sig(d['drift']['max'])} m, final {sig(d['drift']['final'])} m; nominal plant: "
+        f"RMS {sig(d['drift_nominal']['rms'])} m",
+    ]
+    lines += [f"note: {n}" for n in ident.notes]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="zentrack identify", description=__doc__.split("\n\n")[0])
+    ap.add_argument("log", help="a zentrack MCAP log, or a run folder")
+    ap.add_argument("--robot", help="the robot (default: the log's only one)")
+    ap.add_argument("--model", choices=("dynamic", "kinematic"), default="dynamic")
+    ap.add_argument("--max-delay", type=int, default=10, help="largest delay tried (ticks)")
+    ap.add_argument("--out", metavar="PLANT.toml", help="write the plant table there")
+    ap.add_argument("--json", action="store_true", help="print the identification as JSON")
+    args = ap.parse_args(argv)
+    path = Path(args.log)
+    if not path.exists():
+        print(f"zentrack identify: no such file or folder {path}", file=sys.stderr)
+        return 2
+    try:
+        ident = identify(read_log(path), args.robot, args.model, args.max_delay)
+    except ReplayError as e:
+        print(f"zentrack identify: {e}", file=sys.stderr)
+        return 2
+    if args.out:
+        Path(args.out).write_text(toml_text(ident, path.name))
+    if args.json:
+        print(json.dumps(ident.as_dict()))
+    else:
+        print(summary(ident))
+        if args.out:
+            print(f"\nwritten: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

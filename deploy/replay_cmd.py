@@ -1,0 +1,131 @@
+"""``zentrack replay LOG [--robot R] [--controller C] [--law L] [--param k=v …] [--closed-loop]
+[--plant scenario|nominal|identified|TABLE.toml] [--out DIR] [--json] [--check]``: replay and
+what-if from a log.
+
+Open loop (always): the logged poses and references through the law, its commands diffed tick
+by tick against the logged controller's (max |Δv|, |Δω|, the first tick beyond ``--tol``).
+``--check`` exits 1 when a tick differs: a field log as a regression test of a law.
+``--closed-loop``: the robot re-simulated from the log's first pose with the chosen plant and
+law; the report compares the logged, open-loop and closed-loop runs.  The work is
+``analysis/replay.py``; docs/replay.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from zentrack.analysis.identify import identify
+from zentrack.analysis.log import read_log
+from zentrack.analysis.replay import (
+    TOL,
+    ReplayError,
+    closed_loop,
+    figure,
+    load_plant_table,
+    open_loop,
+    pick_controller,
+    pick_robot,
+    report,
+    robot_spec,
+)
+from zentrack.control.plant import PlantParams
+
+
+def parse_param(text: str) -> tuple[str, Any]:
+    """``k=v`` with a TOML value (``kx=1.0``, ``freeze_when_saturated=false``); else a string."""
+    if "=" not in text:
+        raise ReplayError(f"--param {text!r}: expected name=value")
+    k, v = text.split("=", 1)
+    try:
+        value = tomllib.loads(f"v = {v.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = v.strip()
+    return k.strip(), value
+
+
+def choose_plant(log: Any, robot: str, which: str) -> tuple[PlantParams, str]:
+    """The closed loop's plant: ``scenario`` (the log's), ``nominal`` (the ideal kinematic
+    plant), ``identified`` (``zentrack identify`` of this log) or a plant table file."""
+    if which == "scenario":
+        return robot_spec(log, robot).plant, "scenario"
+    if which == "nominal":
+        return PlantParams(), "nominal"
+    if which == "identified":
+        return identify(log, robot).plant(), "identified"
+    path = Path(which)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ReplayError(
+            f"--plant {which}: no such file (or: scenario, nominal, identified)"
+        ) from None
+    except tomllib.TOMLDecodeError as e:
+        raise ReplayError(f"--plant {which}: not valid TOML: {e}") from None
+    return load_plant_table(doc, where=path.name), f"table {path.name}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="zentrack replay", description=__doc__.split("\n\n")[0])
+    ap.add_argument("log", help="a zentrack MCAP log, or a run folder")
+    ap.add_argument("--robot", help="the robot (default: the log's only one)")
+    ap.add_argument("--controller", help="the logged controller to diff against")
+    ap.add_argument("--law", help="the law to replay (default: the logged controller's)")
+    ap.add_argument(
+        "--param", action="append", default=[], metavar="K=V", help="law parameter (repeatable)"
+    )
+    ap.add_argument(
+        "--tol", type=float, default=TOL, help="command tolerance (default %(default)g)"
+    )
+    ap.add_argument("--closed-loop", action="store_true", help="also re-simulate the run")
+    ap.add_argument(
+        "--plant",
+        default="scenario",
+        metavar="scenario|nominal|identified|TABLE.toml",
+        help="the closed loop's plant (default: the log's scenario plant)",
+    )
+    ap.add_argument("--out", metavar="DIR", help="write replay.md, replay.json, replay.png there")
+    ap.add_argument("--json", action="store_true", help="print the report as JSON")
+    ap.add_argument("--check", action="store_true", help="exit 1 when a command differs")
+    args = ap.parse_args(argv)
+    path = Path(args.log)
+    if not path.exists():
+        print(f"zentrack replay: no such file or folder {path}", file=sys.stderr)
+        return 2
+    try:
+        log = read_log(path)
+        params = dict(parse_param(p) for p in args.param)
+        robot = pick_robot(log, args.robot)
+        controller = pick_controller(log, robot, args.controller, args.law)
+        ol = open_loop(log, robot, args.law, params, controller, args.tol)
+        cl = plant = None
+        source = ""
+        if args.closed_loop:
+            plant, source = choose_plant(log, robot, args.plant)
+            cl = closed_loop(log, robot, ol.law, params, controller, plant)
+        rep = report(log, ol, cl, plant, source)
+    except ReplayError as e:
+        print(f"zentrack replay: {e}", file=sys.stderr)
+        return 2
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "replay.md").write_text(rep.markdown())
+        (out / "replay.json").write_text(json.dumps(rep.data, indent=1) + "\n")
+        figure(rep, out / "replay.png")
+    if args.json:
+        print(json.dumps(rep.data))
+    else:
+        print(rep.markdown(), end="")
+        if args.out:
+            print(f"\nwritten: {Path(args.out) / 'replay.md'}, replay.json, replay.png")
+    s = rep.data["open_loop"]
+    return 1 if args.check and not s["reproduced"] else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
