@@ -14,15 +14,21 @@ the exact zero-order-hold discretisation of a first-order lag τ ẏ = −y + K 
 and ``z = u·ω`` (ω: c = −θ5·b); they are kept when their t-statistic exceeds
 :data:`T_STAT` (else reported as not identifiable from the log and written as 0).
 
-Fit: for every candidate delay, linear least squares (``numpy.linalg.lstsq``; scipy is not a
-dependency and the model is linear in its parameters, so a nonlinear optimiser would buy
-nothing here); the delay with the smallest normalised residual wins.  Noise: odometry noise on
-x, y, θ does not enter the fit (it uses the reported velocities, not differentiated poses);
-noise on the reported v, ω would bias the equation-error fit (the regressor y[k] is noisy:
-τ comes out short), so the dynamic fit is refined by instrumental variables — the instruments
-are the model's own noise-free simulated output (Söderström & Stoica, *System
-Identification*, 1989, ch. 8), consistent under white measurement noise — and the refined
-estimate is kept when it simulates the measured velocities at least as well.
+Fit: for every candidate delay, linear least squares of the equation error
+(``numpy.linalg.lstsq``); the delay with the smallest normalised residual wins.  Then, for the
+dynamic model, the pole and gain of each axis by **output error** — the parameters whose
+*simulated* velocity (driven by the logged commands alone) best fits the measured one: a grid
+over the pole refined by golden-section search, the gain and the initial value linear given the
+pole.  Hand-written because scipy is not installed here (nor a dependency) and the problem is
+one-dimensional once the linear parameters are eliminated; numpy does the work vectorised.
+
+Noise: odometry noise on x, y, θ does not enter the fit (it uses the reported velocities, not
+differentiated poses).  Noise on the reported v, ω biases the equation-error fit (its regressor
+y[k] is noisy: τ comes out short — 0.14 s for 0.26 s at σ = 0.05 m/s on a 12 s lemniscate);
+the output-error fit has no noisy regressor and is consistent under white measurement noise
+(0.27 s there; Ljung, *System Identification*, 2nd ed., 1999, §7.3 and §8).  Instrumental
+variables were tried and dropped: the v command of a tracking run is too smooth to be a strong
+instrument (0.40 s in the same case).  The cross terms are judged on the least-squares fit.
 
 :func:`drift` re-simulates the log's commands through a plant (``control/plant.py``, noise
 off) from the first logged pose: the pose drift against the logged poses.
@@ -304,27 +310,18 @@ def fit(s: Series, model: str = "dynamic", max_delay: int = MAX_DELAY) -> dict[s
         fits[d] = (fv, fw)
     d = min(score, key=lambda k: score[k])
     fv, fw = fits[d]
-    cv, cw = fv.coef, fw.coef
+    cv, cw = fv.coef.copy(), fw.coef.copy()
     method = "least squares"
+    if model == "dynamic":
+        # output error: unbiased under noise on the measured velocities, where the equation
+        # error's regressor y[k] is noisy (its τ comes out short)
+        for c, se, y, u in ((cv, fv.se, s.y_v, s.u_v), (cw, fw.se, s.y_w, s.u_w)):
+            c[0], c[1] = output_error(y, _delayed(u, d))
+            if not abs(c[2]) > T_STAT * se[2]:
+                c[2] = 0.0  # not identifiable: left out of the simulated model
+        method = "output error"
     sim = _simulate(s, d, model, cv, cw)
     err = _sim_error(s, sim)
-    if model == "dynamic":
-        # instrumental variables: the instruments are the model's noise-free output
-        best = (cv, cw, err, sim)
-        for _ in range(3):
-            Xv, Xw = _regressors(s, d, model, s.y_v, s.y_w)
-            Zv, Zw = _regressors(s, d, model, *sim)
-            civ, ciw = _iv(Xv, Zv, tv), _iv(Xw, Zw, tw)
-            if civ is None or ciw is None:
-                break
-            sim = _simulate(s, d, model, civ, ciw)
-            e = _sim_error(s, sim)
-            if not all(map(math.isfinite, e)):
-                break
-            if e[0] + e[1] <= best[2][0] + best[2][1]:
-                best = (civ, ciw, e, sim)
-                method = "instrumental variables"
-        cv, cw, err, sim = best
     return {
         "delay": d,
         "score": score,
@@ -332,6 +329,8 @@ def fit(s: Series, model: str = "dynamic", max_delay: int = MAX_DELAY) -> dict[s
         "cw": cw,
         "se_v": fv.se,
         "se_w": fw.se,
+        "ls_v": fv.coef,
+        "ls_w": fw.coef,
         "res_v": math.sqrt(fv.sse / max(1, fv.rows.sum())),
         "res_w": math.sqrt(fw.sse / max(1, fw.rows.sum())),
         "sim_v": err[0],
@@ -341,16 +340,54 @@ def fit(s: Series, model: str = "dynamic", max_delay: int = MAX_DELAY) -> dict[s
     }
 
 
-def _iv(X: np.ndarray, Z: np.ndarray, target: np.ndarray) -> np.ndarray | None:
-    ok = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Z), axis=1) & np.isfinite(target)
-    A = Z[ok].T @ X[ok]
-    try:
-        return np.asarray(np.linalg.solve(A, Z[ok].T @ target[ok]))
-    except np.linalg.LinAlgError:
-        return None
+def _oe_sse(y: np.ndarray, u: np.ndarray, poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each pole a: the least-squares b (and initial value) of y[k] ≈ aᵏ·y0 + b·g[k],
+    g[k+1] = a·g[k] + u[k], and its sum of squared errors (vectorised over the poles)."""
+    n = len(y)
+    g = np.zeros((n, len(poles)))
+    for k in range(n - 1):
+        g[k + 1] = poles * g[k] + u[k]
+    decay = poles[None, :] ** np.arange(n, dtype=float)[:, None]
+    ok = np.isfinite(y)
+    yo, go, do = y[ok], g[ok], decay[ok]
+    # 2×2 normal equations per pole: columns (decay, g)
+    s_dd = np.einsum("ij,ij->j", do, do)
+    s_dg = np.einsum("ij,ij->j", do, go)
+    s_gg = np.einsum("ij,ij->j", go, go)
+    r_d = do.T @ yo
+    r_g = go.T @ yo
+    det = s_dd * s_gg - s_dg * s_dg
+    with np.errstate(divide="ignore", invalid="ignore"):
+        y0 = np.where(det > 0, (s_gg * r_d - s_dg * r_g) / det, 0.0)
+        b = np.where(det > 0, (s_dd * r_g - s_dg * r_d) / det, r_g / np.maximum(s_gg, 1e-300))
+    resid = yo[:, None] - do * y0[None, :] - go * b[None, :]
+    return np.einsum("ij,ij->j", resid, resid), b
 
 
-def _axis(name: str, coef: np.ndarray, se: np.ndarray, T: float, model: str) -> Axis:
+def output_error(y: np.ndarray, u: np.ndarray) -> tuple[float, float]:
+    """(a, b) of y[k+1] = a·y[k] + b·u[k] minimising the *simulated* output's squared error
+    against the measured y (the initial value fitted too): a grid over the pole a ∈ [0, 1),
+    refined by golden-section search around the best; b is linear given a (closed form)."""
+    grid = np.linspace(0.0, 0.999, 111)
+    sse, _ = _oe_sse(y, u, grid)
+    i = int(np.argmin(sse))
+    lo, hi = grid[max(0, i - 1)], grid[min(len(grid) - 1, i + 1)]
+    phi = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(40):
+        a1, a2 = hi - phi * (hi - lo), lo + phi * (hi - lo)
+        e, _ = _oe_sse(y, u, np.array([a1, a2]))
+        if e[0] < e[1]:
+            hi = a2
+        else:
+            lo = a1
+    a = 0.5 * (lo + hi)
+    _, b = _oe_sse(y, u, np.array([a]))
+    return float(a), float(b[0])
+
+
+def _axis(
+    name: str, coef: np.ndarray, ls: np.ndarray, se: np.ndarray, T: float, model: str
+) -> Axis:
     if model == "kinematic":
         return Axis(name, float(coef[0]), 0.0, 0.0, float(coef[0]))
     a, b = float(coef[0]), float(coef[1])
@@ -363,7 +400,7 @@ def _axis(name: str, coef: np.ndarray, se: np.ndarray, T: float, model: str) -> 
     if tau < TAU_ZERO * T:
         tau = 0.0
     gain = b / (1.0 - a)
-    c, sc = float(coef[2]), float(se[2])
+    c, sc = float(ls[2]), float(se[2])
     kept = bool(abs(c) > T_STAT * sc) if math.isfinite(sc) else False
     return Axis(name, gain, tau, a, b, cross=c, cross_se=sc, cross_kept=kept)
 
@@ -375,8 +412,8 @@ def identify(
     with the residuals and the pose drift of the identified plant (and of the nominal one)."""
     robot, s = series(log, robot)
     f = fit(s, model, max_delay)
-    v = _axis("v", f["cv"], f["se_v"], s.T, model)
-    w = _axis("w", f["cw"], f["se_w"], s.T, model)
+    v = _axis("v", f["cv"], f["ls_v"], f["se_v"], s.T, model)
+    w = _axis("w", f["cw"], f["ls_w"], f["se_w"], s.T, model)
     v.residual, w.residual = f["res_v"], f["res_w"]
     v.sim_residual, w.sim_residual = f["sim_v"], f["sim_w"]
     v.method = w.method = f["method"]
