@@ -258,9 +258,12 @@ def open_loop(
     params: dict[str, Any] | None = None,
     controller: str | None = None,
     tol: float = TOL,
+    seed: bool = True,
 ) -> OpenLoop:
     """Replay ``law`` (default: the logged controller's) over the logged poses and references
-    of ``robot`` and diff its commands against the logged ``controller``'s."""
+    of ``robot`` and diff its commands against the logged ``controller``'s.  ``seed``: a
+    controller whose start the log misses continues from its logged state (same law only);
+    False: from the law's initial state."""
     robot = pick_robot(log, robot)
     controller = pick_controller(log, robot, controller, law)
     was = logged_law(log, robot, controller)
@@ -269,7 +272,10 @@ def open_loop(
         raise ReplayError(
             f"{log.path}: the law of {robot}/{controller} is not in the log: give --law"
         )
-    get_law(law)
+    try:
+        get_law(law)
+    except ValueError as e:
+        raise ReplayError(str(e)) from None
     spec = robot_spec(log, robot)
     cspec = controller_spec(log, robot, controller, law, params)
     try:
@@ -300,7 +306,7 @@ def open_loop(
         if k in starts:
             seq0 = starts[k]
             how = "initial state"
-            if seq0 > 0 and law == was and st_i[i] >= 0 and st is not None:
+            if seed and seq0 > 0 and law == was and st_i[i] >= 0 and st is not None:
                 ctrl.state = state_from_log(ctrl, st.msgs[st_i[i]])
                 how = "logged state"
             else:
