@@ -28,7 +28,7 @@ y[k] is noisy: τ comes out short — 0.14 s for 0.26 s at σ = 0.05 m/s on a 12
 the output-error fit has no noisy regressor and is consistent under white measurement noise
 (0.27 s there; Ljung, *System Identification*, 2nd ed., 1999, §7.3 and §8).  Instrumental
 variables were tried and dropped: the v command of a tracking run is too smooth to be a strong
-instrument (0.40 s in the same case).  The cross terms are judged on the least-squares fit.
+instrument (0.33–0.40 s in the same case).  The cross terms are judged on the least-squares fit.
 
 :func:`drift` re-simulates the log's commands through a plant (``control/plant.py``, noise
 off) from the first logged pose: the pose drift against the logged poses.
