@@ -249,7 +249,7 @@ def _regressors(
     s: Series, d: int, model: str, yv: np.ndarray, yw: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The regressor matrices of v and ω (rows k = 0 … n−2), from the velocities yv, yw (the
-    measured ones, or simulated ones as instruments)."""
+    measured ones)."""
     uv, uw = _delayed(s.u_v, d)[:-1], _delayed(s.u_w, d)[:-1]
     if model == "kinematic":
         return uv[:, None], uw[:, None]

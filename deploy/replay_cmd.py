@@ -1,5 +1,5 @@
 """``zentrack replay LOG [--robot R] [--controller C] [--law L] [--param k=v …] [--closed-loop]
-[--plant scenario|nominal|identified|TABLE.toml] [--out DIR] [--json] [--check]``: replay and
+[--plant scenario|nominal|identified|TABLE.toml] [--out DIR [--figure]] [--json] [--check]``: replay and
 what-if from a log.
 
 Open loop (always): the logged poses and references through the law, its commands diffed tick
@@ -88,7 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         metavar="scenario|nominal|identified|TABLE.toml",
         help="the closed loop's plant (default: the log's scenario plant)",
     )
-    ap.add_argument("--out", metavar="DIR", help="write replay.md, replay.json, replay.png there")
+    ap.add_argument("--out", metavar="DIR", help="write replay.md and replay.json there")
+    ap.add_argument(
+        "--figure", action="store_true", help="with --out: also replay.png (ρ(t), Δv, Δω)"
+    )
     ap.add_argument("--json", action="store_true", help="print the report as JSON")
     ap.add_argument("--check", action="store_true", help="exit 1 when a command differs")
     args = ap.parse_args(argv)
@@ -116,13 +119,15 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "replay.md").write_text(rep.markdown())
         (out / "replay.json").write_text(json.dumps(rep.data, indent=1) + "\n")
-        figure(rep, out / "replay.png")
+        if args.figure:
+            figure(rep, out / "replay.png")
     if args.json:
         print(json.dumps(rep.data))
     else:
         print(rep.markdown(), end="")
         if args.out:
-            print(f"\nwritten: {Path(args.out) / 'replay.md'}, replay.json, replay.png")
+            extra = ", replay.png" if args.figure else ""
+            print(f"\nwritten: {Path(args.out) / 'replay.md'}, replay.json{extra}")
     s = rep.data["open_loop"]
     return 1 if args.check and not s["reproduced"] else 0
 

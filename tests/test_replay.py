@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from zentrack.analysis.log import read_log
-from zentrack.analysis.replay import ReplayError, closed_loop, open_loop, report
+from zentrack.analysis.replay import ReplayError, closed_loop, figure, open_loop, report
 from zentrack.analysis.simlog import sim_messages
 from zentrack.control.laws import Controller, PoseIn, RefIn
 from zentrack.control.spec import law_params
@@ -82,7 +82,7 @@ def test_launched_lockstep_log_replays_each_controller_exactly(launch, rt, tmp_p
     data = json.loads((out / "replay.json").read_text())
     assert [r["run"] for r in data["rows"]] == ["logged", "open loop", "closed loop"]
     assert (out / "replay.md").read_text().startswith("# Replay of")
-    assert (out / "replay.png").stat().st_size > 0
+    assert not (out / "replay.png").exists()  # only with --figure
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,6 +192,7 @@ def test_closed_loop_with_the_scenario_plant_is_the_logged_run(tmp_path: Path) -
     cl = closed_loop(log, controller="mit")
     rep = report(log, open_loop(log, controller="mit"), cl, sc.robots[0].plant)
     assert rep.data["closed_loop"]["path_error"]["max"] < 1e-9
+    assert figure(rep, tmp_path / "replay.png").stat().st_size > 0
     rows = {r["run"]: r for r in rep.data["rows"]}
     assert math.isclose(rows["closed loop"]["iae"], rows["logged"]["iae"], rel_tol=1e-9)
     # with fl alone (the log selected mit throughout) the re-simulated run is another run
