@@ -312,9 +312,16 @@ def open_loop(
             else:
                 ctrl.reset()
                 if seq0 > 0:
+                    why = (
+                        "seeding off"
+                        if not seed
+                        else f"law {law} is not the logged {was}"
+                        if law != was
+                        else "no logged state at that tick"
+                    )
                     notes.append(
                         f"tick {k}: the log does not hold the controller's start (Twist seq "
-                        f"{seq0}) and no logged state to seed from: started from the initial state"
+                        f"{seq0}); started from the initial state ({why})"
                     )
             starts_done.append({"tick": k, "t": float(t[i]), "from": how, "twist_seq": seq0})
         if not answered[i]:
