@@ -13,6 +13,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from zentrack.analysis.identify import identify
 from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import ReplayError, closed_loop, figure, open_loop, report
 from zentrack.analysis.simlog import sim_messages
@@ -73,6 +74,13 @@ def test_launched_lockstep_log_replays_each_controller_exactly(launch, rt, tmp_p
     assert first is not None and first > 0
     bad = (np.abs(changed.dv) > TOL) | (np.abs(changed.dw) > TOL)
     assert not bad[changed.ticks < first].any() and bad[changed.ticks == first].all()
+    # the plant of the launched run, identified from its log (delay 1, the P3-DX dynamics)
+    ident = identify(log, "r1")
+    want = load_scenario(path).robot("r1").plant
+    t1, t2, _, t4, _, t6 = want.thetas
+    assert ident.delay_ticks == want.delay_ticks == 1
+    for got, true in ((ident.v.tau, t1 / t4), (ident.w.tau, t2 / t6), (ident.w.gain, 1 / t6)):
+        assert abs(got - true) <= 0.1 * true, (got, true)
     # the command: a field log as a regression test, and the report with a closed loop
     assert replay_main([str(lc.mcap), "--controller", "fl", "--check"]) == 0
     assert replay_main([str(lc.mcap), "--controller", "fl", "--param", "zeta=0.5", "--check"]) == 1
