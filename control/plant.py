@@ -25,13 +25,20 @@ Disturbances (each off by default, all composable), applied in this order:
 command delay (``delay_ticks``) → actuator gain error (``gain_v``, ``gain_w``) → [dynamic
 model] → wheel slip (``slip``, ``slip_std``) on the ground motion; odometry noise
 (``noise_xy``, ``noise_theta``) and pose drop-outs (``dropout``) act on the report only.
+
+Scheduled events (``PlantParams.events``): the plant may change during a run — a field set to
+a value at a time (``at``, ``set``) or ramped linearly to a value over [``t0``, ``t1``]
+(``ramp``).  :func:`params_at` is the plant in force at a time; :func:`plant_step` and
+:func:`plant_measure` use it at the state's own time ``PlantState.t`` (so every caller —
+``zentrack simulate``, the lockstep and the realtime robot — sees the same schedule, and a
+replay recomputes it from the state).
 """
 
 from __future__ import annotations
 
 import math
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Annotated, Literal, NamedTuple
 
 import msgspec
@@ -81,6 +88,91 @@ NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 Gain = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_GAIN)]
 
 
+#: an event's time is reached at a tick whose time is within this of it (s): the plant's clock
+#: is a sum of periods (``PlantState.t``), 10·0.1 s is 0.9999999999999999 s
+EVENT_EPS = 1e-6
+#: the fields an event may change (the others — model, delay line, substeps — fix the state's
+#: shape or the integrator for the whole run)
+EVENT_FIELDS = (
+    "theta_set",
+    "theta",
+    "gain_v",
+    "gain_w",
+    "slip",
+    "slip_std",
+    "noise_xy",
+    "noise_theta",
+    "dropout",
+)
+#: the ones a ramp may change (numbers; ``theta`` element by element)
+RAMP_FIELDS = EVENT_FIELDS[1:]
+Slip = Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)]
+Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+
+
+@dataclass(frozen=True)
+class PlantValues:
+    """The values an event gives (unset: unchanged); ranges as :class:`PlantParams`'."""
+
+    theta_set: ThetaSet | None = None
+    theta: tuple[float, ...] | None = None
+    gain_v: Gain | None = None
+    gain_w: Gain | None = None
+    slip: Slip | None = None
+    slip_std: NonNegative | None = None
+    noise_xy: NonNegative | None = None
+    noise_theta: NonNegative | None = None
+    dropout: Probability | None = None
+
+    def items(self) -> dict[str, typing.Any]:
+        """The fields given, by name."""
+        return {f: getattr(self, f) for f in EVENT_FIELDS if getattr(self, f) is not None}
+
+
+@dataclass(frozen=True)
+class PlantEvent:
+    """A scheduled change of the plant: ``at`` + ``set`` (a step: the values hold from the
+    first tick at or after ``at``), or ``t0``, ``t1`` + ``ramp`` (each field goes linearly
+    from the value in force at ``t0`` to the given one at ``t1``, and holds it)."""
+
+    at: NonNegative | None = None
+    set: PlantValues | None = None
+    t0: NonNegative | None = None
+    t1: NonNegative | None = None
+    ramp: PlantValues | None = None
+
+    def __post_init__(self) -> None:
+        step = self.at is not None or self.set is not None
+        ramp = self.t0 is not None or self.t1 is not None or self.ramp is not None
+        if step and ramp:
+            raise ValueError("a step (at, set) or a ramp (t0, t1, ramp), not both")
+        if step:
+            if self.at is None or self.set is None:
+                raise ValueError("a step needs both at (s) and set = { field = value }")
+            if not self.set.items():
+                raise ValueError("set: no field to change")
+        elif self.t0 is None or self.t1 is None or self.ramp is None:
+            raise ValueError(
+                "an event is a step (at, set) or a ramp (t0, t1, ramp = { field = value })"
+            )
+        else:
+            if not self.t1 > self.t0:
+                raise ValueError(f"t1: must be > t0 ({self.t0:g}), got {self.t1!r}")
+            if self.ramp.theta_set is not None:
+                raise ValueError("ramp.theta_set: a named set cannot ramp (ramp theta, or set it)")
+            if not self.ramp.items():
+                raise ValueError("ramp: no field to change")
+
+    @property
+    def start(self) -> float:
+        """When the event begins (s)."""
+        return self.at if self.at is not None else typing.cast(float, self.t0)
+
+    @property
+    def values(self) -> PlantValues:
+        return typing.cast(PlantValues, self.set if self.set is not None else self.ramp)
+
+
 @dataclass(frozen=True)
 class PlantParams:
     """The simulated robot.  Defaults: the ideal kinematic plant, no disturbance.
@@ -110,7 +202,9 @@ class PlantParams:
     noise_xy: NonNegative = 0.0
     noise_theta: NonNegative = 0.0
     #: probability per tick that no pose is reported (plant_measure returns None)
-    dropout: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    dropout: Probability = 0.0
+    #: scheduled changes during the run (steps and ramps; :func:`params_at`)
+    events: tuple[PlantEvent, ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.theta) not in (0, 6):
@@ -123,11 +217,75 @@ class PlantParams:
                     f"plant.theta: θ{i + 1} must be > 0, got {th!r}"
                     + ("" if self.theta else f" (theta_set {self.theta_set!r})")
                 )
+        # every value an event gives must make a valid plant (a ramp's values in between lie
+        # on a segment between two valid ones: the ranges are intervals)
+        at = self
+        for i in _event_order(self.events):
+            ev = self.events[i]
+            where = f"plant.events[{i}].{'set' if ev.set is not None else 'ramp'}"
+            vals = ev.values.items()
+            if "theta" in vals and len(vals["theta"]) != 6:
+                n = len(vals["theta"])
+                raise ValueError(f"{where}.theta: expected 6 numbers (θ1…θ6), got {n}")
+            if "theta_set" in vals:
+                vals.setdefault("theta", ())  # a named set replaces explicit numbers
+            try:
+                at = replace(at, events=(), **vals)
+            except ValueError as e:  # "plant.theta: …" → "plant.events[1].set.theta: …"
+                msg = str(e)
+                sub = msg.removeprefix("plant.")
+                raise ValueError(f"{where}.{sub}" if sub != msg else f"{where}: {msg}") from None
 
     @property
     def thetas(self) -> tuple[float, ...]:
         """θ1…θ6 in use: ``theta`` if given, else the named ``theta_set``."""
         return self.theta if self.theta else THETA_SETS[self.theta_set]
+
+
+def _event_order(events: tuple[PlantEvent, ...]) -> list[int]:
+    """Indices of the events by start time (file order among equal starts)."""
+    return sorted(range(len(events)), key=lambda i: (events[i].start, i))
+
+
+def _values_at(p: PlantParams, order: list[int], t: float) -> dict[str, typing.Any]:
+    """The fields changed by the events ``order`` (sorted by start) at time ``t``."""
+    out: dict[str, typing.Any] = {}
+    for j, i in enumerate(order):
+        ev = p.events[i]
+        if ev.start > t + EVENT_EPS:
+            break
+        if ev.set is not None:
+            vals = ev.set.items()
+            if "theta_set" in vals:
+                vals.setdefault("theta", ())
+            out.update(vals)
+            continue
+        t0, t1 = typing.cast(float, ev.t0), typing.cast(float, ev.t1)
+        frac = 1.0 if t >= t1 - EVENT_EPS else max(0.0, (t - t0) / (t1 - t0))
+        # the plant in force when the ramp starts: the base, or what earlier events made of it
+        q0 = replace(p, events=(), **_values_at(p, order[:j], t0))
+        for f, target in ev.values.items().items():
+            if f == "theta":
+                pairs = zip(q0.thetas, target, strict=True)
+                out[f] = tuple(x + frac * (y - x) for x, y in pairs)
+            else:
+                a = getattr(q0, f)
+                out[f] = a + frac * (target - a)
+    return out
+
+
+def params_at(p: PlantParams, t: float) -> PlantParams:
+    """The plant in force at time ``t`` (s; tick k: k·T): ``p`` with its events up to ``t``
+    applied, and no events left.  Pure; ``p`` itself when it has no events.
+
+    Events are taken in order of their start (file order among equal starts); a later one
+    overrides an earlier one's fields from its start on.  A step holds from the first tick at
+    or after ``at``; a ramp starts from the value in force at ``t0`` (the base value, or what
+    earlier events made of it) and reaches its value at ``t1`` (ticks within
+    :data:`EVENT_EPS` of a time count as at it)."""
+    if not p.events:
+        return p
+    return replace(p, events=(), **_values_at(p, _event_order(p.events), t))
 
 
 class PlantState(NamedTuple):
@@ -142,6 +300,8 @@ class PlantState(NamedTuple):
     seed: int = 0
     #: commands waiting to be executed, oldest first (length ``delay_ticks``)
     queue: tuple[tuple[float, float], ...] = ()
+    #: the plant's time (s): the sum of the steps' dt (tick k: k·T); the events' clock
+    t: float = 0.0
 
 
 def _rng(seed: int, k: int, stream: int) -> np.random.Generator:
@@ -168,7 +328,9 @@ def slip_fraction(p: PlantParams, s: PlantState) -> float:
 
 
 def plant_step(p: PlantParams, s: PlantState, v_cmd: float, w_cmd: float, dt: float) -> PlantState:
-    """Advance the plant by dt under the held command (v_cmd, w_cmd)."""
+    """Advance the plant by dt under the held command (v_cmd, w_cmd), with the plant in force
+    at the state's time (:func:`params_at`)."""
+    p = params_at(p, s.t)
     if p.delay_ticks:
         (v_exec, w_exec), queue = s.queue[0], (*s.queue[1:], (float(v_cmd), float(w_cmd)))
     else:
@@ -180,7 +342,7 @@ def plant_step(p: PlantParams, s: PlantState, v_cmd: float, w_cmd: float, dt: fl
         v, w = v_ref, w_ref
     else:
         pose, v, w = _dynamic_rk4(p.thetas, s.pose, s.v, s.w, v_ref, w_ref, keep, dt, p.substeps)
-    return PlantState(pose=pose, v=v, w=w, k=s.k + 1, seed=s.seed, queue=queue)
+    return PlantState(pose=pose, v=v, w=w, k=s.k + 1, seed=s.seed, queue=queue, t=s.t + dt)
 
 
 def dynamics(
@@ -228,7 +390,9 @@ def _dynamic_rk4(
 def plant_measure(p: PlantParams, s: PlantState) -> PoseIn | None:
     """What the robot reports at this tick (odometry), or None for a pose drop-out.
 
-    The true state is not changed: noise is drawn from the tick's own generator."""
+    The true state is not changed: noise is drawn from the tick's own generator.  The plant
+    in force at the state's time (:func:`params_at`) decides the noise and the drop-out."""
+    p = params_at(p, s.t)
     if p.dropout > 0.0 and _rng(s.seed, s.k, STREAM_DROPOUT).random() < p.dropout:
         return None
     x, y, th = s.pose

@@ -9,6 +9,10 @@ the base holds the command it applied last, over the tick) or, once the controll
 :func:`end_tick` (the supervisor decides on tick k's answers — selection, velocity and
 acceleration limits, timeout — and the plant moves under the decision for one period).  Where the answers come from — in-process calls or Zenoh — is the
 caller's business; so are the selects (they need the set of live controllers).
+
+The plant's scheduled events (``PlantParams.events``: drift, payload steps, slip onset) are
+resolved inside ``plant_step`` / ``plant_measure`` at the plant's own time
+(``control.plant.params_at``), so this tick, and the realtime robot's steps, see one schedule.
 """
 
 from __future__ import annotations
