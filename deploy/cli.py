@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "export": ("zentrack.analysis.export", "rewrite a log as JSON-encoded MCAP (Foxglove)"),
     "recover": ("zentrack.analysis.recover", "recover a log cut short (e.g. after SIGKILL)"),
     "sweep": ("zentrack.deploy.sweep", "run a grid of scenarios in lockstep, one table"),
+    "tune": ("zentrack.deploy.tune", "search controller parameters (Optuna) for an objective"),
     "study": ("zentrack.deploy.study", "regenerate docs/reproduction.md from sweeps it runs"),
     "schema": ("zentrack.messages.schema_cmd", "print the wire contract's JSON Schemas"),
     "echo": ("zentrack.deploy.introspect:echo_main", "print a key's messages, decoded (--json)"),

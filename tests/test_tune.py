@@ -1,0 +1,153 @@
+"""``zentrack tune``: finds the fixed gain that a dense scan finds, reproducibly for a seed
+(whatever the number of Dask workers); a bad tune file fails naming the field."""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from zentrack.analysis.metrics import result_row
+from zentrack.control.simulate import simulate_robot
+from zentrack.deploy.scenario import ControllerScenario, load_scenario
+from zentrack.deploy.tune import TuneError, evaluate, load_tune, main, run_tune
+
+FIXED_CIRCLE = Path(__file__).resolve().parent.parent / "deploy" / "tune" / "fixed_circle.toml"
+#: short runs: the transient (the 2.24 m start offset) is most of the IAE, as in 25 s
+SHORT = ["--set", "duration=10"]
+TRIALS, SEED = 24, 3
+
+
+def tune(out: Path, *flags: str) -> dict:
+    argv = [str(FIXED_CIRCLE), "--trials", str(TRIALS), "--seed", str(SEED), *SHORT]
+    assert main([*argv, "--out", str(out), "--quiet", *flags]) == 0
+    return json.loads((out / "tune.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory) -> tuple[Path, dict]:
+    """One tune of the shipped file on a local cluster of 2 worker processes."""
+    out = tmp_path_factory.mktemp("tune") / "a"
+    return out, tune(out, "--workers", "2")
+
+
+def scan_iae(k: float, duration: float = 10.0) -> float:
+    """The nominal circle's IAE with kx = ky = k, computed here (not through the tuner)."""
+    doc = {
+        "robots": [
+            {
+                "name": "scan",
+                "trajectory": {"shape": "circle"},
+                "controllers": [{"name": "fixed", "law": "fixed"}],
+            }
+        ]
+    }
+    robot = load_scenario(doc).robots[0]
+    c = ControllerScenario("fixed", "fixed", {"kx": float(k), "ky": float(k)})
+    res = simulate_robot(replace(robot, controllers=(c,)), T=0.1, duration=duration)
+    return float(result_row(res)["iae"])
+
+
+def test_tune_finds_the_fixed_gain_of_a_dense_scan(tuned) -> None:
+    """The claim is on the IAE, not on k: the IAE curve is flat around its minimum (within
+    5 % for k from about 1.1 to 3.9), so k itself is not well determined by it."""
+    out, rep = tuned
+    td, _ = load_tune(FIXED_CIRCLE)
+    dim = td.search["k"]
+    ks = np.geomspace(dim.low, dim.high, 80)  # the tune range, log-spaced as searched
+    scan = np.array([scan_iae(k) for k in ks])
+    k_best = rep["best"]["params"]["k"]
+    got = scan_iae(k_best)
+    assert got == pytest.approx(rep["best"]["objective"], rel=1e-12), "the report's IAE"
+    assert got <= 1.05 * scan.min(), (k_best, got, ks[scan.argmin()], scan.min())
+    assert dim.low <= k_best <= dim.high
+    assert len(rep["trials"]) == TRIALS and rep["sampler"]["seed"] == SEED
+    frag = tomllib.loads((out / "tuned.toml").read_text())["controllers"][0]
+    assert frag["law"] == "fixed" and frag["params"] == {"kx": k_best, "ky": k_best}
+    cell = rep["best"]["cells"][0]
+    assert (cell["plant"], cell["trajectory"], cell["iae"]) == ("nominal", "circle", got)
+
+
+def test_the_same_seed_gives_the_same_trials_with_other_workers(tuned, tmp_path) -> None:
+    _, a = tuned
+    b = tune(tmp_path / "b", "--workers", "1")
+    assert [t["params"] for t in b["trials"]] == [t["params"] for t in a["trials"]]
+    assert b["best"] == a["best"]
+    # another seed: other trials (in process, no cluster: the same objective)
+    td, _ = load_tune(FIXED_CIRCLE, ["duration=10"])
+    other = run_tune(td, None, trials=2, seed=SEED + 1)
+    assert [t["params"] for t in other.trials] != [t["params"] for t in a["trials"][:2]]
+    first = a["trials"][0]
+    assert evaluate(first["params"], td)[0] == first["objective"]
+
+
+def test_penalties_and_worst_aggregate_are_stated_in_the_objective() -> None:
+    doc = tomllib.loads(FIXED_CIRCLE.read_text())
+    doc.update(aggregate="worst", duration=5.0, seeds=[0])
+    doc["penalties"] = {"saturation": 2.0, "tv": 0.5}
+    doc["trajectories"] = [
+        {"label": "circle", "shape": "circle"},
+        {"label": "lem", "shape": "lemniscate"},
+    ]
+    td, _ = load_tune(doc)
+    obj, cells = evaluate({"k": 1.0}, td)
+    assert [c["trajectory"] for c in cells] == ["circle", "lem"]
+    each = [c["iae"] + 2.0 * c["sat_frac"] + 0.5 * c["tv"] for c in cells]
+    assert obj == pytest.approx(max(each)) and all(c["sat_frac"] > 0 for c in cells)
+
+
+@pytest.mark.parametrize(
+    "edit,where",
+    [
+        ({"search": {"k": {"low": 2.0, "high": 1.0}}}, "search.k: high: must be > low"),
+        ({"search": {"k": {"low": 0.0, "high": 1.0, "log": True}}}, "search.k: low: must be > 0"),
+        ({"search": {"kz": {"low": 0.1, "high": 1.0}}}, "search.kz: not a number parameter"),
+        ({"search": {"gamma": {"low": 0.1, "high": 1.0}}}, "search.gamma: not a number param"),
+        ({"search": {}}, "search: at least one"),
+        ({"aggregate": "median"}, "aggregate: one of ('mean', 'worst')"),
+        ({"penalties": {"tv": -1.0}}, "penalties.tv: must be >= 0"),
+        ({"trials": 0}, "trials: must be >= 1"),
+        ({"controller": {"law": "nope"}}, "controller.law: unknown control law 'nope'"),
+        ({"controller": {"law": "fixed", "params": {"ix": "big"}}}, "controller.params: fixed.ix"),
+        ({"plants": [{"label": "x", "gain_v": 0.0}]}, "plants[0].gain_v: must be > 0"),
+        (
+            {
+                "plants": [
+                    {
+                        "events": [
+                            {"at": 1.0, "set": {"slip": 0.1}},
+                            {"at": 2.0, "set": {"gain_v": 12.0}},
+                        ]
+                    }
+                ]
+            },
+            "plants[0].events[1].set.gain_v: must be <= 10",
+        ),
+        (
+            {"trajectories": [{"shape": "square"}]},
+            "trajectories[0]: trajectory.shape: unknown shape",
+        ),
+        ({"plants": [{"label": "a"}, {"label": "a"}]}, "plants[1].label: duplicate"),
+    ],
+)
+def test_a_bad_tune_file_fails_naming_the_field(edit, where) -> None:
+    doc = {**tomllib.loads(FIXED_CIRCLE.read_text()), **edit}
+    with pytest.raises(TuneError, match="^" + re.escape(where)):
+        load_tune(doc)
+
+
+def test_the_command_reports_a_bad_file_and_exits_2(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(FIXED_CIRCLE.read_text().replace('aggregate = "mean"', 'aggregate = "max"'))
+    assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert (
+        "zentrack tune: aggregate: one of ('mean', 'worst'), got 'max'" in capsys.readouterr().err
+    )
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(TuneError, match="no such tune file"):
+        load_tune(tmp_path / "missing.toml")
