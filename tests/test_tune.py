@@ -55,7 +55,7 @@ def scan_iae(k: float, duration: float = 10.0) -> float:
 
 def test_tune_finds_the_fixed_gain_of_a_dense_scan(tuned) -> None:
     """The claim is on the IAE, not on k: the IAE curve is flat around its minimum (within
-    5 % for k from about 1.1 to 3.9), so k itself is not well determined by it."""
+    5 % for k from about 1.16 to 4.6), so k itself is not well determined by it."""
     out, rep = tuned
     td, _ = load_tune(FIXED_CIRCLE)
     dim = td.search["k"]
