@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+import typing
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -148,14 +149,14 @@ def _label(table: dict[str, Any], key: str, i: int) -> tuple[str, dict[str, Any]
 
 
 def _check_search(law: str, fixed: dict[str, Any], search: dict[str, Dimension]) -> None:
-    names = {f.name: f for f in fields(get_law(law).params_type)}
+    hints = typing.get_type_hints(get_law(law).params_type)  # Annotated[float, …] → float
+    numbers = sorted(f.name for f in fields(get_law(law).params_type) if hints[f.name] is float)
     if not search:
         raise TuneError("search: at least one parameter to search ([search.<name>])")
     for key, dim in search.items():
         for name in ALIASES.get(key, (key,)):
-            f = names.get(name)
-            if f is None or f.type not in ("float", float):
-                known = sorted(n for n, f in names.items() if f.type in ("float", float))
+            if name not in numbers:
+                known = numbers
                 raise TuneError(
                     f"search.{key}: not a number parameter of law {law!r} "
                     f"(its numbers: {known}; k stands for kx = ky, k0 for kx0 = ky0)"
