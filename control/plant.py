@@ -104,8 +104,6 @@ EVENT_FIELDS = (
     "noise_theta",
     "dropout",
 )
-#: the ones a ramp may change (numbers; ``theta`` element by element)
-RAMP_FIELDS = EVENT_FIELDS[1:]
 Slip = Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)]
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
