@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from zentrack.components.backend import backends
+from zentrack.control import fallback
 from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
@@ -378,6 +379,11 @@ def validate(sc: Scenario) -> Scenario:
                 raise ScenarioError(f"{p}.controllers[{j}].params: {e}") from None
         if r.selected and r.selected not in names:
             raise ScenarioError(f"{p}.selected: {r.selected!r} is not one of {names}")
+        if r.fallback is not None:  # the rules parse, their names exist, `to` is a controller
+            try:
+                fallback.check(r.fallback, sc.T, names)
+            except fallback.RuleError as e:
+                raise ScenarioError(f"{p}.fallback.{e}") from None
         first = [c.name for c in r.controllers if c.start_at is None]
         sel = r.selected or (first[0] if first else "")
         if not first or sel not in first:

@@ -7,15 +7,20 @@ A tick k: :func:`start_tick` (a select that is due takes effect, the plant is me
 pose, or ``None`` for a drop-out); then either :func:`dropout_tick` (nothing was published:
 the base holds the command it applied last, over the tick) or, once the controllers answered,
 :func:`end_tick` (the supervisor decides on tick k's answers — selection, velocity and
-acceleration limits, timeout — and the plant moves under the decision for one period).  Where the answers come from — in-process calls or Zenoh — is the
+acceleration limits, timeout — and the plant moves under the decision for one period).  A
+robot with fallback rules calls :func:`fallback_tick` just before :func:`end_tick`: the rules
+may change the selection at tick k, and the caller then makes sure the new controller's answer
+to tick k is in (in process it is; over Zenoh the robot waits for it).  Where the answers come from — in-process calls or Zenoh — is the
 caller's business; so are the selects (they need the set of live controllers).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
+from zentrack.control import fallback as fb
 from zentrack.control import supervisor as sup
 from zentrack.control.plant import plant_measure, plant_step
 from zentrack.control.spec import RobotSpec
@@ -48,6 +53,23 @@ def dropout_tick(spec: RobotSpec, s: RobotState, T: float) -> RobotState:
     return replace(s, plant=plant_step(spec.plant, s.plant, s.held[0], s.held[1], T))
 
 
+def fallback_rules(spec: RobotSpec, T: float) -> fb.Rules | None:
+    """The robot's checked fallback rules (None: it has none); cached."""
+    return None if spec.fallback is None else fb.compile_rules(spec.fallback, T)
+
+
+def fallback_tick(
+    spec: RobotSpec, s: RobotState, k: int, T: float, gains: Mapping[str, fb.Gains]
+) -> tuple[RobotState, tuple[tuple[str, str], ...]]:
+    """The fallback rules on tick k's answers (``gains``: the controllers' ControllerStates,
+    latest per controller): (state, events — non-empty when the selection changed)."""
+    rules = fallback_rules(spec, T)
+    if rules is None:
+        return s, ()
+    sv, events = sup.fallback_lockstep(s.sv, spec.safety, rules, k, T, gains)
+    return replace(s, sv=sv), events
+
+
 def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
     """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``) and move
     the plant under the decision for one period."""
@@ -56,4 +78,11 @@ def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotSta
     return RobotState(plant, sv), dec
 
 
-__all__ = ["RobotState", "dropout_tick", "end_tick", "start_tick"]
+__all__ = [
+    "RobotState",
+    "dropout_tick",
+    "end_tick",
+    "fallback_rules",
+    "fallback_tick",
+    "start_tick",
+]

@@ -18,11 +18,12 @@ from typing import Any
 import numpy as np
 
 from zentrack.control import supervisor as sup
+from zentrack.control.fallback import Gains, check
 from zentrack.control.kinematics import T_DEFAULT, BasePose, point_h
 from zentrack.control.laws import PoseIn, RefIn
 from zentrack.control.limits import SAT_FLAGS, AccelParams
 from zentrack.control.plant import plant_init
-from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
+from zentrack.control.robot import RobotState, dropout_tick, end_tick, fallback_tick, start_tick
 from zentrack.control.spec import (  # re-exported: the run's specification lives there
     ControllerSpec,
     RobotSpec,
@@ -84,6 +85,8 @@ def simulate_robot(
     selected = robot.selected or names[0]
     if selected not in names:
         raise ValueError(f"robots.{robot.name}.selected: {selected!r} is not one of {names}")
+    if robot.fallback is not None:
+        check(robot.fallback, T, names)
     ctrls = {c.name: make_controller(robot, c, T) for c in robot.controllers}
     n = n_ticks(duration, T)
     rs = RobotState(plant_init(robot.plant, initial_pose(robot), seed), sup.init(selected))
@@ -124,6 +127,7 @@ def simulate_robot(
         for key, val in zip(("t", "x", "y", "vx", "vy", "theta", "v", "w"), r, strict=True):
             ref[key][k] = val
         sv = rs.sv
+        gains: dict[str, Gains] = {}
         for c, ctrl in ctrls.items():
             out = ctrl.step(PoseIn(*p), r)
             row = cmd[c]
@@ -132,7 +136,10 @@ def simulate_robot(
             for ek, ev in out.extra.items():
                 extra[c].setdefault(ek, np.full(n, math.nan))[k] = ev
             sv = sup.on_cmd(sv, c, out.v, out.w, k, tk)
-        rs, dec = end_tick(robot, replace(rs, sv=sv), k, T)
+            if all(math.isfinite(x) for x in (out.v, out.w, out.ex, out.ey, out.kx, out.ky)):
+                gains[c] = Gains(k, out.ex, out.ey, out.kx, out.ky)  # what its process publishes
+        rs, _ = fallback_tick(robot, replace(rs, sv=sv), k, T, gains)
+        rs, dec = end_tick(robot, rs, k, T)
         applied["v"][k], applied["w"][k] = dec.v, dec.w
         applied["sat_v"][k], applied["sat_w"][k] = dec.sat_v, dec.sat_w
         applied["sat_dv"][k], applied["sat_dw"][k] = dec.sat_dv, dec.sat_dw

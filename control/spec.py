@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from zentrack.control.fallback import FallbackParams
 from zentrack.control.kinematics import A_DEFAULT, BasePose, base_from_h
 from zentrack.control.laws import Controller, get_law, make_params
 from zentrack.control.plant import PlantParams
@@ -56,6 +57,8 @@ class RobotSpec:
     safety: SafetyParams = field(default_factory=SafetyParams)
     plant: PlantParams = field(default_factory=PlantParams)
     a: float = A_DEFAULT
+    #: fallback rules checked every tick (control/fallback.py; None: none)
+    fallback: FallbackParams | None = None
 
 
 def initial_pose(robot: RobotSpec) -> BasePose:

@@ -19,16 +19,22 @@ The supervisor decides, at each tick, which twist reaches the actuator:
   ramp to zero at the deceleration limits (still reported as ``deadman`` / ``timeout``): at
   rest ⌈|v|/(dv_decel·T)⌉ (and ⌈|ω|/(dω_decel·T)⌉) decisions after the first zero one
   (docs/control.md states the stop bound).
+- fallback rules (optional, ``control/fallback.py``): :func:`fallback_lockstep` /
+  :func:`fallback_realtime`, called just before the tick's decision, evaluate the rules on the
+  answer the decision would use and may change the selection *at this tick*; their state and
+  counters are ``SupervisorState.fallback``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Annotated, NamedTuple
 
 import msgspec
 
+from zentrack.control import fallback as fb
 from zentrack.control.limits import AccelParams, LimitParams, Ramped, limit, ramp
 
 
@@ -69,6 +75,8 @@ class SupervisorState:
     #: decisions whose v (ω) the acceleration limit changed
     sat_dv: int = 0
     sat_dw: int = 0
+    #: the fallback rules' state and counters (control/fallback.py; unused without rules)
+    fallback: fb.FallbackState = field(default_factory=fb.FallbackState)
 
 
 class Decision(NamedTuple):
@@ -230,6 +238,68 @@ def decide_lockstep(
     return s, Decision(
         r.v, r.w, s.selected, s.selected, lim.sat_v, lim.sat_w, (), pose_seq, r.sat_dv, r.sat_dw
     )
+
+
+def check_fallback(
+    s: SupervisorState,
+    rules: fb.Rules,
+    k: int,
+    T: float,
+    dec: Decision,
+    gains: Mapping[str, fb.Gains],
+) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
+    """The fallback rules at tick k, on ``dec`` — the decision the supervisor would make now
+    from ``s`` (its state discarded) — and on the selected controller's command it applied and
+    its ControllerState of the same tick (``gains``: the latest per controller; another
+    tick's counts as unknown).  A rule that fires changes ``selected`` at once: the caller then
+    decides tick k with the new controller's answer.  Returns (state, events)."""
+    cmd = s.latest.get(s.selected)
+    used = cmd if dec.cmd_seq is not None and cmd is not None else None
+    g = gains.get(s.selected)
+    if g is None or used is None or g.pose_seq != dec.cmd_seq:
+        g = None
+    obs = fb.Observation(
+        late=dec.cmd_seq is None,
+        v=used.v if used is not None else math.nan,
+        w=used.w if used is not None else math.nan,
+        sat_v=dec.sat_v,
+        sat_w=dec.sat_w,
+        ex=g.ex if g is not None else math.nan,
+        ey=g.ey if g is not None else math.nan,
+        kx=g.kx if g is not None else math.nan,
+        ky=g.ky if g is not None else math.nan,
+    )
+    f, sw = fb.step(rules, s.fallback, s.selected, k, T, obs)
+    if sw is None:
+        return replace(s, fallback=f), ()
+    return replace(s, fallback=f, selected=sw.to), ((sw.kind, sw.detail),)
+
+
+def fallback_lockstep(
+    s: SupervisorState,
+    p: SafetyParams,
+    rules: fb.Rules,
+    k: int,
+    T: float,
+    gains: Mapping[str, fb.Gains],
+) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
+    """:func:`check_fallback` on the lockstep decision of tick k (:func:`decide_lockstep`)."""
+    _, dec = decide_lockstep(s, p, k, T)
+    return check_fallback(s, rules, k, T, dec, gains)
+
+
+def fallback_realtime(
+    s: SupervisorState,
+    p: SafetyParams,
+    rules: fb.Rules,
+    now: float,
+    k: int,
+    T: float,
+    gains: Mapping[str, fb.Gains],
+) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
+    """:func:`check_fallback` on the realtime decision at ``now`` (:func:`decide`)."""
+    _, dec = decide(s, p, now, k, T)
+    return check_fallback(s, rules, k, T, dec, gains)
 
 
 def stop_step(
