@@ -386,17 +386,19 @@ class RobotNode(Node):
 
 
 def topic_key(keys: Any, topic: str) -> str:
-    """The key of one robot's topic (``cmd``: every controller's, ``…/cmd/*``)."""
-    from zentrack.messages.wire import TOPIC_CMD
+    """The key of one robot's topic (``cmd``/``state``: every controller's, ``…/cmd/*``)."""
+    from zentrack.messages.wire import TOPIC_CMD, TOPIC_STATE
 
+    if topic == TOPIC_STATE:
+        return str(keys.state_any)
     return str(keys.cmd_any if topic == TOPIC_CMD else keys.of(topic))
 
 
 def every_robot_key(prefix: str, topic: str) -> str:
-    """The key of a topic of every robot (``cmd``: every controller's, ``…/*/cmd/*``)."""
-    from zentrack.messages.wire import TOPIC_CMD, every_robot
+    """The key of a topic of every robot (``cmd``/``state``: every controller's, ``…/*/cmd/*``)."""
+    from zentrack.messages.wire import TOPIC_CMD, TOPIC_STATE, every_robot
 
-    return every_robot(prefix, topic, "*" if topic == TOPIC_CMD else None)
+    return every_robot(prefix, topic, "*" if topic in (TOPIC_CMD, TOPIC_STATE) else None)
 
 
 N = TypeVar("N", bound=Node)

@@ -61,7 +61,16 @@ from zentrack.components.tick_loop import (
     run_lockstep,
     run_realtime,
 )
-from zentrack.messages.wire import EVENT_DONE, TOPIC_CMD, TOPIC_SELECT, Select, Twist
+from zentrack.control import fallback as fb
+from zentrack.messages.wire import (
+    EVENT_DONE,
+    TOPIC_CMD,
+    TOPIC_SELECT,
+    TOPIC_STATE,
+    ControllerState,
+    Select,
+    Twist,
+)
 
 MakeBackend = Callable[[zenoh.Session, Outputs], Backend]
 
@@ -109,12 +118,20 @@ class SimNode(RobotNode):
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
     def topics(self) -> list[tuple[str, Callable[[Any], None]]]:
-        return [(TOPIC_CMD, self.on_cmd), (TOPIC_SELECT, self.on_select)]
+        topics = [(TOPIC_CMD, self.on_cmd), (TOPIC_SELECT, self.on_select)]
+        if self.r.needs_state:  # the fallback rules read the controllers' ControllerState
+            topics.append((TOPIC_STATE, self.on_state))
+        return topics
 
     def on_cmd(self, sample: zenoh.Sample) -> None:
         tw = self.take(sample, Twist)
         if tw is not None:  # the key names the source, not the payload
             self.r.on_twist(str(sample.key_expr).rsplit("/", 1)[1], tw)
+
+    def on_state(self, sample: zenoh.Sample) -> None:
+        st = self.take(sample, ControllerState)
+        if st is not None:
+            self.r.on_state(str(sample.key_expr).rsplit("/", 1)[1], st)
 
     def on_select(self, sample: zenoh.Sample) -> None:
         sel = self.take(sample, Select)
@@ -213,6 +230,8 @@ class SimNode(RobotNode):
             extra.update(self.backend.summary())
         if r.safety.accel is not None:  # ticks the acceleration limits changed v, ω
             extra.update(sat_dv=sv.sat_dv, sat_dw=sv.sat_dw)
+        if r.fallback is not None:  # fallbacks, returns, which rule fired how often
+            extra.update(fb.summary(r.fallback, sv.fallback))
         return {
             "switches": sv.switches,
             "deadman_events": sv.deadman_events,

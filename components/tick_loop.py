@@ -25,11 +25,28 @@ from zentrack.components.backend import Backend
 from zentrack.components.common import Rejections, SeqPublisher, Ticker
 from zentrack.components.node import load_scenario_arg
 from zentrack.control import supervisor as sup
+from zentrack.control.fallback import Gains
 from zentrack.control.laws import PoseIn
 from zentrack.control.plant import plant_init, plant_measure, plant_step
-from zentrack.control.robot import RobotState, dropout_tick, end_tick, start_tick
+from zentrack.control.robot import (
+    RobotState,
+    dropout_tick,
+    end_tick,
+    fallback_rules,
+    fallback_tick,
+    start_tick,
+)
 from zentrack.control.spec import initial_pose, n_ticks
-from zentrack.messages.wire import Applied, Event, Keys, Pose, Select, Twist, event_source
+from zentrack.messages.wire import (
+    Applied,
+    ControllerState,
+    Event,
+    Keys,
+    Pose,
+    Select,
+    Twist,
+    event_source,
+)
 
 #: a select stamped within this of a tick's stamp belongs to that tick (as in simulate.py)
 STAMP_EPS = 1e-9
@@ -108,6 +125,12 @@ class Robot:
         #: several robots spreads them over the period (robot i of n at i·T/n): their ticks,
         #: and the answers they wait for, do not all queue for one GIL at the same instant
         self.phase = 0.0
+        #: fallback rules (control/fallback.py; None: none) and the controllers' latest
+        #: ControllerState, which the rules read — subscribed to (and in lockstep waited for,
+        #: the selected controller's of each tick) only when a rule uses one of its quantities
+        self.fallback = fallback_rules(self.spec, self.T)
+        self.needs_state = self.fallback is not None and self.fallback.needs_state
+        self.gains: dict[str, Gains] = {}
 
     # ---- the callbacks' core (Zenoh threads) ----------------------------------------------
 
@@ -135,6 +158,19 @@ class Robot:
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
                 self.stats["late_answers"] += 1
+
+    def on_state(self, controller: str, st: ControllerState) -> None:
+        """A decoded ControllerState (the fallback rules' kx, ky, ex, ey).  One without
+        ``pose_seq``, or answering an older tick than the latest kept, is ignored."""
+        if st.pose_seq is None:
+            return
+        with self.cond:
+            prev = self.gains.get(controller)
+            if prev is not None and st.pose_seq < prev.pose_seq:
+                return
+            self.gains[controller] = Gains(st.pose_seq, st.ex, st.ey, st.kx, st.ky)
+            if controller == self.sv.selected and st.pose_seq == self.k:
+                self.cond.notify_all()
 
     def on_select(self, sel: Select) -> None:
         """A decoded Select: it takes effect at its tick (:meth:`due_selects`)."""
@@ -174,8 +210,29 @@ class Robot:
         return True
 
     def answered(self, k: int) -> bool:
+        """The selected controller answered tick k (and, when the fallback rules read its
+        ControllerState, that is in too)."""
         cmd = self.sv.latest.get(self.sv.selected)
-        return cmd is not None and cmd.pose_seq == k
+        if cmd is None or cmd.pose_seq != k:
+            return False
+        st = self.gains.get(self.sv.selected) if self.needs_state else None
+        return not self.needs_state or (st is not None and st.pose_seq == k)
+
+    def check_fallback(self, k: int, now: float | None = None) -> tuple[tuple[str, str], ...]:
+        """The fallback rules at tick k (lockstep; realtime: the decision at ``now``), with
+        ``cond`` held: may change the selection at this tick.  The events."""
+        if self.fallback is None:
+            return ()
+        if now is None:
+            rs, events = fallback_tick(
+                self.spec, RobotState(self.plant, self.sv), k, self.T, self.gains
+            )
+            self.sv = rs.sv
+            return events
+        self.sv, events = sup.fallback_realtime(
+            self.sv, self.safety, self.fallback, now, k, self.T, self.gains
+        )
+        return events
 
     def stale_at(self) -> float:
         """Monotonic time when the selected controller's latest command goes stale (inf: no
@@ -235,7 +292,7 @@ class Outputs:
 
     def events(self, stamp: float, events: tuple[tuple[str, str], ...] | list) -> None:
         for kind, detail in events:
-            level = 30 if kind in ("deadman", "select_refused", "timeout") else 20
+            level = 30 if kind in ("deadman", "select_refused", "timeout", "fallback") else 20
             self.robot.log.log(level, "t=%.2f %s: %s", stamp, kind, detail)
             self.event.put(
                 Event(
@@ -312,11 +369,14 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             out.events(tk, [*ev, *ev2])
             with r.cond:
                 r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
+                fev = r.check_fallback(k)
+                if fev:  # switched at tick k: decide on the new controller's answer to tick k
+                    r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
                 if stop.is_set():
                     return False
                 rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv), k, r.T)
                 r.sv, r.plant = rs.sv, rs.plant
-            deferred = (k, tk, dec)
+            deferred = (k, tk, dec._replace(events=(*fev, *dec.events)) if fev else dec)
         return True
     finally:
         flush()
@@ -383,10 +443,12 @@ def run_realtime(
         out.put_pose(k, tk, p)
         with r.cond:
             r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
-            r.sv, dec = sup.decide(r.sv, r.safety, r.now(), k, r.T)
+            now = r.now()
+            fev = r.check_fallback(k, now)
+            r.sv, dec = sup.decide(r.sv, r.safety, now, k, r.T)
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
-        out.events(tk, dec.events)
+        out.events(tk, [*fev, *dec.events])
 
 
 __all__ = [
