@@ -118,7 +118,10 @@ class SimNode(RobotNode):
     # ---- callbacks (Zenoh threads) ------------------------------------------------------
 
     def topics(self) -> list[tuple[str, Callable[[Any], None]]]:
-        topics = [(TOPIC_CMD, self.on_cmd), (TOPIC_SELECT, self.on_select)]
+        topics: list[tuple[str, Callable[[Any], None]]] = [
+            (TOPIC_CMD, self.on_cmd),
+            (TOPIC_SELECT, self.on_select),
+        ]
         if self.r.needs_state:  # the fallback rules read the controllers' ControllerState
             topics.append((TOPIC_STATE, self.on_state))
         return topics

@@ -371,6 +371,7 @@ def test_launched_fallback_equals_simulate_twice(launch, rt, tmp_path) -> None:
         (sim,) = [s for s in parse_summaries(lc.child.text) if s["component"] == "sim"]
         assert (sim["fallbacks"], sim["fallback_returns"]) == (f.fallbacks, f.returns)
         assert sim["timeouts"] == 0 and sim["switches"] == 0
+        assert any("/state/" in key for key in sim["received"]), "it read the states"
         runs.append((got, [(e.stamp, e.detail) for e in fbe]))
     for name in runs[0][0]:
         assert np.array_equal(runs[0][0][name], runs[1][0][name]), "runs differ"
