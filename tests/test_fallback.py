@@ -177,7 +177,9 @@ def test_scenario_errors_name_the_rule(table: dict, message: str) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def obs(kx: float = 0.1, ex: float = 1.0, late: bool = False, sat_w: bool = False) -> fb.Observation:
+def obs(
+    kx: float = 0.1, ex: float = 1.0, late: bool = False, sat_w: bool = False
+) -> fb.Observation:
     if late:
         return fb.Observation(True, math.nan, math.nan, False, False, **ALL_NAN)
     return fb.Observation(False, 0.2, 0.1, False, sat_w, ex=ex, ey=0.0, kx=kx, ky=0.1)
@@ -204,7 +206,7 @@ def test_a_rule_fires_at_the_first_tick_it_holds() -> None:
     seq = [obs(kx=0.1), obs(kx=5.0), obs(kx=-10.5), obs(kx=20.0), obs(kx=1.0)]
     sw, s, sel = run(r, seq)
     assert [(k, x.kind, x.to) for k, x in sw] == [(2, "fallback", "fl")]
-    assert "when[0] 'abs(kx) > 10' at tick 2: kx=-10.5; paper -> fl" == sw[0][1].detail
+    assert sw[0][1].detail == "when[0] 'abs(kx) > 10' at tick 2: kx=-10.5; paper -> fl"
     assert s.active and s.origin == "paper" and sel == "fl"
     assert (s.fallbacks, s.returns, s.last_switch, s.fired) == (1, 0, 2, (1,))
     # no back_when: it stays on the fallback whatever follows
@@ -254,7 +256,7 @@ def test_error_growth_late_and_nan() -> None:
 
 def test_an_operator_select_ends_the_fallback() -> None:
     r = rules(["kx > 10"], ["rho < 0.05"])
-    sw, s, _ = run(r, [obs(kx=11.0)])
+    _sw, s, _ = run(r, [obs(kx=11.0)])
     assert s.active
     # the operator selected 'paper' again (the supervisor applied it at a tick boundary)
     s, x = fb.step(r, s, "paper", 1, T, obs(kx=0.0, ex=0.01))
@@ -279,7 +281,7 @@ def test_realtime_hook_sees_the_deadman_as_late() -> None:
     assert ev == () and s1.selected == "paper"
     s2, ev = sup.fallback_realtime(s1, p, r, 0.45, 4, T, g)  # 0.45 s old > cmd_timeout
     assert [k for k, _ in ev] == ["fallback"] and s2.selected == "fl"
-    s3, dec = sup.decide(s2, p, 0.45, 4, T)
+    _s3, dec = sup.decide(s2, p, 0.45, 4, T)
     assert (dec.source, dec.v, dec.w) == ("fl", 0.3, 0.2), "this tick decides on fl's command"
 
 
@@ -376,3 +378,17 @@ def test_launched_fallback_equals_simulate_twice(launch, rt, tmp_path) -> None:
     for name in runs[0][0]:
         assert np.array_equal(runs[0][0][name], runs[1][0][name]), "runs differ"
     assert runs[0][1] == runs[1][1]
+
+
+def test_the_study_sentence_is_computed_by_simulate() -> None:
+    from zentrack.deploy.study import numbers as nb
+    from zentrack.deploy.study import render as rd
+
+    facts = nb.fallback_facts(rd.FALLBACK_SCENARIO)
+    sc = load_scenario(rd.FALLBACK_SCENARIO)
+    (robot,) = sc.robots
+    res = simulate_one(sc, robot)
+    assert facts["switch_t"] == res.selected.index(robot.fallback.to) * sc.T
+    assert set(facts["fired"]) <= set(robot.fallback.when) and facts["fired"]
+    assert facts["with"]["final"] < facts["with"]["max"] < facts["without"]["max"]
+    assert facts["without"]["final"] > facts["with"]["final"]

@@ -460,3 +460,50 @@ def claims_elsewhere(p: Sweep) -> dict[str, Any]:
         "differ": differ,
         "gains": list(gains.values()) if differ and len(gains) == len(differ) else [],
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# §5 the printed law guarded by fallback rules (in process, not a sweep)
+# ---------------------------------------------------------------------------------------------
+
+
+def fallback_facts(scenario: Any) -> dict[str, Any]:
+    """The robot of ``scenario`` (``deploy/paper_lissajous_fallback.toml``) simulated in process
+    with its fallback rules and without them: max and final ρ of each, the time of the first
+    switch to the fallback, the rule that fired and the controllers."""
+    from dataclasses import replace
+
+    from zentrack.control.fallback import compile_rules
+    from zentrack.deploy.scenario import load_scenario
+    from zentrack.deploy.simulate_cmd import result_metrics, simulate_one
+
+    sc = load_scenario(scenario)
+    (robot,) = sc.robots
+    assert robot.fallback is not None, f"{scenario}: the robot has no fallback rules"
+    out: dict[str, Any] = {
+        "scenario": sc.name,
+        "to": robot.fallback.to,
+        "origin": robot.selected,
+        "when": list(robot.fallback.when),
+        "back_when": list(robot.fallback.back_when),
+        "shape": robot.trajectory.shape,
+        "duration": sc.duration,
+    }
+    for key, r in (("with", robot), ("without", replace(robot, fallback=None))):
+        res = simulate_one(sc, r)
+        m = result_metrics(res)  # the metrics of `zentrack simulate` / `analyze`
+        out[key] = {k: float(m[k]) for k in ("iae", "max", "final")}
+        if key == "with":
+            f = res.supervisor.fallback
+            k = res.selected.index(robot.fallback.to) if robot.fallback.to in res.selected else -1
+            rules = compile_rules(robot.fallback, sc.T)
+            fired = [
+                r.text for r, n in zip((*rules.when, *rules.back_when), f.fired, strict=False) if n
+            ]
+            out.update(
+                switch_t=k * sc.T if k >= 0 else math.nan,
+                fallbacks=f.fallbacks,
+                returns=f.returns,
+                fired=fired,
+            )
+    return out

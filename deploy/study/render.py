@@ -61,6 +61,8 @@ from zentrack.deploy.study.tables import (
 
 #: the plant of §5's saturation argument: the one with ω actuator gain 0.5
 LOW_GAIN = 0.5
+#: §5's printed law guarded by fallback rules (simulated in process when the page is made)
+FALLBACK_SCENARIO = Path(__file__).resolve().parent.parent / "paper_lissajous_fallback.toml"
 
 # ---------------------------------------------------------------------------------------------
 # the page
@@ -130,6 +132,7 @@ def context(
             "best": source(p, controller=[BASE, FIX1, MIT, MITK1], seed=f.seeds[0]),
         },
         "figs": figure_links(figures, out),
+        "fallback": nb.fallback_facts(FALLBACK_SCENARIO),
     }
 
 
