@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from zentrack.control.fallback import FallbackParams
 from zentrack.control.kinematics import A_DEFAULT, BasePose, base_from_h
 from zentrack.control.laws import Controller, get_law, make_params
 from zentrack.control.plant import PlantParams
@@ -59,6 +60,8 @@ class RobotSpec:
     a: float = A_DEFAULT
     #: shadow trials and the promotion gate (None: off; control/shadow.py)
     shadow: ShadowParams | None = None
+    #: fallback rules checked every tick (control/fallback.py; None: none)
+    fallback: FallbackParams | None = None
 
 
 def initial_pose(robot: RobotSpec) -> BasePose:
