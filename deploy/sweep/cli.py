@@ -25,7 +25,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("sweep", help="sweep TOML file, e.g. deploy/sweeps/paper.toml")
     ap.add_argument(
-        "--jobs", "-j", type=int, default=None, help="launches at once (default: core count)"
+        "--workers",
+        "-w",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local Dask cluster of N process workers (default: the core count); with "
+        "--cluster: wait until N workers are connected",
+    )
+    ap.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="a running Dask scheduler (tcp://host:port, `dask scheduler`) instead of a "
+        "local cluster",
     )
     ap.add_argument(
         "--out",
@@ -33,11 +46,36 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="sweep folder (default runs/sweep-<name>-<YYYYmmdd-HHMMSS>/)",
     )
+    ap.add_argument(
+        "--resume",
+        default=None,
+        metavar="OUT",
+        help="go on with the sweep journaled in OUT (same definition and options): the cells "
+        "already journaled are not run again",
+    )
     add_set_flag(ap, "a field of the sweep file", "duration=10 or seeds=[0]")
+    ap.add_argument(
+        "--cross-check",
+        type=float,
+        default=0.05,
+        metavar="F",
+        help="fraction of the cells also run through the launcher and compared (default 0.05; "
+        "at least one per controller × trajectory; 0: none)",
+    )
+    ap.add_argument(
+        "--through-processes",
+        action="store_true",
+        help="run every cell through the launcher (zentrack launch --lockstep), not in process",
+    )
+    ap.add_argument(
+        "--logs",
+        action="store_true",
+        help="write an MCAP log of every in-process cell (cells/<launch>/<robot>.mcap)",
+    )
     ap.add_argument(
         "--no-verify",
         action="store_true",
-        help="skip the in-process re-run of each launch (inproc_dev column)",
+        help="--through-processes: skip the in-process re-run of each launch (inproc_dev)",
     )
     ap.add_argument(
         "--retries",
@@ -65,23 +103,45 @@ def main(argv: list[str] | None = None) -> int:
     if args.plan:
         print(plan_text(sw, launches), end="")
         return 0
-    out = Path(args.out or f"runs/sweep-{sw.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
-    src = None if args.overrides else Path(args.sweep)
-    res = run_sweep(
-        sw,
-        out,
-        jobs=args.jobs,
-        progress=not args.no_progress,
-        verify=not args.no_verify,
-        retries=args.retries,
-        source=src,
-        raw=raw,
-        argv=["zentrack", "sweep", *argv],
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        print(
+            "zentrack sweep: --resume OUT is the folder; do not give another --out", file=sys.stderr
+        )
+        return 2
+    if not 0 <= args.cross_check <= 1:
+        print("zentrack sweep: --cross-check: a fraction in [0, 1]", file=sys.stderr)
+        return 2
+    out = Path(
+        args.resume
+        or args.out
+        or f"runs/sweep-{sw.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     )
+    src = None if args.overrides else Path(args.sweep)
+    try:
+        res = run_sweep(
+            sw,
+            out,
+            workers=args.workers,
+            cluster=args.cluster,
+            progress=not args.no_progress,
+            verify=not args.no_verify,
+            retries=args.retries,
+            through_processes=args.through_processes,
+            cross_check=args.cross_check,
+            logs=args.logs,
+            resume=bool(args.resume),
+            source=src,
+            raw=raw,
+            argv=["zentrack", "sweep", *argv],
+        )
+    except SweepError as e:
+        print(f"zentrack sweep: {e}", file=sys.stderr)
+        return 2
     print(summary_text(res))
     if res.interrupted:
         return 130
-    return 1 if res.meta["status"]["failed"] else 0
+    bad = res.meta["status"]["failed"] or res.meta["cross_check"]["mismatches"]
+    return 1 if bad else 0
 
 
 __all__ = ["build_parser", "main"]

@@ -68,16 +68,24 @@ def plan(sw: SweepDef) -> list[Launch]:
                         parts = [t.name, *([o.name] if multi_offset else []), p.name, c.name]
                         cases.append(Case(run, c, t, p, o, seed, "-".join(parts)))
                         run += 1
-        n_l = max(1, math.ceil(len(cases) / sw.robots_per_launch))
-        size = math.ceil(len(cases) / n_l)
-        for j in range(n_l):
-            chunk = cases[j * size : (j + 1) * size]
-            if not chunk:
-                continue
-            lid = f"s{seed}-{j + 1:02d}" if n_l > 1 else f"s{seed}"
-            for case in chunk:
-                case.launch = lid
-            launches.append(Launch(lid, seed, chunk))
+        launches += pack(cases, seed, sw.robots_per_launch, f"s{seed}")
+    return launches
+
+
+def pack(cases: list[Case], seed: int, per_launch: int, prefix: str) -> list[Launch]:
+    """Cells of one seed in launches of at most ``per_launch`` (balanced), named
+    ``<prefix>-01``, … (``<prefix>`` when one is enough); sets each case's ``launch``."""
+    launches: list[Launch] = []
+    n_l = max(1, math.ceil(len(cases) / per_launch))
+    size = math.ceil(len(cases) / n_l)
+    for j in range(n_l):
+        chunk = cases[j * size : (j + 1) * size]
+        if not chunk:
+            continue
+        lid = f"{prefix}-{j + 1:02d}" if n_l > 1 else prefix
+        for case in chunk:
+            case.launch = lid
+        launches.append(Launch(lid, seed, chunk))
     return launches
 
 
@@ -172,6 +180,7 @@ __all__ = [
     "Case",
     "Launch",
     "check_plan",
+    "pack",
     "plan",
     "plan_rows",
     "plan_text",

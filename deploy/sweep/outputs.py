@@ -105,11 +105,10 @@ def render_md(sw: SweepDef, rows: list[dict[str, Any]], meta: dict[str, Any]) ->
         "",
         f"- grid: {len(sw.controllers)} controllers × {len(sw.trajectories)} trajectories × "
         f"{len(sw.plants)} plants × {len(sw.offsets)} offsets × {len(sw.seeds)} seeds = "
-        f"{len(rows)} runs in {meta['launches']} launches ({meta['jobs']} at a time), "
-        f"lockstep, {sw.duration:g} s of T = {sw.T:g} s each",
+        f"{len(rows)} runs ({_how(meta)}), lockstep, {sw.duration:g} s of T = {sw.T:g} s each",
         f"- wall time: {meta['wall_s']:.1f} s on {meta['host']} ({meta['cpu_count']} cores)",
         "- status: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
-        f"- in-process check: largest metric difference {fmt(meta.get('inproc_dev_max'))}",
+        f"- {_check_line(meta)}",
         "",
         "Status: `failed` = the harness did not produce a trustworthy run (no data, a component"
         " failed, lockstep timeouts, messages lost); `diverged` = ρ or a gain not finite, max ρ >"
@@ -118,12 +117,46 @@ def render_md(sw: SweepDef, rows: list[dict[str, Any]], meta: dict[str, Any]) ->
         "",
         status_by_controller(rows),
         "",
+        *_mismatch_lines(meta),
         "## Runs",
         "",
         md_table(rows, MD_COLUMNS),
         "",
     ]
     return "\n".join(lines)
+
+
+def _how(meta: dict[str, Any]) -> str:
+    """How the cells ran (the engine's mode, its workers)."""
+    eng = meta.get("engine", {})
+    if eng.get("mode") == "in process":
+        return f"in process on {meta['jobs']} Dask workers"
+    return f"in {meta['launches']} launches through the processes, {meta['jobs']} Dask workers"
+
+
+def _check_line(meta: dict[str, Any]) -> str:
+    """The check of the processes against the control core, as one sentence."""
+    cc = meta.get("cross_check") or {}
+    if cc.get("fraction") is not None:
+        bad = len(cc.get("mismatches", []))
+        return (
+            f"cross-check through processes: {cc.get('cells', 0)} cells "
+            f"({cc['fraction']:g} of the sweep, at least one per controller × trajectory), "
+            f"largest metric difference {fmt(meta.get('inproc_dev_max'))}, {bad} mismatches"
+        )
+    return f"in-process check: largest metric difference {fmt(meta.get('inproc_dev_max'))}"
+
+
+def _mismatch_lines(meta: dict[str, Any]) -> list[str]:
+    bad = (meta.get("cross_check") or {}).get("mismatches") or []
+    if not bad:
+        return []
+    return [
+        "## Cross-check mismatches",
+        "",
+        *(f"- run {b['run']} ({b['robot']}, launch {b['launch']}): {b['why']}" for b in bad),
+        "",
+    ]
 
 
 def host_info() -> dict[str, Any]:
@@ -191,7 +224,7 @@ def sweep_meta(
             "defaults": sw.defaults,
             "scenario": sw.scenario,
         },
-        "launch_stats": [dataclasses.asdict(s) for s in launch_stats],
+        "launch_stats": [s if isinstance(s, dict) else dataclasses.asdict(s) for s in launch_stats],
     }
 
 
@@ -223,9 +256,8 @@ def summary_text(res: SweepResult) -> str:
     walls = [s["wall_s"] for s in stats if s.get("wall_s")]
     ticks = [s["ticks_s"] for s in stats if s.get("ticks_s")]
     lines = [
-        f"zentrack sweep {m['name']}: {m['runs']} runs in {m['launches']} launches, "
-        f"{m['jobs']} at a time: {m['wall_s']:.1f} s wall"
-        + (" (INTERRUPTED: the rows of unfinished launches are failed)" if res.interrupted else ""),
+        f"zentrack sweep {m['name']}: {m['runs']} runs {_how(m)}: {m['wall_s']:.1f} s wall"
+        + (" (INTERRUPTED: the rows of unfinished tasks are failed)" if res.interrupted else ""),
         "  status: " + ", ".join(f"{k} {v}" for k, v in counts.items()),
     ]
     if walls:
@@ -234,11 +266,10 @@ def summary_text(res: SweepResult) -> str:
             f"(of which ticking {sum(ticks) / max(1, len(ticks)):.1f} s; the rest is process "
             f"start-up and shutdown)"
         )
-    if m.get("inproc_dev_max") is not None:
-        lines.append(
-            f"  in-process check: {m['inproc_checked']} runs, largest metric difference "
-            f"{m['inproc_dev_max']:.3g}"
-        )
+    if m.get("inproc_dev_max") is not None or (m.get("cross_check") or {}).get("fraction"):
+        lines.append(f"  {_check_line(m)}")
+    for b in (m.get("cross_check") or {}).get("mismatches", [])[:SUMMARY_BAD_ROWS]:
+        lines.append(f"  MISMATCH run {b['run']} ({b['robot']}): {b['why']}")
     bad = [r for r in res.rows if r["status"] in ("diverged", "failed")]
     for r in bad[:SUMMARY_BAD_ROWS]:
         lines.append(
@@ -247,10 +278,11 @@ def summary_text(res: SweepResult) -> str:
         )
     if len(bad) > SUMMARY_BAD_ROWS:
         lines.append(f"  … {len(bad) - SUMMARY_BAD_ROWS} more diverged/failed rows in results.md")
-    lines += [
-        f"  table: {res.out / 'results.csv'} (.json, .md)",
-        f"  logs:  {res.out / 'launches'}/<launch>/run.mcap",
-    ]
+    lines.append(f"  table: {res.out / 'results.csv'} (.json, .md)")
+    if (res.out / "launches").exists():
+        lines.append(f"  logs:  {res.out / 'launches'}/<launch>/run.mcap")
+    if (res.out / "cells").exists():
+        lines.append(f"  logs:  {res.out / 'cells'}/<launch>/<robot>.mcap (in process)")
     return "\n".join(lines)
 
 

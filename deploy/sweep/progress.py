@@ -1,11 +1,11 @@
-"""The sweep's progress on stderr: grid points done (robots whose run finished) of all, launches
-done, elapsed time and ETA.
+"""The sweep's progress on stderr: grid points done of all, engine tasks done (a task is a
+batch of in-process cells or one launch through the processes), elapsed time and ETA.
 
 The bar is ``tqdm``'s: it already does the terminal part (redraw in place, fit the width, rate
 and ETA, a thread-safe write) that a hand-written bar would do again.  What tqdm has no mode for
 is a log that is not a terminal: there (stderr piped to a file, CI) a redrawn bar would be one
 long line of carriage returns, so then the same meter is written as one line per finished
-launch, with a note of how the launch ended.  Disabled, nothing is written.
+task, with a note of how the task ended.  Disabled, nothing is written.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import TextIO
 
 from tqdm import tqdm
 
-#: runs done / all, launches done (the postfix), elapsed, ETA (from the mean rate: smoothing 0)
+#: runs done / all, tasks done (the postfix), elapsed, ETA (from the mean rate: smoothing 0)
 BAR_FORMAT = "sweep [{bar}] {n_fmt}/{total_fmt} runs{postfix}, {elapsed} ETA {remaining}"
 
 
@@ -32,15 +32,15 @@ class _Discard:
 
 
 class Progress:
-    """Robots done per launch (the launcher's ``result.json``), launches done, on ``stream``
-    (stderr by default): a tqdm bar on a terminal, a line per finished launch elsewhere."""
+    """Cells done per task, tasks done, on ``stream`` (stderr by default): a tqdm bar on a
+    terminal, a line per finished task elsewhere."""
 
     def __init__(
-        self, total: int, launches: int, enabled: bool = True, stream: TextIO | None = None
+        self, total: int, tasks: int, enabled: bool = True, stream: TextIO | None = None
     ) -> None:
         self.total = total
-        self.launches = launches
-        self.done_launches = 0
+        self.tasks = tasks
+        self.done_tasks = 0
         self.done: dict[str, int] = {}
         self.enabled = enabled
         self.stream = sys.stderr if stream is None else stream
@@ -56,11 +56,11 @@ class Progress:
             ncols=None if self.tty else 80,
             ascii=None if self.tty else True,
             leave=True,
-            postfix=self._launches(),
+            postfix=self._tasks(),
         )
 
-    def _launches(self) -> str:
-        return f"{self.done_launches}/{self.launches} launches"
+    def _tasks(self) -> str:
+        return f"{self.done_tasks}/{self.tasks} tasks"
 
     def count(self) -> int:
         return sum(self.done.values())
@@ -71,17 +71,17 @@ class Progress:
         if n > self._bar.n:
             self._bar.update(n - self._bar.n)
 
-    def set(self, launch: str, n: int) -> None:
-        """``n`` robots of ``launch`` done so far (counts only go up)."""
+    def set(self, task: str, n: int) -> None:
+        """``n`` cells of ``task`` done so far (counts only go up)."""
         with self._lock:
-            self.done[launch] = max(self.done.get(launch, 0), n)
+            self.done[task] = max(self.done.get(task, 0), n)
             self._advance()
 
-    def launch_done(self, launch: str, n: int, note: str = "") -> None:
+    def task_done(self, task: str, n: int, note: str = "") -> None:
         with self._lock:
-            self.done[launch] = n
-            self.done_launches += 1
-            self._bar.set_postfix_str(self._launches(), refresh=False)
+            self.done[task] = n
+            self.done_tasks += 1
+            self._bar.set_postfix_str(self._tasks(), refresh=False)
             self._advance()
             if self.tty:
                 self._bar.refresh()
@@ -94,7 +94,7 @@ class Progress:
         return s + (f"  {note}" if note else "")
 
     def draw(self) -> None:
-        """Redraw the bar (the elapsed time moves on between launches)."""
+        """Redraw the bar (the elapsed time moves on between tasks)."""
         if self.tty:
             with self._lock:
                 self._bar.refresh()

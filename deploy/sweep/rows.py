@@ -17,7 +17,7 @@ from zentrack.deploy.sweep.grid import Case, Launch
 from zentrack.deploy.sweep.spec import SweepDef, Thresholds
 
 if TYPE_CHECKING:
-    from zentrack.deploy.sweep.run import LaunchOutcome
+    from zentrack.deploy.sweep.launches import LaunchOutcome
 
 STATUSES = ("ok", "unconverged", "diverged", "failed")
 #: the metric columns of every row: the names of ``zentrack analyze --json`` (one registry)

@@ -1,244 +1,141 @@
-"""Running a sweep: each launch is one ``zentrack launch --lockstep`` subprocess, ``jobs`` at a
-time (:class:`Runner`); its progress and outcome come from the launcher's ``result.json``
-(:func:`read_result`), its rows from :func:`~zentrack.deploy.sweep.rows.analyze_launch`.
-:func:`run_sweep` is the whole job: plan, run, analyse, write the outputs."""
+""":func:`run_sweep`, the whole job: plan, the tasks on the Dask cluster (``engine``), every
+result journaled as it arrives (``journal``), the rows merged with their cross-check
+(``crosscheck``), the outputs written (``outputs``)."""
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
+import math
 import shutil
 import signal
-import subprocess
-import sys
 import threading
 import time
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from zentrack.deploy.sweep.grid import Launch, check_plan, plan, plan_rows, scenario_doc, to_toml
+from zentrack.deploy.sweep import crosscheck
+from zentrack.deploy.sweep.engine import (
+    Task,
+    cells_task,
+    launch_task,
+    open_client,
+    run_tasks,
+    worker_count,
+)
+from zentrack.deploy.sweep.grid import Case, Launch, check_plan, plan, plan_rows, to_toml
+from zentrack.deploy.sweep.journal import (
+    JOURNAL,
+    Journal,
+    check_resume,
+    header,
+    read_journal,
+)
 from zentrack.deploy.sweep.outputs import SweepResult, host_info, sweep_meta, write_outputs
 from zentrack.deploy.sweep.progress import Progress
-from zentrack.deploy.sweep.rows import analyze_launch, failed_row, relative
+from zentrack.deploy.sweep.rows import failed_row
 from zentrack.deploy.sweep.spec import SweepDef
 
-#: how often a running launch's ``result.json`` is read for the progress bar (s)
-POLL_S = 0.5
-#: the launcher's --ready-timeout: a loaded machine starts many processes slowly (s)
-READY_TIMEOUT_S = 180
+#: tasks per worker an in-process sweep is cut into (enough to balance the load and to lose
+#: little to a kill; few enough that the per-task overhead stays small)
+TASKS_PER_WORKER = 6
 
 
-@dataclass
-class LaunchOutcome:
-    id: str
-    robots: int
-    rc: int | None = None
-    attempts: int = 0
-    wall_s: float = 0.0
-    ticks_s: float | None = None
-    failures: list[str] = field(default_factory=list)
-    error: str | None = None
-    #: earlier attempts that failed: rc, failure lines, where their run folder was kept
-    retried: list[dict[str, Any]] = field(default_factory=list)
+def cells_per_task(n_cells: int, workers: int, per_launch: int) -> int:
+    """The batch of in-process cells of one task (at most a launch's worth)."""
+    return max(1, min(per_launch, math.ceil(n_cells / max(1, workers * TASKS_PER_WORKER))))
 
 
-def read_result(run_dir: Path) -> tuple[int, float | None, list[str]]:
-    """(robots done, seconds of ticking, failures) from a launch's ``result.json`` (written by
-    the launcher at "go", as robots finish and at the end; zeros before it exists)."""
-    try:
-        res = json.loads((run_dir / "result.json").read_text())
-    except (OSError, ValueError):
-        return 0, None, []
-    return len(res.get("robots_done", [])), res.get("run_s"), list(res.get("failures", []))
+def _chunks(cases: list[Case], size: int) -> list[list[Case]]:
+    return [cases[i : i + size] for i in range(0, len(cases), size)]
 
 
-def launch_argv(scenario: Path, run_dir: Path, log_level: str) -> list[str]:
-    """The launcher's command line for one launch."""
-    return [
-        sys.executable,
-        "-m",
-        "zentrack",
-        "launch",
-        str(scenario),
-        "--lockstep",
-        "--out",
-        str(run_dir),
-        "--quiet",
-        "--log-level",
-        log_level,
-        "--ready-timeout",
-        str(READY_TIMEOUT_S),
+def _tasks(
+    sw: SweepDef,
+    launches: list[Launch],
+    out: Path,
+    done: dict[str, set[str]],
+    *,
+    through_processes: bool,
+    cross_check: float,
+    logs: bool,
+    verify: bool,
+    retries: int,
+    workers: int,
+) -> list[Task]:
+    """The tasks still to run (what the journal holds is skipped)."""
+    outs = str(out.resolve())
+    if through_processes:
+        return [
+            Task("launch", lc.id, lc.cases, launch_task, (sw, lc, outs, verify, retries))
+            for lc in launches
+            if lc.id not in done["launch"]
+        ]
+    cases = [c for lc in launches for c in lc.cases]
+    checks = crosscheck.launches(crosscheck.sample(cases, cross_check), sw.robots_per_launch)
+    tasks = [
+        Task("check", lc.id, lc.cases, launch_task, (sw, lc, outs, False, retries), priority=10)
+        for lc in checks
+        if lc.id not in done["check"]
     ]
+    size = cells_per_task(len(cases), workers, sw.robots_per_launch)
+    for lc in launches:
+        todo = [c for c in lc.cases if str(c.run) not in done["cells"]]
+        for chunk in _chunks(todo, size):
+            args = (sw, lc.id, lc.seed, chunk, outs if logs else None)
+            tasks.append(Task("cells", f"{lc.id}-r{chunk[0].run}", chunk, cells_task, args))
+    return tasks
 
 
-class Runner:
-    """Runs the launches (``zentrack launch`` subprocesses), ``jobs`` at a time."""
-
-    def __init__(
-        self,
-        sw: SweepDef,
-        launches: list[Launch],
-        out: Path,
-        jobs: int,
-        progress: Progress,
-        retries: int = 1,
-        verify: bool = True,
-        log_level: str = "WARNING",
-    ) -> None:
-        self.sw = sw
-        self.launches = launches
-        self.out = out
-        self.jobs = max(1, jobs)
-        self.progress = progress
-        self.retries = retries
-        self.verify = verify
-        self.log_level = log_level
-        self.stopping = threading.Event()
-        self._procs: dict[str, subprocess.Popen[bytes]] = {}
-        self._lock = threading.Lock()
-        self.outcomes: dict[str, LaunchOutcome] = {}
-        self.rows: dict[str, list[dict[str, Any]]] = {}
-
-    # -- one launch --------------------------------------------------------------------------
-
-    def scenario_path(self, lc: Launch) -> Path:
-        return self.out / "scenarios" / f"{lc.id}.toml"
-
-    def run_dir(self, lc: Launch) -> Path:
-        return self.out / "launches" / lc.id
-
-    def _launch_once(self, lc: Launch, oc: LaunchOutcome) -> int:
-        rd = self.run_dir(lc)
-        if rd.exists():
-            shutil.rmtree(rd)  # a stale folder from an earlier sweep into the same --out
-        rd.mkdir(parents=True)
-        argv = launch_argv(self.scenario_path(lc), rd, self.log_level)
-        with open(rd / "launcher.out", "w", encoding="utf-8") as f:
-            proc = subprocess.Popen(
-                argv,
-                stdin=subprocess.DEVNULL,
-                stdout=f,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-                env={**os.environ, "PYTHONUNBUFFERED": "1"},
-            )
-            with self._lock:
-                self._procs[lc.id] = proc
-            if self.stopping.is_set():
-                self._interrupt(proc)
-            while True:
-                try:
-                    rc = proc.wait(timeout=POLL_S)
-                    break
-                except subprocess.TimeoutExpired:
-                    n, _, _ = read_result(rd)
-                    self.progress.set(lc.id, n)
-                    self.progress.draw()
-            with self._lock:
-                self._procs.pop(lc.id, None)
-        _, oc.ticks_s, oc.failures = read_result(rd)
-        return rc
-
-    def do_launch(self, lc: Launch) -> LaunchOutcome:
-        oc = LaunchOutcome(lc.id, lc.n)
-        self.outcomes[lc.id] = oc
-        t0 = time.monotonic()
-        try:
-            while not self.stopping.is_set() and oc.attempts <= self.retries:
-                oc.attempts += 1
-                oc.rc = self._launch_once(lc, oc)
-                if oc.rc == 0 or self.stopping.is_set() or oc.attempts > self.retries:
-                    break
-                # keep the failed attempt's folder (its launch.log says why), then retry
-                kept = self.run_dir(lc).with_name(f"{lc.id}.attempt{oc.attempts}")
-                if kept.exists():
-                    shutil.rmtree(kept)
-                self.run_dir(lc).rename(kept)
-                oc.retried.append(
-                    {"rc": oc.rc, "failures": list(oc.failures), "folder": relative(kept, self.out)}
-                )
-            oc.wall_s = time.monotonic() - t0
-            if oc.rc is not None:
-                self.rows[lc.id] = analyze_launch(
-                    self.sw,
-                    lc,
-                    self.run_dir(lc),
-                    oc,
-                    self.out,
-                    self.verify,
-                    self.scenario_path(lc),
-                )
-        except Exception as e:  # a broken launch or log must not stop the sweep
-            oc.error = f"{type(e).__name__}: {e}"
-            oc.wall_s = time.monotonic() - t0
-            self.rows[lc.id] = [
-                failed_row(c, f"sweep: {oc.error}", self.run_dir(lc), self.out) for c in lc.cases
-            ]
-        note = f"{lc.id}: exit {oc.rc}, {oc.wall_s:.1f} s" + (
-            f" ({oc.attempts} attempts)" if oc.attempts > 1 else ""
-        )
-        self.progress.launch_done(lc.id, lc.n, note)
-        return oc
-
-    # -- all of them --------------------------------------------------------------------------
-
-    def _interrupt(self, proc: subprocess.Popen[bytes]) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(proc.pid, signal.SIGINT)  # the launcher stops its children in order
-
-    def stop(self) -> None:
-        self.stopping.set()
-        with self._lock:
-            procs = list(self._procs.values())
-        for p in procs:
-            self._interrupt(p)
-
-    def run(self) -> None:
-        (self.out / "scenarios").mkdir(parents=True, exist_ok=True)
-        for lc in self.launches:
-            self.scenario_path(lc).write_text(to_toml(scenario_doc(self.sw, lc)))
-        pending = list(self.launches)
-        futures: set[Future[LaunchOutcome]] = set()
-        with ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="launch") as ex:
-            while pending or futures:
-                while pending and len(futures) < self.jobs and not self.stopping.is_set():
-                    futures.add(ex.submit(self.do_launch, pending.pop(0)))
-                if not futures:
-                    break
-                done, futures = wait(futures, timeout=POLL_S, return_when=FIRST_COMPLETED)
-                for f in done:
-                    f.result()
-                self.progress.draw()
-        for lc in pending:  # never started (interrupted)
-            self.outcomes[lc.id] = LaunchOutcome(lc.id, lc.n, error="not started (interrupted)")
-            self.rows[lc.id] = [
-                failed_row(c, "not started (interrupted)", self.run_dir(lc), self.out)
-                for c in lc.cases
-            ]
+def _journaled(recs: list[dict[str, Any]]) -> dict[str, set[str]]:
+    """What the journal holds: cell runs, cross-check launch ids, launch ids."""
+    done: dict[str, set[str]] = {"cells": set(), "check": set(), "launch": set()}
+    for r in recs:
+        if r["kind"] == "cells":
+            done["cells"] |= {str(row["run"]) for row in r["rows"]}
+        elif r["kind"] in ("check", "launch"):
+            done[r["kind"]].add(r["id"])
+    return done
 
 
 def run_sweep(
     sw: SweepDef,
     out: Path,
-    jobs: int | None = None,
+    workers: int | None = None,
+    cluster: str | None = None,
     progress: bool = True,
     verify: bool = True,
     retries: int = 1,
+    through_processes: bool = False,
+    cross_check: float = 0.05,
+    logs: bool = False,
+    resume: bool = False,
     source: Path | None = None,
     raw: dict[str, Any] | None = None,
     argv: list[str] | None = None,
 ) -> SweepResult:
     """Plan, run and analyse a sweep into ``out``; returns the rows and the meta.
 
-    Installs SIGINT/SIGTERM handlers when called from the main thread: an interrupt stops
-    every running launch in order (the launcher's own shutdown) and writes what was done."""
+    By default every cell runs in process on a worker and ``cross_check`` of them (at least one
+    per controller × trajectory) also through the launcher; ``through_processes``: every
+    launch through the launcher (``verify``: each also in process).  ``resume``: go on with
+    the journal in ``out`` (:class:`~zentrack.deploy.sweep.journal.ResumeError` if it is of
+    another definition or mode).  A SIGINT/SIGTERM (from the main thread) stops the sweep and
+    writes what was done."""
     launches = plan(sw)
     check_plan(sw, launches)
     out.mkdir(parents=True, exist_ok=True)
+    mode = {
+        "through_processes": through_processes,
+        "cross_check": None if through_processes else cross_check,
+        "logs": logs and not through_processes,
+    }
+    jpath = out / JOURNAL
+    head = header(sw, mode)
+    recs: list[dict[str, Any]] = []
+    if resume:
+        old_head, recs = read_journal(jpath)
+        check_resume(old_head, head, jpath)
     if source is not None:
         shutil.copyfile(source, out / "sweep.toml")
     elif raw is not None:
@@ -246,43 +143,148 @@ def run_sweep(
             "# the sweep definition as run (overrides applied)\n" + to_toml(raw)
         )
     (out / "plan.json").write_text(json.dumps(plan_rows(launches), indent=1) + "\n")
-    jobs = jobs or os.cpu_count() or 1
-    prog = Progress(sw.n_runs, len(launches), enabled=progress)
-    runner = Runner(sw, launches, out, jobs, prog, retries=retries, verify=verify)
+
     started = datetime.now().astimezone()
     t0 = time.monotonic()
+    interrupted = False
+    n_workers = 0
+    n_before = len(recs)
+    #: a task that raised (not a lost worker: those are rescheduled): why, by task and cell
+    errors: dict[str, str] = {}
+    failed_runs: dict[int, str] = {}
+    where: dict[str, str] = {}
+    journal = Journal(jpath, head, resume)
     old: dict[int, Any] = {}
-    interrupted = threading.Event()
     if threading.current_thread() is threading.main_thread():
 
-        def on_signal(signum: int, frame: Any) -> None:
-            interrupted.set()
-            runner.stop()
+        def on_term(signum: int, frame: Any) -> None:
+            raise KeyboardInterrupt
 
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term)}
     try:
-        runner.run()
+        with open_client(cluster, workers) as client:
+            n_workers = worker_count(client)
+            done = _journaled(recs)
+            tasks = _tasks(
+                sw,
+                launches,
+                out,
+                done,
+                through_processes=through_processes,
+                cross_check=cross_check,
+                logs=logs,
+                verify=verify,
+                retries=retries,
+                workers=n_workers,
+            )
+            n_done = sw.n_runs - sum(len(t.cases) for t in tasks if t.kind != "check")
+            prog = Progress(sw.n_runs, len(tasks), enabled=progress)
+            prog.set("journal", n_done)
+
+            def on_done(t: Task, res: dict[str, Any] | None, err: str | None) -> None:
+                if res is None:
+                    errors[f"{t.kind}:{t.id}"] = err or "?"
+                    failed_runs.update({c.run: err or "?" for c in t.cases})
+                else:
+                    rec = {"kind": t.kind, "id": t.id, **res}
+                    recs.append(journal.append(rec))
+                    where[f"{t.kind}:{t.id}"] = res["worker"]
+                n = 0 if t.kind == "check" else len(t.cases)
+                prog.task_done(
+                    f"{t.kind}:{t.id}",
+                    n,
+                    f"{t.kind} {t.id}"
+                    + (f": {err}" if err else f" on {res['worker'] if res else '?'}"),
+                )
+
+            try:
+                run_tasks(client, tasks, on_done)
+            except KeyboardInterrupt:
+                interrupted = True
+            finally:
+                prog.close()
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
+        journal.close()
         for s, h in old.items():
             signal.signal(s, h)
-        prog.close()
     wall = time.monotonic() - t0
-    rows = [r for lc in launches for r in runner.rows.get(lc.id, [])]
-    rows.sort(key=lambda r: r["run"])
+    rows, stats, bad, n_checked = _assemble(
+        sw, launches, out, recs, failed_runs, interrupted, through_processes, cross_check
+    )
     meta = sweep_meta(
         sw,
         rows,
         launches=len(launches),
-        launch_stats=[runner.outcomes[lc.id] for lc in launches if lc.id in runner.outcomes],
-        jobs=jobs,
+        launch_stats=stats,
+        jobs=n_workers,
         wall_s=wall,
         started=started.isoformat(timespec="seconds"),
-        interrupted=interrupted.is_set(),
+        interrupted=interrupted,
         argv=argv,
         host=host_info(),
     )
+    meta["engine"] = {
+        "cluster": cluster or "local",
+        "workers": n_workers,
+        "mode": "through processes" if through_processes else "in process",
+        "resumed": resume,
+        "tasks_journaled_before": n_before,
+        "task_errors": errors,
+        "workers_used": sorted(set(where.values())),
+    }
+    meta["cross_check"] = {
+        "fraction": None if through_processes else cross_check,
+        "cells": n_checked,
+        "mismatches": bad,
+    }
     write_outputs(sw, rows, out, meta)
-    return SweepResult(rows, meta, out, interrupted.is_set())
+    return SweepResult(rows, meta, out, interrupted)
 
 
-__all__ = ["LaunchOutcome", "Runner", "launch_argv", "read_result", "run_sweep"]
+def _assemble(
+    sw: SweepDef,
+    launches: list[Launch],
+    out: Path,
+    recs: list[dict[str, Any]],
+    failed_runs: dict[int, str],
+    interrupted: bool,
+    through_processes: bool,
+    cross_check: float,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]], int]:
+    """The table from the journal's records: (rows, launch outcomes, cross-check mismatches,
+    cells cross-checked).  A cell with no row is failed, with the reason (``failed_runs``:
+    the error of its task, by run)."""
+    by_run: dict[int, dict[str, Any]] = {}
+    checked: dict[int, dict[str, Any]] = {}
+    stats: list[dict[str, Any]] = []
+    for r in recs:
+        if r["kind"] in ("cells", "launch"):
+            by_run.update({row["run"]: row for row in r["rows"]})
+        else:
+            checked.update({row["run"]: row for row in r["rows"]})
+        if r.get("outcome"):
+            stats.append(r["outcome"])
+    why = "not run (interrupted)" if interrupted else "not run"
+    cases = [c for lc in launches for c in lc.cases]
+    for lc in launches:
+        for c in lc.cases:
+            if c.run not in by_run:
+                err = failed_runs.get(c.run)
+                note = f"sweep: {err}" if err else why
+                by_run[c.run] = failed_row(c, note, out / "launches" / lc.id, out)
+    bad: list[dict[str, Any]] = []
+    if not through_processes:
+        sample = crosscheck.launches(crosscheck.sample(cases, cross_check), sw.robots_per_launch)
+        for xl in sample:
+            for c in xl.cases:  # a cross-check that could not run is a failed cross-check
+                if c.run in failed_runs and c.run not in checked:
+                    note = f"sweep: {failed_runs[c.run]}"
+                    checked[c.run] = failed_row(c, note, out / "launches" / xl.id, out)
+        bad = crosscheck.merge(by_run, checked)
+    rows = [by_run[c.run] for c in sorted(cases, key=lambda c: c.run)]
+    return rows, stats, bad, len(checked)
+
+
+__all__ = ["TASKS_PER_WORKER", "cells_per_task", "run_sweep"]

@@ -1,0 +1,169 @@
+"""Where a sweep's tasks run: a Dask ``distributed`` cluster.
+
+:func:`open_client` gives a client of a local cluster sized to the machine (one process
+worker per core, one thread each: the cells are pure Python and hold the GIL) or of a running
+cluster (``--cluster tcp://host:port`` of a ``dask scheduler``, its ``dask worker`` processes
+on any host that can reach it).  :func:`run_tasks` submits the tasks and hands each result to
+the caller as it arrives (``distributed.as_completed``).
+
+Why Dask (``distributed``) and not Ray or a home-made pool: it is pure pip with a small
+footprint (no object store or raylet daemons, no bundled binaries); ``LocalCluster`` gives
+process workers on one machine with no setup, and the same code drives a real cluster over
+plain TCP across hosts (``dask scheduler`` / ``dask worker``, nothing else to install or
+open); ``Client.as_completed`` streams results back in completion order; a worker that dies
+has its tasks rescheduled on the others by the scheduler (the tasks here are idempotent, see
+``cells`` and ``launches``).  The home-made runner it replaces had none of the last two.
+
+The tasks are module-level functions of this package (:func:`cells_task`,
+:func:`launch_task`), so every worker must have zentrack installed (the same version); the
+results are plain rows.  An in-process task needs nothing else on the worker; a
+through-processes task (and ``--logs``) writes into the sweep folder, which must then be the
+same path on every worker (one machine, or a shared file system).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from zentrack.deploy.sweep.cells import run_cells
+from zentrack.deploy.sweep.grid import Case, Launch
+from zentrack.deploy.sweep.launches import run_launch
+from zentrack.deploy.sweep.spec import SweepDef, SweepError
+
+if TYPE_CHECKING:
+    from distributed import Client
+
+#: seconds to wait for a running cluster's scheduler (and for --workers N to connect)
+CONNECT_TIMEOUT_S = 60
+
+
+@contextlib.contextmanager
+def open_client(cluster: str | None = None, workers: int | None = None) -> Iterator[Client]:
+    """A Dask client: of the running cluster at ``cluster`` (``tcp://host:port``; with
+    ``workers``, once that many workers are connected), or of a local cluster of ``workers``
+    process workers (default: the core count), one thread each, closed at the end."""
+    from distributed import Client, LocalCluster
+
+    if cluster:
+        try:
+            client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
+        except OSError as e:
+            raise SweepError(f"--cluster {cluster}: cannot reach the scheduler: {e}") from None
+        with client:
+            if workers:
+                client.wait_for_workers(workers, timeout=CONNECT_TIMEOUT_S)
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with (
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            host="127.0.0.1",
+        ) as lc,
+        Client(lc) as client,
+    ):
+        yield client
+
+
+def worker_count(client: Client) -> int:
+    return len(client.scheduler_info(n_workers=-1).get("workers", {}))
+
+
+def worker_address() -> str:
+    """The address of the worker running the current task ("local" outside a worker)."""
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return "local"
+
+
+# ---------------------------------------------------------------------------------------------
+# the tasks (run on the workers)
+# ---------------------------------------------------------------------------------------------
+
+
+def cells_task(
+    sw: SweepDef, launch: str, seed: int, cases: list[Case], log_out: str | None
+) -> dict[str, Any]:
+    """In-process cells of one launch of the plan."""
+    out = Path(log_out) if log_out else None
+    return {"worker": worker_address(), "rows": run_cells(sw, launch, seed, cases, out)}
+
+
+def launch_task(sw: SweepDef, lc: Launch, out: str, verify: bool, retries: int) -> dict[str, Any]:
+    """One launch through the processes."""
+    rows, outcome = run_launch(sw, lc, Path(out), verify, retries)
+    return {"worker": worker_address(), "rows": rows, "outcome": outcome}
+
+
+# ---------------------------------------------------------------------------------------------
+# submitting and gathering
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Task:
+    """One unit of work: ``kind`` (cells, check, launch), its id, the cells it covers."""
+
+    kind: str
+    id: str
+    cases: list[Case]
+    fn: Callable[..., dict[str, Any]]
+    args: tuple[Any, ...]
+    #: higher runs first (the long cross-check launches start before the short cells)
+    priority: int = 0
+
+
+def run_tasks(
+    client: Client,
+    tasks: list[Task],
+    on_done: Callable[[Task, dict[str, Any] | None, str | None], None],
+) -> None:
+    """Run ``tasks`` on the cluster; ``on_done(task, result, error)`` as each one ends (in
+    the caller's thread).  A KeyboardInterrupt cancels what has not finished."""
+    from distributed import as_completed
+
+    run = uuid.uuid4().hex[:8]
+    futures = {
+        client.submit(
+            t.fn, *t.args, key=f"zentrack-{t.kind}-{t.id}-{run}", pure=False, priority=t.priority
+        ): t
+        for t in tasks
+    }
+    try:
+        for fut in as_completed(futures):
+            t = futures[fut]
+            try:
+                res = fut.result()
+            except Exception as e:
+                on_done(t, None, f"{type(e).__name__}: {e}")
+            else:
+                on_done(t, res, None)
+    finally:
+        left = [f for f in futures if not f.done()]
+        if left:
+            client.cancel(left)
+
+
+__all__ = [
+    "Task",
+    "cells_task",
+    "launch_task",
+    "open_client",
+    "run_tasks",
+    "worker_address",
+    "worker_count",
+]
