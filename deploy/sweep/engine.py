@@ -1,7 +1,7 @@
 """Where a sweep's tasks run: a Dask ``distributed`` cluster.
 
 :func:`open_client` gives a client of a local cluster sized to the machine (one process
-worker per core, one thread each: the cells are pure Python and hold the GIL) or of a running
+worker per core: the cells are pure Python and hold the GIL) or of a running
 cluster (``--cluster tcp://host:port`` of a ``dask scheduler``, its ``dask worker`` processes
 on any host that can reach it).  :func:`run_tasks` submits the tasks and hands each result to
 the caller as it arrives (``distributed.as_completed``).
@@ -42,13 +42,19 @@ if TYPE_CHECKING:
 
 #: seconds to wait for a running cluster's scheduler (and for --workers N to connect)
 CONNECT_TIMEOUT_S = 60
+#: the resource a local worker has one of: a task that computes takes it, a cross-check
+#: launch (which mostly waits on its subprocess while that starts its processes) does not
+CPU = "cpu"
 
 
 @contextlib.contextmanager
 def open_client(cluster: str | None = None, workers: int | None = None) -> Iterator[Client]:
     """A Dask client: of the running cluster at ``cluster`` (``tcp://host:port``; with
     ``workers``, once that many workers are connected), or of a local cluster of ``workers``
-    process workers (default: the core count), one thread each, closed at the end."""
+    process workers (default: the core count), closed at the end.  A local worker has two
+    threads and one :data:`CPU`: one computing task at a time, and beside it a task that
+    waits on a subprocess (a cross-check launch), so the core is not idle while the
+    launcher starts its processes.  A running cluster's workers are used as they are."""
     from distributed import Client, LocalCluster
 
     if cluster:
@@ -65,7 +71,8 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
     with (
         LocalCluster(
             n_workers=n,
-            threads_per_worker=1,
+            threads_per_worker=2,
+            resources={CPU: 1},
             processes=True,
             dashboard_address=None,
             silence_logs=logging.ERROR,
@@ -125,6 +132,8 @@ class Task:
     args: tuple[Any, ...]
     #: higher runs first (the long cross-check launches start before the short cells)
     priority: int = 0
+    #: takes a worker's CPU (on a local cluster; see open_client)
+    computes: bool = True
 
 
 def run_tasks(
@@ -137,9 +146,15 @@ def run_tasks(
     from distributed import as_completed
 
     run = uuid.uuid4().hex[:8]
+    local = client.cluster is not None  # ours, with the CPU resource
     futures = {
         client.submit(
-            t.fn, *t.args, key=f"zentrack-{t.kind}-{t.id}-{run}", pure=False, priority=t.priority
+            t.fn,
+            *t.args,
+            key=f"zentrack-{t.kind}-{t.id}-{run}",
+            pure=False,
+            priority=t.priority,
+            resources={CPU: 1} if local and t.computes else None,
         ): t
         for t in tasks
     }

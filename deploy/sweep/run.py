@@ -74,7 +74,15 @@ def _tasks(
     cases = [c for lc in launches for c in lc.cases]
     checks = crosscheck.launches(crosscheck.sample(cases, cross_check), sw.robots_per_launch)
     tasks = [
-        Task("check", lc.id, lc.cases, launch_task, (sw, lc, outs, False, retries), priority=10)
+        Task(
+            "check",
+            lc.id,
+            lc.cases,
+            launch_task,
+            (sw, lc, outs, False, retries),
+            priority=10,
+            computes=False,
+        )
         for lc in checks
         if lc.id not in done["check"]
     ]
