@@ -19,7 +19,7 @@ import pytest
 from zentrack.deploy import sweep as sw
 from zentrack.deploy.scenario import load_scenario
 from zentrack.deploy.sweep import grid as pl
-from zentrack.deploy.sweep import outputs, progress, run
+from zentrack.deploy.sweep import launches, outputs, progress
 from zentrack.deploy.sweep import rows as cl
 
 REPO = Path(__file__).resolve().parent.parent
@@ -237,7 +237,10 @@ def test_tiny_sweep_through_the_launcher(tmp_path):
     out = tmp_path / "out"
     t0 = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-m", "zentrack", "sweep", str(f), "--out", str(out), "--jobs", "2"],
+        [
+            *(sys.executable, "-m", "zentrack", "sweep", str(f), "--out", str(out)),
+            *("--through-processes", "--workers", "2"),
+        ],
         capture_output=True,
         text=True,
         timeout=150,
@@ -367,12 +370,12 @@ def test_classify_rows_with_the_harness_checks():
     )
     assert cl.judge(_row(final=1.5), [], th, [])["status"] == "unconverged"
 
-    oc = run.LaunchOutcome("s0", 2, rc=0, failures=["r1/sim: exit 1", "router: exit 1"])
+    oc = launches.LaunchOutcome("s0", 2, rc=0, failures=["r1/sim: exit 1", "router: exit 1"])
     assert cl.launch_problems(oc, {"r1", "r2"}) == ["router: exit 1"]
-    assert cl.launch_problems(run.LaunchOutcome("s0", 2, rc=130), set()) == [
+    assert cl.launch_problems(launches.LaunchOutcome("s0", 2, rc=130), set()) == [
         "launch exit 130 (interrupted)"
     ]
-    assert cl.launch_problems(run.LaunchOutcome("s0", 2, rc=1), set()) == ["launch exit 1"]
+    assert cl.launch_problems(launches.LaunchOutcome("s0", 2, rc=1), set()) == ["launch exit 1"]
     assert cl.max_deviation({"iae": 1.0, "max": 2.0}, {"iae": 1.5, "max": 2.0}) == 0.5
     assert cl.max_deviation({"iae": 1.0}, {"iae": math.nan}) == math.inf
 
@@ -396,7 +399,7 @@ def test_outputs_round_trip_and_tables(tmp_path):
         d,
         rows,
         launches=2,
-        launch_stats=[run.LaunchOutcome("s0-01", 4, rc=0, wall_s=3.0, ticks_s=1.0)],
+        launch_stats=[launches.LaunchOutcome("s0-01", 4, rc=0, wall_s=3.0, ticks_s=1.0)],
         jobs=2,
         wall_s=4.0,
         started="2025-01-01T00:00:00+00:00",
@@ -433,44 +436,44 @@ class _Tty(io.StringIO):
         return True
 
 
-def test_progress_off_a_terminal_writes_a_line_per_launch():
+def test_progress_off_a_terminal_writes_a_line_per_task():
     s = io.StringIO()
     p = progress.Progress(8, 2, stream=s)
     p.set("s0-01", 3)
     p.draw()
-    assert s.getvalue() == ""  # nothing between launches
-    p.launch_done("s0-01", 4, "s0-01: exit 0, 3.0 s")
+    assert s.getvalue() == ""  # nothing between tasks
+    p.task_done("s0-01", 4, "s0-01: exit 0, 3.0 s")
     p.set("s0-02", 9)  # never past the total
-    p.launch_done("s0-02", 4, "s0-02: exit 0, 3.1 s")
+    p.task_done("s0-02", 4, "s0-02: exit 0, 3.1 s")
     p.close()
     lines = s.getvalue().splitlines()
     assert len(lines) == 2
-    assert "4/8 runs, 1/2 launches" in lines[0] and lines[0].endswith("  s0-01: exit 0, 3.0 s")
-    assert "8/8 runs, 2/2 launches" in lines[1] and "ETA" in lines[1]
+    assert "4/8 runs, 1/2 tasks" in lines[0] and lines[0].endswith("  s0-01: exit 0, 3.0 s")
+    assert "8/8 runs, 2/2 tasks" in lines[1] and "ETA" in lines[1]
     assert "\r" not in s.getvalue()
 
     quiet = io.StringIO()
     p = progress.Progress(8, 2, enabled=False, stream=quiet)
     p.set("a", 3)
-    p.launch_done("a", 4, "a")
+    p.task_done("a", 4, "a")
     p.close()
     assert quiet.getvalue() == ""
 
     tty = _Tty()
     p = progress.Progress(8, 2, stream=tty)
-    p.launch_done("a", 8, "not shown on a terminal")
+    p.task_done("a", 8, "not shown on a terminal")
     p.close()
-    assert "8/8 runs, 1/2 launches" in tty.getvalue() and "not shown" not in tty.getvalue()
+    assert "8/8 runs, 1/2 tasks" in tty.getvalue() and "not shown" not in tty.getvalue()
 
 
 def test_read_result_and_the_launch_command(tmp_path):
-    assert run.read_result(tmp_path) == (0, None, [])
+    assert launches.read_result(tmp_path) == (0, None, [])
     (tmp_path / "result.json").write_text("{not json")
-    assert run.read_result(tmp_path) == (0, None, [])
+    assert launches.read_result(tmp_path) == (0, None, [])
     (tmp_path / "result.json").write_text(
         json.dumps({"robots_done": ["a", "b"], "run_s": 2.5, "failures": ["a/sim: exit 1"]})
     )
-    assert run.read_result(tmp_path) == (2, 2.5, ["a/sim: exit 1"])
-    argv = run.launch_argv(tmp_path / "s0.toml", tmp_path / "s0", "WARNING")
+    assert launches.read_result(tmp_path) == (2, 2.5, ["a/sim: exit 1"])
+    argv = launches.launch_argv(tmp_path / "s0.toml", tmp_path / "s0", "WARNING")
     assert argv[1:4] == ["-m", "zentrack", "launch"] and "--lockstep" in argv
     assert argv[argv.index("--out") + 1] == str(tmp_path / "s0")

@@ -1,0 +1,363 @@
+"""``zentrack sweep`` on Dask: a real cluster (``dask scheduler`` and ``dask worker`` processes
+on free loopback ports) survives a worker killed mid-sweep, a killed sweep resumes to the
+same table, workers on two "hosts" (network namespaces) both run cells, and the in-process
+cells agree with the launcher (the cross-check, which also catches a perturbed row).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import tomllib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from zentrack.deploy import sweep as sw
+from zentrack.deploy.sweep import crosscheck, journal
+from zentrack.deploy.sweep.cli import main as sweep_main
+
+pytestmark = pytest.mark.integration
+
+DASK = str(Path(sys.executable).with_name("dask"))
+
+#: 24 cells of 20 s: long enough that a kill after the first results lands mid-sweep
+ENGINE = """
+name = "engine"
+duration = 20.0
+seeds = [0, 1, 2]
+robots_per_launch = 8
+
+[[controllers]]
+label = "fixed k=1"
+name = "fixed1"
+law = "fixed"
+params = { kx = 1.0, ky = 1.0 }
+
+[[controllers]]
+label = "paper"
+law = "paper"
+
+[[trajectories]]
+label = "circle"
+shape = "circle"
+
+[[plants]]
+label = "nominal"
+
+[[plants]]
+label = "P3-DX noise"
+name = "dynn"
+model = "dynamic"
+noise_xy = 0.005
+noise_theta = 0.005
+
+[[offsets]]
+label = "(0,0)"
+name = "o0"
+
+[[offsets]]
+label = "(5,-3)"
+name = "o5"
+dx = 5.0
+dy = -3.0
+"""
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(pred: Callable[[], bool], timeout: float, what: str) -> None:
+    """Poll a condition on disk (the journal) until it holds."""
+    deadline = time.monotonic() + timeout
+    while not pred():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+def task_records(out: Path) -> list[dict[str, Any]]:
+    return journal.read_journal(out / journal.JOURNAL)[1]
+
+
+def table(out: Path) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = json.loads((out / "results.json").read_text())
+    return rows
+
+
+def kill_group(p: subprocess.Popen[bytes]) -> None:
+    if p.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(p.pid, signal.SIGKILL)
+    p.wait(timeout=10)
+
+
+class Cluster:
+    """A ``dask scheduler`` and ``dask worker`` processes (each its own process group)."""
+
+    def __init__(self, folder: Path, host: str = "127.0.0.1") -> None:
+        self.folder = folder
+        self.host = host
+        self.port = free_port()
+        self.address = f"tcp://{host}:{self.port}"
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self.workers: dict[str, subprocess.Popen[bytes]] = {}
+
+    def _spawn(self, argv: list[str], name: str) -> subprocess.Popen[bytes]:
+        with open(self.folder / f"{name}.log", "wb") as f:
+            p = subprocess.Popen(
+                argv, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )  # fmt: skip
+        self.procs.append(p)
+        return p
+
+    def scheduler(self, wrap: list[str] | None = None) -> None:
+        wrap = wrap or []
+        argv = [DASK, "scheduler", "--host", self.host, "--port", str(self.port)]
+        self._spawn([*wrap, *argv, "--no-dashboard"], "scheduler")
+
+    def worker(self, host: str = "127.0.0.1", wrap: list[str] | None = None) -> str:
+        # in a namespace of its own, any port is free; on loopback, one the OS handed out
+        port = 40000 + len(self.workers) if wrap else free_port()
+        wrap = wrap or []
+        argv = [DASK, "worker", self.address, "--host", host, "--worker-port", str(port)]
+        flags = ["--nthreads", "1", "--no-nanny", "--no-dashboard", "--death-timeout", "60"]
+        addr = f"tcp://{host}:{port}"
+        self.workers[addr] = self._spawn([*wrap, *argv, *flags], f"worker-{port}")
+        return addr
+
+    def close(self) -> None:
+        for p in self.procs:
+            kill_group(p)
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """A scheduler and two workers on loopback; ``ensure()`` brings it back to two live
+    workers (after a test killed one)."""
+    from distributed import Client
+
+    c = Cluster(tmp_path_factory.mktemp("dask"))
+    try:
+        c.scheduler()
+        with Client(c.address, timeout=60) as client:
+
+            def ensure(n: int = 2) -> None:
+                live = [a for a, p in c.workers.items() if p.poll() is None]
+                for _ in range(n - len(live)):
+                    c.worker()
+                client.wait_for_workers(n, timeout=60)
+
+            c.ensure = ensure  # type: ignore[attr-defined]
+            ensure()
+            yield c
+    finally:
+        c.close()
+
+
+@pytest.fixture(scope="module")
+def engine_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    f = tmp_path_factory.mktemp("sweep") / "engine.toml"
+    f.write_text(ENGINE)
+    return f
+
+
+@pytest.fixture(scope="module")
+def reference(cluster: Any, engine_file: Path, tmp_path_factory: pytest.TempPathFactory):
+    """The uninterrupted run's table (in process, no cross-check)."""
+    cluster.ensure()
+    out = tmp_path_factory.mktemp("ref")
+    sd, _ = sw.load_sweep(engine_file)
+    res = sw.run_sweep(sd, out, cluster=cluster.address, progress=False, cross_check=0.0)
+    assert not res.interrupted and res.meta["status"]["failed"] == 0
+    assert len(res.meta["engine"]["workers_used"]) == 2
+    return table(out)
+
+
+def cli(engine_file: Path, out: Path, cluster: Any, *flags: str) -> list[str]:
+    return [
+        *(str(engine_file), "--out", str(out), "--cluster", cluster.address),
+        *("--cross-check", "0", "--no-progress", *flags),
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
+# pure parts: the sample, the comparison, the journal
+# ---------------------------------------------------------------------------------------------
+
+
+def test_the_cross_check_sample_covers_every_controller_and_trajectory():
+    d, _ = sw.load_sweep(REPO_SWEEPS / "paper.toml")
+    cases = [c for lc in sw.plan(d) for c in lc.cases]
+    pick = crosscheck.sample(cases, 0.05)
+    assert len(pick) == math.ceil(0.05 * len(cases))
+    assert {(c.controller.name, c.trajectory.name) for c in pick} == {
+        (c.controller.name, c.trajectory.name) for c in cases
+    }
+    assert [c.run for c in crosscheck.sample(cases, 0.05)] == [c.run for c in pick]
+    assert len(crosscheck.sample(cases, 0.001)) == 18  # at least one per group
+    assert crosscheck.sample(cases, 0.0) == []
+    packed = crosscheck.launches(pick, d.robots_per_launch)
+    assert sorted(c.run for lc in packed for c in lc.cases) == [c.run for c in pick]
+    assert all(len({c.seed for c in lc.cases}) == 1 and lc.id.startswith("x-") for lc in packed)
+    assert all(c.launch != "" and not c.launch.startswith("x-") for c in cases)  # copies
+
+
+REPO_SWEEPS = Path(__file__).resolve().parent.parent / "deploy" / "sweeps"
+
+
+def test_the_journal_refuses_another_definition_and_drops_a_torn_line(tmp_path):
+    d, _ = sw.load_sweep(tomllib.loads(ENGINE))
+    mode = {"through_processes": False, "cross_check": 0.05, "logs": False}
+    path = tmp_path / journal.JOURNAL
+    j = journal.Journal(path, journal.header(d, mode), resume=False)
+    back = j.append({"kind": "cells", "id": "a", "rows": [{"run": 0, "iae": math.nan}]})
+    j.close()
+    assert math.isnan(back["rows"][0]["iae"])
+    with open(path, "a") as f:
+        f.write('{"kind":"cells","id":"b","ro')  # a kill in the middle of a write
+    head, recs = journal.read_journal(path)
+    assert [r["id"] for r in recs] == ["a"]
+    journal.check_resume(head, journal.header(d, mode), path)
+    other, _ = sw.load_sweep(tomllib.loads(ENGINE), ["duration=5"])
+    with pytest.raises(journal.ResumeError, match="definition differs"):
+        journal.check_resume(head, journal.header(other, mode), path)
+    with pytest.raises(journal.ResumeError, match="cross_check"):
+        journal.check_resume(head, journal.header(d, {**mode, "cross_check": 0.5}), path)
+    j = journal.Journal(path, journal.header(d, mode), resume=True)  # cuts the torn line
+    j.append({"kind": "cells", "id": "c", "rows": []})
+    j.close()
+    assert [r["id"] for r in journal.read_journal(path)[1]] == ["a", "c"]
+
+
+# ---------------------------------------------------------------------------------------------
+# on a real cluster
+# ---------------------------------------------------------------------------------------------
+
+
+def test_cross_checked_cells_agree_with_the_launcher_and_a_perturbed_row_is_caught(
+    cluster, tmp_path
+):
+    cluster.ensure()
+    doc = tomllib.loads(ENGINE)
+    d, _ = sw.load_sweep(doc, ["duration=4.0", "seeds=[0]", "offsets=[{label='0'}]"])
+    res = sw.run_sweep(d, tmp_path, cluster=cluster.address, progress=False, cross_check=0.05)
+    cc = res.meta["cross_check"]
+    assert cc["cells"] == 2 and cc["mismatches"] == []  # one per controller × trajectory
+    checked = [r for r in res.rows if not math.isnan(r["inproc_dev"])]
+    assert len(checked) == 2 and all(r["inproc_dev"] <= 1e-6 for r in checked)
+    assert all(r["log"].startswith("launches/x-s0/") for r in checked)
+    launched = {
+        row["run"]: row for r in task_records(tmp_path) if r["kind"] == "check" for row in r["rows"]
+    }
+    assert launched.keys() == {r["run"] for r in checked}
+    inproc = {r["run"]: r for r in res.rows}
+    for run, lrow in launched.items():
+        assert lrow["timeouts"] == 0 and lrow["lost"] == 0
+        assert crosscheck.compare(inproc[run], lrow)[1] is None
+        assert "iae differs" in str(
+            crosscheck.compare(inproc[run], {**lrow, "iae": lrow["iae"] + 1e-3})[1]
+        )
+        assert "status failed" in str(
+            crosscheck.compare(inproc[run], {**lrow, "status": "failed"})[1]
+        )
+        dev, why = crosscheck.compare(inproc[run], {**lrow, "final": math.nan})
+        assert dev == math.inf and why is not None
+    # a mismatch makes the row failed, with the reason
+    run = next(iter(launched))
+    rows = {run: dict(inproc[run])}
+    bad = crosscheck.merge(rows, {run: {**launched[run], "kx": launched[run]["kx"] * 2}})
+    assert bad and bad[0]["run"] == run and rows[run]["status"] == "failed"
+    assert "cross-check through processes failed" in rows[run]["note"]
+
+
+def test_a_worker_killed_mid_sweep_leaves_the_table_whole(
+    cluster, engine_file, reference, tmp_path
+):
+    cluster.ensure()
+    d, _ = sw.load_sweep(engine_file)
+    got: dict[str, Any] = {}
+
+    def go() -> None:
+        got["res"] = sw.run_sweep(
+            d, tmp_path, cluster=cluster.address, progress=False, cross_check=0.0
+        )
+
+    t = threading.Thread(target=go)
+    t.start()
+    try:
+        wait_until(lambda: len(task_records(tmp_path)) >= 1, 60, "the first journaled cells")
+        victim = task_records(tmp_path)[0]["worker"]
+        n_before = len(task_records(tmp_path))
+        os.killpg(cluster.workers[victim].pid, signal.SIGKILL)
+        cluster.workers[victim].wait(timeout=10)
+    finally:
+        t.join(timeout=120)
+    res = got["res"]
+    assert not res.interrupted and res.meta["status"]["failed"] == 0
+    recs = task_records(tmp_path)
+    assert n_before < len(recs)  # the sweep went on after the kill …
+    assert {r["worker"] for r in recs[n_before + 1 :]} <= set(cluster.workers) - {victim}
+    assert table(tmp_path) == reference  # … to the table of an uninterrupted run
+
+
+def test_a_killed_sweep_resumes_to_the_same_table(cluster, engine_file, reference, tmp_path):
+    cluster.ensure()
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "zentrack", "sweep", *cli(engine_file, out, cluster)]
+    with open(tmp_path / "sweep.log", "wb") as f:
+        p = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(lambda: len(task_records(out)) >= 2 or p.poll() is not None, 90, "2 tasks")
+    finally:
+        kill_group(p)
+    k = len(task_records(out))
+    assert k >= 2 and not (out / "results.json").exists(), (tmp_path / "sweep.log").read_text()
+    with open(out / journal.JOURNAL, "a") as jf:
+        jf.write('{"kind":"cells","id":"torn"')  # as if killed in the middle of a line
+
+    # another definition into the same folder is refused, naming why
+    assert (
+        sweep_main([*cli(engine_file, out, cluster), "--set", "duration=5", "--resume", str(out)])
+        == 2
+    )
+    assert sweep_main([*cli(engine_file, out, cluster), "--resume", str(out)]) == 0
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["engine"]["resumed"] and meta["engine"]["tasks_journaled_before"] == k
+    assert table(out) == reference
+
+
+def test_workers_on_two_hosts_both_run_cells(rt, engine_file, tmp_path):
+    with rt.two_hosts("q") as hosts:
+        addr = rt.netlab.ADDRESSES
+        c = Cluster(tmp_path, host=addr["robot"])
+        try:
+            c.scheduler(wrap=hosts.argv("robot", [])[:4])
+            c.worker(addr["robot"], wrap=hosts.argv("robot", [])[:4])
+            c.worker(addr["ws"], wrap=hosts.argv("ws", [])[:4])
+            out = tmp_path / "out"
+            flags = ["--set", "duration=6.0", "--workers", "2"]
+            argv = [sys.executable, "-m", "zentrack", "sweep", *cli(engine_file, out, c), *flags]
+            proc = subprocess.run(
+                hosts.argv("robot", argv), capture_output=True, text=True, timeout=120
+            )
+            assert proc.returncode == 0, proc.stdout + proc.stderr
+            used = {r["worker"].split("://")[1].split(":")[0] for r in task_records(out)}
+            assert used == {addr["robot"], addr["ws"]}
+            assert len(table(out)) == 24
+        finally:
+            c.close()
