@@ -38,10 +38,18 @@ def run_sweeps(folder: Path, jobs: int | None, progress: bool) -> None:
         res = sweepmod.run_sweep(
             sw,
             folder / name,
-            jobs=jobs,
+            workers=jobs,
+            through_processes=True,
             progress=progress,
             source=src,
-            argv=["zentrack", "sweep", str(src), "--out", str(folder / name)],
+            argv=[
+                "zentrack",
+                "sweep",
+                str(src),
+                "--through-processes",
+                "--out",
+                str(folder / name),
+            ],
         )
         print(sweepmod.summary_text(res), flush=True)
         if res.interrupted:
