@@ -361,3 +361,16 @@ def test_workers_on_two_hosts_both_run_cells(rt, engine_file, tmp_path):
             assert len(table(out)) == 24
         finally:
             c.close()
+
+
+def test_two_tables_compare_cell_by_cell():
+    a = [
+        {"run": 0, "status": "ok", "iae": 1.0, "robot": "r"},
+        {"run": 1, "status": "ok", "iae": 2.0},
+    ]
+    assert crosscheck.compare_tables(a, [dict(r) for r in a]) == (0.0, [])
+    b = [{**a[0], "iae": 1.0 + 1e-9}, {**a[1], "status": "diverged"}, {"run": 2, "status": "ok"}]
+    worst, bad = crosscheck.compare_tables(a, b)
+    assert worst == pytest.approx(1e-9) and len(bad) == 2
+    assert "status diverged" in bad[0] and "only in the second" in bad[1]
+    assert "iae differs" in crosscheck.compare_tables(a, [{**a[0], "iae": 1.1}, a[1]])[1][0]

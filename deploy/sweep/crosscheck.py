@@ -116,4 +116,33 @@ def merge(
     return bad
 
 
-__all__ = ["CHECKED", "SEED", "compare", "deviation", "launches", "merge", "sample"]
+def compare_tables(
+    a: list[dict[str, Any]], b: list[dict[str, Any]], tol: float = INPROC_TOLERANCE
+) -> tuple[float, list[str]]:
+    """Two tables of the same sweep, cell by cell (:func:`compare`): the largest difference
+    and what disagrees (a cell missing from one, another status, a metric beyond ``tol``)."""
+    by_b = {r["run"]: r for r in b}
+    worst, bad = 0.0, []
+    for r in a:
+        o = by_b.pop(r["run"], None)
+        if o is None:
+            bad.append(f"run {r['run']}: only in the first table")
+            continue
+        dev, why = compare(r, o, tol)
+        worst = max(worst, dev)
+        if why is not None:
+            bad.append(f"run {r['run']} ({r.get('robot')}, seed {r.get('seed')}): {why}")
+    bad += [f"run {run}: only in the second table" for run in sorted(by_b)]
+    return worst, bad
+
+
+__all__ = [
+    "CHECKED",
+    "SEED",
+    "compare",
+    "compare_tables",
+    "deviation",
+    "launches",
+    "merge",
+    "sample",
+]
