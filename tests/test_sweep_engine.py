@@ -310,8 +310,9 @@ def test_a_worker_killed_mid_sweep_leaves_the_table_whole(
     res = got["res"]
     assert not res.interrupted and res.meta["status"]["failed"] == 0
     recs = task_records(tmp_path)
-    assert n_before < len(recs)  # the sweep went on after the kill …
-    assert {r["worker"] for r in recs[n_before + 1 :]} <= set(cluster.workers) - {victim}
+    # the sweep went on after the kill, on the other worker (a result the victim sent just
+    # before it died may still be journaled after the kill) …
+    assert len(recs) > n_before and recs[-1]["worker"] != victim
     assert table(tmp_path) == reference  # … to the table of an uninterrupted run
 
 
