@@ -255,12 +255,20 @@ def test_cross_checked_cells_agree_with_the_launcher_and_a_perturbed_row_is_caug
     cluster.ensure()
     doc = tomllib.loads(ENGINE)
     d, _ = sw.load_sweep(doc, ["duration=4.0", "seeds=[0]", "offsets=[{label='0'}]"])
-    res = sw.run_sweep(d, tmp_path, cluster=cluster.address, progress=False, cross_check=0.05)
+    res = sw.run_sweep(
+        d, tmp_path, cluster=cluster.address, progress=False, cross_check=0.05, logs=True
+    )
     cc = res.meta["cross_check"]
     assert cc["cells"] == 2 and cc["mismatches"] == []  # one per controller × trajectory
     checked = [r for r in res.rows if not math.isnan(r["inproc_dev"])]
     assert len(checked) == 2 and all(r["inproc_dev"] <= 1e-6 for r in checked)
-    assert all(r["log"].startswith("launches/x-s0/") for r in checked)
+    # --logs: every in-process cell has the log the logger would have written
+    from zentrack.analysis.report import analyze_run
+
+    for r in res.rows:
+        assert r["log"] == f"cells/{r['launch']}/{r['robot']}.mcap"
+        (ar,) = analyze_run(tmp_path / r["log"], None)
+        assert ar["robot"] == r["robot"] and abs(ar["iae"] - r["iae"]) <= 1e-9
     launched = {
         row["run"]: row for r in task_records(tmp_path) if r["kind"] == "check" for row in r["rows"]
     }

@@ -101,11 +101,10 @@ def check_resume(head: dict[str, Any] | None, want: dict[str, Any], path: Path) 
             for k in {*want["mode"], *head.get("mode", {})}
             if want["mode"].get(k) != head.get("mode", {}).get(k)
         )
-        raise ResumeError(
-            f"--resume: {path} was run with other options ({', '.join(diff)}: "
-            + ", ".join(f"{k}={head['mode'].get(k)!r}" for k in diff)
-            + "); give the same options"
+        was = ", ".join(
+            f"{k} {head['mode'].get(k)!r} there, {want['mode'].get(k)!r} now" for k in diff
         )
+        raise ResumeError(f"--resume: {path} was run with other options ({was}); give the same")
 
 
 class Journal:
