@@ -54,7 +54,10 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
     process workers (default: the core count), closed at the end.  A local worker has two
     threads and one :data:`CPU`: one computing task at a time, and beside it a task that
     waits on a subprocess (a cross-check launch), so the core is not idle while the
-    launcher starts its processes.  A running cluster's workers are used as they are."""
+    launcher starts its processes.  A running cluster's workers are used as they are.
+
+    A local cluster's workers are started with multiprocessing's *spawn*: a script that opens
+    one needs the usual ``if __name__ == "__main__":`` guard (``zentrack`` has it)."""
     from distributed import Client, LocalCluster
 
     if cluster:
