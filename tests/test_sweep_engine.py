@@ -355,9 +355,9 @@ def test_workers_on_two_hosts_both_run_cells(rt, engine_file, tmp_path):
         addr = rt.netlab.ADDRESSES
         c = Cluster(tmp_path, host=addr["robot"])
         try:
-            c.scheduler(wrap=hosts.argv("robot", [])[:4])
-            c.worker(addr["robot"], wrap=hosts.argv("robot", [])[:4])
-            c.worker(addr["ws"], wrap=hosts.argv("ws", [])[:4])
+            c.scheduler(wrap=hosts.argv("robot", []))
+            c.worker(addr["robot"], wrap=hosts.argv("robot", []))
+            c.worker(addr["ws"], wrap=hosts.argv("ws", []))
             out = tmp_path / "out"
             flags = ["--set", "duration=6.0", "--workers", "2"]
             argv = [sys.executable, "-m", "zentrack", "sweep", *cli(engine_file, out, c), *flags]
