@@ -90,6 +90,18 @@ def worker_count(client: Client) -> int:
     return len(client.scheduler_info(n_workers=-1).get("workers", {}))
 
 
+def worker_closing() -> bool:
+    """Whether the worker running the current task is closing (the client went away, the
+    cluster is shut down): a long task should stop (False outside a worker)."""
+    try:
+        from distributed import get_worker
+        from distributed.core import Status
+
+        return get_worker().status not in (Status.running, Status.paused)
+    except (ImportError, ValueError):
+        return False
+
+
 def worker_address() -> str:
     """The address of the worker running the current task ("local" outside a worker)."""
     try:
@@ -115,7 +127,7 @@ def cells_task(
 
 def launch_task(sw: SweepDef, lc: Launch, out: str, verify: bool, retries: int) -> dict[str, Any]:
     """One launch through the processes."""
-    rows, outcome = run_launch(sw, lc, Path(out), verify, retries)
+    rows, outcome = run_launch(sw, lc, Path(out), verify, retries, stop=worker_closing)
     return {"worker": worker_address(), "rows": rows, "outcome": outcome}
 
 

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,8 @@ from zentrack.deploy.sweep.spec import SweepDef
 
 #: the launcher's --ready-timeout: a loaded machine starts many processes slowly (s)
 READY_TIMEOUT_S = 180
+#: how often a running launch asks whether it should stop (s)
+POLL_S = 0.5
 _PR_SET_PDEATHSIG = 1
 try:  # loaded here, not in the forked child (no dlopen between fork and exec)
     _LIBC: Any = ctypes.CDLL(None, use_errno=True)
@@ -92,8 +95,9 @@ def _child_setup() -> None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
 
 
-def _attempt(scenario: Path, final: Path, log_level: str) -> int:
-    """One run of the launcher into a fresh folder, moved to ``final`` when it has exited."""
+def _attempt(scenario: Path, final: Path, log_level: str, stop: Callable[[], bool]) -> int:
+    """One run of the launcher into a fresh folder, moved to ``final`` when it has exited.
+    When ``stop()`` turns true (the worker is closing), the launcher gets SIGINT."""
     work = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}")
     work.mkdir(parents=True)
     with open(work / "launcher.out", "w", encoding="utf-8") as f:
@@ -106,7 +110,15 @@ def _attempt(scenario: Path, final: Path, log_level: str) -> int:
             env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )
         try:
-            rc = proc.wait()
+            stopped = False
+            while True:
+                try:
+                    rc = proc.wait(timeout=POLL_S)
+                    break
+                except subprocess.TimeoutExpired:
+                    if not stopped and stop():
+                        stopped = True
+                        os.kill(proc.pid, signal.SIGINT)  # stops its children in order
         except BaseException:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(proc.pid, signal.SIGINT)  # the launcher stops its children in order
@@ -125,9 +137,11 @@ def run_launch(
     verify: bool = True,
     retries: int = 1,
     log_level: str = "WARNING",
+    stop: Callable[[], bool] = lambda: False,
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run one launch through the processes; returns its rows and its outcome (as a dict).
-    ``verify``: each robot is also run in process (``inproc_dev``)."""
+    ``verify``: each robot is also run in process (``inproc_dev``); ``stop``: polled while
+    the launcher runs, true to stop it (no retry then)."""
     oc = LaunchOutcome(lc.id, lc.n)
     t0 = time.monotonic()
     scenario = out / "scenarios" / f"{lc.id}.toml"
@@ -139,9 +153,9 @@ def run_launch(
         os.replace(tmp, scenario)
         while oc.attempts <= retries:
             oc.attempts += 1
-            oc.rc = _attempt(scenario, run_dir, log_level)
+            oc.rc = _attempt(scenario, run_dir, log_level, stop)
             _, oc.ticks_s, oc.failures = read_result(run_dir)
-            if oc.rc == 0 or oc.attempts > retries:
+            if oc.rc == 0 or oc.attempts > retries or stop():
                 break
             # keep the failed attempt's folder (its launch.log says why), then retry
             kept = run_dir.with_name(f"{lc.id}.attempt{oc.attempts}")
