@@ -151,6 +151,13 @@ class Task:
     computes: bool = True
 
 
+def compute_resources(client: Client) -> dict[str, float] | None:
+    """What a computing task asks of a worker: one :data:`CPU` on a local cluster of
+    :func:`open_client` (whose workers have a second thread for waiting tasks), nothing on a
+    running cluster (its workers are used as they are)."""
+    return {CPU: 1} if client.cluster is not None else None
+
+
 def run_tasks(
     client: Client,
     tasks: list[Task],
@@ -161,7 +168,7 @@ def run_tasks(
     from distributed import as_completed
 
     run = uuid.uuid4().hex[:8]
-    local = client.cluster is not None  # ours, with the CPU resource
+    cpu = compute_resources(client)
     futures = {
         client.submit(
             t.fn,
@@ -169,7 +176,7 @@ def run_tasks(
             key=f"zentrack-{t.kind}-{t.id}-{run}",
             pure=False,
             priority=t.priority,
-            resources={CPU: 1} if local and t.computes else None,
+            resources=cpu if t.computes else None,
         ): t
         for t in tasks
     }
@@ -191,6 +198,7 @@ def run_tasks(
 __all__ = [
     "Task",
     "cells_task",
+    "compute_resources",
     "launch_task",
     "open_client",
     "run_tasks",

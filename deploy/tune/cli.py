@@ -52,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     except TuneError as e:
         print(f"zentrack tune: {e}", file=sys.stderr)
         return 2
-    from zentrack.deploy.tune.evaluate import _client
+    from zentrack.deploy.sweep.engine import open_client
+    from zentrack.deploy.sweep.spec import SweepError
     from zentrack.deploy.tune.search import run_tune, write_outputs
 
     out = Path(args.out or f"runs/tune-{td.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
@@ -61,8 +62,12 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet:
             print(f"zentrack tune: {line}", file=sys.stderr, flush=True)
 
-    with _client(args.cluster, args.workers) as client:
-        res = run_tune(td, client, trials=args.trials, seed=args.seed, progress=say)
+    try:
+        with open_client(args.cluster, args.workers) as client:
+            res = run_tune(td, client, trials=args.trials, seed=args.seed, progress=say)
+    except SweepError as e:  # the cluster named by --cluster cannot be reached
+        print(f"zentrack tune: {e}", file=sys.stderr)
+        return 2
     frag, rep = write_outputs(res, out)
     best = res.best
     params = ", ".join(f"{k} = {v:.6g}" for k, v in best["params"].items())

@@ -1,15 +1,13 @@
 """The objective of a tune: a trial's parameters × the cells (plants × paths × seeds), each
 cell one in-process run of the pure core (:func:`~zentrack.control.simulate.simulate_robot`),
-scored with the metrics every tool uses (:mod:`zentrack.analysis.metrics`), as Dask tasks.
-
-:func:`_client` is deliberately small (a ``LocalCluster`` of processes, or a scheduler's
-address): the sweep engine's ``open_client`` is meant to replace it."""
+scored with the metrics every tool uses (:mod:`zentrack.analysis.metrics`), as Dask tasks on
+the sweep engine's client (:func:`zentrack.deploy.sweep.engine.open_client`: a local cluster,
+or a running one)."""
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -17,6 +15,7 @@ import numpy as np
 
 from zentrack.analysis.metrics import result_row
 from zentrack.control.simulate import simulate_robot
+from zentrack.deploy.sweep.engine import compute_resources
 from zentrack.deploy.tune.spec import Cell, Penalties, TuneDef, controller_scenario
 
 
@@ -52,26 +51,6 @@ def aggregate(td: TuneDef, scores: Sequence[dict[str, Any]]) -> float:
     return max(values) if td.aggregate == "worst" else float(sum(values) / len(values))
 
 
-@contextlib.contextmanager
-def _client(cluster: str | None, workers: int | None) -> Iterator[Any]:
-    """A ``distributed.Client``: to the scheduler at ``cluster`` (``tcp://host:8786``), or to a
-    ``LocalCluster`` of ``workers`` processes (default: the core count) of one thread each
-    (the core is numpy-light Python: threads would share one GIL)."""
-    from distributed import Client, LocalCluster
-
-    if cluster:
-        with Client(cluster) as client:
-            yield client
-        return
-    with (
-        LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0"
-        ) as lc,
-        Client(lc) as client,
-    ):
-        yield client
-
-
 def evaluate_many(
     client: Any, td: TuneDef, trials: Sequence[dict[str, float]]
 ) -> list[list[dict[str, Any]]]:
@@ -81,7 +60,11 @@ def evaluate_many(
         return [[cell_score(c, td, v) for c in td.cells] for v in trials]
     # the definition once to each worker (a fresh key: one of an earlier call may be going)
     tdf = client.scatter(td, broadcast=True, hash=False)
-    futures = [[client.submit(cell_score, c, tdf, v, pure=False) for c in td.cells] for v in trials]
+    cpu = compute_resources(client)
+    futures = [
+        [client.submit(cell_score, c, tdf, v, pure=False, resources=cpu) for c in td.cells]
+        for v in trials
+    ]
     return [client.gather(fs) for fs in futures]
 
 
