@@ -151,3 +151,24 @@ def test_the_command_reports_a_bad_file_and_exits_2(tmp_path, capsys) -> None:
     assert not (tmp_path / "o").exists()
     with pytest.raises(TuneError, match="no such tune file"):
         load_tune(tmp_path / "missing.toml")
+
+
+def test_a_law_parameter_named_like_an_alias_is_searched_itself(monkeypatch):
+    """``k0`` stands for kx0 = ky0 (mit) unless the law has a ``k0`` of its own (a plugin's)."""
+    from dataclasses import dataclass as _dc
+    from types import SimpleNamespace
+
+    from zentrack.deploy.tune import spec as tspec
+
+    assert tspec.searched("mit", "k0") == ("kx0", "ky0")
+    assert tspec.searched("fixed", "k") == ("kx", "ky")
+    assert tspec.searched("mit", "gamma") == ("gamma",)
+
+    @_dc(frozen=True)
+    class OwnK0:
+        k0: float = 0.5
+        k1: float = 1.0
+
+    monkeypatch.setattr(tspec, "get_law", lambda name: SimpleNamespace(params_type=OwnK0))
+    assert tspec.searched("gentle", "k0") == ("k0",)
+    assert tspec.searched("gentle", "k1") == ("k1",)

@@ -29,8 +29,16 @@ NonNegative = Annotated[float, msgspec.Meta(ge=0)]
 NonEmpty = msgspec.Meta(min_length=1)
 Aggregate = Literal["mean", "worst"]
 
-#: search names that stand for two law parameters tuned as one (kx = ky = k)
+#: search names that stand for two law parameters tuned as one (kx = ky = k) — unless the law
+#: has a parameter of that very name (a plugin's ``k0``), which is then the one searched
 ALIASES: dict[str, tuple[str, str]] = {"k": ("kx", "ky"), "k0": ("kx0", "ky0")}
+
+
+def searched(law: str, key: str) -> tuple[str, ...]:
+    """The law parameters the search name ``key`` sets: itself if the law has it, else its
+    alias's pair (:data:`ALIASES`), else itself (then refused as unknown)."""
+    own = {f.name for f in fields(get_law(law).params_type)}
+    return (key,) if key in own else ALIASES.get(key, (key,))
 
 
 class TuneError(ValueError):
@@ -130,7 +138,7 @@ class TuneDef:
         """The controller's parameters for the searched ``values`` (aliases expanded)."""
         out = dict(self.fixed)
         for k, v in values.items():
-            for name in ALIASES.get(k, (k,)):
+            for name in searched(self.law, k):
                 out[name] = float(v)
         return out
 
@@ -154,7 +162,7 @@ def _check_search(law: str, fixed: dict[str, Any], search: dict[str, Dimension])
     if not search:
         raise TuneError("search: at least one parameter to search ([search.<name>])")
     for key, dim in search.items():
-        for name in ALIASES.get(key, (key,)):
+        for name in searched(law, key):
             if name not in numbers:
                 known = numbers
                 raise TuneError(
@@ -165,9 +173,7 @@ def _check_search(law: str, fixed: dict[str, Any], search: dict[str, Dimension])
                 raise TuneError(f"search.{key}: {name} is also given in controller.params")
         for end in ("low", "high"):
             try:
-                make_params(
-                    law, {**fixed, **dict.fromkeys(ALIASES.get(key, (key,)), getattr(dim, end))}
-                )
+                make_params(law, {**fixed, **dict.fromkeys(searched(law, key), getattr(dim, end))})
             except ValueError as e:
                 raise TuneError(f"search.{key}.{end}: {e}") from None
 
@@ -283,4 +289,5 @@ __all__ = [
     "controller_scenario",
     "load_tune",
     "parse_tune",
+    "searched",
 ]
