@@ -11,6 +11,7 @@ Laws (see ``docs/control.md`` for the equations and the derivation of ``mit``):
   value would become non-finite, each counted in the state.
 - ``mit``:   eq. (6) + a well-posed, error-based, normalised MIT rule with gain projection.
 - ``fl``:    the feedback-linearisation law of eqs. (12)–(13), applied at the axle midpoint.
+- ``gainadapt``: eq. (6) divided by actuator gains identified online from the measured motion.
 """
 
 from __future__ import annotations
@@ -353,6 +354,155 @@ def mit_step(p: MitParams, s: MitState, pose: PoseIn, ref: RefIn) -> tuple[LawOu
 
 
 # ---------------------------------------------------------------------------------------------
+# gainadapt: eq. (6) with an estimated actuator gain (certainty equivalence) - docs/control.md
+# ---------------------------------------------------------------------------------------------
+
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+
+
+@dataclass(frozen=True)
+class GainAdaptParams:
+    """eq. (6) divided by estimated actuator gains ĝv, ĝw (certainty equivalence):
+
+        [v; ω] = diag(1/ĝv, 1/ĝw)·J⁻¹(θ)·[ẋd + Ix tanh(kx x̃/Ix); ẏd + Iy tanh(ky ỹ/Iy)]
+
+    ĝ is identified from the measured motion of the base over the last tick against the
+    command that caused it (the limited command of ``delay_ticks`` + 1 ticks ago), with the
+    normalised gradient law ĝ ← ĝ + μ·ε·φ/(δ + φ²) − σ·(ĝ − ĝ0), ε = y − ĝ·φ, projected onto
+    [g_min, g_max].  Derivation and assumptions: docs/control.md, ``gainadapt``."""
+
+    kx: Positive = 1.0
+    ky: Positive = 1.0
+    ix: Positive = 25.0
+    iy: Positive = 25.0
+    a: Positive = A_DEFAULT
+    #: initial estimates (and the point σ leaks towards)
+    gv0: Positive = 1.0
+    gw0: Positive = 1.0
+    #: projection range of ĝv, ĝw
+    g_min: Positive = 0.25
+    g_max: Positive = 4.0
+    #: step of the normalised gradient law; the Lyapunov decrease needs 0 < μ < 2
+    mu: Annotated[float, msgspec.Meta(gt=0.0, lt=2.0)] = 0.1
+    #: normalisation of the v (m²/s²) and ω (rad²/s²) updates: the law is dead below ~√δ
+    delta_v: Positive = 0.01
+    delta_w: Positive = 0.01
+    #: time constant (s) of the first-order low-pass applied alike to the measured motion y
+    #: and to the regressor φ (keeps y = g·φ; removes what an actuator lag distorts); 0: none
+    tau_f: Annotated[float, msgspec.Meta(ge=0.0)] = 1.0
+    #: σ-modification (leakage towards ĝ0) per tick; 0: none
+    sigma: Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)] = 0.0
+    #: the command delay assumed by the estimator (aligns the regressor; control is not changed)
+    delay_ticks: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0
+    T: Positive = T_DEFAULT
+    v_max: Positive = LimitParams.v_max
+    w_max: Positive = LimitParams.w_max
+
+    def __post_init__(self) -> None:
+        """The rules across fields (the ranges of single fields are their annotations')."""
+        if not self.g_min <= self.g_max:
+            raise ValueError(
+                f"gainadapt.g_min/g_max: need g_min <= g_max, got {self.g_min}, {self.g_max}"
+            )
+        for name in ("gv0", "gw0"):
+            if not self.g_min <= getattr(self, name) <= self.g_max:
+                raise ValueError(f"gainadapt.{name}: must lie in [g_min, g_max]")
+
+
+@dataclass(frozen=True)
+class GainAdaptState:
+    gv: float
+    gw: float
+    #: the base pose measured at the last tick (None: none, or it was not finite)
+    prev: tuple[float, float, float] | None = None
+    #: the last ``delay_ticks`` + 1 limited commands (v, ω), oldest first
+    past: tuple[tuple[float, float], ...] = ()
+    #: filtered (y_v, y_ω, φ_v, φ_ω); None before the first measurement
+    filt: tuple[float, float, float, float] | None = None
+    updates: int = 0
+    projected: int = 0
+    #: ticks whose measurement or regression was not finite (no update)
+    skipped: int = 0
+
+
+def gainadapt_init(p: GainAdaptParams) -> GainAdaptState:
+    return GainAdaptState(gv=p.gv0, gw=p.gw0)
+
+
+def measured_motion(
+    prev: tuple[float, float, float], pose: PoseIn, T: float
+) -> tuple[float, float]:
+    """(arc length / T, heading change / T) of the base between two measured poses: the
+    inverse of the exact arc (``kinematics.integrate_arc``) - the chord along the mid heading
+    times (Δθ/2)/sin(Δθ/2).  Built from differences only: invariant to translation."""
+    dth = wrap_angle(pose.theta - prev[2])
+    mid = prev[2] + 0.5 * dth
+    chord = (pose.x - prev[0]) * math.cos(mid) + (pose.y - prev[1]) * math.sin(mid)
+    half = 0.5 * dth
+    corr = 1.0 + half * half / 6.0 if abs(half) < 1e-4 else half / math.sin(half)
+    return chord * corr / T, dth / T
+
+
+def _gain_update(
+    g: float, y: float, phi: float, delta: float, g0: float, p: GainAdaptParams
+) -> tuple[float, int]:
+    """One normalised-gradient step on ε = y − ĝφ, with σ-leakage and projection."""
+    g_new = g + p.mu * (y - g * phi) * phi / (delta + phi * phi) - p.sigma * (g - g0)
+    if g_new > p.g_max:
+        return p.g_max, 1
+    if g_new < p.g_min:
+        return p.g_min, 1
+    return g_new, 0
+
+
+def gainadapt_step(
+    p: GainAdaptParams, s: GainAdaptState, pose: PoseIn, ref: RefIn
+) -> tuple[LawOutput, GainAdaptState]:
+    gv, gw = s.gv, s.gw
+    updates, projected, skipped = s.updates, s.projected, s.skipped
+    filt = s.filt
+    # 1. identification from the motion over the last tick (the command d + 1 ticks ago)
+    if s.prev is not None and len(s.past) == p.delay_ticks + 1:
+        raw = (*measured_motion(s.prev, pose, p.T), *s.past[0])
+        if all(math.isfinite(z) for z in raw):
+            if filt is None:
+                filt = raw
+            else:
+                c = p.T / (p.tau_f + p.T)
+                filt = tuple(f + c * (r - f) for f, r in zip(filt, raw, strict=True))  # type: ignore[assignment]
+            yv, yw, phv, phw = filt
+            gv, pv = _gain_update(gv, yv, phv, p.delta_v, p.gv0, p)
+            gw, pw = _gain_update(gw, yw, phw, p.delta_w, p.gw0, p)
+            updates, projected = updates + 1, projected + pv + pw
+        else:
+            skipped += 1
+    # 2. control: eq. (6) with the fixed gains, divided by the estimated actuator gains
+    ex, ey, _, _ = _h_errors(pose, ref, p.a)
+    v0, w0 = eq6(pose.theta, ex, ey, ref.vx, ref.vy, p.kx, p.ky, p.ix, p.iy, p.a)
+    v, w = v0 / gv, w0 / gw
+    lim = limit(v, w, LimitParams(v_max=p.v_max, w_max=p.w_max))
+    finite = all(math.isfinite(z) for z in pose[:3])
+    ns = GainAdaptState(
+        gv=gv,
+        gw=gw,
+        prev=(pose.x, pose.y, pose.theta) if finite else None,
+        past=(*s.past, (lim.v, lim.w))[-(p.delay_ticks + 1) :],
+        filt=filt,
+        updates=updates,
+        projected=projected,
+        skipped=skipped,
+    )
+    extra = {
+        "gv": gv,
+        "gw": gw,
+        "updates": float(updates),
+        "projected": float(projected),
+        "skipped": float(skipped),
+    }
+    return LawOutput(v, w, ex, ey, p.kx, p.ky, extra), ns
+
+
+# ---------------------------------------------------------------------------------------------
 # fl: feedback linearisation (eqs. 12-13), at the axle midpoint
 # ---------------------------------------------------------------------------------------------
 
@@ -407,6 +557,13 @@ LAWS: dict[str, Law] = {
     "paper": Law("paper", PaperParams, paper_init, paper_step, "eq. (6) + MIT rule as printed"),
     "mit": Law("mit", MitParams, mit_init, mit_step, "eq. (6) + well-posed normalised MIT rule"),
     "fl": Law("fl", FlParams, fl_init, fl_step, "feedback linearisation, eqs. (12)-(13)"),
+    "gainadapt": Law(
+        "gainadapt",
+        GainAdaptParams,
+        gainadapt_init,
+        gainadapt_step,
+        "eq. (6) / identified actuator gains (certainty equivalence, normalised gradient)",
+    ),
 }
 
 
