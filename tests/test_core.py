@@ -229,7 +229,7 @@ def test_fl_is_defined_at_zero_velocity():
 
 
 def test_registry_and_params():
-    assert set(LAWS) == {"fixed", "paper", "mit", "fl"}
+    assert set(LAWS) == {"fixed", "paper", "mit", "fl", "gainadapt"}
     with pytest.raises(ValueError, match="unknown parameter"):
         make_params("fixed", {"kz": 1})
     # typed by the dataclass' annotations: ints are numbers, bools and strings are not
