@@ -243,38 +243,49 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
             return [_job(t) for t in tasks]
         return list(pool.map(_job, tasks, chunksize=4))
 
-    # 1. tuned fixed gains on each family's nominal plant
-    tuned: dict[tuple[str, str], dict[str, Any]] = {}
-    for fam in ("kinematic", "P3-DX"):
-        cell = nominal(fam)
-        for path in PATHS:
-            diag = [(k, k) for k in k_grid]
-            grid = [(kx, ky) for kx in k2_grid for ky in k2_grid]
-            cand = diag + grid
-            res = many([(path, cell, "fixed", fixed(k), 0) for k in cand])
-            iae = [r["iae"] for r in res]
-            i_d = int(np.argmin(iae[: len(diag)]))
-            i_all = int(np.argmin(iae))
-            tuned[(fam, path)] = {
-                "k_diag": cand[i_d],
-                "iae_diag": iae[i_d],
-                "k": cand[i_all],
-                "iae": iae[i_all],
-            }
+    # 1. tuned gains on each family's nominal plant, for the fixed law and — the same scan,
+    #    so that each law gets its own best K — for gainadapt (identical on the kinematic
+    #    nominal plant, where ĝ stays 1; not on the P3-DX, whose ω loop has gain 1/θ6 ≈ 0.93)
+    tuned: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for law in ("fixed", "gainadapt"):
+        for fam in ("kinematic", "P3-DX"):
+            cell = nominal(fam)
+            for path in PATHS:
+                diag = [(k, k) for k in k_grid]
+                grid = [(kx, ky) for kx in k2_grid for ky in k2_grid]
+                cand = diag + grid
+                res = many([(path, cell, law, fixed(k), 0) for k in cand])
+                iae = [r["iae"] for r in res]
+                i_d = int(np.argmin(iae[: len(diag)]))
+                i_all = int(np.argmin(iae))
+                tuned[(law, fam, path)] = {
+                    "k_diag": cand[i_d],
+                    "iae_diag": iae[i_d],
+                    "k": cand[i_all],
+                    "iae": iae[i_all],
+                }
 
     # 2. the comparison
     rows = []
     for cell in all_cells:
         seeds = list(range(n_seeds)) if cell.noisy else [0]
         for path in PATHS:
-            tk = tuned[(cell.family, path)]["k"]
+            tk = tuned[("fixed", cell.family, path)]["k"]
+            ta = tuned[("gainadapt", cell.family, path)]["k"]
             k0 = min(max(0.5 * (tk[0] + tk[1]), 0.1), MIT_KMAX)
             ctrls = {
                 "fixed": ("fixed", fixed(tk)),
-                "gainadapt": ("gainadapt", fixed(tk)),
+                "gainadapt": ("gainadapt", fixed(ta)),
+                "gainadapt_kf": ("gainadapt", fixed(tk)),
                 "mit": ("mit", {}),
                 "mit_k0": ("mit", {"kx0": k0, "ky0": k0}),
             }
+            if cell.plant.delay_ticks:
+                # the same, told the plant's delay (regressor alignment only)
+                ctrls["gainadapt_dk"] = (
+                    "gainadapt",
+                    {**fixed(ta), "delay_ticks": cell.plant.delay_ticks},
+                )
             tasks = [(path, cell, law, prm, s) for law, prm in ctrls.values() for s in seeds]
             # the oracle: best kx = ky for this very cell (on at most 3 seeds where noisy)
             o_seeds = seeds[:3]
@@ -290,6 +301,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
                 "family": cell.family,
                 "seeds": len(seeds),
                 "k_tuned": tk,
+                "k_tuned_ga": ta,
                 "k_oracle": o_grid[i_o],
                 "iae_oracle": o_iae[i_o],
             }
@@ -327,7 +339,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
         if not sel:
             continue
         a = [r["iae_gainadapt"] for r in sel]
-        for base in ("fixed", "oracle", "mit", "mit_k0"):
+        for base in ("fixed", "gainadapt_kf", "oracle", "mit", "mit_k0"):
             b = [r[f"iae_{base}"] for r in sel]
             pr = paired(a, b)
             summary[f"{fam}: gainadapt − {base}"] = {
@@ -343,7 +355,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
                 "worst_rel": float(max(np.array(a) / np.array(b) - 1.0)),
             }
     return {
-        "tuned": {f"{f}/{p}": v for (f, p), v in tuned.items()},
+        "tuned": {f"{law} {f}/{p}": v for (law, f, p), v in tuned.items()},
         "rows": rows,
         "summary": summary,
         "k_grid": list(k_grid),
@@ -386,11 +398,12 @@ def markdown(out: dict[str, Any]) -> str:
         "",
     ]
     lines += [
-        "| path | plant | tuned (kx, ky) | fixed tuned | gainadapt | Δ vs fixed | mit | mit k0=tuned | oracle k | oracle IAE | ĝv, ĝw |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| path | plant | fixed: tuned (kx, ky) | fixed tuned | gainadapt: tuned (kx, ky) | gainadapt | Δ vs fixed | gainadapt at fixed's K | gainadapt, delay known | mit | mit k0=tuned | oracle k | oracle IAE | ĝv, ĝw |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in out["rows"]:
-        k = r["k_tuned"]
+        k, ka = r["k_tuned"], r["k_tuned_ga"]
+        dk = _ci(r, "gainadapt_dk") if "iae_gainadapt_dk" in r else "—"
         d = r["iae_gainadapt"] / r["iae_fixed"] - 1.0
         dtxt = f"{100 * d:+.1f} %"
         if "paired" in r:
@@ -398,7 +411,8 @@ def markdown(out: dict[str, Any]) -> str:
             dtxt += f" ({_n(pr['mean'])} ±{pr['half']:.2g}; {pr['lower']}/{r['seeds']} seeds lower)"
         lines.append(
             f"| {r['path']} | {r['plant']} | ({k[0]:g}, {k[1]:g}) | {_ci(r, 'fixed')} | "
-            f"{_ci(r, 'gainadapt')} | {dtxt} | {_ci(r, 'mit')} | {_ci(r, 'mit_k0')} | "
+            f"({ka[0]:g}, {ka[1]:g}) | {_ci(r, 'gainadapt')} | {dtxt} | {_ci(r, 'gainadapt_kf')} | "
+            f"{dk} | {_ci(r, 'mit')} | {_ci(r, 'mit_k0')} | "
             f"{r['k_oracle']:g} | {_n(r['iae_oracle'])} | {r['gv']:.3f}, {r['gw']:.3f} |"
         )
     lines += ["", "### Over the mismatched cells (one value per cell; nominal plants left out)", ""]

@@ -19,7 +19,7 @@ Choices:
   the mean of d with its t-interval, the sign counts (A lower / higher / equal), the exact
   two-sided sign test and the exact sign-flip permutation test of the mean of d (both
   distribution-free; the permutation test is exact by enumerating all 2ⁿ sign patterns for
-  n ≤ 16 and sampled beyond).
+  n ≤ 16, and beyond that sampled, (hits + 1)/(samples + 1)).
 """
 
 from __future__ import annotations
@@ -153,11 +153,13 @@ def sign_flip_p(d: Sequence[float], n_max_exact: int = 16, n_samples: int = 100_
     tol = 1e-12 * max(1.0, float(np.sum(np.abs(a))))
     if n <= n_max_exact:
         signs = np.array(list(itertools.product((1.0, -1.0), repeat=n)))
-    else:
-        rng = np.random.default_rng(0)
-        signs = rng.choice((1.0, -1.0), size=(n_samples, n))
-    sums = np.abs(signs @ a)
-    return float(np.mean(sums >= obs - tol))
+        return float(np.mean(np.abs(signs @ a) >= obs - tol))
+    # sampled: (hits + 1)/(samples + 1), the Monte-Carlo p-value that is never 0 (the
+    # observed pattern counts as one of the samples)
+    rng = np.random.default_rng(0)
+    signs = rng.choice((1.0, -1.0), size=(n_samples, n))
+    hits = int(np.count_nonzero(np.abs(signs @ a) >= obs - tol))
+    return (hits + 1) / (n_samples + 1)
 
 
 @dataclass(frozen=True)
