@@ -98,3 +98,12 @@ def test_paired_by_hand():
     assert (pt.a_lower, pt.a_higher, pt.ties) == (1, 1, 1)
     with pytest.raises(ValueError):
         paired([1.0], [1.0, 2.0])
+
+
+def test_sampled_sign_flip_agrees_with_the_exact_one():
+    d = [0.3, -0.1, 0.4, 0.2, -0.05, 0.25, 0.1, 0.35, -0.2, 0.15, 0.05, 0.3]
+    exact = sign_flip_p(d)
+    sampled = sign_flip_p(d, n_max_exact=0, n_samples=20_000)
+    assert sampled == pytest.approx(exact, abs=0.01)
+    # never 0: (hits + 1)/(samples + 1); all 20 one way is 2/2²⁰ exactly, 1/1001 sampled
+    assert sign_flip_p([1.0] * 20, n_samples=1000) == pytest.approx(1 / 1001)
