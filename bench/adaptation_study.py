@@ -121,6 +121,30 @@ def cells() -> list[Cell]:
     return [*paper_plants(), *extra]
 
 
+#: the kinds of cell the summary groups by
+KINDS = (
+    "nominal",
+    "gain error 0.75–1.5",
+    "gain 0.5",
+    "drift or step",
+    "delay",
+    "noise only",
+)
+
+
+def kind_of(cell: Cell) -> str:
+    p = cell.plant
+    if cell.schedule != CONSTANT:
+        return "drift or step"
+    if p.delay_ticks:
+        return "delay"
+    if (p.gain_v, p.gain_w) != (1.0, 1.0):
+        return "gain 0.5" if min(p.gain_v, p.gain_w) <= 0.5 else "gain error 0.75–1.5"
+    if cell.noisy:
+        return "noise only"
+    return "nominal"
+
+
 def nominal(family: str) -> Cell:
     return Cell(
         f"{family} nominal",
@@ -298,6 +322,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
             row: dict[str, Any] = {
                 "path": path,
                 "plant": cell.label,
+                "kind": kind_of(cell),
                 "family": cell.family,
                 "seeds": len(seeds),
                 "k_tuned": tk,
@@ -328,7 +353,26 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
     if pool is not None:
         pool.shutdown()
 
-    # 3. summaries over cells (one value per cell: the seed mean)
+    # 3. summaries over cells (one value per cell: the seed mean), by kind of mismatch
+    by_kind: dict[str, Any] = {}
+    for kind in KINDS:
+        sel = [r for r in rows if r["kind"] == kind]
+        if not sel:
+            continue
+        a = np.array([r["iae_gainadapt"] for r in sel])
+        for base in ("fixed", "oracle", "mit_k0"):
+            b = np.array([r[f"iae_{base}"] for r in sel])
+            rel = a / b - 1.0
+            pr = paired(list(a), list(b), tie=1e-9)
+            by_kind[f"{kind}: gainadapt vs {base}"] = {
+                "cells": len(sel),
+                "lower": pr.a_lower,
+                "higher": pr.a_higher,
+                "median_rel": float(np.median(rel)),
+                "best_rel": float(np.min(rel)),
+                "worst_rel": float(np.max(rel)),
+                "p_sign": pr.p_sign,
+            }
     summary = {}
     for fam in ("kinematic", "P3-DX", "all"):
         sel = [
@@ -341,7 +385,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
         a = [r["iae_gainadapt"] for r in sel]
         for base in ("fixed", "gainadapt_kf", "oracle", "mit", "mit_k0"):
             b = [r[f"iae_{base}"] for r in sel]
-            pr = paired(a, b)
+            pr = paired(a, b, tie=1e-9)
             summary[f"{fam}: gainadapt − {base}"] = {
                 "cells": pr.n,
                 "lower": pr.a_lower,
@@ -358,6 +402,7 @@ def study(jobs: int, n_seeds: int, quick: bool) -> dict[str, Any]:
         "tuned": {f"{law} {f}/{p}": v for (law, f, p), v in tuned.items()},
         "rows": rows,
         "summary": summary,
+        "by_kind": by_kind,
         "k_grid": list(k_grid),
         "k2_grid": list(k2_grid),
         "oracle_grid": list(o_grid),
@@ -414,6 +459,20 @@ def markdown(out: dict[str, Any]) -> str:
             f"({ka[0]:g}, {ka[1]:g}) | {_ci(r, 'gainadapt')} | {dtxt} | {_ci(r, 'gainadapt_kf')} | "
             f"{dk} | {_ci(r, 'mit')} | {_ci(r, 'mit_k0')} | "
             f"{r['k_oracle']:g} | {_n(r['iae_oracle'])} | {r['gv']:.3f}, {r['gw']:.3f} |"
+        )
+    lines += [
+        "",
+        "### By kind of mismatch (one value per cell: its seed mean; Δ = gainadapt / B − 1)",
+        "",
+    ]
+    lines += [
+        "| kind: gainadapt vs B | cells | gainadapt lower | higher | median Δ | best Δ | worst Δ | p (sign) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, k in out["by_kind"].items():
+        lines.append(
+            f"| {name} | {k['cells']} | {k['lower']} | {k['higher']} | {100 * k['median_rel']:+.1f} % | "
+            f"{100 * k['best_rel']:+.1f} % | {100 * k['worst_rel']:+.1f} % | {k['p_sign']:.2g} |"
         )
     lines += ["", "### Over the mismatched cells (one value per cell; nominal plants left out)", ""]
     lines += [
