@@ -29,6 +29,7 @@ from typing import Any
 import msgpack
 
 from zentrack.analysis import table
+from zentrack.analysis.report import jsonable
 from zentrack.control.kinematics import wrap_angle
 from zentrack.control.laws import PoseIn, RefIn
 from zentrack.control.limits import LimitParams, limit
@@ -516,18 +517,7 @@ def report(checks: Sequence[Check], records: Iterable[RunRecord], **meta: Any) -
         "checks": [asdict(c) for c in checks],
         "runs": runs,
     }
-    return _jsonable(doc)
-
-
-def _jsonable(x: Any) -> Any:
-    """NaN/inf as null (strict JSON)."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    return x
+    return jsonable(doc)
 
 
 def dumps(doc: dict[str, Any]) -> str:

@@ -17,27 +17,22 @@ that tick (:func:`state_from_log`: the state fields the message carries, ``kx``/
 law's extras), else from the initial state (with a note).
 
 **Closed loop** (:func:`closed_loop`): the robot re-simulated from the log's first pose with a
-chosen plant (the scenario's, a plant table, an identified one) and law.  :func:`report`
-compares the logged, open-loop and closed-loop runs (metrics of ``analysis/metrics.py``, ρ over
-time, the closed loop's distance from the logged path).
+chosen plant (the scenario's, a plant table, an identified one) and law.  The report comparing
+the logged, open-loop and closed-loop runs is :mod:`zentrack.analysis.replay_report`.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from zentrack.analysis.align import align_seq, robot_started_in_log, tick_grid, to_result
 from zentrack.analysis.log import Channel, RunLog
-from zentrack.analysis.metrics import METRIC_NAMES, result_row, tracking_metrics
-from zentrack.analysis.table import left_of, markdown, sig
 from zentrack.control.config import ConfigError, convert
 from zentrack.control.laws import Controller, PoseIn, RefIn, get_law
-from zentrack.control.limits import limit
 from zentrack.control.plant import PlantParams
 from zentrack.control.simulate import SimResult, simulate_robot
 from zentrack.control.spec import ControllerSpec, RobotSpec, StartParams, law_params
@@ -345,7 +340,7 @@ def open_loop(
         controller=controller,
         law=law,
         logged_law=was,
-        params=_plain(p),
+        params=plain(p),
         tol=tol,
         t=t,
         ticks=ticks,
@@ -370,7 +365,8 @@ def _take(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return out
 
 
-def _plain(p: Any) -> dict[str, Any]:
+def plain(p: Any) -> dict[str, Any]:
+    """A dataclass's fields as a dict (anything else: empty)."""
     try:
         return {f.name: getattr(p, f.name) for f in fields(p)}
     except TypeError:
@@ -448,200 +444,16 @@ def path_error(a: SimResult, b: SimResult) -> dict[str, float]:
     return {"rms": float(np.sqrt(np.mean(d * d))), "max": float(d.max()), "final": float(d[-1])}
 
 
-# ---------------------------------------------------------------------------------------------
-# the report
-# ---------------------------------------------------------------------------------------------
-
-
-def _rho(res: SimResult) -> np.ndarray:
-    return np.hypot(res.ref["x"] - res.h["x"], res.ref["y"] - res.h["y"])
-
-
-def open_loop_row(log: RunLog, ol: OpenLoop) -> dict[str, Any]:
-    """The metrics of the open-loop replay: ρ is the logged one (the poses are the log's); the
-    velocity metrics are of the replayed commands after the robot's velocity limits."""
-    res = to_result(log, ol.robot)
-    lim = robot_spec(log, ol.robot).safety.limits
-    ok = np.isfinite(ol.replay["v"])
-    v = np.where(ok, ol.replay["v"], 0.0)
-    w = np.where(ok, ol.replay["w"], 0.0)
-    lv, lw, sv, sw = (np.empty(len(v)) for _ in range(4))
-    for i in range(len(v)):
-        out = limit(float(v[i]), float(w[i]), lim)
-        lv[i], lw[i], sv[i], sw[i] = out.v, out.w, out.sat_v and ok[i], out.sat_w and ok[i]
-    m = tracking_metrics(
-        res.t,
-        res.ref["x"] - res.h["x"],
-        res.ref["y"] - res.h["y"],
-        lv[ok],
-        lw[ok],
-        sv.astype(bool),
-        sw.astype(bool),
-        ol.replay["kx"],
-        ol.replay["ky"],
-    )
-    return {
-        "robot": ol.robot,
-        "controller": f"{ol.controller}:{ol.law}",
-        "trajectory": res.trajectory,
-        **m,
-    }
-
-
-@dataclass
-class Report:
-    """Logged vs open-loop vs closed-loop, as JSON-able data and Markdown."""
-
-    data: dict[str, Any]
-
-    def markdown(self) -> str:
-        d = self.data
-        s = d["open_loop"]
-        lines = [
-            f"# Replay of {d['log']} — robot {s['robot']}, controller {s['controller']}",
-            "",
-            f"Law replayed: `{s['law']}` (logged: `{s['logged_law']}`), parameters "
-            f"{_params_text(s['params'])}.",
-            "",
-            "## Open loop: the logged poses and references through the law",
-            "",
-            f"- ticks {s['ticks']}, stepped {s['stepped']}, compared {s['compared']}, "
-            f"drop-outs {s['dropouts']}",
-            f"- max |Δv| = {sig(s['max_dv'])} m/s, max |Δω| = {sig(s['max_dw'])} rad/s "
-            f"(tolerance {s['tol']:g})",
-            "- "
-            + (
-                "commands reproduced on every compared tick"
-                if s["reproduced"]
-                else f"{s['differing']} tick(s) differ; the first at tick {s['first_diff_tick']} "
-                f"(t = {sig(s['first_diff_t'])} s)"
-            ),
-        ]
-        lines += [f"- started at tick {x['tick']} from the {x['from']}" for x in s["starts"]]
-        lines += [f"- note: {n}" for n in s["notes"]]
-        rows = d["rows"]
-        cols = ["run", *METRIC_NAMES]
-        lines += ["", "## Metrics", ""]
-        lines.append(
-            markdown(
-                cols,
-                [[r["run"], *(sig(r.get(c)) for c in METRIC_NAMES)] for r in rows],
-                left_of(1),
-            )
-        )
-        if d.get("closed_loop"):
-            c = d["closed_loop"]
-            pe = c["path_error"]
-            lines += [
-                "",
-                "## Closed loop",
-                "",
-                f"Re-simulated from the first logged pose with the {c['plant_source']} plant "
-                f"({_params_text(c['plant'])}).",
-                "",
-                f"Distance from the logged path: RMS {sig(pe['rms'])} m, max {sig(pe['max'])} m, "
-                f"final {sig(pe['final'])} m.",
-            ]
-        return "\n".join(lines) + "\n"
-
-
-def _changed(p: PlantParams) -> dict[str, Any]:
-    """The plant's fields that differ from the defaults (the ideal kinematic plant)."""
-    base = _plain(PlantParams())
-    return {k: v for k, v in _plain(p).items() if v != base.get(k)} or {"model": p.model}
-
-
-def _params_text(p: dict[str, Any]) -> str:
-    return ", ".join(f"{k} = {v}" for k, v in p.items()) or "defaults"
-
-
-def report(
-    log: RunLog,
-    ol: OpenLoop,
-    cl: SimResult | None = None,
-    plant: PlantParams | None = None,
-    plant_source: str = "scenario",
-) -> Report:
-    logged = to_result(log, ol.robot)
-    rows = [{"run": "logged", **result_row(logged)}, {"run": "open loop", **open_loop_row(log, ol)}]
-    data: dict[str, Any] = {
-        "log": str(log.path),
-        "open_loop": ol.summary(),
-        "rows": rows,
-        "series": {
-            "t": logged.t.tolist(),
-            "rho_logged": _rho(logged).tolist(),
-            "dv": ol.dv.tolist(),
-            "dw": ol.dw.tolist(),
-        },
-    }
-    if cl is not None:
-        rows.append({"run": "closed loop", **result_row(cl)})
-        data["series"]["rho_closed"] = _rho(cl).tolist()
-        data["closed_loop"] = {
-            "plant_source": plant_source,
-            "plant": _changed(plant) if plant is not None else {},
-            "path_error": path_error(cl, logged),
-        }
-    return Report(_jsonable(data))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
-
-
-def figure(rep: Report, path: Path) -> Path:
-    """ρ over time (logged, closed loop) and the open loop's command differences, one PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    s = rep.data["series"]
-    t = np.asarray(s["t"], dtype=float)
-
-    def arr(key: str) -> np.ndarray:
-        return np.asarray([math.nan if v is None else v for v in s[key]], dtype=float)
-
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    a1.plot(t, arr("rho_logged"), label="logged")
-    if "rho_closed" in s:
-        a1.plot(t[: len(s["rho_closed"])], arr("rho_closed"), label="closed loop", ls="--")
-    a1.set_ylabel("ρ [m]")
-    a1.legend()
-    a2.plot(t, arr("dv"), label="Δv [m/s]")
-    a2.plot(t, arr("dw"), label="Δω [rad/s]")
-    a2.set_ylabel("replayed − logged")
-    a2.set_xlabel("t [s]")
-    a2.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
 __all__ = [
     "TOL",
     "OpenLoop",
     "ReplayError",
-    "Report",
     "closed_loop",
-    "figure",
     "load_plant_table",
     "open_loop",
     "path_error",
     "pick_robot",
-    "report",
+    "plain",
     "robot_spec",
     "state_from_log",
 ]

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from zentrack.analysis.align import to_result
 from zentrack.analysis.log import RunLog, read_log
 from zentrack.analysis.metrics import (
@@ -92,11 +94,14 @@ def analyze_log(log: RunLog, out_dir: str | Path | None) -> list[dict[str, Any]]
 
 def jsonable(x: Any) -> Any:
     """``x`` for ``json.dumps``: every non-finite float (in any dict, list or tuple) as
-    ``None`` (JSON has no NaN); the one such rule for every JSON zentrack writes."""
+    ``None`` (JSON has no NaN), numpy scalars as Python numbers, keys as strings; the one such
+    rule for every JSON zentrack writes."""
+    if isinstance(x, np.generic):
+        x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
         return [jsonable(v) for v in x]
     return x

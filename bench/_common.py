@@ -12,7 +12,6 @@ import os
 import platform
 import shlex
 import signal as _signal
-import socket
 import subprocess
 import sys
 import threading
@@ -23,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from zentrack.components.common import free_port  # also the benches' (bench.hop, bench.hosts)
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results"
@@ -148,12 +149,6 @@ def dist_stats(values: Iterable[float], scale: float = 1.0, digits: int = 1) -> 
 # ---------------------------------------------------------------------------------------------
 # ports, processes
 # ---------------------------------------------------------------------------------------------
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint(port: int) -> str:

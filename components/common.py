@@ -21,6 +21,7 @@ import logging
 import math
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -41,6 +42,15 @@ log = logging.getLogger("zentrack")
 # ---------------------------------------------------------------------------------------------
 # flags
 # ---------------------------------------------------------------------------------------------
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago on ``host`` (the OS's pick: parallel runs do not
+    collide)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        port: int = s.getsockname()[1]
+        return port
 
 
 def add_common_args(ap: argparse.ArgumentParser, robot: bool = True, several: bool = False) -> None:

@@ -32,7 +32,6 @@ import math
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -478,13 +477,6 @@ def classify(payload: bytes) -> tuple[int, float, float, bool] | None:
 # ---------------------------------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
 def open_router(port: int) -> Any:
     import zenoh
 
@@ -507,6 +499,8 @@ def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
     T = T_DEFAULT
     ticks = n_ticks(args.duration, T)
     prefix = DEFAULT_PREFIX
+    from zentrack.components.common import free_port
+
     port = args.port or free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     runs = [(path, kind) for path in args.paths for kind in ck.RUNS]

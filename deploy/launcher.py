@@ -54,12 +54,12 @@ import json
 import os
 import shutil
 import signal
-import socket
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from zentrack.components.common import free_port
 from zentrack.control.spec import n_ticks
 from zentrack.deploy.children import Children
 from zentrack.deploy.operator import OperatorSession
@@ -89,13 +89,6 @@ from zentrack.deploy.supervise import (
 GRACE = 5.0
 LOGGER_GRACE = 20.0
 ROBOT_KINDS = ("sim", "bridge")
-
-
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that was free a moment ago on ``host``."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
 
 
 class Launcher:

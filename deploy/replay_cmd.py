@@ -25,14 +25,13 @@ from zentrack.analysis.replay import (
     TOL,
     ReplayError,
     closed_loop,
-    figure,
     load_plant_table,
     open_loop,
     pick_controller,
     pick_robot,
-    report,
     robot_spec,
 )
+from zentrack.analysis.replay_report import figure, report
 from zentrack.control.plant import PlantParams
 
 

@@ -15,7 +15,8 @@ import pytest
 
 from zentrack.analysis.identify import identify
 from zentrack.analysis.log import read_log
-from zentrack.analysis.replay import ReplayError, closed_loop, figure, open_loop, report
+from zentrack.analysis.replay import ReplayError, closed_loop, open_loop
+from zentrack.analysis.replay_report import figure, report
 from zentrack.analysis.simlog import sim_messages
 from zentrack.control.laws import Controller, PoseIn, RefIn
 from zentrack.control.spec import law_params

@@ -18,7 +18,7 @@ from dataclasses import replace
 from typing import Any
 
 from zentrack.deploy.sweep.grid import Case, Launch, pack
-from zentrack.deploy.sweep.rows import INPROC_TOLERANCE, METRICS
+from zentrack.deploy.sweep.rows import INPROC_TOLERANCE, METRICS, max_deviation
 
 #: the seed of the sample's choice
 SEED = 0
@@ -58,17 +58,7 @@ def launches(cases: list[Case], per_launch: int) -> list[Launch]:
 
 def deviation(a: dict[str, Any], b: dict[str, Any], keys: Iterable[str]) -> float:
     """The largest absolute difference of ``keys`` (inf: finite in one, not the other)."""
-    dev = 0.0
-    for k in keys:
-        x, y = a.get(k), b.get(k)
-        if not isinstance(x, int | float) or not isinstance(y, int | float):
-            continue
-        fx, fy = math.isfinite(x), math.isfinite(y)
-        if fx != fy:
-            return math.inf
-        if fx:
-            dev = max(dev, abs(float(x) - float(y)))
-    return dev
+    return max_deviation(a, b, keys)
 
 
 def compare(

@@ -8,6 +8,7 @@ checks of :func:`harness_problems`; :func:`analyze_launch` reads the log and app
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -243,10 +244,11 @@ def inprocess_metrics(scenario_file: Path) -> dict[str, dict[str, Any]]:
         return {}
 
 
-def max_deviation(row: dict[str, Any], ip: dict[str, Any]) -> float:
-    """The largest absolute difference of any metric (inf: finite in one, not the other)."""
+def max_deviation(row: dict[str, Any], ip: dict[str, Any], keys: Iterable[str] = METRICS) -> float:
+    """The largest absolute difference of ``keys`` (default: every metric) between two rows
+    (inf: finite in one, not the other; a key not a number in both is skipped)."""
     dev = 0.0
-    for k in METRICS:
+    for k in keys:
         a, b = row.get(k), ip.get(k)
         if not isinstance(a, int | float) or not isinstance(b, int | float):
             continue
