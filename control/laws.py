@@ -12,6 +12,10 @@ Laws (see ``docs/control.md`` for the equations and the derivation of ``mit``):
 - ``mit``:   eq. (6) + a well-posed, error-based, normalised MIT rule with gain projection.
 - ``fl``:    the feedback-linearisation law of eqs. (12)–(13), applied at the axle midpoint.
 - ``gainadapt``: eq. (6) divided by actuator gains identified online from the measured motion.
+
+Why one file of ~620 lines: every built-in law sits beside the one registry (:data:`LAWS`) and
+the eq. (6) they share; a law in a module of its own would import eq. (6) from here while the
+registry imported the law back.  A law of one's own is a plugin (docs/extending.md).
 """
 
 from __future__ import annotations

@@ -22,6 +22,11 @@ values are in the environment: ``ZENTRACK_ENDPOINT``, ``ZENTRACK_PREFIX``, ``ZEN
 
 Exit status: 0 every check passed, 1 one failed, 2 usage or harness error (the command could
 not be started, never became alive, the port was taken).
+
+Why one file of ~620 lines: the command line, the controller's processes, the harness's Zenoh
+session and the lockstep driver are one imperative shell around one loop; everything that can
+be pure (the scenarios, the malformed inputs, every check and the report) is in
+``analysis/certify.py``.
 """
 
 from __future__ import annotations
