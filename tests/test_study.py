@@ -15,6 +15,8 @@ import pytest
 
 from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.analysis.table import left_at, markdown, sig
+from zentrack.deploy.study import comparison as cmp
+from zentrack.deploy.study import fair as fr
 from zentrack.deploy.study import numbers as nb
 from zentrack.deploy.study import render as rd
 from zentrack.deploy.study import rows as rw
@@ -71,6 +73,7 @@ def meta(
         "cpu_count": 2,
         "zentrack_version": "0.0",
         "launch_stats": [{"id": "s0-00", "wall_s": 4.0, "ticks_s": 1.0}],
+        "engine": {"mode": "in process"},
     }
 
 
@@ -314,7 +317,126 @@ def synthetic() -> dict[str, rw.Sweep]:
         for pl in (NOMINAL, LOW)
     ]
     f = sweep("fixed_gains", f_rows, meta(f_def, [NOMINAL, LOW], [0]))
-    return {"paper": p, "translation": t, "fixed_gains": f}
+    return {"paper": p, "translation": t, "fixed_gains": f, "fair": fair_sweep()}
+
+
+DRIFTING = "gain drift"
+#: the fair sweep's IAE on the nominal plant (the low-gain plant and the drift add their own)
+FAIR_IAE = {fr.FIXED_T: 2.0, MIT: 4.0, fr.MIT_T: 2.5, fr.GAIN_T: 2.0, FL: 3.0, BASE: 10.0}
+
+
+def fair_sweep() -> rw.Sweep:
+    """The six fair controllers × three paths × nominal, low-gain and drifting plants × two
+    seeds.  gainadapt equals the fixed gain on the nominal plant, is 10 % lower on the
+    low-gain plant and 20 % lower under drift; mit tuned is 25 % higher on the nominal plant
+    and equal elsewhere; on the drifting plant the seeds differ (IAE + 0.1 · seed)."""
+    rows = []
+    for pl in (NOMINAL, LOW, DRIFTING):
+        for t in TRAJS:
+            for c in fr.FAIR_CTLS:
+                for seed in (0, 1):
+                    iae = FAIR_IAE[c]
+                    if c == fr.GAIN_T and pl != NOMINAL:
+                        iae = 2.0 * (0.9 if pl == LOW else 0.8)
+                    if c == fr.MIT_T and pl != NOMINAL:
+                        iae = 2.0
+                    if pl == DRIFTING:
+                        iae += 0.1 * seed
+                    rows.append(
+                        row(controller=c, trajectory=t, plant=pl, seed=seed, iae=iae, robot=c)
+                    )
+    defs = [
+        {"label": fr.FIXED_T, "law": "fixed", "params": {"kx": 2.5, "ky": 2.5}},
+        ctl_def(MIT),
+        {"label": fr.MIT_T, "law": "mit", "params": {"kx0": 2.25, "ky0": 2.25}},
+        {"label": fr.GAIN_T, "law": "gainadapt", "params": {"kx": 2.5, "ky": 2.5}},
+        ctl_def(FL),
+        ctl_def(BASE),
+    ]
+    m = meta(defs, [NOMINAL, LOW, DRIFTING], [0, 1])
+    m["definition"]["plants"][2]["fields"] = {"events": [{"at": 1.0, "set": {"gain_v": 0.5}}]}
+    return sweep("fair", rows, m)
+
+
+def test_plant_kinds():
+    assert cmp.plant_kind({"model": "kinematic"}) == "no mismatch"
+    assert cmp.plant_kind({"model": "dynamic", "gain_w": 0.5}) == "actuator-gain error"
+    assert cmp.plant_kind({"delay_ticks": 2}) == "delay"
+    assert cmp.plant_kind({"noise_xy": 0.005}) == "noise"
+    assert cmp.plant_kind({"delay_ticks": 2, "noise_theta": 0.005}) == "delay + noise"
+    # events win over the rest: the plant changes during the run
+    assert cmp.plant_kind({"gain_v": 0.5, "events": [{"at": 1.0}]}) == "changes during the run"
+
+
+def test_fair_cells_carry_a_t_interval_only_where_the_seeds_differ():
+    fs = fair_sweep()
+    ci = cmp.iae_ci(fs, fr.FIXED_T, "circle", DRIFTING)
+    # seeds 2.0 and 2.1: mean 2.05, s = 0.1/√2, t(0.975, 1) = tan(0.475π) = 12.706…;
+    # half-width t·s/√2 = 12.706 × 0.05
+    assert ci.mean == pytest.approx(2.05)
+    assert ci.half == pytest.approx(math.tan(0.475 * math.pi) * 0.05, rel=1e-9)
+    assert cmp.seeds_differ(ci)
+    nominal = cmp.iae_ci(fs, fr.FIXED_T, "circle", NOMINAL)
+    assert nominal.mean == 2.0 and not cmp.seeds_differ(nominal)
+    assert cmp.iae_ci(fs, "nobody", "circle", NOMINAL) is None
+    # 3 paths on the drifting plant
+    assert cmp.n_seeds_differ(fs, fr.FAIR_CTLS) == 3
+    assert tb.ci_text(ci, "ok") == f"2.05 ±{sig(ci.half, 2)}"
+    assert tb.ci_text(nominal, "diverged") == "2 ✗"
+
+
+def test_paired_comparison_with_the_tuned_fixed_gain_by_kind_of_plant():
+    fs = fair_sweep()
+    cs = cmp.comparisons(fs, fr.FAIR_ADAPTIVE, fr.FIXED_T)
+    by = {c.group: c for c in cs[fr.GAIN_T]}
+    assert list(by) == ["no mismatch", "actuator-gain error", "changes during the run", cmp.ALL]
+    # nominal: equal on the 3 paths (ties); low gain: 1.8 vs 2.0 (−10 %) on 3 of 3
+    assert (by["no mismatch"].lower, by["no mismatch"].ties) == (0, 3)
+    assert by["actuator-gain error"].lower == 3
+    assert by["actuator-gain error"].median_rel == pytest.approx(-0.1)
+    # drift: seed means 1.65 vs 2.05: (1.65 − 2.05)/2.05
+    assert by["changes during the run"].median_rel == pytest.approx(-0.4 / 2.05)
+    # all 9 cells: 6 lower, 3 ties; the sign test over the 6: 2 · 2⁻⁶
+    a = by[cmp.ALL]
+    assert (a.n, a.lower, a.higher, a.ties) == (9, 6, 0, 3)
+    assert a.p_sign == pytest.approx(2 / 2**6)
+    # median of (0, 0, 0, −0.1 ×3, −0.195 ×3) is −0.1
+    assert a.median_rel == pytest.approx(-0.1)
+    v = cmp.verdict(cs[fr.GAIN_T])
+    assert [c.group for c in v["wins"]] == ["actuator-gain error", "changes during the run"]
+    assert [c.group for c in v["even"]] == ["no mismatch"] and v["losses"] == []
+    # mit tuned: 2.5 vs 2 on the nominal plant (+25 %), equal on the low-gain plant, lower
+    # under drift only by the seeds' means (2.05 vs 2.05 → tie)
+    vm = cmp.verdict(cs[fr.MIT_T])
+    assert [c.group for c in vm["losses"]] == ["no mismatch"]
+    assert cmp.overall(cs[fr.MIT_T]).higher == 3
+    assert tb.pct(-0.1) == "-10 %" and tb.pct(0.25) == "+25 %"
+
+
+def test_fair_doc_writes_the_tuned_values_into_the_sweep(tmp_path):
+    from zentrack.deploy import sweep as sweepmod
+    from zentrack.deploy.study.cli import sweep_file
+
+    _, paper = sweepmod.load_sweep(sweep_file("paper"))
+    _, drift = sweepmod.load_sweep(sweep_file("drift"))
+    tunes = {
+        "fixed": {"best": {"params": {"k": 2.5}, "law_params": {"kx": 2.5, "ky": 2.5}}},
+        "gainadapt": {"best": {"params": {"k": 3.0}, "law_params": {"kx": 3.0, "ky": 3.0}}},
+        "mit": {"best": {"params": {"k0": 2.0}, "law_params": {"kx0": 2.0, "ky0": 2.0}}},
+    }
+    for rep in tunes.values():
+        rep["best"].update(objective=1.0, number=0)
+    path = tmp_path / "fair.toml"
+    path.write_text(fr.fair_header(tunes) + sweepmod.to_toml(fr.fair_doc(paper, drift, tunes)))
+    sw, _ = sweepmod.load_sweep(path)
+    ctls = {c.label: c for c in sw.controllers}
+    assert list(ctls) == list(fr.FAIR_CTLS)
+    assert ctls[fr.FIXED_T].params == {"kx": 2.5, "ky": 2.5}
+    assert ctls[fr.MIT_T].params == {"kx0": 2.0, "ky0": 2.0}
+    assert ctls[fr.GAIN_T].law == "gainadapt"
+    # the paper's plants and drift's three that change, with the fair seeds
+    assert len(sw.plants) == len(paper["plants"]) + len(drift["plants"]) - 1
+    assert list(sw.seeds) == list(fr.FAIR_SEEDS)
 
 
 def fake_results(sweeps: dict[str, rw.Sweep]) -> dict[tuple[str, str, str], Any]:
@@ -329,10 +451,23 @@ def fake_results(sweeps: dict[str, rw.Sweep]) -> dict[tuple[str, str, str], Any]
     }
 
 
+def fake_tunes() -> dict[str, dict[str, Any]]:
+    """tune.json reports: one trial each, the best with its cells."""
+    cells = [{"trajectory": t, "iae": 3.0 + i} for i, t in enumerate(TRAJS)]
+    best = {"number": 0, "objective": 4.0, "params": {"k": 2.5}, "cells": cells}
+    return {law: {"best": best, "trials": [best]} for law in fr.TUNED}
+
+
 def page(tmp_path: Path, figures: dict[str, list[Path]] | None = None) -> str:
     sweeps = synthetic()
     ctx = rd.context(
-        sweeps, fake_results(sweeps), figures or {}, "runs/x", tmp_path / "r.md", "NOW"
+        sweeps,
+        fake_results(sweeps),
+        figures or {},
+        "runs/x",
+        tmp_path / "r.md",
+        "NOW",
+        fake_tunes(),
     )
     return rd.render(ctx)
 
@@ -341,8 +476,18 @@ def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
     text = page(tmp_path)
     assert "{{" not in text and "{%" not in text and "None" not in text
     assert text.startswith("# Reproducing") and text.endswith(".\n")
-    for heading in ("## Headline findings", "## 1. What was run", "### 2.5", "## 7. Reproduce"):
+    for heading in ("## Headline findings", "## 1. What was run", "### 2.5", "## 8. Reproduce"):
         assert heading in text
+    assert "## 5. A fair comparison: tuned fixed gain vs adaptation" in text
+    # the fair section from fair_sweep(): gainadapt lower in 6 of 9, median −10 %, p = 2/64
+    assert (
+        "`gainadapt tuned`: lower IAE than the tuned fixed gain in **6 of 9** cells, higher in 0 "
+        "(median -10 %, sign-test p = 0.031, significant at 0.05)."
+    ) in text
+    assert "It wins on actuator-gain error (lower IAE in 3 of 3 cells, median -10 %)" in text
+    assert "| nominal | circle | 2 | 4 | 2.5 | 2 | 3 | 10 |" in text
+    assert "| `fixed` → `fixed tuned` | `deploy/tune/study_fixed.toml` |" in text
+    assert "kx = 2.5, ky = 2.5 | 4 | circle 3, lemniscate 4, lissajous 5 |" in text
     # worked out from synthetic(): 3 trajectories × 2 plants = 6 cells; paper beats k = 0.1
     # except on the Lissajous curve (diverged): 4 of 6; mit everywhere
     assert "`paper` has the lower IAE in 4 of 6 (trajectory × plant) cells, `mit` in 6 of 6" in text
@@ -427,7 +572,7 @@ def test_launch_numbers_and_the_relaunch_sentence(tmp_path):
     why, shutdown = nb.relaunches(sweeps)
     assert why == [("fixed_gains", "s0-00", stats[0]["retried"][0]["failures"][0], "a1")]
     assert shutdown
-    assert nb.inproc_check(sweeps) == (3 * 3, 0.0)  # three sweeps, three runs checked each
+    assert nb.inproc_check(sweeps) == (4 * 3, 0.0)  # four sweeps, three runs checked each
     text = rd.render(
         rd.context(sweeps, fake_results(sweeps), {}, "runs/x", tmp_path / "r.md", "NOW")
     )

@@ -1,13 +1,21 @@
-"""``zentrack study [--out docs/reproduction.md] [--from DIR] [--runs DIR] [--jobs N]``.
+"""``zentrack study [--out docs/reproduction.md] [--from DIR] [--runs DIR] [--jobs N]
+[--through-processes] [--cross-check F]``.
 
-Regenerates the reproduction report of Osmankovic & Velagic (2013) from logs it produces: it
-runs the three sweeps of ``deploy/sweeps/`` through the real processes (``paper``: the
-comparison across plant realism; ``translation``: the same scenarios moved by several metres;
-``fixed_gains``: a scan of the fixed gain), or reads a folder of finished sweeps (``--from``),
-then writes the Markdown report, its figures (``<out>/../reproduction/*.png``, from the
-nominal runs' MCAP logs, with the figure code of ``zentrack analyze``) and a copy of each
-sweep's table (``reproduction/<sweep>.csv``, every row naming its log and robot).  Every
-number in the report is computed here from those tables and logs; nothing is typed in.
+Regenerates the reproduction report of Osmankovic & Velagic (2013) from runs it makes: the
+three sweeps of ``deploy/sweeps/`` (``paper``: the comparison across plant realism;
+``translation``: the same scenarios moved by several metres; ``fixed_gains``: a scan of the
+fixed gain) on the sweep engine — every cell in process on the Dask workers, with the
+cross-check sample (``--cross-check F``, default 0.05) also run through the real launcher,
+and an MCAP log per cell of ``paper`` and ``translation`` for the figures
+(``--through-processes``: every cell through the launcher, the old way).  Then the fair
+comparison: the fixed gain, gainadapt's k and mit's k0 tuned on the nominal plant with
+``zentrack tune``'s code (``deploy/tune/study_*.toml``), a sweep written with the tuned values
+(``deploy/sweeps/fair.toml``) and run the same way.  Or it reads a folder of finished runs
+(``--from``).  It writes the Markdown report, its figures (``<out>/../reproduction/*.png``,
+from the nominal runs' MCAP logs, with the figure code of ``zentrack analyze``) and a copy of
+each sweep's table (``reproduction/<sweep>.csv``, every row naming its log and robot) and of
+the tunes' reports (``reproduction/tune_<law>.json``).  Every number in the report is computed
+here from those tables, reports and logs; nothing is typed in.
 """
 
 from __future__ import annotations
@@ -21,39 +29,73 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.deploy import sweep as sweepmod
+from zentrack.deploy.study.fair import fair_doc, fair_header, load_tunes, run_tunes
 from zentrack.deploy.study.figures import write_study_figures
 from zentrack.deploy.study.render import context, render
 from zentrack.deploy.study.rows import SWEEPS, Sweep, log_rows
+
+#: the sweeps whose cells' logs the page reads (figures, gains): run with ``--logs``
+LOGGED = ("paper", "translation")
 
 
 def sweep_file(name: str) -> Path:
     return Path(__file__).resolve().parent.parent / "sweeps" / f"{name}.toml"
 
 
-def run_sweeps(folder: Path, jobs: int | None, progress: bool) -> None:
+def run_one(
+    name: str,
+    sw: Any,
+    folder: Path,
+    jobs: int | None,
+    progress: bool,
+    through: bool,
+    cross_check: float,
+    src: Path,
+) -> None:
+    logs = name in LOGGED and not through
+    mode = ["--through-processes"] if through else ["--cross-check", f"{cross_check:g}"]
+    mode += ["--logs"] if logs else []
+    print(f"== sweep {name}: {sw.n_runs} runs -> {folder / name}", flush=True)
+    res = sweepmod.run_sweep(
+        sw,
+        folder / name,
+        workers=jobs,
+        through_processes=through,
+        cross_check=cross_check,
+        logs=logs,
+        progress=progress,
+        source=src,
+        argv=["zentrack", "sweep", str(src), *mode, "--out", str(folder / name)],
+    )
+    print(sweepmod.summary_text(res), flush=True)
+    if res.interrupted:
+        raise KeyboardInterrupt
+
+
+def run_sweeps(
+    folder: Path,
+    jobs: int | None,
+    progress: bool,
+    through: bool = False,
+    cross_check: float = 0.05,
+    fair_toml: Path | None = None,
+) -> None:
+    """The three sweeps, the tunes, and the fair sweep (written to ``fair_toml``, default
+    deploy/sweeps/fair.toml, and copied into the folder)."""
     for name in SWEEPS:
+        if name == "fair":
+            continue
         src = sweep_file(name)
         sw, _ = sweepmod.load_sweep(src)
-        print(f"== sweep {name}: {sw.n_runs} runs -> {folder / name}", flush=True)
-        res = sweepmod.run_sweep(
-            sw,
-            folder / name,
-            workers=jobs,
-            through_processes=True,
-            progress=progress,
-            source=src,
-            argv=[
-                "zentrack",
-                "sweep",
-                str(src),
-                "--through-processes",
-                "--out",
-                str(folder / name),
-            ],
-        )
-        print(sweepmod.summary_text(res), flush=True)
-        if res.interrupted:
-            raise KeyboardInterrupt
+        run_one(name, sw, folder, jobs, progress, through, cross_check, src)
+    tunes = run_tunes(folder / "tune", jobs)
+    _, paper = sweepmod.load_sweep(sweep_file("paper"))
+    _, drift = sweepmod.load_sweep(sweep_file("drift"))
+    doc = fair_doc(paper, drift, tunes)
+    fair_toml = fair_toml or sweep_file("fair")
+    fair_toml.write_text(fair_header(tunes) + sweepmod.to_toml(doc))
+    sw, _ = sweepmod.load_sweep(fair_toml)
+    run_one("fair", sw, folder, jobs, progress, through, cross_check, fair_toml)
 
 
 def load_sweeps(folder: Path) -> dict[str, Sweep]:
@@ -90,9 +132,12 @@ def write_report(folder: Path, out: Path) -> Path:
     results = read_results(sweeps)
     figures = write_study_figures(sweeps["paper"], sweeps["translation"], results, figdir)
     generated = datetime.now().astimezone().isoformat(timespec="seconds")
-    text = render(context(sweeps, results, figures, str(folder), out, generated))
+    tunes = load_tunes(folder)
+    text = render(context(sweeps, results, figures, str(folder), out, generated, tunes))
     for name in SWEEPS:
         shutil.copyfile(folder / name / "results.csv", figdir / f"{name}.csv")
+    for law in tunes:
+        shutil.copyfile(folder / "tune" / law / "tune.json", figdir / f"tune_{law}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     return out
@@ -110,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         dest="src",
         default=None,
         metavar="DIR",
-        help="read finished sweeps DIR/{paper,translation,fixed_gains} instead of running them",
+        help="read finished runs DIR/{paper,translation,fixed_gains,fair,tune} instead of "
+        "running them",
     )
     ap.add_argument(
         "--runs",
@@ -121,6 +167,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--jobs", "-j", type=int, default=None, help="launches at once (default: core count)"
     )
+    ap.add_argument(
+        "--through-processes",
+        action="store_true",
+        help="every cell through the launcher (default: in process, with a cross-check sample)",
+    )
+    ap.add_argument(
+        "--cross-check",
+        type=float,
+        default=0.05,
+        metavar="F",
+        help="the fraction of in-process cells also run through the launcher (default 0.05)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     t0 = time.monotonic()
@@ -129,7 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         folder = Path(args.runs or f"runs/study-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
         try:
-            run_sweeps(folder, args.jobs, not args.no_progress)
+            run_sweeps(
+                folder,
+                args.jobs,
+                not args.no_progress,
+                through=args.through_processes,
+                cross_check=args.cross_check,
+            )
         except KeyboardInterrupt:
             print("zentrack study: interrupted", file=sys.stderr)
             return 130

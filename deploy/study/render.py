@@ -12,6 +12,7 @@ holds every sentence; this module gathers the numbers of :mod:`.numbers`, format
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict
 from importlib import resources
@@ -25,6 +26,8 @@ from zentrack.analysis.table import sig
 from zentrack.control.laws import FlParams, MitParams, PaperParams
 from zentrack.control.limits import LimitParams
 from zentrack.control.spec import StartParams
+from zentrack.deploy.study import comparison as cmp
+from zentrack.deploy.study import fair as fr
 from zentrack.deploy.study import numbers as nb
 from zentrack.deploy.study import rows as rw
 from zentrack.deploy.study.rows import (
@@ -42,6 +45,10 @@ from zentrack.deploy.study.rows import (
 )
 from zentrack.deploy.study.tables import (
     SHORT,
+    comparison_text,
+    comparisons_table,
+    fair_table,
+    pct,
     best_fixed_table,
     cell_list,
     claims_table,
@@ -86,8 +93,10 @@ def context(
     folder: str,
     out: Path,
     generated: str,
+    tunes: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Everything the template fills in: the numbers of :mod:`.numbers`, formatted."""
+    """Everything the template fills in: the numbers of :mod:`.numbers`, formatted
+    (``tunes``: the tune.json reports of the fair comparison, by law)."""
     p, t, f = sweeps["paper"], sweeps["translation"], sweeps["fixed_gains"]
     missing = [c for c in MAIN_CTLS if c not in p.controllers]
     if missing:
@@ -111,6 +120,7 @@ def context(
         **_translation(t),
         **_best_fixed(p, f),
         **_failures(p, results),
+        "fair": _fair(sweeps["fair"], tunes or {}),
         "tables": {
             "sweeps": sweeps_table(sweeps),
             "controllers": controllers_table(p),
@@ -158,6 +168,7 @@ def _setup(sweeps: Mapping[str, Sweep], p: Sweep, d: dict[str, Any]) -> dict[str
         "launch_wall": wall,
         "launch_ticks": ticks,
         "paper_meta": p.meta,
+        "in_process": (p.meta.get("engine") or {}).get("mode") == "in process",
         "relaunch": [f"`{s}` {i}: {w} (`{fo}`)" for s, i, w, fo in relaunch],
         "relaunch_shutdown": shutdown,
         "inproc_checked": checked,
@@ -267,6 +278,86 @@ def _failures(p: Sweep, results: Results) -> dict[str, Any]:
         "g_low": p.plant_fields.get(g_low, {}).get("gain_w", math.nan),
         "g_low_mit": {k: rw.val(p, k, controller=MIT, **circle) for k in ("kx", "ky", "iae")},
         "g_low_base_iae": rw.val(p, "iae", controller=BASE, **circle),
+    }
+
+
+def _fair(fs: Sweep, tunes: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """The fair comparison's section and headline finding."""
+    missing = [c for c in fr.FAIR_CTLS if c not in fs.controllers]
+    if missing:
+        raise SystemExit(f"zentrack study: the fair sweep lacks controllers {missing}")
+    comps = cmp.comparisons(fs, fr.FAIR_ADAPTIVE, fr.FIXED_T)
+    tuned = []
+    for law, (stem, label) in fr.TUNED.items():
+        d = fs.ctl_defs[label]
+        rep = tunes.get(law) or {}
+        best = rep.get("best", {})
+        tf = tomllib.loads(fr.tune_file(stem).read_text())  # the objective as defined
+        tuned.append(
+            {
+                "law": law,
+                "label": label,
+                "file": f"deploy/tune/{stem}.toml",
+                "params": ", ".join(f"{k} = {sig(v, 4)}" for k, v in d["params"].items()),
+                "searched": ", ".join(
+                    f"{k} ∈ [{sig(v['low'])}, {sig(v['high'])}]{' (log)' if v.get('log') else ''}"
+                    for k, v in tf.get("search", {}).items()
+                ),
+                "objective": best.get("objective"),
+                "trials": len(rep.get("trials", [])),
+                "trial": best.get("number"),
+                "seed": tf.get("seed", 0),
+                "cells": [f"{c['trajectory']} {sig(c['iae'])}" for c in best.get("cells", [])],
+                "aggregate": tf.get("aggregate", "mean"),
+                "plants": [pl.get("label", "nominal") for pl in tf.get("plants", [])],
+            }
+        )
+    verdicts = []
+    for a in fr.FAIR_ADAPTIVE:
+        v = cmp.verdict(comps[a])
+        o = cmp.overall(comps[a])
+        verdicts.append(
+            {
+                "law": a,
+                "wins": [comparison_text(c) for c in v["wins"]],
+                "win_groups": [c.group for c in v["wins"]],
+                "losses": [comparison_text(c) for c in v["losses"]],
+                "even": [comparison_text(c) for c in v["even"]],
+                "lower": o.lower,
+                "higher": o.higher,
+                "n": o.n,
+                "median": pct(o.median_rel),
+                "p": sig(o.p_sign, 2),
+                "significant": o.p_sign < cmp.ALPHA,
+                "better": o.lower > o.higher,
+            }
+        )
+    ref_vs_base = cmp.compare(fs, fr.FIXED_T, BASE, fs.plants, cmp.ALL)
+    kinds = cmp.kinds_of(fs)
+    return {
+        "ctls": [f"`{c}`" for c in fr.FAIR_CTLS],
+        "ref": fr.FIXED_T,
+        "gain": fr.GAIN_T,
+        "mit_tuned": fr.MIT_T,
+        "changing": cmp.KINDS[5],
+        "level": sig(100 * cmp.LEVEL),
+        "alpha": sig(cmp.ALPHA),
+        "tuned": tuned,
+        "n_trials": sorted({x["trials"] for x in tuned}),
+        "seeds": fs.seeds,
+        "n_seeds": len(fs.seeds),
+        "n_cells": len(fs.plants) * len(fs.trajectories),
+        "n_plants": len(fs.plants),
+        "n_runs": len(fs.rows),
+        "kinds": [{"kind": k, "plants": ", ".join(ps)} for k, ps in kinds.items()],
+        "n_differ": cmp.n_seeds_differ(fs, fr.FAIR_CTLS),
+        "verdicts": verdicts,
+        "by_law": {v["law"]: v for v in verdicts},
+        "vs_base": {"lower": ref_vs_base.lower, "n": ref_vs_base.n},
+        "meta": fs.meta,
+        "mode": (fs.meta.get("engine") or {}).get("mode", "through processes"),
+        "table": fair_table(fs, fr.FAIR_CTLS),
+        "comparisons": comparisons_table(comps),
     }
 
 

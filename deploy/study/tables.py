@@ -121,13 +121,15 @@ def sweeps_table(sweeps: Mapping[str, Sweep]) -> str:
                 str(nb.relaunched(m)),
                 f"{m['wall_s']:.0f} s",
                 ", ".join(f"{k} {v}" for k, v in m["status"].items() if v),
+                (m.get("engine") or {}).get("mode", "–"),
+                str(m.get("inproc_checked", 0)),
                 sig(m.get("inproc_dev_max")),
                 f"`{s.folder}`",
             ]
         )
-    head = ["sweep", "runs", "launches", "relaunched", "wall time", "status"]
-    head += ["max in-process Δ", "folder"]
-    return markdown(head, rows, left_at({0, 5, 7}))
+    head = ["sweep", "runs", "launches", "relaunched", "wall time", "status", "cells"]
+    head += ["cross-checked", "max Δ launched vs in process", "folder"]
+    return markdown(head, rows, left_at({0, 5, 6, 9}))
 
 
 def controllers_table(p: Sweep) -> str:
@@ -258,3 +260,73 @@ def not_ok_table(bad: list[dict[str, Any]]) -> str:
     head = ["controller", "trajectory", "plant", "runs"]
     head += [METRIC_TITLES[k] for k in ("final", "max", "sat_w")]
     return markdown(head, rows, left_of(3))
+
+
+# ---------------------------------------------------------------------------------------------
+# the fair comparison
+# ---------------------------------------------------------------------------------------------
+
+
+def ci_text(ci: Any, status: str) -> str:
+    """A cell's mean IAE over the seeds, ``±`` the 95 % t-interval's half-width where the
+    seeds differ, and the status mark."""
+    from zentrack.deploy.study import comparison as cmp
+
+    if ci is None:
+        return "–" + MARK[status]
+    s = sig(ci.mean)
+    if cmp.seeds_differ(ci):
+        s += f" ±{sig(ci.half, 2)}"
+    return s + MARK[status]
+
+
+def fair_table(sw: Sweep, ctls: Sequence[str]) -> str:
+    """Per plant × path, the IAE of each law (mean over the seeds ± 95 % CI)."""
+    from zentrack.deploy.study import comparison as cmp
+
+    rows = []
+    for pl in sw.plants:
+        for t in sw.trajectories:
+            cells = [
+                ci_text(cmp.iae_ci(sw, c, t, pl), rw.worst(sw, controller=c, trajectory=t, plant=pl))
+                for c in ctls
+            ]
+            rows.append([pl, t, *cells])
+    return markdown(["plant", "path", *(ctl(c) for c in ctls)], rows, left_at({0, 1}))
+
+
+def pct(x: float) -> str:
+    """A relative difference as a signed percentage (three significant digits)."""
+    if not rw.finite(x):
+        return "–"
+    return ("+" if x > 0 else "") + sig(100 * x) + " %"
+
+
+def p_text(p: float) -> str:
+    return sig(p, 2)
+
+
+def comparisons_table(cs: Mapping[str, Sequence[Any]]) -> str:
+    """Per adaptive law and kind of plant: cells lower / higher than the tuned fixed gain, the
+    median relative difference, the sign test's p."""
+    rows = []
+    for a, comps in cs.items():
+        for c in comps:
+            rows.append(
+                [
+                    ctl(a),
+                    f"**{c.group}**" if c.group == "all plants" else c.group,
+                    str(c.n),
+                    str(c.lower),
+                    str(c.higher),
+                    pct(c.median_rel),
+                    p_text(c.p_sign),
+                ]
+            )
+    head = ["law", "plants", "cells", "lower IAE", "higher IAE", "median Δ", "sign-test p"]
+    return markdown(head, rows, left_at({0, 1}))
+
+
+def comparison_text(c: Any) -> str:
+    """'kind (lower in a of n cells, median Δ x %)'."""
+    return f"{c.group} (lower IAE in {c.lower} of {c.n} cells, median {pct(c.median_rel)})"
