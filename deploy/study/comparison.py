@@ -100,6 +100,7 @@ def compare(sw: Sweep, a: str, b: str, plants: Sequence[str], group: str) -> Com
     tie = 1e-9 * np.abs(bb)
     lower = int(np.count_nonzero(d < -tie))
     higher = int(np.count_nonzero(d > tie))
+    rel = np.where(np.abs(d) <= tie, 0.0, d / bb)  # a tie is no difference, not rounding
     return Comparison(
         a,
         b,
@@ -108,7 +109,7 @@ def compare(sw: Sweep, a: str, b: str, plants: Sequence[str], group: str) -> Com
         lower,
         higher,
         len(d) - lower - higher,
-        float(np.median(d / bb)),
+        float(np.median(rel)),
         stats.sign_test_p(higher, lower),
     )
 
@@ -163,19 +164,35 @@ def n_seeds_differ(sw: Sweep, controllers: Sequence[str]) -> int:
     )
 
 
+def plants_seeds_differ(sw: Sweep, controllers: Sequence[str]) -> list[str]:
+    """The plants on which the seeds of some controller on some path differ."""
+    return [
+        pl
+        for pl in sw.plants
+        if any(seeds_differ(iae_ci(sw, c, t, pl)) for c in controllers for t in sw.trajectories)
+    ]
+
+
+def largest(cs: Sequence[Comparison]) -> float:
+    """The largest |median relative difference| of some comparisons (0 if none)."""
+    return max((abs(c.median_rel) for c in cs if math.isfinite(c.median_rel)), default=0.0)
+
+
 __all__ = [
     "ALL",
     "ALPHA",
-    "LEVEL",
     "KINDS",
+    "LEVEL",
     "Comparison",
     "compare",
     "comparisons",
     "iae_ci",
     "kinds_of",
+    "largest",
     "n_seeds_differ",
     "overall",
     "plant_kind",
+    "plants_seeds_differ",
     "seeds_differ",
     "verdict",
 ]

@@ -127,7 +127,7 @@ def sweeps_table(sweeps: Mapping[str, Sweep]) -> str:
                 f"`{s.folder}`",
             ]
         )
-    head = ["sweep", "runs", "launches", "relaunched", "wall time", "status", "cells"]
+    head = ["sweep", "runs", "launches", "relaunched", "wall time", "status", "mode"]
     head += ["cross-checked", "max Δ launched vs in process", "folder"]
     return markdown(head, rows, left_at({0, 5, 6, 9}))
 
@@ -288,7 +288,9 @@ def fair_table(sw: Sweep, ctls: Sequence[str]) -> str:
     for pl in sw.plants:
         for t in sw.trajectories:
             cells = [
-                ci_text(cmp.iae_ci(sw, c, t, pl), rw.worst(sw, controller=c, trajectory=t, plant=pl))
+                ci_text(
+                    cmp.iae_ci(sw, c, t, pl), rw.worst(sw, controller=c, trajectory=t, plant=pl)
+                )
                 for c in ctls
             ]
             rows.append([pl, t, *cells])
@@ -325,6 +327,11 @@ def comparisons_table(cs: Mapping[str, Sequence[Any]]) -> str:
             )
     head = ["law", "plants", "cells", "lower IAE", "higher IAE", "median Δ", "sign-test p"]
     return markdown(head, rows, left_at({0, 1}))
+
+
+def comparison_short(c: Any) -> str:
+    """'kind (median Δ x %)'."""
+    return f"{c.group} ({pct(c.median_rel)})"
 
 
 def comparison_text(c: Any) -> str:
