@@ -3,8 +3,10 @@
 :mod:`.rows` holds a finished sweep (:class:`Sweep`) and its selection and per-cell
 aggregation, :mod:`.numbers` computes every number the page states (pure functions of the
 sweeps' rows), :mod:`.tables` formats cells and lays out the tables, :mod:`.figures` draws
-the figures from the runs' logs, :mod:`.render` fills ``template.md`` (the page's prose), and
-:mod:`.cli` is the command (run or read the sweeps, read the logs, write the page).
+the figures from the runs' logs, :mod:`.render` fills ``template.md`` (the page's prose),
+:mod:`.fair` tunes the laws and writes the fair sweep (``deploy/sweeps/fair.toml``),
+:mod:`.comparison` computes the fair comparison's numbers (with :mod:`.stats`), and
+:mod:`.cli` is the command (run or read the sweeps and tunes, read the logs, write the page).
 """
 
 from zentrack.deploy.study.cli import (
