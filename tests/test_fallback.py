@@ -340,6 +340,9 @@ name = "r1"
 selected = "paper"
 trajectory = { shape = "lissajous" }
 fallback = { to = "fl", when = ["abs(kx) > 10 and rho > 1", "error_growth > 0.5 for 1 s"], back_when = ["rho < 0.05 for 0.5 s"] }
+# shadow trials beside the rules (scores only, no gate): both features in one robot's tick
+[robots.shadow]
+gate_s = 0.0
 [[robots.controllers]]
 name = "paper"
 law = "paper"
@@ -352,6 +355,7 @@ law = "fl"
 @pytest.mark.integration
 def test_launched_fallback_equals_simulate_twice(launch, rt, tmp_path) -> None:
     from zentrack.components.common import parse_summaries
+    from zentrack.control import shadow as shd
     from zentrack.messages.wire import Event
 
     path = rt.write_scenario(tmp_path / "fallback_launch.toml", LAUNCHED)
@@ -374,6 +378,7 @@ def test_launched_fallback_equals_simulate_twice(launch, rt, tmp_path) -> None:
         assert (sim["fallbacks"], sim["fallback_returns"]) == (f.fallbacks, f.returns)
         assert sim["timeouts"] == 0 and sim["switches"] == 0
         assert any("/state/" in key for key in sim["received"]), "it read the states"
+        assert sim["shadow"] and sim["shadow"] == shd.totals(res.shadow, sc.T), "simulate's scores"
         runs.append((got, [(e.stamp, e.detail) for e in fbe]))
     for name in runs[0][0]:
         assert np.array_equal(runs[0][0][name], runs[1][0][name]), "runs differ"
