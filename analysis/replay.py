@@ -427,6 +427,10 @@ def closed_loop(
         controllers=(cspec,),
         selected=controller,
         plant=spec.plant if plant is None else plant,
+        # the chosen law alone: the log's fallback rules and shadow trials name controllers
+        # this re-simulation does not run
+        fallback=None,
+        shadow=None,
     )
     T = log.T()
     seed = (log.scenario or {}).get("seed", 0)

@@ -234,7 +234,12 @@ def stop_children(children: list[Child]) -> None:
         for c in live:
             c.exited.wait(max(0.0, deadline - time.monotonic()))
         if all(c.rc is not None for c in children):
-            return
+            break
+    # a group outlives its leader when the command backgrounds its controller (``sh -c
+    # 'ctrl &'``) or the leader died first: nothing of any group may stay behind
+    for c in children:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(c.proc.pid, signal.SIGKILL)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -518,7 +523,11 @@ def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
         "ZENTRACK_ROBOTS": ",".join(robots),
     }
     session = open_router(port)
-    harness = Harness(session, prefix)
+    try:
+        harness = Harness(session, prefix)
+    except Exception:
+        session.close()  # a declare failed: the router session must not stay open
+        raise
     children: list[Child] = []
     t0 = time.monotonic()
     try:

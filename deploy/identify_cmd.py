@@ -21,6 +21,7 @@ import tomli_w
 from zentrack.analysis.identify import Identification, identify
 from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import ReplayError
+from zentrack.analysis.report import jsonable
 from zentrack.analysis.table import left_of, sig, text
 
 
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         Path(args.out).write_text(toml_text(ident, path.name))
     if args.json:
-        print(json.dumps(ident.as_dict()))
+        print(json.dumps(jsonable(ident.as_dict()), allow_nan=False))
     else:
         print(summary(ident))
         if args.out:
