@@ -239,6 +239,8 @@ class SimNode(RobotNode):
             extra["shadow"] = shd.totals(r.shadow, r.T)
         if r.fallback is not None:  # fallbacks, returns, which rule fired how often
             extra.update(fb.summary(r.fallback, sv.fallback))
+            if r.stateless:  # lockstep: answered without a ControllerState (not waited for)
+                extra["stateless"] = sorted(r.stateless)
         return {
             "switches": sv.switches,
             "deadman_events": sv.deadman_events,

@@ -35,6 +35,7 @@ from zentrack.control.robot import (
     end_tick,
     fallback_rules,
     fallback_tick,
+    fallback_trust,
     start_tick,
 )
 from zentrack.control.spec import initial_pose, n_ticks
@@ -137,6 +138,9 @@ class Robot:
         self.fallback = fallback_rules(self.spec, self.T)
         self.needs_state = self.fallback is not None and self.fallback.needs_state
         self.gains: dict[str, Gains] = {}
+        #: lockstep: controllers whose Twist answered a tick while their ControllerState of it
+        #: did not arrive within the wait — their state is never waited for again (warned once)
+        self.stateless: set[str] = set()
 
     # ---- the callbacks' core (Zenoh threads) ----------------------------------------------
 
@@ -161,7 +165,9 @@ class Robot:
             else:
                 self.sv = sup.on_cmd(self.sv, controller, tw.v, tw.w, tw.pose_seq, self.k * self.T)
             self.lagging.discard(controller)
-            if tw.pose_seq == self.k and (controller == self.sv.selected or self.shadow):
+            if tw.pose_seq == self.k and (
+                controller == self.sv.selected or self.shadow or controller in self.targets()
+            ):
                 self.cond.notify_all()
             elif controller == self.sv.selected and tw.pose_seq < self.k:
                 self.stats["late_answers"] += 1
@@ -203,6 +209,7 @@ class Robot:
         for _, _, name, force in due:
             gate = shd.refusal(self.shadow, name, self.T)
             self.sv, ok, reason = sup.on_select(self.sv, name, frozenset(self.alive), gate, force)
+            self.shadow = shd.promote(self.shadow, name, ok, gate)
             events.append(("select" if ok else "select_refused", reason))
         return events
 
@@ -218,13 +225,37 @@ class Robot:
         return True
 
     def answered(self, k: int) -> bool:
-        """The selected controller answered tick k (and, when the fallback rules read its
-        ControllerState, that is in too)."""
-        cmd = self.sv.latest.get(self.sv.selected)
+        """The selected controller answered tick k (and, in lockstep, when the fallback rules
+        read its ControllerState and it is not :attr:`stateless`, that is in too; realtime
+        never waits for a state: the rules use what is there)."""
+        sel = self.sv.selected
+        cmd = self.sv.latest.get(sel)
         if cmd is None or cmd.pose_seq != k:
             return False
-        st = self.gains.get(self.sv.selected) if self.needs_state else None
-        return not self.needs_state or (st is not None and st.pose_seq == k)
+        if not self.wants_state(sel):
+            return True
+        st = self.gains.get(sel)
+        return st is not None and st.pose_seq == k
+
+    def wants_state(self, controller: str) -> bool:
+        """Lockstep waits for ``controller``'s ControllerState of each tick (see answered)."""
+        return self.needs_state and self.timing != "realtime" and controller not in self.stateless
+
+    def targets(self) -> set[str]:
+        """Where a fallback rule could switch at this tick: ``to`` (off the fallback) or the
+        origin (on it) — lockstep waits for their answers too (a switch needs one)."""
+        if self.fallback is None:
+            return set()
+        f = self.sv.fallback
+        target = f.origin if f.active else self.fallback.to
+        return set() if not target or target == self.sv.selected else {target}
+
+    def waited(self) -> set[str]:
+        """Lockstep: the controllers besides the selected one whose answer to a tick is waited
+        for — every live one with shadow trials, the fallback targets with rules — but the
+        lagging ones."""
+        w = set(self.alive) if self.shadow is not None else self.targets() & self.alive
+        return w - self.lagging - {self.sv.selected}
 
     def check_fallback(self, k: int, now: float | None = None) -> tuple[tuple[str, str], ...]:
         """The fallback rules at tick k (lockstep; realtime: the decision at ``now``), with
@@ -233,31 +264,45 @@ class Robot:
             return ()
         if now is None:
             rs, events = fallback_tick(
-                self.spec, RobotState(self.plant, self.sv), k, self.T, self.gains
+                self.spec, RobotState(self.plant, self.sv, self.shadow), k, self.T, self.gains
             )
-            self.sv = rs.sv
+            self.sv, self.shadow = rs.sv, rs.shadow
             return events
         self.sv, events = sup.fallback_realtime(
             self.sv, self.safety, self.fallback, now, k, self.T, self.gains
         )
+        self.shadow = fallback_trust(self.shadow, self.sv, events)
         return events
 
     def all_answered(self, k: int) -> bool:
         """Lockstep: the selected controller answered tick k — and, with shadow trials, every
-        live controller did (so the candidates' scores are deterministic; control/shadow.py)."""
+        live controller did (so the candidates' scores are deterministic; control/shadow.py),
+        and with fallback rules the controller a rule could switch to (so whether the switch
+        has an answer to apply is decided as ``zentrack simulate`` decides it)."""
         if not self.answered(k):
             return False
-        if self.shadow is None:
-            return True
         latest = self.sv.latest
-        waited = self.alive - self.lagging
-        return all(c in latest and latest[c].pose_seq == k for c in waited)
+        return all(c in latest and latest[c].pose_seq == k for c in self.waited())
 
     def note_lagging(self, k: int) -> None:
-        """After tick k's wait: the live controllers without an answer to it (see lagging)."""
-        if self.shadow is not None:
-            latest = self.sv.latest
-            self.lagging |= {c for c in self.alive if c not in latest or latest[c].pose_seq != k}
+        """After tick k's wait: the waited-for controllers without an answer to it (see
+        lagging); and the selected one, if its Twist answered tick k but its ControllerState
+        did not, is stateless from now on (see stateless)."""
+        latest = self.sv.latest
+        self.lagging |= {c for c in self.waited() if c not in latest or latest[c].pose_seq != k}
+        sel = self.sv.selected
+        cmd = latest.get(sel)
+        if cmd is not None and cmd.pose_seq == k and self.wants_state(sel):
+            st = self.gains.get(sel)
+            if st is None or st.pose_seq != k:
+                self.stateless.add(sel)
+                self.log.warning(
+                    "controller %s answered tick %d without its ControllerState in %.3g s: "
+                    "its state is not waited for again (the rules read it when it is there)",
+                    sel,
+                    k,
+                    self.lockstep_timeout,
+                )
 
     def stale_at(self) -> float:
         """Monotonic time when the selected controller's latest command goes stale (inf: no
@@ -395,9 +440,8 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             with r.cond:
                 r.wait_until(lambda k=k: r.all_answered(k) or stop.is_set(), r.lockstep_timeout)
                 r.note_lagging(k)
+                # a switch at tick k needs (and the wait got) the new controller's answer to k
                 fev = r.check_fallback(k)
-                if fev:  # switched at tick k: decide on the new controller's answer to tick k
-                    r.wait_until(lambda k=k: r.answered(k) or stop.is_set(), r.lockstep_timeout)
                 if stop.is_set():
                     return False
                 rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, r.shadow), k, r.T)

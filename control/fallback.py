@@ -54,7 +54,7 @@ import ast
 import functools
 import math
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Container, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Annotated, NamedTuple
 
@@ -378,6 +378,9 @@ class FallbackState:
     last_switch: int | None = None
     #: how often each rule fired (when…, then back_when…)
     fired: tuple[int, ...] = ()
+    #: ticks a rule fired but its target (``to``, or the ``origin`` of a return) had no usable
+    #: answer to this tick: no switch, the count is kept (it retries at the next tick)
+    blocked: int = 0
 
 
 class Switch(NamedTuple):
@@ -420,11 +423,26 @@ def environment(
     return env, keep[0], keep[1]
 
 
+def release(s: FallbackState) -> FallbackState:
+    """An operator selected the fallback controller while on it: the fallback ends (the robot
+    stays on it; no return rule is watched, no origin is kept, the counts are re-armed)."""
+    return replace(s, active=False, origin="", counts=())
+
+
 def step(
-    rules: Rules, s: FallbackState, selected: str, k: int, T: float, o: Observation
+    rules: Rules,
+    s: FallbackState,
+    selected: str,
+    k: int,
+    T: float,
+    o: Observation,
+    ready: Container[str] | None = None,
 ) -> tuple[FallbackState, Switch | None]:
     """Evaluate the rules at tick k for the ``selected`` controller's observation ``o``.
-    Returns the new state and the switch to make at this tick (None: none)."""
+    ``ready``: the controllers with a usable answer to tick k (None: every one) — a rule that
+    fires toward one not in it does not switch: its count is kept, so it fires again at the
+    next tick, and ``blocked`` counts it.  Returns the new state and the switch to make at this
+    tick (None: none)."""
     n_when, n_all = len(rules.when), len(rules.when) + len(rules.back_when)
     counts = s.counts if len(s.counts) == n_all else (0,) * n_all
     fired = s.fired if len(s.fired) == n_all else (0,) * n_all
@@ -452,6 +470,9 @@ def step(
             hit, hit_i = rule, i
     if hit is None:
         return replace(s, counts=tuple(new)), None
+    target = s.origin if s.active else rules.to
+    if ready is not None and target not in ready:  # it would sit on timeout / zero twist
+        return replace(s, counts=tuple(new), blocked=s.blocked + 1), None
     values = " ".join(f"{n}={_fmt(env[n])}" for n in hit.names)
     held = f" held {hit.ticks} ticks" if hit.ticks > 1 else ""
     fired_l = list(s.fired)
@@ -475,6 +496,7 @@ def summary(rules: Rules, s: FallbackState) -> dict[str, object]:
         "fallbacks": s.fallbacks,
         "fallback_returns": s.returns,
         "fallback_active": s.active,
+        "fallback_blocked": s.blocked,
         "fallback_fired": {n: c for n, c in zip(names, fired, strict=True) if c},
     }
 
@@ -495,6 +517,7 @@ __all__ = [
     "compile_rules",
     "environment",
     "parse_rule",
+    "release",
     "step",
     "summary",
 ]

@@ -9,8 +9,9 @@ the base holds the command it applied last, over the tick) or, once the controll
 :func:`end_tick` (the supervisor decides on tick k's answers — selection, velocity and
 acceleration limits, timeout — and the plant moves under the decision for one period).  A
 robot with fallback rules calls :func:`fallback_tick` just before :func:`end_tick`: the rules
-may change the selection at tick k, and the caller then makes sure the new controller's answer
-to tick k is in (in process it is; over Zenoh the robot waits for it).  Where the answers come from — in-process calls or Zenoh — is the
+may change the selection at tick k — only to a controller whose answer to tick k is in (in
+process every finite one is; over Zenoh the robot waits for the possible targets' answers
+before evaluating, docs/control.md).  Where the answers come from — in-process calls or Zenoh — is the
 caller's business; so are the selects (they need the set of live controllers).
 
 The plant's scheduled events (``PlantParams.events``: drift, payload steps, slip onset) are
@@ -74,7 +75,16 @@ def fallback_tick(
     if rules is None:
         return s, ()
     sv, events = sup.fallback_lockstep(s.sv, spec.safety, rules, k, T, gains)
-    return replace(s, sv=sv), events
+    return replace(s, sv=sv, shadow=fallback_trust(s.shadow, sv, events)), events
+
+
+def fallback_trust(
+    st: shd.ShadowState | None, sv: sup.SupervisorState, events: tuple[tuple[str, str], ...]
+) -> shd.ShadowState | None:
+    """A ``fallback`` (not a return) withdraws the promotion gate's trust in its origin."""
+    if any(kind == "fallback" for kind, _ in events):
+        return shd.distrust(st, sv.fallback.origin)
+    return st
 
 
 def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
@@ -93,5 +103,6 @@ __all__ = [
     "end_tick",
     "fallback_rules",
     "fallback_tick",
+    "fallback_trust",
     "start_tick",
 ]

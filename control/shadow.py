@@ -34,9 +34,12 @@ Event (kind ``shadow``) — only on change, never per tick.
 The promotion gate (:func:`refusal`): with ``gate_s`` > 0 a select of a candidate whose
 current passing run is shorter than ``gate_s`` is refused with the reason; a forced select
 (``Select.force``) overrides it (``supervisor.on_select``).  Not gated: selecting the
-controller already selected, and any controller that has been the selected one during this
-run, the initial one included (``ShadowState.trusted``) — a rollback to what was running must
-never need ``--force``.  The state is explicit (in and out) and a robot without
+controller already selected, and the *trusted* ones (``ShadowState.trusted``): the initial
+controller and every controller promoted through the gate — an accepted select the gate did
+not object to (:func:`promote`) — so a rollback to what was running must never need
+``--force``.  A forced select grants no trust (its controller was never shown to pass), and a
+fallback rule switching away from a controller withdraws its trust (:func:`distrust`): going
+back to it by hand passes the gate again.  The state is explicit (in and out) and a robot without
 ``[robots.shadow]`` has none (``init`` gives None): no scoring, no gate, no Events.
 """
 
@@ -112,7 +115,8 @@ class Score:
 class ShadowState:
     params: ShadowParams
     scores: Mapping[str, Score] = field(default_factory=dict)
-    #: controllers that have been the selected one during the run (never gated)
+    #: controllers not gated: the initial one and those promoted through the gate
+    #: (:func:`promote`); a fallback away from one withdraws its trust (:func:`distrust`)
     trusted: frozenset[str] = frozenset()
 
 
@@ -234,8 +238,26 @@ def score(
             )
             events.append((EVENT_SHADOW, detail))
         scores[name] = replace(sc, passing=ok, ticks=sc.ticks + 1)
-    trusted = st.trusted if selected in st.trusted else st.trusted | {selected}
-    return ShadowState(p, scores, trusted), tuple(events)
+    return ShadowState(p, scores, st.trusted), tuple(events)
+
+
+def promote(
+    st: ShadowState | None, controller: str, accepted: bool, gate: str | None
+) -> ShadowState | None:
+    """After ``supervisor.on_select``: a select accepted with no objection of the gate
+    (``gate``: :func:`refusal` for it, None) promotes ``controller`` — it is trusted from now
+    on.  A select accepted only because it was forced past the gate grants no trust."""
+    if st is None or not accepted or gate is not None or controller in st.trusted:
+        return st
+    return replace(st, trusted=st.trusted | {controller})
+
+
+def distrust(st: ShadowState | None, controller: str) -> ShadowState | None:
+    """A fallback rule switched away from ``controller``: it is no longer trusted (selecting
+    it again by hand must pass the gate, or be forced)."""
+    if st is None or controller not in st.trusted:
+        return st
+    return replace(st, trusted=st.trusted - {controller})
 
 
 def passed_s(sc: Score, T: float) -> float:
@@ -290,8 +312,10 @@ __all__ = [
     "Score",
     "ShadowParams",
     "ShadowState",
+    "distrust",
     "init",
     "passed_s",
+    "promote",
     "refusal",
     "score",
     "totals",

@@ -117,7 +117,9 @@ def simulate_robot(
         sv = rs.sv
         while pending and pending[0][0] <= tk + 1e-12:
             name = pending.pop(0)[1]
-            sv, _, _ = sup.on_select(sv, name, alive, shd.refusal(rs.shadow, name, T))
+            gate = shd.refusal(rs.shadow, name, T)
+            sv, ok, _ = sup.on_select(sv, name, alive, gate)
+            rs = replace(rs, shadow=shd.promote(rs.shadow, name, ok, gate))
         rs, p, _ = start_tick(robot, replace(rs, sv=sv))
         r = RefIn.from_sample(sample(robot.trajectory, tk))
         t[k] = tk

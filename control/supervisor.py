@@ -154,13 +154,19 @@ def on_select(
     if alive is not None and controller not in alive:
         reason = f"controller {controller!r} is not running (alive: {sorted(alive)})"
         return replace(s, refused_selects=s.refused_selects + 1), False, reason
-    if controller == s.selected and s.pending is None:
-        return s, True, f"{controller!r} already selected"
     note = ""
+    if controller == s.selected and s.fallback.active:
+        # the operator chooses the fallback controller: the fallback ends, no return to origin
+        note = (
+            f" (the fallback ends: it stays on {controller!r}, no return to {s.fallback.origin!r})"
+        )
+        s = replace(s, fallback=fb.release(s.fallback))
+    if controller == s.selected and s.pending is None:
+        return s, True, f"{controller!r} already selected{note}"
     if gate is not None and controller != s.selected:
         if not force:
             return replace(s, refused_selects=s.refused_selects + 1), False, gate
-        note = f" (forced past the gate: {gate})"
+        note += f" (forced past the gate: {gate})"
     return replace(s, pending=controller), True, f"switch to {controller!r} at next tick{note}"
 
 
@@ -259,12 +265,15 @@ def check_fallback(
     T: float,
     dec: Decision,
     gains: Mapping[str, fb.Gains],
+    ready: frozenset[str] | None = None,
 ) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
     """The fallback rules at tick k, on ``dec`` — the decision the supervisor would make now
     from ``s`` (its state discarded) — and on the selected controller's command it applied and
     its ControllerState of the same tick (``gains``: the latest per controller; another
     tick's counts as unknown).  A rule that fires changes ``selected`` at once: the caller then
-    decides tick k with the new controller's answer.  Returns (state, events)."""
+    decides tick k with the new controller's answer — only when that controller is in
+    ``ready`` (:func:`answering`; None: not checked), else the switch waits (``blocked``).
+    Returns (state, events)."""
     cmd = s.latest.get(s.selected)
     used = cmd if dec.cmd_seq is not None and cmd is not None else None
     g = gains.get(s.selected)
@@ -281,10 +290,21 @@ def check_fallback(
         kx=g.kx if g is not None else math.nan,
         ky=g.ky if g is not None else math.nan,
     )
-    f, sw = fb.step(rules, s.fallback, s.selected, k, T, obs)
+    f, sw = fb.step(rules, s.fallback, s.selected, k, T, obs, ready)
     if sw is None:
         return replace(s, fallback=f), ()
     return replace(s, fallback=f, selected=sw.to), ((sw.kind, sw.detail),)
+
+
+def answering(
+    s: SupervisorState, p: SafetyParams, k: int, now: float | None = None
+) -> frozenset[str]:
+    """The controllers with a usable answer at tick k — lockstep (``now`` None): their latest
+    command answers tick k; realtime: it is at most ``cmd_timeout`` old at ``now`` (what
+    :func:`decide_lockstep` / :func:`decide` would apply rather than a zero twist)."""
+    if now is None:
+        return frozenset(c for c, cmd in s.latest.items() if cmd.pose_seq == k)
+    return frozenset(c for c, cmd in s.latest.items() if now - cmd.since <= p.cmd_timeout)
 
 
 def fallback_lockstep(
@@ -297,7 +317,7 @@ def fallback_lockstep(
 ) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
     """:func:`check_fallback` on the lockstep decision of tick k (:func:`decide_lockstep`)."""
     _, dec = decide_lockstep(s, p, k, T)
-    return check_fallback(s, rules, k, T, dec, gains)
+    return check_fallback(s, rules, k, T, dec, gains, answering(s, p, k))
 
 
 def fallback_realtime(
@@ -311,7 +331,7 @@ def fallback_realtime(
 ) -> tuple[SupervisorState, tuple[tuple[str, str], ...]]:
     """:func:`check_fallback` on the realtime decision at ``now`` (:func:`decide`)."""
     _, dec = decide(s, p, now, k, T)
-    return check_fallback(s, rules, k, T, dec, gains)
+    return check_fallback(s, rules, k, T, dec, gains, answering(s, p, k, now))
 
 
 def stop_step(

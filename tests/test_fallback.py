@@ -289,10 +289,52 @@ def test_lockstep_hook_uses_only_the_state_of_the_tick() -> None:
     r = rules(["kx > 10"])
     p = sup.SafetyParams()
     s = sup.on_cmd(sup.init("paper"), "paper", 0.5, 0.1, 7, 0.7)
+    s = sup.on_cmd(s, "fl", 0.3, 0.2, 7, 0.7)
     _, ev = sup.fallback_lockstep(s, p, r, 7, T, {"paper": fb.Gains(6, 0.0, 0.0, 50.0, 0.1)})
     assert ev == (), "a ControllerState of another tick is not this tick's"
     s2, ev = sup.fallback_lockstep(s, p, r, 7, T, {"paper": fb.Gains(7, 0.0, 0.0, 50.0, 0.1)})
     assert s2.selected == "fl" and "kx=50" in ev[0][1]
+
+
+def test_no_switch_to_a_controller_without_an_answer_it_retries_and_counts() -> None:
+    r = rules(["kx > 10"], ["rho < 0.05"])
+    p = sup.SafetyParams()
+    big = {"paper": fb.Gains(7, 1.0, 0.0, 50.0, 0.1)}
+    s = sup.on_cmd(sup.init("paper"), "paper", 0.5, 0.1, 7, 0.7)
+    s = sup.on_cmd(s, "fl", 0.3, 0.2, 6, 0.6)  # fl's last answer is tick 6's (7's was NaN)
+    s1, ev = sup.fallback_lockstep(s, p, r, 7, T, big)
+    assert ev == () and s1.selected == "paper" and not s1.fallback.active
+    assert s1.fallback.blocked == 1 and s1.fallback.counts[0] == 1, "blocked, count kept"
+    assert fb.summary(r, s1.fallback)["fallback_blocked"] == 1
+    # tick 8: fl answers again, the rule (still holding) switches now
+    s2 = sup.on_cmd(sup.on_cmd(s1, "paper", 0.5, 0.1, 8, 0.8), "fl", 0.3, 0.2, 8, 0.8)
+    s2, ev = sup.fallback_lockstep(s2, p, r, 8, T, {"paper": big["paper"]._replace(pose_seq=8)})
+    assert [k for k, _ in ev] == ["fallback"] and s2.selected == "fl"
+    assert sup.decide_lockstep(s2, p, 8, T)[1].source == "fl"
+    # the return waits for the origin's answer too (paper's last is tick 8)
+    s3 = sup.on_cmd(s2, "fl", 0.3, 0.2, 9, 0.9)
+    s3, ev = sup.fallback_lockstep(s3, p, r, 9, T, {"fl": fb.Gains(9, 0.01, 0.0, 1.0, 1.0)})
+    assert ev == () and s3.selected == "fl" and s3.fallback.blocked == 2
+    # realtime: the target's command must be within cmd_timeout at now
+    s4, ev = sup.fallback_realtime(s, p, r, 0.95, 7, T, big)  # fl's 0.35 s old
+    assert ev == () and s4.fallback.blocked == 1
+    s5, ev = sup.fallback_realtime(s, p, r, 0.85, 7, T, big)  # 0.25 s: usable
+    assert s5.selected == "fl" and ev
+
+
+def test_selecting_the_fallback_controller_ends_the_fallback() -> None:
+    r = rules(["kx > 10"], ["rho < 0.05"])
+    s = sup.on_cmd(sup.on_cmd(sup.init("paper"), "paper", 0.5, 0.1, 0, 0.0), "fl", 0.3, 0.2, 0, 0)
+    s, ev = sup.fallback_lockstep(
+        s, sup.SafetyParams(), r, 0, T, {"paper": fb.Gains(0, 1, 0, 50, 1)}
+    )
+    assert s.selected == "fl" and s.fallback.active and s.fallback.origin == "paper"
+    s, ok, reason = sup.on_select(s, "fl", {"paper", "fl"})
+    assert ok and "fallback ends" in reason and s.pending is None
+    assert not s.fallback.active and s.fallback.origin == ""
+    # the return rule holds, but no fallback is active: it stays on fl
+    f, x = fb.step(r, s.fallback, "fl", 1, T, obs(ex=0.01))
+    assert x is None and not f.active and f.returns == 0
 
 
 # ---------------------------------------------------------------------------------------------
