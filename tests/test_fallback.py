@@ -325,7 +325,7 @@ def test_no_switch_to_a_controller_without_an_answer_it_retries_and_counts() -> 
 def test_selecting_the_fallback_controller_ends_the_fallback() -> None:
     r = rules(["kx > 10"], ["rho < 0.05"])
     s = sup.on_cmd(sup.on_cmd(sup.init("paper"), "paper", 0.5, 0.1, 0, 0.0), "fl", 0.3, 0.2, 0, 0)
-    s, ev = sup.fallback_lockstep(
+    s, _ = sup.fallback_lockstep(
         s, sup.SafetyParams(), r, 0, T, {"paper": fb.Gains(0, 1, 0, 50, 1)}
     )
     assert s.selected == "fl" and s.fallback.active and s.fallback.origin == "paper"
@@ -335,6 +335,79 @@ def test_selecting_the_fallback_controller_ends_the_fallback() -> None:
     # the return rule holds, but no fallback is active: it stays on fl
     f, x = fb.step(r, s.fallback, "fl", 1, T, obs(ex=0.01))
     assert x is None and not f.active and f.returns == 0
+
+
+def _robot(tmp_path: Path, timing: str):  # type: ignore[no-untyped-def]
+    """The launched robot's tick-loop state (components/tick_loop.py), without Zenoh."""
+    import argparse
+    import logging
+
+    from zentrack.components.tick_loop import Robot
+
+    path = tmp_path / f"{timing}.toml"
+    path.write_text(LAUNCHED.replace('timing = "lockstep"', f'timing = "{timing}"'))
+    args = argparse.Namespace(
+        robot="r1",
+        scenario=str(path),
+        selected=None,
+        overrides=["lockstep_timeout=0.01"],
+        timing=None,
+        name=None,
+        prefix="zt",
+    )
+    r = Robot(args, logging.getLogger("test_fallback"))
+    r.alive = {"paper", "fl"}
+    return r
+
+
+def _answer(r, k: int, *names: str, state: tuple[str, ...] = ()) -> None:  # type: ignore[no-untyped-def]
+    from zentrack.messages.wire import ControllerState, Twist
+
+    for c in names:
+        r.on_twist(c, Twist(stamp=k * T, seq=k, v=0.1, w=0.0, controller=c, pose_seq=k))
+    for c in state:
+        r.on_state(
+            c,
+            ControllerState(
+                stamp=k * T, seq=k, controller=c, ex=1.0, ey=0.0, kx=1.0, ky=1.0, pose_seq=k
+            ),
+        )
+
+
+def test_lockstep_waits_for_the_target_and_not_for_a_missing_state(tmp_path) -> None:
+    r = _robot(tmp_path, "lockstep")
+    r.shadow = None  # the rules' own waits (shadow trials would wait for every controller)
+    assert r.needs_state and r.targets() == {"fl"}
+    r.k = 3
+    _answer(r, 3, "paper", state=("paper",))
+    assert not r.all_answered(3), "the fallback's 'to' is waited for"
+    _answer(r, 3, "fl")
+    assert r.all_answered(3)
+    # tick 4: paper's Twist without its ControllerState: waited for once, then stateless
+    r.k = 4
+    _answer(r, 4, "paper", "fl")
+    assert not r.all_answered(4)
+    r.note_lagging(4)
+    assert r.stateless == {"paper"} and not r.lagging
+    r.k = 5
+    _answer(r, 5, "paper", "fl")
+    assert r.all_answered(5), "its state is not waited for again"
+    # a target that missed a tick's wait is not waited for until it answers
+    r.k = 6
+    _answer(r, 6, "paper")
+    r.note_lagging(6)
+    assert r.lagging == {"fl"}
+    r.k = 7
+    _answer(r, 7, "paper")
+    assert r.all_answered(7)
+
+
+def test_realtime_does_not_wait_for_the_state(tmp_path) -> None:
+    r = _robot(tmp_path, "realtime")
+    r.k = 3
+    r.pose_times[3] = r.now()
+    _answer(r, 3, "paper")
+    assert r.answered(3), "realtime evaluates on what is there"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -170,6 +170,32 @@ def test_the_gate_in_the_supervisor() -> None:
     assert sup.on_select(sv, "sel", alive, "gate says no")[1]
 
 
+def test_trust_is_the_initial_and_the_promoted_not_the_forced_nor_a_fallback_origin() -> None:
+    from zentrack.control.robot import fallback_trust
+
+    p = shd.ShadowParams(gate_s=0.5)
+    st = shd.init(p, "sel")
+    alive = {"sel", "cand", "fl"}
+    # a forced select of 'cand' grants no trust, whatever ticks it then runs as the selected
+    why = shd.refusal(st, "cand", T)
+    sv, ok, _ = sup.on_select(sup.init("sel"), "cand", alive, why, force=True)
+    st = shd.promote(st, "cand", ok, why)
+    for k in range(3):
+        st, _ = shd.score(st, SAFETY, T, "cand", steady(k), k)
+    assert ok and "cand" not in st.trusted
+    assert shd.refusal(st, "cand", T) is not None, "going back to it later is gated"
+    # an accepted select the gate did not object to promotes
+    st = shd.promote(st, "fl", True, None)
+    assert "fl" in st.trusted and shd.refusal(st, "fl", T) is None
+    assert shd.promote(st, "cand", False, None) == st, "a refused select promotes nothing"
+    # a fallback away from the initial controller withdraws its trust (a return does not)
+    fell = replace(sv, fallback=replace(sv.fallback, active=True, origin="sel"))
+    assert fallback_trust(st, fell, (("fallback_return", ""),)) == st
+    st = fallback_trust(st, fell, (("fallback", "when[0] ..."),))
+    assert st is not None and "sel" not in st.trusted
+    assert "passed 0.3 s of the 0.5 s gate" in (shd.refusal(st, "sel", T) or "")
+
+
 SIM = {
     "name": "shadow_sim",
     "duration": 6.0,
