@@ -110,7 +110,7 @@ class Robot:
         self.sv = sup.init(selected)
         #: the candidates' shadow scores (None: no ``[robots.shadow]``; control/shadow.py)
         self.shadow = shd.init(self.spec.shadow, selected)
-        #: lockstep, shadow trials: live controllers that missed the last tick's wait — not
+        #: lockstep (shadow trials, fallback targets): controllers that missed a tick's wait — not
         #: waited for again until they answer (a hung candidate costs one timeout, not one a tick)
         self.lagging: set[str] = set()
         self.k = -1  # tick in progress (pose published, waiting for the answer)

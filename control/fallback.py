@@ -32,13 +32,17 @@ evaluated on that answer and on the decision the supervisor would make with it (
 condition holds, n = max(1, round(D/T)); without ``for`` it fires at the first.  A tick
 without a pose (drop-out) is not evaluated: it neither counts nor resets.  When a ``when`` rule
 fires at tick k, the selection changes at tick k: **the decision of tick k applies the
-fallback controller's answer to tick k** (every controller answers every pose, so it has one).
+fallback controller's answer to tick k** (lockstep and simulate; realtime: its latest answer,
+subject to ``cmd_timeout``) — but only when the target (``to``, or the origin of a return) has
+a usable answer this tick (``step``'s ``ready``): else no switch, the rule's count is kept (it
+retries at the next tick) and ``FallbackState.blocked`` counts it.
 While on the fallback, the ``back_when`` rules are evaluated on the fallback controller's
 quantities; one firing switches back to the controller it fell back from, at that tick.  No
 ``back_when``: the robot stays on the fallback until an operator's select.  A switch resets
 every rule's count.  An operator's select always wins: selecting another controller ends the
-fallback (its rules are re-armed for the new one); while the fallback controller itself is
-selected, no ``when`` rule is evaluated.
+fallback (its rules are re-armed for the new one); selecting the fallback controller while on
+the fallback ends it too (:func:`release`: it stays there, no return); while the fallback
+controller itself is selected, no ``when`` rule is evaluated.
 
 Quantities (:class:`Observation`): ``kx``, ``ky``, ``ex``, ``ey`` from the selected
 controller's ControllerState answering the same tick as the command decided; ``rho`` =

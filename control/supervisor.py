@@ -149,8 +149,9 @@ def on_select(
     """Request a switch at the next tick.  ``alive``: controllers known to be running (None:
     do not check).  ``gate``: why the promotion gate refuses this controller (None: it does
     not; control/shadow.py ``refusal``) — the select is refused with that reason unless
-    ``force``; the gate never applies to the controller already selected.  Returns (state,
-    accepted, reason)."""
+    ``force``; the gate never applies to the controller already selected.  Selecting the
+    selected controller while a fallback is active (it is the fallback controller) ends the
+    fallback: it stays selected, no return rule is watched.  Returns (state, accepted, reason)."""
     if alive is not None and controller not in alive:
         reason = f"controller {controller!r} is not running (alive: {sorted(alive)})"
         return replace(s, refused_selects=s.refused_selects + 1), False, reason

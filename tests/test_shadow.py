@@ -162,7 +162,7 @@ def test_the_gate_in_the_supervisor() -> None:
     assert shd.refusal(st, "cand", T) is None
     _, ok, _ = sup.on_select(sv, "cand", alive, shd.refusal(st, "cand", T))
     assert ok
-    # never gated: the selected one, one selected earlier in the run, a robot without a gate
+    # never gated: the selected one, the initial one, a robot without a gate
     assert shd.refusal(st, "sel", T) is None
     assert shd.refusal(shd.init(None, "sel"), "cand", T) is None
     assert shd.refusal(run(ticks[:6], shd.ShadowParams())[0], "cand", T) is None
@@ -351,8 +351,13 @@ def test_launched_select_refused_forced_and_accepted_after_the_gate(launch, rt, 
         res = _select(rt, lc, "b")
         assert res.returncode == 0, (res.stdout, res.stderr)
         assert "switched: a -> b" in res.stdout and "forced" not in res.stdout
-        # back to a: selected earlier in the run, never gated
-        assert _select(rt, lc, "a").returncode == 0
+        # back to the initial controller: trusted, never gated ('a', forced in, is not trusted:
+        # the pure test above shows it; here its run after unfreezing would race the gate)
+        res = _select(rt, lc, "fixed")
+        assert res.returncode == 0 and "switched: b -> fixed" in res.stdout, (
+            res.stdout,
+            res.stderr,
+        )
     os.killpg(lc.child.proc.pid, signal.SIGINT)
     assert lc.child.wait(60) == 128 + signal.SIGINT, lc.child.text[-4000:]
     summaries = json.loads((lc.out / "summaries.json").read_text())
