@@ -442,6 +442,42 @@ def test_paper_on_lissajous_stays_bounded_with_the_fallback() -> None:
     assert with_fb.supervisor.switches == 0, "a fallback is not an operator's select"
 
 
+def test_simulate_does_not_switch_to_a_controller_whose_command_is_not_finite(
+    monkeypatch,
+) -> None:
+    """``fl`` answers NaN at ticks 79–88 (simulate's on_cmd ignores it, as a process would not
+    publish it): the rule, firing from tick 79 on (80 ticks), switches only at tick 89, when fl answers."""
+    from zentrack.control import simulate as sim
+
+    real = sim.make_controller
+
+    class NanWhile:
+        def __init__(self, inner, ticks: range) -> None:  # type: ignore[no-untyped-def]
+            self.inner, self.ticks, self.k = inner, ticks, 0
+
+        @property
+        def state(self):  # type: ignore[no-untyped-def]
+            return self.inner.state
+
+        def step(self, p, r):  # type: ignore[no-untyped-def]
+            out = self.inner.step(p, r)
+            self.k += 1
+            return out._replace(v=math.nan) if self.k - 1 in self.ticks else out
+
+    def make(robot, c, T_):  # type: ignore[no-untyped-def]
+        ctrl = real(robot, c, T_)
+        return NanWhile(ctrl, range(79, 89)) if c.name == "fl" else ctrl
+
+    monkeypatch.setattr(sim, "make_controller", make)
+    sc = load_scenario(DEPLOY / "paper_lissajous_fallback.toml", ["duration=10"])
+    (robot,) = sc.robots
+    robot = replace(robot, fallback=fb.FallbackParams("fl", ("late or v == v for 8 s",)))
+    res = simulate_one(sc, robot)
+    f = res.supervisor.fallback
+    assert res.selected.index("fl") == 89 and res.source[89] == "fl"
+    assert (f.fallbacks, f.blocked, res.supervisor.timeouts) == (1, 10, 0)
+
+
 # ---------------------------------------------------------------------------------------------
 # launched: lockstep through the processes equals simulate, run after run
 # ---------------------------------------------------------------------------------------------
