@@ -417,8 +417,11 @@ class GainAdaptParams:
 class GainAdaptState:
     gv: float
     gw: float
-    #: the base pose measured at the last tick (None: none, or it was not finite)
+    #: the base pose measured at the last call (None: none, or it was not finite)
     prev: tuple[float, float, float] | None = None
+    #: the reference time ``ref.t`` of that call: the regression needs the two poses one tick
+    #: (T) apart, and a tick without a pose (a drop-out) does not call the law
+    prev_t: float | None = None
     #: the last ``delay_ticks`` + 1 limited commands (v, ω), oldest first
     past: tuple[tuple[float, float], ...] = ()
     #: filtered (y_v, y_ω, φ_v, φ_ω); None before the first measurement
@@ -465,9 +468,17 @@ def gainadapt_step(
     gv, gw = s.gv, s.gw
     updates, projected, skipped = s.updates, s.projected, s.skipped
     filt = s.filt
+    past = s.past
+    # the last call one tick ago (within T/2)?  After a drop-out the previous pose is older
+    # and the commands in between were not seen: no update, and the command history restarts
+    gap = math.inf if s.prev_t is None else ref.t - s.prev_t
+    one_tick = abs(gap - p.T) <= 0.5 * p.T
+    if s.prev is not None and not one_tick:
+        skipped += 1
+        past = ()
     # 1. identification from the motion over the last tick (the command d + 1 ticks ago)
-    if s.prev is not None and len(s.past) == p.delay_ticks + 1:
-        raw = (*measured_motion(s.prev, pose, p.T), *s.past[0])
+    elif s.prev is not None and len(past) == p.delay_ticks + 1:
+        raw = (*measured_motion(s.prev, pose, p.T), *past[0])
         if all(math.isfinite(z) for z in raw):
             if filt is None:
                 filt = raw
@@ -490,7 +501,8 @@ def gainadapt_step(
         gv=gv,
         gw=gw,
         prev=(pose.x, pose.y, pose.theta) if finite else None,
-        past=(*s.past, (lim.v, lim.w))[-(p.delay_ticks + 1) :],
+        prev_t=ref.t if math.isfinite(ref.t) else None,
+        past=(*past, (lim.v, lim.w))[-(p.delay_ticks + 1) :],
         filt=filt,
         updates=updates,
         projected=projected,

@@ -93,6 +93,22 @@ def test_estimate_converges_on_a_constant_gain_plant(gain_v, gain_w, delay):
     assert fin.projected == 0 and fin.skipped == 0
 
 
+@pytest.mark.parametrize("gain", [1.0, 1.5])
+def test_drop_outs_do_not_bias_the_estimate(gain):
+    """A tick without a pose does not call the law, so the next call's previous pose is two
+    ticks old: that pair is not one tick's motion and must not be regressed on (it read
+    ĝ ≈ 1.1 at g = 1 with dropout 0.1).  Kinematic plant, no noise: the estimate is as exact
+    as without drop-outs (1e-3, the tolerance of the constant-gain test above)."""
+    spec = robot("circle", PlantParams(gain_v=gain, gain_w=gain, dropout=0.1))
+    res = simulate_robot(spec)
+    fin = res.final_states["c"]
+    gv, gw = res.extra["c"]["gv"], res.extra["c"]["gw"]
+    n = len(gv) // 2  # the second half: converged (the run without drop-outs: to 1e-3)
+    # (NaN on the drop-out ticks: the law was not called)
+    assert np.nanmax(np.abs(gv[n:] - gain)) < 1e-3 and np.nanmax(np.abs(gw[n:] - gain)) < 1e-3
+    assert fin.skipped > 0  # there were drop-outs, and the law skipped those gaps
+
+
 def test_nominal_plant_equals_the_fixed_law():
     spec = robot("lemniscate", PlantParams())
     fixed = RobotSpec(
@@ -135,7 +151,7 @@ def test_finite_under_nan_and_huge_inputs():
     ]
     refs = [ref, ref._replace(vx=math.nan), ref._replace(x=1e300, vy=1e300), ref]
     for i, pose in enumerate(bad * 3):
-        _, s = gainadapt_step(p, s, pose, refs[i % len(refs)])
+        _, s = gainadapt_step(p, s, pose, refs[i % len(refs)]._replace(t=i * p.T))
         assert math.isfinite(s.gv) and math.isfinite(s.gw)
         assert p.g_min <= s.gv <= p.g_max and p.g_min <= s.gw <= p.g_max
         assert all(math.isfinite(z) for z in s.past[-1])  # the regressor: limited, finite
