@@ -378,6 +378,32 @@ def test_classify_rows_with_the_harness_checks():
     assert cl.launch_problems(launches.LaunchOutcome("s0", 2, rc=1), set()) == ["launch exit 1"]
     assert cl.max_deviation({"iae": 1.0, "max": 2.0}, {"iae": 1.5, "max": 2.0}) == 0.5
     assert cl.max_deviation({"iae": 1.0}, {"iae": math.nan}) == math.inf
+    # a number on exactly one side (None or no value on the other) is a difference too
+    assert cl.max_deviation({"iae": 1.0}, {"iae": None}) == math.inf
+    assert cl.max_deviation({"iae": 1.0, "max": 2.0}, {"max": 2.0}, ("iae", "max")) == math.inf
+    assert cl.max_deviation({"iae": None, "max": 2.0}, {"max": 2.0}, ("iae", "max")) == 0.0
+
+
+def test_a_raising_cell_fails_only_itself(monkeypatch):
+    from zentrack.deploy import simulate_cmd
+
+    d = sw.parse_sweep(tiny_doc())
+    lc = sw.plan(d)[0]
+    assert lc.n >= 2
+    bad = lc.cases[0].robot
+    real = simulate_cmd.simulate_one
+
+    def flaky(sc, robot):
+        if robot.name == bad:
+            raise RuntimeError("boom")
+        return real(sc, robot)
+
+    monkeypatch.setattr(simulate_cmd, "simulate_one", flaky)
+    rows = sw.run_cells(d, lc.id, lc.seed, lc.cases)
+    assert [r["robot"] for r in rows] == [c.robot for c in lc.cases]
+    assert rows[0]["status"] == "failed" and "RuntimeError: boom" in rows[0]["note"]
+    assert set(rows[0]) == set(sw.COLUMNS)
+    assert all(r["status"] != "failed" for r in rows[1:])
 
 
 def test_failed_rows_hold_every_column(tmp_path):

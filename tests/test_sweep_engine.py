@@ -244,6 +244,25 @@ def test_the_journal_refuses_another_definition_and_drops_a_torn_line(tmp_path):
     assert [r["id"] for r in journal.read_journal(path)[1]] == ["a", "c"]
 
 
+def test_resume_refuses_other_retries_or_verify(tmp_path):
+    """``verify`` and ``retries`` are part of the journaled mode: a resume with others is
+    refused before anything runs (no cluster is opened)."""
+    d, _ = sw.load_sweep(tomllib.loads(ENGINE))
+    mode = {
+        "through_processes": True,
+        "cross_check": None,
+        "logs": False,
+        "verify": True,
+        "retries": 1,
+    }
+    journal.Journal(tmp_path / journal.JOURNAL, journal.header(d, mode), resume=False).close()
+    kw: dict[str, Any] = {"resume": True, "progress": False, "through_processes": True}
+    with pytest.raises(journal.ResumeError, match="retries 1 there, 0 now"):
+        sw.run_sweep(d, tmp_path, retries=0, **kw)
+    with pytest.raises(journal.ResumeError, match="verify True there, False now"):
+        sw.run_sweep(d, tmp_path, verify=False, **kw)
+
+
 # ---------------------------------------------------------------------------------------------
 # on a real cluster
 # ---------------------------------------------------------------------------------------------

@@ -61,7 +61,7 @@ Status of a row (thresholds in the sweep's ``[status]`` table):
 # and ``classify.py``: the functions ``plan`` and ``classify`` re-exported here would hide
 # those modules behind the package's attributes.)
 
-from zentrack.deploy.sweep.cells import run_cell, run_cells
+from zentrack.deploy.sweep.cells import run_cells
 from zentrack.deploy.sweep.cli import build_parser, main
 from zentrack.deploy.sweep.crosscheck import compare
 from zentrack.deploy.sweep.engine import open_client
@@ -129,7 +129,6 @@ __all__ = [
     "plan",
     "read_result",
     "render_md",
-    "run_cell",
     "run_cells",
     "run_launch",
     "run_sweep",

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.deploy.sweep.grid import Case, Launch, scenario_doc
-from zentrack.deploy.sweep.rows import judge, measured_row, relative
+from zentrack.deploy.sweep.rows import failed_row, judge, measured_row, relative
 from zentrack.deploy.sweep.spec import SweepDef
 
 
@@ -45,23 +45,22 @@ def run_cells(
     by_name = {r.name: r for r in sc.robots}
     rows = []
     for c in cases:
-        res = simulate_one(sc, by_name[c.robot])
-        ar = {**result_row(res), **extra_metrics(res), "lost": 0, "rejected": 0}
-        log = ""
-        if out is not None:
-            path = cells_log(out, launch, c.robot)
-            write_log(sc, res, path)
-            log = relative(path, out)
-        row = measured_row(c, ar, res, log)
-        row["inproc_dev"] = math.nan
-        rows.append(judge(row, [], sw.status, []))
+        try:
+            res = simulate_one(sc, by_name[c.robot])
+            ar = {**result_row(res), **extra_metrics(res), "lost": 0, "rejected": 0}
+            log = ""
+            if out is not None:
+                path = cells_log(out, launch, c.robot)
+                write_log(sc, res, path)
+                log = relative(path, out)
+            row = measured_row(c, ar, res, log)
+            row["inproc_dev"] = math.nan
+            rows.append(judge(row, [], sw.status, []))
+        except Exception as e:  # one broken cell fails that cell only, not its batch
+            row = failed_row(c, f"in process: {type(e).__name__}: {e}", Path(), Path())
+            row["log"] = ""
+            rows.append(row)
     return rows
-
-
-def run_cell(sw: SweepDef, case: Case, out: Path | None = None) -> dict[str, Any]:
-    """The row of one cell in process (a pure function of the definition and the cell when
-    ``out`` is None): for callers that run cells one at a time, e.g. a tuner."""
-    return run_cells(sw, case.launch or f"s{case.seed}", case.seed, [case], out)[0]
 
 
 def write_log(sc: Any, res: Any, path: Path) -> None:
@@ -85,4 +84,4 @@ def write_log(sc: Any, res: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-__all__ = ["cells_log", "run_cell", "run_cells", "write_log"]
+__all__ = ["cells_log", "run_cells", "write_log"]

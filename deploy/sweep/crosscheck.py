@@ -5,7 +5,7 @@ through the real launcher, each launched row compared with its in-process row.
 random up to the fraction; the choice is a function of the plan alone (a fixed seed,
 :data:`SEED`), so a resumed sweep checks the same cells.  :func:`compare` is the check: the
 status and every metric (``rows.METRICS``) and the per-run numbers of :data:`CHECKED` within
-``rows.INPROC_TOLERANCE`` (``rows.max_deviation``'s rule: finite in one and not the other is
+``rows.INPROC_TOLERANCE`` (``rows.max_deviation``'s rule: a number or finite in one and not the other is
 an infinite difference).  A mismatch marks the row failed (and ``zentrack sweep`` exits 1).
 """
 
@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Iterable
 from dataclasses import replace
 from typing import Any
 
@@ -56,16 +55,11 @@ def launches(cases: list[Case], per_launch: int) -> list[Launch]:
     return out
 
 
-def deviation(a: dict[str, Any], b: dict[str, Any], keys: Iterable[str]) -> float:
-    """The largest absolute difference of ``keys`` (inf: finite in one, not the other)."""
-    return max_deviation(a, b, keys)
-
-
 def compare(
     inproc: dict[str, Any], launched: dict[str, Any], tol: float = INPROC_TOLERANCE
 ) -> tuple[float, str | None]:
     """(largest difference, why they disagree or None) of a cell's two rows."""
-    dev = deviation(inproc, launched, (*METRICS, *CHECKED))
+    dev = max_deviation(inproc, launched, (*METRICS, *CHECKED))
     if launched.get("status") != inproc.get("status"):
         return dev, (
             f"status {launched.get('status')} through processes"
@@ -74,7 +68,7 @@ def compare(
         )
     if not dev <= tol:
         worst = max(
-            (k for k in (*METRICS, *CHECKED) if deviation(inproc, launched, (k,)) == dev),
+            (k for k in (*METRICS, *CHECKED) if max_deviation(inproc, launched, (k,)) == dev),
             key=str,
         )
         return dev, f"{worst} differs by {dev:.3g} (> {tol:g}) through processes"
@@ -131,7 +125,6 @@ __all__ = [
     "SEED",
     "compare",
     "compare_tables",
-    "deviation",
     "launches",
     "merge",
     "sample",

@@ -4,8 +4,9 @@ sweep killed at any point can go on (``--resume OUT``) and lose only the tasks i
 Append-only JSON lines, written by the client (never by a worker), each one ``write`` then
 ``flush`` and ``fsync``: a line is on disk before the next task's result is looked at.  The
 first line is the header: the fingerprint of the sweep definition and the run's mode
-(through processes or in process, the cross-check fraction, logs); a resume with another
-definition or mode is refused (:class:`ResumeError`).  Every other line is one finished task:
+(through processes or in process, the cross-check fraction, logs, verify, retries); a
+resume with another definition or mode is refused (:class:`ResumeError`).  Every other line is
+one finished task:
 its kind (``cells``: in-process cells; ``check``: a cross-check launch; ``launch``: a launch
 of a through-processes sweep), its id, the worker that ran it, its rows (and a launch's
 outcome).  A last line cut short by a kill is dropped when the journal is read.

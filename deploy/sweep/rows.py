@@ -246,12 +246,16 @@ def inprocess_metrics(scenario_file: Path) -> dict[str, dict[str, Any]]:
 
 def max_deviation(row: dict[str, Any], ip: dict[str, Any], keys: Iterable[str] = METRICS) -> float:
     """The largest absolute difference of ``keys`` (default: every metric) between two rows
-    (inf: finite in one, not the other; a key not a number in both is skipped)."""
+    (inf: a number in exactly one of them — the other has None or no value — or finite in
+    one and not the other; a key that is a number in neither is skipped)."""
     dev = 0.0
     for k in keys:
         a, b = row.get(k), ip.get(k)
+        na, nb = isinstance(a, int | float), isinstance(b, int | float)
+        if na != nb:
+            return math.inf
         if not isinstance(a, int | float) or not isinstance(b, int | float):
-            continue
+            continue  # a number in neither
         fa, fb = math.isfinite(a), math.isfinite(b)
         if fa != fb:
             return math.inf

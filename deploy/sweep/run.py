@@ -137,6 +137,10 @@ def run_sweep(
         "through_processes": through_processes,
         "cross_check": None if through_processes else cross_check,
         "logs": logs and not through_processes,
+        # verify: each launch also in process (through processes only); retries: a launch
+        # whose launcher failed is run again (the launches of either mode)
+        "verify": verify if through_processes else None,
+        "retries": retries,
     }
     jpath = out / JOURNAL
     head = header(sw, mode)
