@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import threading
 import time
 import tomllib
 from pathlib import Path
@@ -503,3 +504,49 @@ def test_read_result_and_the_launch_command(tmp_path):
     argv = launches.launch_argv(tmp_path / "s0.toml", tmp_path / "s0", "WARNING")
     assert argv[1:4] == ["-m", "zentrack", "launch"] and "--lockstep" in argv
     assert argv[argv.index("--out") + 1] == str(tmp_path / "s0")
+
+
+def test_a_stopped_launch_raises_instead_of_returning_rows(tmp_path):
+    """``stop()`` true while the launcher runs (the worker is closing, the task is no longer
+    wanted): the launch raises, so no partial rows can be journaled as a finished launch."""
+    d = sw.parse_sweep(tiny_doc())
+    lc = sw.plan(d)[0]
+    with pytest.raises(sw.LaunchStopped, match=f"launch {lc.id} stopped"):
+        launches.run_launch(d, lc, tmp_path, verify=False, retries=1, stop=lambda: True)
+    assert (tmp_path / "launches" / lc.id).is_dir()  # the stopped attempt's folder is kept
+    assert not list((tmp_path / "launches").glob("*.attempt*"))  # and it is not retried
+
+
+_STARTED, _SAW_STOP = threading.Event(), threading.Event()
+
+
+def _polling_task() -> None:
+    from zentrack.deploy.sweep import engine
+
+    _STARTED.set()
+    while not engine.worker_closing():
+        time.sleep(0.02)  # the polled stop of a long task (as _attempt's POLL_S)
+    _SAW_STOP.set()
+
+
+def test_a_cancelled_task_is_told_to_stop():
+    """On a worker that stays up (a running cluster), ``worker_closing`` turns true once the
+    task's future is cancelled: the worker's state of the key is ``cancelled``."""
+    from distributed import Client, LocalCluster
+
+    from zentrack.deploy.sweep import engine
+
+    assert not engine.worker_closing()  # outside a worker
+    _STARTED.clear()
+    _SAW_STOP.clear()
+    with (
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        fut = client.submit(_polling_task, pure=False)
+        assert _STARTED.wait(30)
+        assert not _SAW_STOP.is_set()
+        fut.cancel()
+        assert _SAW_STOP.wait(30)

@@ -67,7 +67,7 @@ from zentrack.deploy.sweep.crosscheck import compare
 from zentrack.deploy.sweep.engine import open_client
 from zentrack.deploy.sweep.grid import Case, Launch, check_plan, plan, scenario_doc, to_toml
 from zentrack.deploy.sweep.journal import ResumeError
-from zentrack.deploy.sweep.launches import LaunchOutcome, read_result, run_launch
+from zentrack.deploy.sweep.launches import LaunchOutcome, LaunchStopped, read_result, run_launch
 from zentrack.deploy.sweep.outputs import (
     SweepResult,
     load_results,
@@ -108,6 +108,7 @@ __all__ = [
     "ControllerVariant",
     "Launch",
     "LaunchOutcome",
+    "LaunchStopped",
     "Progress",
     "ResumeError",
     "SweepDef",

@@ -90,15 +90,27 @@ def worker_count(client: Client) -> int:
     return len(client.scheduler_info(n_workers=-1).get("workers", {}))
 
 
+#: a worker's states of a task that is no longer wanted (cancelled by the client — e.g. the
+#: sweep was interrupted — released or forgotten by the scheduler)
+UNWANTED = frozenset({"cancelled", "released", "forgotten"})
+
+
 def worker_closing() -> bool:
-    """Whether the worker running the current task is closing (the client went away, the
-    cluster is shut down): a long task should stop (False outside a worker)."""
+    """Whether the current task should stop (False outside a worker): the worker running it
+    is closing (the client went away, the cluster is shut down), or the task is no longer
+    wanted — the worker's own state of the task's key (``Worker.state.tasks``, a dict look-up,
+    cheap to poll) is one of :data:`UNWANTED`, as after ``client.cancel`` on a running cluster
+    (whose workers outlive the sweep)."""
     try:
         from distributed import get_worker
         from distributed.core import Status
 
-        return get_worker().status not in (Status.running, Status.paused)
-    except (ImportError, ValueError):
+        w = get_worker()
+        if w.status not in (Status.running, Status.paused):
+            return True
+        ts = w.state.tasks.get(w.get_current_task())
+        return ts is None or ts.state in UNWANTED
+    except (ImportError, ValueError, KeyError):
         return False
 
 

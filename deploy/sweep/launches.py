@@ -44,6 +44,12 @@ except OSError:
     _LIBC = None
 
 
+class LaunchStopped(RuntimeError):
+    """A launch stopped before its end (``stop()`` turned true: the worker is closing, or its
+    task is no longer wanted).  Raised, never returned: its partial rows are not a result,
+    so nothing of it is journaled and ``--resume`` runs it again."""
+
+
 @dataclass
 class LaunchOutcome:
     id: str
@@ -95,9 +101,12 @@ def _child_setup() -> None:
         _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
 
 
-def _attempt(scenario: Path, final: Path, log_level: str, stop: Callable[[], bool]) -> int:
-    """One run of the launcher into a fresh folder, moved to ``final`` when it has exited.
-    When ``stop()`` turns true (the worker is closing), the launcher gets SIGINT."""
+def _attempt(
+    scenario: Path, final: Path, log_level: str, stop: Callable[[], bool]
+) -> tuple[int, bool]:
+    """One run of the launcher into a fresh folder, moved to ``final`` when it has exited:
+    (its exit code, whether it was stopped).  When ``stop()`` turns true (the worker is
+    closing, the task is no longer wanted), the launcher gets SIGINT."""
     work = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}")
     work.mkdir(parents=True)
     with open(work / "launcher.out", "w", encoding="utf-8") as f:
@@ -127,7 +136,7 @@ def _attempt(scenario: Path, final: Path, log_level: str, stop: Callable[[], boo
     if final.exists():
         shutil.rmtree(final)  # an earlier attempt of this task (a rescheduled one)
     work.rename(final)
-    return rc
+    return rc, stopped
 
 
 def run_launch(
@@ -141,7 +150,8 @@ def run_launch(
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Run one launch through the processes; returns its rows and its outcome (as a dict).
     ``verify``: each robot is also run in process (``inproc_dev``); ``stop``: polled while
-    the launcher runs, true to stop it (no retry then)."""
+    the launcher runs, true to stop it (no retry then) — and then :class:`LaunchStopped` is
+    raised instead of returning the partial rows."""
     oc = LaunchOutcome(lc.id, lc.n)
     t0 = time.monotonic()
     scenario = out / "scenarios" / f"{lc.id}.toml"
@@ -153,9 +163,14 @@ def run_launch(
         os.replace(tmp, scenario)
         while oc.attempts <= retries:
             oc.attempts += 1
-            oc.rc = _attempt(scenario, run_dir, log_level, stop)
+            oc.rc, stopped = _attempt(scenario, run_dir, log_level, stop)
+            if stopped or stop():
+                raise LaunchStopped(
+                    f"launch {lc.id} stopped (attempt {oc.attempts}, exit {oc.rc}): "
+                    "the worker is closing or the task is no longer wanted"
+                )
             _, oc.ticks_s, oc.failures = read_result(run_dir)
-            if oc.rc == 0 or oc.attempts > retries or stop():
+            if oc.rc == 0 or oc.attempts > retries:
                 break
             # keep the failed attempt's folder (its launch.log says why), then retry
             kept = run_dir.with_name(f"{lc.id}.attempt{oc.attempts}")
@@ -167,6 +182,8 @@ def run_launch(
             )
         oc.wall_s = time.monotonic() - t0
         rows = analyze_launch(sw, lc, run_dir, oc, out, verify, scenario)
+    except LaunchStopped:
+        raise  # a stopped launch is never a result
     except Exception as e:  # a broken launch or log must not stop the sweep
         oc.error = f"{type(e).__name__}: {e}"
         oc.wall_s = time.monotonic() - t0
@@ -174,4 +191,11 @@ def run_launch(
     return rows, asdict(oc)
 
 
-__all__ = ["READY_TIMEOUT_S", "LaunchOutcome", "launch_argv", "read_result", "run_launch"]
+__all__ = [
+    "READY_TIMEOUT_S",
+    "LaunchOutcome",
+    "LaunchStopped",
+    "launch_argv",
+    "read_result",
+    "run_launch",
+]
