@@ -413,6 +413,41 @@ def test_paired_comparison_with_the_tuned_fixed_gain_by_kind_of_plant():
     assert tb.pct(-0.1) == "-10 %" and tb.pct(0.25) == "+25 %"
 
 
+def test_paired_comparison_pairs_by_seed_and_counts_a_diverged_side_as_higher():
+    """On the drifting plant (seeds 2.0/2.1 for the fixed gain, 1.6/1.7 for gainadapt):
+    gainadapt's seed 1 diverges on the circle, and the fixed gain's seed 0 on the lemniscate
+    is missing.  Before: each side averaged over its own finite seeds (1.6 vs 2.05 on the
+    circle), the lemniscate 1.65 vs 2.1.  Now: the circle counts as gainadapt higher (it
+    diverged), the lemniscate pairs seed 1 only (1.7 vs 2.1); a cell where gainadapt
+    diverged on every seed and the fixed gain too is left out."""
+    fs = fair_sweep()
+    rows = []
+    for r in fs.rows:
+        cell = (r["controller"], r["trajectory"], r["seed"]) if r["plant"] == DRIFTING else None
+        if cell == (fr.GAIN_T, "circle", 1):
+            r = {**r, "iae": math.nan, "status": "diverged"}
+        if cell == (fr.FIXED_T, "lemniscate", 0):
+            continue
+        if cell is not None and cell[0] in (fr.GAIN_T, fr.FIXED_T) and cell[1] == "lissajous":
+            r = {**r, "iae": math.inf, "status": "diverged"}
+        rows.append(r)
+    fs = sweep("fair", rows, fs.meta)
+    assert cmp.paired_cell(fs, fr.GAIN_T, fr.FIXED_T, "circle", DRIFTING)[0] == math.inf
+    assert cmp.paired_cell(fs, fr.GAIN_T, fr.FIXED_T, "lemniscate", DRIFTING) == (
+        pytest.approx(1.7),
+        pytest.approx(2.1),
+    )
+    c = cmp.compare(fs, fr.GAIN_T, fr.FIXED_T, [DRIFTING], "drift")
+    assert (c.n, c.lower, c.higher, c.ties) == (2, 1, 1, 0)
+    assert (c.a_diverged, c.b_diverged, c.left_out) == (1, 0, 1)
+    assert c.p_sign == pytest.approx(1.0)
+    # the other way round: the fixed gain "lower" on the cell where gainadapt diverged
+    r = cmp.compare(fs, fr.FIXED_T, fr.GAIN_T, [DRIFTING], "drift")
+    assert (r.lower, r.higher, r.a_diverged, r.b_diverged) == (1, 1, 0, 1)
+    assert "1 counted as higher where it diverged" in tb.comparison_text(c)
+    assert "1 left out" in tb.comparison_text(c)
+
+
 def test_fair_doc_writes_the_tuned_values_into_the_sweep(tmp_path):
     from zentrack.deploy import sweep as sweepmod
     from zentrack.deploy.study.cli import sweep_file
@@ -455,7 +490,22 @@ def fake_tunes() -> dict[str, dict[str, Any]]:
     """tune.json reports: one trial each, the best with its cells."""
     cells = [{"trajectory": t, "iae": 3.0 + i} for i, t in enumerate(TRAJS)]
     best = {"number": 0, "objective": 4.0, "params": {"k": 2.5}, "cells": cells}
-    return {law: {"best": best, "trials": [best]} for law in fr.TUNED}
+    objective = {
+        "aggregate": "median",
+        "penalties": {"saturation": 0.0, "tv": 0.1},
+        "cells": [{"plant": "design", "trajectory": t, "seed": 0} for t in TRAJS],
+        "duration": 12.0,
+    }
+    return {
+        law: {
+            "best": best,
+            "trials": [best],
+            "search": {"k": {"low": 0.5, "high": 7.0, "log": True}},
+            "objective": objective,
+            "sampler": {"name": "TPESampler", "seed": 3},
+        }
+        for law in fr.TUNED
+    }
 
 
 def page(tmp_path: Path, figures: dict[str, list[Path]] | None = None) -> str:
@@ -484,7 +534,20 @@ def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
         "`gainadapt tuned`: lower IAE than the tuned fixed gain in **6 of 9** cells, higher in 0 "
         "(median -10 %, sign-test p = 0.031, significant at 0.05)."
     ) in text
-    assert "It wins on actuator-gain error (lower IAE in 3 of 3 cells, median -10 %)" in text
+    assert (
+        "Lower on most cells of actuator-gain error (lower IAE in 3 of 3 cells, median -10 %, "
+        "p = 0.25)"
+    ) in text
+    # ties named: the nominal plant's 3 cells are equal
+    assert "no mismatch (lower IAE in 0, tied in 3 of 3 cells, median 0 %, p = 1)" in text
+    # per kind a trend (p = 0.25 on 3 cells), the sentence built from the groups
+    assert "By kind these are trends: none reaches significance at 0.05 on its own." in text
+    assert "tends to lower the IAE where they differ from the model's or change during" in text
+    assert "none of them significant at 0.05" in text
+    # the tuning paragraph and table from the tune reports (not the current tune files)
+    assert "the median of the IAE over the paths (circle, lemniscate, lissajous) on the " in text
+    assert "design plant, 12 s from the spec's start, penalties tv = 0.1." in text
+    assert "k ∈ [0.5, 7] (log)" in text and "sampler seed 3" in text
     assert "| nominal | circle | 2 | 4 | 2.5 | 2 | 3 | 10 |" in text
     assert "| `fixed` → `fixed tuned` | `deploy/tune/study_fixed.toml` |" in text
     assert "kx = 2.5, ky = 2.5 | 4 | circle 3, lemniscate 4, lissajous 5 |" in text

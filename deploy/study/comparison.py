@@ -3,9 +3,11 @@ path the IAE of each law over the seeds with its 95 % t-interval, and each adapt
 with the tuned fixed gain over the (plant × path) cells, by kind of plant.  Pure: a finished
 fair sweep's rows in, plain values out (statistics from :mod:`.stats`).
 
-The unit of a paired comparison is a (plant, path) cell, its IAE the mean over the seeds: on
-a noiseless plant the seeds are the same run, so counting them as pairs would count one
-comparison five times.
+The unit of a paired comparison is a (plant, path) cell, its IAE the mean over the seeds both
+laws have (paired by seed): on a noiseless plant the seeds are the same run, so counting them
+as pairs would count one comparison five times.  A cell where one law diverged (a non-finite
+IAE on a shared seed) counts as that law higher; the comparison says how many cells were
+counted so and how many were left out (:class:`Comparison`).
 """
 
 from __future__ import annotations
@@ -70,7 +72,10 @@ def seeds_differ(ci: stats.MeanCI | None, rel: float = 1e-9) -> bool:
 @dataclass(frozen=True)
 class Comparison:
     """Law A against law B over n (plant × path) cells: A lower / higher / equal, the median
-    of (A − B)/B, the exact two-sided sign test."""
+    of (A − B)/B, the exact two-sided sign test.  Of the n cells, ``a_diverged`` count as A
+    higher and ``b_diverged`` as A lower because that side's IAE is not finite on some of
+    the shared seeds (it diverged); ``left_out`` cells are not among the n (no shared seed,
+    or both sides not finite)."""
 
     a: str
     b: str
@@ -81,26 +86,60 @@ class Comparison:
     ties: int
     median_rel: float
     p_sign: float
+    a_diverged: int = 0
+    b_diverged: int = 0
+    left_out: int = 0
+
+
+def _iae_by_seed(sw: Sweep, controller: str, trajectory: str, plant: str) -> dict[Any, float]:
+    out: dict[Any, float] = {}
+    for r in sel(sw, controller=controller, trajectory=trajectory, plant=plant):
+        v = r.get("iae")
+        out[r["seed"]] = float(v) if finite(v) else math.inf
+    return out
+
+
+def paired_cell(sw: Sweep, a: str, b: str, trajectory: str, plant: str) -> tuple[float, float]:
+    """A's and B's IAE on one cell, each the mean over the seeds both have (paired by seed);
+    inf for a side whose IAE is not finite on one of those seeds; (NaN, NaN) with no shared
+    seed."""
+    sa, sb = _iae_by_seed(sw, a, trajectory, plant), _iae_by_seed(sw, b, trajectory, plant)
+    seeds = sorted(set(sa) & set(sb), key=str)
+    if not seeds:
+        return math.nan, math.nan
+    return (
+        float(np.mean([sa[s] for s in seeds])),
+        float(np.mean([sb[s] for s in seeds])),
+    )
 
 
 def compare(sw: Sweep, a: str, b: str, plants: Sequence[str], group: str) -> Comparison:
-    """A against B on every (plant, path) cell of ``plants`` where both have a finite mean IAE;
-    |A − B| ≤ 1e-9·B counts as a tie."""
+    """A against B on every (plant, path) cell of ``plants``, paired by seed
+    (:func:`paired_cell`); |A − B| ≤ 1e-9·B counts as a tie.  A cell where exactly one side
+    is not finite (diverged) counts as that side higher (relative difference ±inf); a cell
+    with no shared seed or neither side finite is left out (counted in ``left_out``)."""
     xa, xb = [], []
+    left_out = 0
     for pl in plants:
         for t in sw.trajectories:
-            ca, cb = iae_ci(sw, a, t, pl), iae_ci(sw, b, t, pl)
-            if ca is not None and cb is not None:
-                xa.append(ca.mean)
-                xb.append(cb.mean)
+            va, vb = paired_cell(sw, a, b, t, pl)
+            if math.isnan(va) or (math.isinf(va) and math.isinf(vb)):
+                left_out += 1
+                continue
+            xa.append(va)
+            xb.append(vb)
     if not xa:
-        return Comparison(a, b, group, 0, 0, 0, 0, math.nan, 1.0)
+        return Comparison(a, b, group, 0, 0, 0, 0, math.nan, 1.0, left_out=left_out)
     aa, bb = np.asarray(xa), np.asarray(xb)
-    d = aa - bb
-    tie = 1e-9 * np.abs(bb)
-    lower = int(np.count_nonzero(d < -tie))
-    higher = int(np.count_nonzero(d > tie))
-    rel = np.where(np.abs(d) <= tie, 0.0, d / bb)  # a tie is no difference, not rounding
+    a_div, b_div = np.isinf(aa), np.isinf(bb)
+    both = ~a_div & ~b_div
+    d = np.where(both, aa - bb, 0.0)
+    tie = 1e-9 * np.abs(np.where(both, bb, 1.0))
+    lower = int(np.count_nonzero(both & (d < -tie))) + int(np.count_nonzero(b_div))
+    higher = int(np.count_nonzero(both & (d > tie))) + int(np.count_nonzero(a_div))
+    # a tie is no difference, not rounding; a diverged side is an infinite difference
+    rel = np.where(np.abs(d) <= tie, 0.0, d / np.where(both, bb, 1.0))
+    rel = np.where(a_div, math.inf, np.where(b_div, -math.inf, rel))
     return Comparison(
         a,
         b,
@@ -111,6 +150,9 @@ def compare(sw: Sweep, a: str, b: str, plants: Sequence[str], group: str) -> Com
         len(d) - lower - higher,
         float(np.median(rel)),
         stats.sign_test_p(higher, lower),
+        int(np.count_nonzero(a_div)),
+        int(np.count_nonzero(b_div)),
+        left_out,
     )
 
 
@@ -191,6 +233,7 @@ __all__ = [
     "largest",
     "n_seeds_differ",
     "overall",
+    "paired_cell",
     "plant_kind",
     "plants_seeds_differ",
     "seeds_differ",

@@ -12,7 +12,6 @@ holds every sentence; this module gathers the numbers of :mod:`.numbers`, format
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict
 from importlib import resources
@@ -95,9 +94,11 @@ def context(
     out: Path,
     generated: str,
     tunes: Mapping[str, Mapping[str, Any]] | None = None,
+    fair_file: str = "deploy/sweeps/fair.toml",
 ) -> dict[str, Any]:
     """Everything the template fills in: the numbers of :mod:`.numbers`, formatted
-    (``tunes``: the tune.json reports of the fair comparison, by law)."""
+    (``tunes``: the tune.json reports of the fair comparison, by law; ``fair_file``: where
+    the page says the fair sweep's file is)."""
     p, t, f = sweeps["paper"], sweeps["translation"], sweeps["fixed_gains"]
     missing = [c for c in MAIN_CTLS if c not in p.controllers]
     if missing:
@@ -121,7 +122,7 @@ def context(
         **_translation(t),
         **_best_fixed(p, f),
         **_failures(p, results),
-        "fair": _fair(sweeps["fair"], tunes or {}),
+        "fair": {**_fair(sweeps["fair"], tunes or {}), "file": fair_file},
         "tables": {
             "sweeps": sweeps_table(sweeps),
             "controllers": controllers_table(p),
@@ -282,44 +283,90 @@ def _failures(p: Sweep, results: Results) -> dict[str, Any]:
     }
 
 
+def _penalties(pens: Mapping[str, Any] | None) -> str:
+    if pens is None:
+        return "–"
+    on = {k: v for k, v in pens.items() if v}
+    if not on:
+        return "no penalties"
+    return "penalties " + ", ".join(f"{k} = {sig(v)}" for k, v in on.items())
+
+
+def _tuned(law: str, stem: str, label: str, fs: Sweep, rep: Mapping[str, Any]) -> dict[str, Any]:
+    """One row of the tuning table, from the tune's report (``tune.json``, as the tune ran:
+    its search, objective and sampler) and the fair sweep's controller (the value used)."""
+    d = fs.ctl_defs[label]
+    best = rep.get("best", {})
+    obj = rep.get("objective") or {}
+    cells = obj.get("cells") or []
+    return {
+        "law": law,
+        "label": label,
+        "file": f"deploy/tune/{stem}.toml",
+        "params": ", ".join(f"{k} = {sig(v, 4)}" for k, v in d["params"].items()),
+        "searched": ", ".join(
+            f"{k} ∈ [{sig(v['low'])}, {sig(v['high'])}]{' (log)' if v.get('log') else ''}"
+            for k, v in (rep.get("search") or {}).items()
+        ),
+        "objective": best.get("objective"),
+        "trials": len(rep.get("trials", [])),
+        "trial": best.get("number"),
+        "seed": (rep.get("sampler") or {}).get("seed", "–"),
+        "cells": [f"{c['trajectory']} {sig(c['iae'])}" for c in best.get("cells", [])],
+        "aggregate": obj.get("aggregate", "–"),
+        "plants": list(dict.fromkeys(str(c.get("plant", "nominal")) for c in cells)) or ["–"],
+        "paths": list(dict.fromkeys(str(c["trajectory"]) for c in cells if "trajectory" in c)),
+        "penalties": _penalties(obj.get("penalties")),
+        "duration": obj.get("duration", math.nan),
+    }
+
+
+def _against(fs: Sweep, law: str, plants: list[str]) -> list[dict[str, Any]]:
+    """The plants among ``plants`` (those of the kinds where ``law`` is ahead) on which it is
+    higher than the tuned fixed gain on every path, with the IAE of both (paired by seed) and
+    what the robot can execute of ω there (the plant's smaller gain × the limit)."""
+    out = []
+    w_max = LimitParams().w_max
+    for pl in plants:
+        pairs = [cmp.paired_cell(fs, law, fr.FIXED_T, t, pl) for t in fs.trajectories]
+        if not pairs or not all(a > b * (1 + 1e-9) for a, b in pairs):
+            continue
+        f = fs.plant_fields.get(pl, {})
+        g = min(float(f.get("gain_v", 1.0)), float(f.get("gain_w", 1.0)))
+        out.append(
+            {
+                "plant": pl,
+                "n": len(pairs),
+                "iae": " / ".join(f"{sig(a)} vs {sig(b)}" for a, b in pairs),
+                "gain": g,
+                "w_exec": g * w_max,
+                "w_max": w_max,
+                "below_one": g < 1.0,
+            }
+        )
+    return out
+
+
 def _fair(fs: Sweep, tunes: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """The fair comparison's section and headline finding."""
     missing = [c for c in fr.FAIR_CTLS if c not in fs.controllers]
     if missing:
         raise SystemExit(f"zentrack study: the fair sweep lacks controllers {missing}")
     comps = cmp.comparisons(fs, fr.FAIR_ADAPTIVE, fr.FIXED_T)
-    tuned = []
-    for law, (stem, label) in fr.TUNED.items():
-        d = fs.ctl_defs[label]
-        rep = tunes.get(law) or {}
-        best = rep.get("best", {})
-        tf = tomllib.loads(fr.tune_file(stem).read_text())  # the objective as defined
-        tuned.append(
-            {
-                "law": law,
-                "label": label,
-                "file": f"deploy/tune/{stem}.toml",
-                "params": ", ".join(f"{k} = {sig(v, 4)}" for k, v in d["params"].items()),
-                "searched": ", ".join(
-                    f"{k} ∈ [{sig(v['low'])}, {sig(v['high'])}]{' (log)' if v.get('log') else ''}"
-                    for k, v in tf.get("search", {}).items()
-                ),
-                "objective": best.get("objective"),
-                "trials": len(rep.get("trials", [])),
-                "trial": best.get("number"),
-                "seed": tf.get("seed", 0),
-                "cells": [f"{c['trajectory']} {sig(c['iae'])}" for c in best.get("cells", [])],
-                "aggregate": tf.get("aggregate", "mean"),
-                "plants": [pl.get("label", "nominal") for pl in tf.get("plants", [])],
-            }
-        )
+    tuned = [
+        _tuned(law, stem, label, fs, tunes.get(law) or {})
+        for law, (stem, label) in fr.TUNED.items()
+    ]
     verdicts = []
     for a in fr.FAIR_ADAPTIVE:
         v = cmp.verdict(comps[a])
         o = cmp.overall(comps[a])
+        kinds_of = cmp.kinds_of(fs)
         verdicts.append(
             {
                 "law": a,
+                "sig_kinds": [c.group for c in (*v["wins"], *v["losses"]) if c.p_sign < cmp.ALPHA],
+                "against": _against(fs, a, [p for c in v["wins"] for p in kinds_of[c.group]]),
                 "wins": [comparison_text(c) for c in v["wins"]],
                 "win_groups": [c.group for c in v["wins"]],
                 "wins_short": [comparison_short(c) for c in v["wins"]],

@@ -321,11 +321,25 @@ def comparisons_table(cs: Mapping[str, Sequence[Any]]) -> str:
                     str(c.n),
                     str(c.lower),
                     str(c.higher),
+                    str(c.ties),
+                    f"{c.a_diverged} / {c.b_diverged}",
+                    str(c.left_out),
                     pct(c.median_rel),
                     p_text(c.p_sign),
                 ]
             )
-    head = ["law", "plants", "cells", "lower IAE", "higher IAE", "median Δ", "sign-test p"]
+    head = [
+        "law",
+        "plants",
+        "cells",
+        "lower IAE",
+        "higher IAE",
+        "tied",
+        "diverged: law / fixed",
+        "left out",
+        "median Δ",
+        "sign-test p",
+    ]
     return markdown(head, rows, left_at({0, 1}))
 
 
@@ -334,6 +348,21 @@ def comparison_short(c: Any) -> str:
     return f"{c.group} ({pct(c.median_rel)})"
 
 
+def counts_text(c: Any) -> str:
+    """'lower in a, tied in t of n cells' (ties named only when there are some), then the
+    cells counted from a divergence and those left out, where there are some."""
+    s = f"lower IAE in {c.lower}"
+    s += f", tied in {c.ties}" if c.ties else ""
+    s += f" of {c.n} cells"
+    if getattr(c, "a_diverged", 0):
+        s += f", {c.a_diverged} counted as higher where it diverged"
+    if getattr(c, "b_diverged", 0):
+        s += f", {c.b_diverged} counted as lower where the fixed gain diverged"
+    if getattr(c, "left_out", 0):
+        s += f", {c.left_out} left out (no shared finite seed)"
+    return s
+
+
 def comparison_text(c: Any) -> str:
-    """'kind (lower in a of n cells, median Δ x %)'."""
-    return f"{c.group} (lower IAE in {c.lower} of {c.n} cells, median {pct(c.median_rel)})"
+    """'kind (lower in a[, tied in t] of n cells, median Δ x %, p = …)'."""
+    return f"{c.group} ({counts_text(c)}, median {pct(c.median_rel)}, p = {p_text(c.p_sign)})"
