@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -659,3 +660,24 @@ def test_velocity_and_other_plant_summaries():
     assert nb.claims_elsewhere(p) == {"plants": 1, "same": 1, "differ": [], "gains": []}
     assert nb.span([3.0, -1.0, 2.0]) == (-1.0, 3.0)
     assert nb.actuator_gains(p, [NOMINAL, LOW]) == {LOW: 0.5}
+
+
+def test_the_study_writes_its_fair_sweep_into_its_folder_not_the_source_tree(tmp_path, monkeypatch):
+    """``run_sweeps`` writes the fair sweep into the study folder; the shipped
+    deploy/sweeps/fair.toml is left as it is (only a docs run copies it there)."""
+    from zentrack.deploy.study import cli
+
+    shipped = cli.sweep_file("fair")
+    before = shipped.read_bytes()
+    ran: list[tuple[str, Path]] = []
+    monkeypatch.setattr(cli, "run_one", lambda name, sw, folder, *a: ran.append((name, a[-1])))
+    monkeypatch.setattr(cli, "run_tunes", lambda folder, jobs: {})
+    monkeypatch.setattr(cli, "fair_header", lambda tunes: "# test\n")
+    doc = tomllib.loads(shipped.read_text())
+    doc["description"] = "written by the test"
+    monkeypatch.setattr(cli, "fair_doc", lambda paper, drift, tunes: doc)
+    cli.run_sweeps(tmp_path / "study", None, False)
+    assert ran[-1] == ("fair", tmp_path / "study" / "fair.toml")
+    assert "written by the test" in (tmp_path / "study" / "fair.toml").read_text()
+    assert shipped.read_bytes() == before
+    assert cli.writes_docs(cli.docs_report()) and not cli.writes_docs(tmp_path / "r.md")

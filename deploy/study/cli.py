@@ -10,7 +10,8 @@ and an MCAP log per cell of ``paper`` and ``translation`` for the figures
 (``--through-processes``: every cell through the launcher, the old way).  Then the fair
 comparison: the fixed gain, gainadapt's k and mit's k0 tuned on the nominal plant with
 ``zentrack tune``'s code (``deploy/tune/study_*.toml``), a sweep written with the tuned values
-(``deploy/sweeps/fair.toml``) and run the same way.  Or it reads a folder of finished runs
+(``<runs>/fair.toml``; copied to ``deploy/sweeps/fair.toml`` only when the study writes the
+docs, ``--out docs/reproduction.md``, the default) and run the same way.  Or it reads a folder of finished runs
 (``--from``).  It writes the Markdown report, its figures (``<out>/../reproduction/*.png``,
 from the nominal runs' MCAP logs, with the figure code of ``zentrack analyze``) and a copy of
 each sweep's table (``reproduction/<sweep>.csv``, every row naming its log and robot) and of
@@ -72,6 +73,19 @@ def run_one(
         raise KeyboardInterrupt
 
 
+#: the shipped copy of the fair sweep (written only by a study that writes the docs)
+FAIR_SHIPPED = "deploy/sweeps/fair.toml"
+
+
+def docs_report() -> Path:
+    """The repository's reproduction page: the study "writes the docs" when ``--out`` is it."""
+    return Path(__file__).resolve().parent.parent.parent / "docs" / "reproduction.md"
+
+
+def writes_docs(out: Path) -> bool:
+    return out.resolve() == docs_report().resolve()
+
+
 def run_sweeps(
     folder: Path,
     jobs: int | None,
@@ -81,7 +95,7 @@ def run_sweeps(
     fair_toml: Path | None = None,
 ) -> None:
     """The three sweeps, the tunes, and the fair sweep (written to ``fair_toml``, default
-    deploy/sweeps/fair.toml, and copied into the folder)."""
+    ``<folder>/fair.toml``; the source tree's copy is :func:`write_report`'s business)."""
     for name in SWEEPS:
         if name == "fair":
             continue
@@ -92,14 +106,15 @@ def run_sweeps(
     _, paper = sweepmod.load_sweep(sweep_file("paper"))
     _, drift = sweepmod.load_sweep(sweep_file("drift"))
     doc = fair_doc(paper, drift, tunes)
-    fair_toml = fair_toml or sweep_file("fair")
+    fair_toml = fair_toml or folder / "fair.toml"
+    fair_toml.parent.mkdir(parents=True, exist_ok=True)
     fair_toml.write_text(fair_header(tunes) + sweepmod.to_toml(doc))
     sw, _ = sweepmod.load_sweep(fair_toml)
     run_one("fair", sw, folder, jobs, progress, through, cross_check, fair_toml)
 
 
 def load_sweeps(folder: Path) -> dict[str, Sweep]:
-    """The three finished sweeps of a study folder."""
+    """The four finished sweeps of a study folder (paper, translation, fixed_gains, fair)."""
     sweeps = {}
     for name in SWEEPS:
         if not (folder / name / "results.json").exists():
@@ -127,13 +142,24 @@ def read_results(sweeps: dict[str, Sweep]) -> dict[tuple[str, str, str], Any]:
 
 
 def write_report(folder: Path, out: Path) -> Path:
+    """The page ``out`` and its folder from the finished runs in ``folder``.  Writing the
+    docs (``out`` is docs/reproduction.md), the fair sweep as run (``<folder>/fair/sweep.toml``)
+    is copied to deploy/sweeps/fair.toml and the page names that; otherwise the source tree
+    is left alone and the page names the folder's copy."""
     sweeps = load_sweeps(folder)
+    fair_run = folder / "fair" / "sweep.toml"
+    if writes_docs(out):
+        if fair_run.exists():
+            shutil.copyfile(fair_run, sweep_file("fair"))
+        fair_ref = FAIR_SHIPPED
+    else:
+        fair_ref = str(fair_run)
     figdir = out.parent / out.stem
     results = read_results(sweeps)
     figures = write_study_figures(sweeps["paper"], sweeps["translation"], results, figdir)
     generated = datetime.now().astimezone().isoformat(timespec="seconds")
     tunes = load_tunes(folder)
-    text = render(context(sweeps, results, figures, str(folder), out, generated, tunes))
+    text = render(context(sweeps, results, figures, str(folder), out, generated, tunes, fair_ref))
     for name in SWEEPS:
         shutil.copyfile(folder / name / "results.csv", figdir / f"{name}.csv")
     for law in tunes:
