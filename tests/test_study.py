@@ -536,13 +536,13 @@ def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
         "(median -10 %, sign-test p = 0.031, significant at 0.05)."
     ) in text
     assert (
-        "Lower on most cells of actuator-gain error (lower IAE in 3 of 3 cells, median -10 %, "
+        "Ahead on actuator-gain error (lower IAE in 3 of 3 cells, median -10 %, "
         "p = 0.25)"
     ) in text
     # ties named: the nominal plant's 3 cells are equal
     assert "no mismatch (lower IAE in 0, tied in 3 of 3 cells, median 0 %, p = 1)" in text
     # per kind a trend (p = 0.25 on 3 cells), the sentence built from the groups
-    assert "By kind these are trends: none reaches significance at 0.05 on its own." in text
+    assert "By kind, these are trends: none is significant at 0.05 on its own." in text
     assert "tends to lower the IAE where they differ from the model's or change during" in text
     assert "none of them significant at 0.05" in text
     # the tuning paragraph and table from the tune reports (not the current tune files)
@@ -681,3 +681,15 @@ def test_the_study_writes_its_fair_sweep_into_its_folder_not_the_source_tree(tmp
     assert "written by the test" in (tmp_path / "study" / "fair.toml").read_text()
     assert shipped.read_bytes() == before
     assert cli.writes_docs(cli.docs_report()) and not cli.writes_docs(tmp_path / "r.md")
+
+
+def test_the_verdict_names_a_plant_where_the_law_is_higher_on_every_path():
+    fs = fair_sweep()
+    assert rd._against(fs, fr.GAIN_T, [LOW]) == []  # 10 % lower there
+    rows = [
+        {**r, "iae": 2.5} if r["plant"] == LOW and r["controller"] == fr.GAIN_T else r
+        for r in fs.rows
+    ]
+    (x,) = rd._against(sweep("fair", rows, fs.meta), fr.GAIN_T, [LOW, NOMINAL])
+    assert (x["plant"], x["n"], x["iae"]) == (LOW, 3, "2.5 vs 2 / 2.5 vs 2 / 2.5 vs 2")
+    assert x["gain"] == 0.5 and x["below_one"] and x["w_exec"] == pytest.approx(0.3)
