@@ -536,8 +536,7 @@ def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
         "(median -10 %, sign-test p = 0.031, significant at 0.05)."
     ) in text
     assert (
-        "Ahead on actuator-gain error (lower IAE in 3 of 3 cells, median -10 %, "
-        "p = 0.25)"
+        "Ahead on actuator-gain error (lower IAE in 3 of 3 cells, median -10 %, p = 0.25)"
     ) in text
     # ties named: the nominal plant's 3 cells are equal
     assert "no mismatch (lower IAE in 0, tied in 3 of 3 cells, median 0 %, p = 1)" in text

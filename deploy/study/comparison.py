@@ -95,7 +95,7 @@ def _iae_by_seed(sw: Sweep, controller: str, trajectory: str, plant: str) -> dic
     out: dict[Any, float] = {}
     for r in sel(sw, controller=controller, trajectory=trajectory, plant=plant):
         v = r.get("iae")
-        out[r["seed"]] = float(v) if finite(v) else math.inf
+        out[r["seed"]] = float(v) if isinstance(v, int | float) and finite(v) else math.inf
     return out
 
 
