@@ -9,7 +9,10 @@ own (``launches/.<id>.<random>``), which replaces ``launches/<id>`` only when th
 exited; a folder left by an earlier, killed attempt is simply replaced.  The launcher is
 started with the parent-death signal set (``PR_SET_PDEATHSIG`` = SIGINT, Linux): when the
 worker that started it dies, the launcher stops its components in order instead of running on
-as an orphan.
+as an orphan.  A launch told to stop (``stop()``: the worker is closing, or the task was
+cancelled — ``engine.worker_closing``) interrupts its launcher and raises
+:class:`LaunchStopped`: its partial rows are never a result, so nothing of it is journaled and
+``--resume`` runs it again.
 """
 
 from __future__ import annotations
