@@ -61,13 +61,13 @@ Status of a row (thresholds in the sweep's ``[status]`` table):
 # and ``classify.py``: the functions ``plan`` and ``classify`` re-exported here would hide
 # those modules behind the package's attributes.)
 
-from zentrack.deploy.sweep.cells import run_cell, run_cells
+from zentrack.deploy.sweep.cells import run_cells
 from zentrack.deploy.sweep.cli import build_parser, main
 from zentrack.deploy.sweep.crosscheck import compare
 from zentrack.deploy.sweep.engine import open_client
 from zentrack.deploy.sweep.grid import Case, Launch, check_plan, plan, scenario_doc, to_toml
 from zentrack.deploy.sweep.journal import ResumeError
-from zentrack.deploy.sweep.launches import LaunchOutcome, read_result, run_launch
+from zentrack.deploy.sweep.launches import LaunchOutcome, LaunchStopped, read_result, run_launch
 from zentrack.deploy.sweep.outputs import (
     SweepResult,
     load_results,
@@ -108,6 +108,7 @@ __all__ = [
     "ControllerVariant",
     "Launch",
     "LaunchOutcome",
+    "LaunchStopped",
     "Progress",
     "ResumeError",
     "SweepDef",
@@ -129,7 +130,6 @@ __all__ = [
     "plan",
     "read_result",
     "render_md",
-    "run_cell",
     "run_cells",
     "run_launch",
     "run_sweep",
