@@ -131,6 +131,8 @@ def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     )
     ap.add_argument("--log", default=None, metavar="FILE", help="the controller's output")
     if "--" not in argv:
+        if {"-h", "--help"} & set(argv):
+            ap.parse_args(["--help"])  # the help, exit 0
         ap.print_usage(sys.stderr)
         print("zentrack certify: the controller command goes after --", file=sys.stderr)
         raise SystemExit(2)

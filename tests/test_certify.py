@@ -207,6 +207,9 @@ def test_plan_commands_and_placeholders() -> None:
         with pytest.raises(SystemExit) as e:
             cli.parse(bad)
         assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:  # the help without a command: exit 0, not a usage error
+        cli.parse(["--help"])
+    assert e.value.code == 0
 
 
 # ---------------------------------------------------------------------------------------------
