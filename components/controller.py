@@ -24,7 +24,6 @@ import argparse
 import math
 import sys
 import time
-import tomllib
 from typing import Any
 
 from zentrack.components.common import (
@@ -40,6 +39,7 @@ from zentrack.components.node import (
     robot_names,
     serve_nodes,
 )
+from zentrack.components.scenario import parse_param
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import Controller, PoseIn, RefIn, laws
 from zentrack.control.pairing import Pair, Pairing
@@ -56,17 +56,6 @@ from zentrack.messages.wire import (
 
 #: realtime: a pair whose pose waited longer than this many periods is stale (not answered)
 STALE_TICKS = 3.0
-
-
-def parse_param(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise ValueError(f"--param {text!r}: expected name=value")
-    k, v = text.split("=", 1)
-    try:
-        value = tomllib.loads(f"v = {v.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = v.strip()
-    return k.strip(), value
 
 
 def build_controller(args: argparse.Namespace, robot_name: str) -> tuple[str, str, Controller]:

@@ -173,6 +173,15 @@ def _parse_value(text: str) -> Any:
         return text  # a bare word is a string: timing=realtime
 
 
+def parse_param(text: str, flag: str = "--param") -> tuple[str, Any]:
+    """``name=value`` of a law-parameter flag, the value read as TOML (``kx=1.0``,
+    ``freeze_when_saturated=false``; a bare word is a string)."""
+    if "=" not in text:
+        raise ScenarioError(f"{flag} {text!r}: expected name=value")
+    k, v = text.split("=", 1)
+    return k.strip(), _parse_value(v.strip())
+
+
 def apply_override(doc: dict[str, Any], assignment: str) -> None:
     """Apply ``a.b.0.c=value`` to a raw scenario table (before typing)."""
     if "=" not in assignment:

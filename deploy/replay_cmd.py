@@ -32,19 +32,8 @@ from zentrack.analysis.replay import (
     robot_spec,
 )
 from zentrack.analysis.replay_report import figure, report
+from zentrack.components.scenario import ScenarioError, parse_param
 from zentrack.control.plant import PlantParams
-
-
-def parse_param(text: str) -> tuple[str, Any]:
-    """``k=v`` with a TOML value (``kx=1.0``, ``freeze_when_saturated=false``); else a string."""
-    if "=" not in text:
-        raise ReplayError(f"--param {text!r}: expected name=value")
-    k, v = text.split("=", 1)
-    try:
-        value = tomllib.loads(f"v = {v.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = v.strip()
-    return k.strip(), value
 
 
 def choose_plant(log: Any, robot: str, which: str) -> tuple[PlantParams, str]:
@@ -110,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             plant, source = choose_plant(log, robot, args.plant)
             cl = closed_loop(log, robot, ol.law, params, controller, plant)
         rep = report(log, ol, cl, plant, source)
-    except ReplayError as e:
+    except (ReplayError, ScenarioError) as e:
         print(f"zentrack replay: {e}", file=sys.stderr)
         return 2
     if args.out:
