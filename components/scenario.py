@@ -173,6 +173,23 @@ def _parse_value(text: str) -> Any:
         return text  # a bare word is a string: timing=realtime
 
 
+def read_toml(
+    path: Path,
+    error: type[Exception],
+    missing: str = "no such file",
+    label: str | None = None,
+) -> dict[str, Any]:
+    """A TOML file's table; a missing file or bad TOML raises ``error`` naming it:
+    ``{label}: {missing}`` / ``{label}: not valid TOML: …`` (label: the path)."""
+    where = label if label is not None else str(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{where}: {missing}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{where}: not valid TOML: {e}") from None
+
+
 def parse_param(text: str, flag: str = "--param") -> tuple[str, Any]:
     """``name=value`` of a law-parameter flag, the value read as TOML (``kx=1.0``,
     ``freeze_when_saturated=false``; a bare word is a string)."""
@@ -414,12 +431,7 @@ def load_scenario(
         name = doc.get("name", "scenario")
     else:
         path = Path(source)
-        try:
-            doc = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ScenarioError(f"{path}: no such scenario file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+        doc = read_toml(path, ScenarioError, "no such scenario file")
         name = doc.get("name", path.stem)
     doc.setdefault("name", name)
     for ov in overrides:
@@ -475,6 +487,8 @@ __all__ = [
     "load_scenario",
     "make_params",
     "merge_tables",
+    "parse_param",
+    "read_toml",
     "router_connect",
     "scenario_to_dict",
 ]

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +31,7 @@ from zentrack.analysis.replay import (
     robot_spec,
 )
 from zentrack.analysis.replay_report import figure, report
-from zentrack.components.scenario import ScenarioError, parse_param
+from zentrack.components.scenario import ScenarioError, parse_param, read_toml
 from zentrack.control.plant import PlantParams
 
 
@@ -46,14 +45,9 @@ def choose_plant(log: Any, robot: str, which: str) -> tuple[PlantParams, str]:
     if which == "identified":
         return identify(log, robot).plant(), "identified"
     path = Path(which)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ReplayError(
-            f"--plant {which}: no such file (or: scenario, nominal, identified)"
-        ) from None
-    except tomllib.TOMLDecodeError as e:
-        raise ReplayError(f"--plant {which}: not valid TOML: {e}") from None
+    doc = read_toml(
+        path, ReplayError, "no such file (or: scenario, nominal, identified)", f"--plant {which}"
+    )
     return load_plant_table(doc, where=path.name), f"table {path.name}"
 
 

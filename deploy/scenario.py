@@ -20,6 +20,8 @@ from zentrack.components.scenario import (  # noqa: F401
     load_scenario,
     make_params,
     merge_tables,
+    parse_param,
+    read_toml,
     router_connect,
     scenario_to_dict,
 )

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import copy
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -14,7 +13,7 @@ from typing import Annotated, Any, TypeVar
 import msgspec
 
 from zentrack.control.config import ConfigError, convert
-from zentrack.deploy.scenario import ScenarioError, apply_override, merge_tables
+from zentrack.deploy.scenario import ScenarioError, apply_override, merge_tables, read_toml
 
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
 _NAME_OK = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -248,12 +247,7 @@ def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _read_doc(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
-    try:
-        doc = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"{path}: no such sweep file") from None
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(f"{path}: not valid TOML: {e}") from None
+    doc = read_toml(path, SweepError, "no such sweep file")
     return _with_base(doc, path.parent, (*seen, path.resolve()))
 
 

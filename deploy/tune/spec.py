@@ -5,7 +5,6 @@ the field."""
 from __future__ import annotations
 
 import copy
-import tomllib
 import typing
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -22,6 +21,7 @@ from zentrack.deploy.scenario import (
     apply_override,
     load_scenario,
     merge_tables,
+    read_toml,
 )
 
 Positive = Annotated[float, msgspec.Meta(gt=0)]
@@ -260,12 +260,7 @@ def load_tune(
         name = str(doc.get("name", "tune"))
     else:
         path = Path(source)
-        try:
-            doc = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise TuneError(f"{path}: no such tune file") from None
-        except tomllib.TOMLDecodeError as e:
-            raise TuneError(f"{path}: not valid TOML: {e}") from None
+        doc = read_toml(path, TuneError, "no such tune file")
         name = str(doc.get("name", path.stem))
     for ov in overrides:
         try:
