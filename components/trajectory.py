@@ -36,9 +36,10 @@ from zentrack.components.node import (
 )
 from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
+from zentrack.control.laws import RefIn
 from zentrack.control.lookahead import Ahead, plan
 from zentrack.control.spec import n_ticks
-from zentrack.control.trajectories import TrajectoryParams, sample, shapes
+from zentrack.control.trajectories import RefSample, TrajectoryParams, sample, shapes
 from zentrack.messages.wire import (
     TOPIC_POSE,
     Keys,
@@ -193,23 +194,29 @@ def main(argv: list[str] | None = None) -> int:
     )
 
 
+def reference_message(
+    r: RefIn | RefSample, stamp: float, seq: int, shape: str, pose_seq: int
+) -> Reference:
+    """The wire Reference of a reference sample (its t, x, y, vx, vy, θ, v, ω)."""
+    return Reference(
+        stamp=stamp,
+        seq=seq,
+        t=r.t,
+        x=r.x,
+        y=r.y,
+        vx=r.vx,
+        vy=r.vy,
+        theta=r.theta,
+        v=r.v,
+        w=r.w,
+        shape=shape,
+        pose_seq=pose_seq,
+    )
+
+
 def sample_ref(params: TrajectoryParams, t: float, tick: int, seq: int) -> Reference:
     """The Reference of tick ``tick`` (stamp ``t``), the publisher's ``seq``-th."""
-    s = sample(params, t)
-    return Reference(
-        stamp=t,
-        seq=seq,
-        t=s.t,
-        x=s.x,
-        y=s.y,
-        vx=s.vx,
-        vy=s.vy,
-        theta=s.theta,
-        v=s.v,
-        w=s.w,
-        shape=params.shape,
-        pose_seq=tick,
-    )
+    return reference_message(sample(params, t), t, seq, params.shape, tick)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from zentrack.analysis import certify as ck
+from zentrack.components.trajectory import reference_message
 from zentrack.control import supervisor as sup
 from zentrack.control.kinematics import T_DEFAULT, BasePose
 from zentrack.control.laws import RefIn
@@ -60,7 +61,6 @@ from zentrack.messages.wire import (
     TOPIC_CMD,
     Keys,
     Pose,
-    Reference,
     Twist,
     WireError,
     alive_all,
@@ -401,20 +401,7 @@ class Harness:
                 stamp = k * T + tf.dt
                 r = tf.ref(RefIn.from_sample(sample(spec.trajectory, k * T)))
                 pose = Pose(stamp=stamp, seq=k, x=p.x, y=p.y, theta=p.theta, v=p.v, w=p.w)
-                ref = Reference(
-                    stamp=stamp,
-                    seq=k,
-                    t=r.t,
-                    x=r.x,
-                    y=r.y,
-                    vx=r.vx,
-                    vy=r.vy,
-                    theta=r.theta,
-                    v=r.v,
-                    w=r.w,
-                    shape=spec.trajectory.shape,
-                    pose_seq=k,
-                )
+                ref = reference_message(r, stamp, k, spec.trajectory.shape, k)
                 if kind.robust:
                     for _kind, key, payload in ck.bad_inputs(keys, intruder, k, pose, ref):
                         self.session.put(key, payload)
