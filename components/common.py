@@ -28,8 +28,9 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import msgspec
 import zenoh
 
 from zentrack.messages.wire import DEFAULT_PREFIX, NAME_RE, Message, WireError, decode, encode
@@ -37,6 +38,8 @@ from zentrack.options import add_connect
 
 SUMMARY_TAG = "ZENTRACK_SUMMARY"
 TIMING_MODES = ("lockstep", "realtime")
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+LOG_LEVEL = "INFO"
 #: how every session retries a link it lost (a client its router, a router another host's):
 #: at once, then after 0.05 s, 0.1 s, then every 0.2 s (Zenoh's default: 1 s doubling to 4 s,
 #: so a client found a restarted router 0.85–0.95 s after it listened again).  A router back
@@ -122,15 +125,65 @@ def add_common_args(
         )
     ap.add_argument(
         "--log-level",
-        default="INFO",
-        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        default=LOG_LEVEL,
+        choices=LOG_LEVELS,
         help="logging level",
     )
 
 
-def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
-    """A Zenoh config from ``--zenoh-config`` plus the transport flags, with
-    :data:`CONNECT_RETRY` unless the file sets ``connect/retry``."""
+class SessionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A process's Zenoh session and key prefix, resolved once in ``main`` from the flags of
+    :func:`add_common_args` (:func:`session_config`); what :func:`zenoh_config` and
+    :func:`~zentrack.components.node.serve_nodes` take (no Namespace below ``main``).  A
+    launched child gets it inside its process config (one JSON argument)."""
+
+    prefix: Annotated[str, msgspec.Meta(description="key-expression prefix (--prefix)")] = (
+        DEFAULT_PREFIX
+    )
+    mode: Annotated[
+        str | None,
+        msgspec.Meta(
+            description="Zenoh mode: client, peer or router (None: client with connect, else "
+            "the zenoh_config file's mode, else peer)"
+        ),
+    ] = None
+    connect: Annotated[
+        tuple[str, ...], msgspec.Meta(description="Zenoh endpoints to connect to (--connect)")
+    ] = ()
+    listen: Annotated[
+        tuple[str, ...], msgspec.Meta(description="Zenoh endpoints to listen on (--listen)")
+    ] = ()
+    zenoh_config: Annotated[
+        str | None,
+        msgspec.Meta(description="a Zenoh JSON5 configuration file; the fields above override it"),
+    ] = None
+    scouting: Annotated[
+        bool, msgspec.Meta(description="multicast scouting (off: explicit endpoints)")
+    ] = False
+    log_level: Annotated[
+        str, msgspec.Meta(description="logging level: DEBUG, INFO, WARNING or ERROR")
+    ] = LOG_LEVEL
+
+
+def session_config(args: argparse.Namespace) -> SessionConfig:
+    """The :class:`SessionConfig` of a command's :func:`add_common_args` flags (a command
+    without ``--prefix`` gets the default prefix)."""
+    return SessionConfig(
+        prefix=getattr(args, "prefix", DEFAULT_PREFIX),
+        mode=args.mode,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        zenoh_config=args.zenoh_config,
+        scouting=bool(args.scouting),
+        log_level=getattr(args, "log_level", LOG_LEVEL),
+    )
+
+
+def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
+    """A Zenoh config from ``--zenoh-config`` plus the transport flags (a
+    :class:`SessionConfig`, or the flags themselves), with :data:`CONNECT_RETRY` unless the
+    file sets ``connect/retry``."""
+    args = src if isinstance(src, SessionConfig) else session_config(src)
     if args.zenoh_config:
         path = Path(args.zenoh_config)
         if not path.is_file():

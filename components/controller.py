@@ -35,6 +35,7 @@ from zentrack.components.common import (
     SeqPublisher,
     StopSignal,
     add_common_args,
+    session_config,
     setup_logging,
 )
 from zentrack.components.node import (
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s", e)
         return 2
     return serve_nodes(
-        args,
+        session_config(args),
         log,
         lambda session, stop: [
             ControllerNode(session, args, r, b, stop, log) for r, b in built.items()

@@ -613,7 +613,7 @@ class LoggerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.components.common import StopSignal, setup_logging
+    from zentrack.components.common import StopSignal, session_config, setup_logging
     from zentrack.components.node import serve_nodes
 
     args = build_parser().parse_args(argv)
@@ -656,7 +656,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     node = LoggerNode(args, name, own_key, mlog, ignore, stop, log)
     try:
-        return serve_nodes(args, log, lambda session, stop: [node], stop)
+        return serve_nodes(session_config(args), log, lambda session, stop: [node], stop)
     finally:
         node.summary()  # a no-op once serve_nodes printed it; else the session never opened
 

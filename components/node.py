@@ -29,6 +29,8 @@ from typing import Any, TypeVar
 
 import zenoh
 
+from zentrack.components.common import SessionConfig
+
 __all__ = [
     "ByRobot",
     "Counts",
@@ -418,17 +420,19 @@ N = TypeVar("N", bound=Node)
 
 
 def serve_nodes(
-    args: Any,
+    session: SessionConfig,
     log: Any,
     make: Callable[[zenoh.Session, Any], Sequence[N]],
     stop: Any = None,
 ) -> int:
-    """The body of a component process: its session (:func:`open_session` of the flags), a
-    stop signal (default: :class:`StopSignal` with its watchdog), then :func:`serve`."""
+    """The body of a component process: its session (:func:`open_session` of ``session``, a
+    :class:`~zentrack.components.common.SessionConfig`: ``common.session_config(args)`` in
+    ``main``), a stop signal (default: :class:`StopSignal` with its watchdog), then
+    :func:`serve`."""
     from zentrack.components.common import StopSignal, open_session, zenoh_config
 
     stop = StopSignal() if stop is None else stop
-    return serve(open_session(zenoh_config(args)), args.prefix, log, make, stop)
+    return serve(open_session(zenoh_config(session)), session.prefix, log, make, stop)
 
 
 def serve(

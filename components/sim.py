@@ -46,7 +46,13 @@ from typing import Any
 import zenoh
 
 from zentrack.components.backend import Backend, backends
-from zentrack.components.common import StopSignal, Ticker, add_common_args, setup_logging
+from zentrack.components.common import (
+    StopSignal,
+    Ticker,
+    add_common_args,
+    session_config,
+    setup_logging,
+)
 from zentrack.components.node import (
     LivenessWatch,
     RobotNode,
@@ -352,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         nodes[0].own_waits = waits is not None
         return nodes
 
-    return serve_nodes(args, log, make)
+    return serve_nodes(session_config(args), log, make)
 
 
 def run_robot(
@@ -361,7 +367,7 @@ def run_robot(
     """The body of a one-robot process (sim, bridge): its session and :class:`SimNode` on a
     backend (default: :func:`plant_backend`)."""
     return serve_nodes(
-        args, log, lambda session, stop: [SimNode(session, r, args, stop, log, make_backend)]
+        session_config(args), log, lambda session, stop: [SimNode(session, r, args, stop, log, make_backend)]
     )
 
 

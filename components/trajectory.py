@@ -25,6 +25,7 @@ from zentrack.components.common import (
     SeqPublisher,
     StopSignal,
     add_common_args,
+    session_config,
     setup_logging,
 )
 from zentrack.components.node import (
@@ -186,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s", e)
         return 2
     return serve_nodes(
-        args,
+        session_config(args),
         log,
         lambda session, stop: [
             TrajectoryNode(session, c, k, n, stop, log)
