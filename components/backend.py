@@ -67,22 +67,37 @@ class BackendKind:
     the scenario's ``[robots.backend_options]`` (raise ``ValueError("field: why")``) and
     returns what ``make`` gets.  ``plant(options, robot)``, when given, is the robot's
     :class:`~zentrack.control.plant.Plant` (``options``: what ``options`` returned): the backend
-    can step, so it runs lockstep too (:attr:`steppable`)."""
+    can step, so it runs lockstep too (:attr:`steppable`), and without a ``make`` of its own
+    its realtime backend is that plant under the realtime loop (``PlantBackend``).
+    ``preflight(options)``: run once in the robot process before its session opens (a missing
+    optional dependency: raise ``ValueError`` saying what to install)."""
 
     name: str
-    make: Callable[..., Backend]
+    make: Callable[..., Backend] | None = None
     options: Callable[[Mapping[str, Any] | None], Any] = _options_as_dict
     description: str = ""
     plant: Callable[[Any, Any], Plant] | None = None
+    preflight: Callable[[Any], None] | None = None
 
     @property
     def steppable(self) -> bool:
         """The robot tick can step this backend's plant: lockstep, ``zentrack sim``, simulate."""
         return self.plant is not None
 
+    def build(self, session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
+        """The backend of one robot: ``make``'s, or (a kind that only steps) its plant under
+        the realtime loop."""
+        if self.make is not None:
+            return self.make(session, out, robot, options, log)
+        if self.plant is None:
+            raise ValueError(f"backend {self.name!r}: a kind needs make or plant")
+        from zentrack.components.tick_loop import PlantBackend  # tick_loop imports this module
+
+        return PlantBackend(robot, out)
+
 
 def _make_ros2(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
-    from zentrack.components.bridge import make_backend
+    from zentrack.components.bridge import make_backend  # the ROS 2 backend's module
 
     return make_backend(robot, options, log)(session, out)
 
@@ -93,10 +108,16 @@ def _ros2_options(options: Mapping[str, Any] | None) -> Any:
     return parse_options(dict(options) if options is not None else None)
 
 
-def _make_sim(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
-    from zentrack.components.tick_loop import PlantBackend
+def _ros2_preflight(options: Any) -> None:
+    """The rclpy transport needs the optional ``ros2`` extra: say so at start."""
+    if options.transport != "rclpy":
+        return
+    from zentrack.components.ros2_node import Ros2Unavailable, require_rclpy
 
-    return PlantBackend(robot, out)
+    try:
+        require_rclpy()
+    except Ros2Unavailable as e:
+        raise ValueError(str(e)) from None
 
 
 def _sim_plant(options: Any, robot: Any) -> Plant:
@@ -121,16 +142,21 @@ def _mujoco_plant(options: Any, robot: Any) -> Plant:
 #: bridge ros2``, with its transport flags)
 BUILTIN: dict[str, BackendKind] = {
     "sim": BackendKind(
-        "sim", _make_sim, description="the simulated plant (control/plant.py)", plant=_sim_plant
+        "sim", description="the simulated plant (control/plant.py)", plant=_sim_plant
     ),
     "mujoco": BackendKind(
         "mujoco",
-        _make_sim,
-        _mujoco_options,
-        "a MuJoCo robot model (zentrack.physics; docs/physics.md)",
+        options=_mujoco_options,
+        description="a MuJoCo robot model (zentrack.physics; docs/physics.md)",
         plant=_mujoco_plant,
     ),
-    "ros2": BackendKind("ros2", _make_ros2, _ros2_options, "a ROS 2 robot: Odometry in, Twist out"),
+    "ros2": BackendKind(
+        "ros2",
+        _make_ros2,
+        _ros2_options,
+        "a ROS 2 robot: Odometry in, Twist out",
+        preflight=_ros2_preflight,
+    ),
 }
 
 

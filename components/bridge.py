@@ -46,17 +46,16 @@ from zentrack.components.bridge_options import (
     OdomFrame,
     OdomSample,
     odom_sample,
-    parse_options,
     parse_origin_flag,
     resolve_topic,
 )
-from zentrack.components.common import setup_logging
-from zentrack.components.sim import Outputs, Robot, add_robot_args, run_robot
+from zentrack.components.robot_process import add_robot_args, main_of
+from zentrack.components.tick_loop import Outputs, Robot
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.spec import initial_pose
 from zentrack.messages import ros2 as cdr
-from zentrack.options import Parser
+from zentrack.options import Parser, fail
 
 
 class ZenohCdrLink:
@@ -293,22 +292,26 @@ def add_ros2_args(ap: argparse.ArgumentParser) -> None:
     g.add_argument("--node-name", default=None, help="ROS node name (zentrack_<robot>)")
 
 
-def options_from(r: Robot, args: argparse.Namespace) -> BridgeOptions:
-    flags = {
-        k: getattr(args, k)
-        for k in (
-            "transport", "namespace", "cmd_vel", "cmd_vel_type", "cmd_frame_id", "odom",
-            "odom_reliability",
-            "cmd_vel_reliability", "depth", "odom_timeout", "base_offset", "domain_id",
-            "bridge_namespace", "node_name",
-        )
-    }  # fmt: skip
+#: the ROS 2 flags (add_ros2_args' dests) that override ``backend_options``, by option name
+ROS2_FLAGS = (
+    "transport", "namespace", "cmd_vel", "cmd_vel_type", "cmd_frame_id", "odom",
+    "odom_reliability", "cmd_vel_reliability", "depth", "odom_timeout", "base_offset",
+    "domain_id", "bridge_namespace", "node_name",
+)  # fmt: skip
+
+
+def ros2_flag_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The backend options the ROS 2 flags give (in ``main``: they go into the process
+    config's ``backend_options``, over the scenario's table); ``ValueError`` naming a flag."""
+    flags = {k: getattr(args, k) for k in ROS2_FLAGS if getattr(args, k) is not None}
     if args.origin is not None:
         flags["origin"] = parse_origin_flag(args.origin)
-    return parse_options(getattr(r.spec, "backend_options", None), **flags)
+    return flags
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``zentrack bridge KIND``: the robot process (components/robot_process.py) on the
+    backend KIND — ``ros2`` with its transport flags, or a plugin's."""
     from zentrack.components.backend import BUILTIN, backends
 
     ap = Parser(
@@ -325,48 +328,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_robot_args(p)
     add_ros2_args(p)
+    p.set_defaults(parser_of_kind=p)
     try:
         plugins = {n: b for n, b in backends().items() if n not in BUILTIN}
     except ValueError as e:  # a plugin that does not load: say which, at start
-        print(f"zentrack bridge: {e}", file=sys.stderr)
-        return 2
+        fail("zentrack bridge", str(e))
     for name, kind in plugins.items():  # backends installed packages add (zentrack.backends)
-        add_robot_args(kinds.add_parser(name, help=kind.description or f"backend {name}"))
-    args = ap.parse_args(argv)
-    log = setup_logging(args.log_level, f"{args.robot}/bridge")
-    kind = backends()[args.kind]
-    try:
-        r = Robot(args, log, component="bridge")
-        if args.kind == "ros2":  # the scenario's options, then its transport flags
-            opts: Any = options_from(r, args)
-        else:
-            try:
-                opts = kind.options(getattr(r.spec, "backend_options", None))
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"backend_options.{e}") from None
-    except (ValueError, KeyError) as e:
-        log.error("%s", e)
-        return 2
-    if r.timing != "realtime":
-        log.error(
-            'a real robot runs in realtime only: timing is %r (use timing = "realtime" or '
-            "zentrack launch --realtime)",
-            r.timing,
-        )
-        return 2
-    if args.kind == "ros2" and opts.transport == "rclpy":
-        from zentrack.components.ros2_node import Ros2Unavailable, require_rclpy
+        sub = kinds.add_parser(name, help=kind.description or f"backend {name}")
+        add_robot_args(sub)
+        sub.set_defaults(parser_of_kind=sub)
 
-        try:
-            require_rclpy()
-        except Ros2Unavailable as e:
-            log.error("%s", e)
-            return 2
+    def options(args: argparse.Namespace) -> dict[str, Any]:
+        return ros2_flag_options(args) if args.kind == "ros2" else {}
 
-    def make(session: zenoh.Session, out: Outputs) -> Backend:
-        return kind.make(session, out, r, opts, log)
-
-    return run_robot(args, r, log, make)
+    return main_of(ap, argv, "bridge", options)
 
 
 if __name__ == "__main__":

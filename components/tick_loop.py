@@ -11,7 +11,7 @@ summary — is :class:`~zentrack.components.sim.SimNode` on the Node context
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import math
 import threading
 import time
@@ -23,18 +23,16 @@ import zenoh
 
 from zentrack.components.backend import Backend, stepping
 from zentrack.components.common import Rejections, SeqPublisher, Ticker
-from zentrack.components.node import load_scenario_arg
 from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.fallback import Gains
 from zentrack.control.laws import PoseIn
 from zentrack.control.robot import (
     RobotState,
+    advance,
+    decide_tick,
     dropout_tick,
-    end_tick,
     fallback_rules,
-    fallback_tick,
-    fallback_trust,
     start_tick,
 )
 from zentrack.control.spec import initial_pose, n_ticks
@@ -68,41 +66,36 @@ class Robot:
 
     def __init__(
         self,
-        args: argparse.Namespace,
+        sc: Any,
+        robot: str,
         log: Any,
+        *,
+        prefix: str,
         component: str = "sim",
-        robot: str | None = None,
         name: str | None = None,
+        timing: str | None = None,
+        selected: str | None = None,
+        backend: str | None = None,
     ) -> None:
-        robot = args.robot if robot is None else robot
+        """Robot ``robot`` of scenario ``sc`` on keys under ``prefix``; ``timing``,
+        ``selected``: None for the scenario's; ``backend``: a kind that replaces the
+        scenario's (``zentrack bridge KIND``)."""
         self.log = log
         self.component = component  # "sim" or "bridge": liveliness token, Event.source
-        if args.scenario:
-            sc = load_scenario_arg(args.scenario, args.overrides)
-        else:
-            sel = args.selected or "fixed"
-            doc = {
-                "name": "standalone",
-                "robots": [
-                    {
-                        "name": robot,
-                        "selected": sel,
-                        "controllers": [{"name": sel, "law": "fixed"}],
-                    }
-                ],
-            }
-            sc = load_scenario_arg_dict(doc, args.overrides)
         self.sc = sc
+        spec = sc.robot(robot)
+        if backend is not None and backend != spec.backend:
+            spec = dataclasses.replace(spec, backend=backend)
         #: the robot, with the plant its backend steps (control/plant.py's, or a physics one)
-        self.spec = stepping(sc.robot(robot))
+        self.spec = stepping(spec)
         self.T = sc.T
         self.n = n_ticks(sc.duration, sc.T)
-        self.timing = args.timing or sc.timing
+        self.timing = timing or sc.timing
         self.lockstep_timeout = sc.lockstep_timeout
-        self.name = name or args.name or robot
+        self.name = name or robot
         self.source = event_source(component, self.name)
-        selected = args.selected or self.spec.selected or self.spec.controllers[0].name
-        self.keys = Keys(robot, args.prefix)
+        selected = selected or self.spec.selected or self.spec.controllers[0].name
+        self.keys = Keys(robot, prefix)
         self.safety = self.spec.safety
         self.plant = self.spec.plant.init(initial_pose(self.spec), sc.seed)
 
@@ -257,22 +250,9 @@ class Robot:
         w = set(self.alive) if self.shadow is not None else self.targets() & self.alive
         return w - self.lagging - {self.sv.selected}
 
-    def check_fallback(self, k: int, now: float | None = None) -> tuple[tuple[str, str], ...]:
-        """The fallback rules at tick k (lockstep; realtime: the decision at ``now``), with
-        ``cond`` held: may change the selection at this tick.  The events."""
-        if self.fallback is None:
-            return ()
-        if now is None:
-            rs, events = fallback_tick(
-                self.spec, RobotState(self.plant, self.sv, self.shadow), k, self.T, self.gains
-            )
-            self.sv, self.shadow = rs.sv, rs.shadow
-            return events
-        self.sv, events = sup.fallback_realtime(
-            self.sv, self.safety, self.fallback, now, k, self.T, self.gains
-        )
-        self.shadow = fallback_trust(self.shadow, self.sv, events)
-        return events
+    def state(self) -> RobotState:
+        """The robot's state for the pure tick (control/robot.py), with ``cond`` held."""
+        return RobotState(self.plant, self.sv, self.shadow)
 
     def all_answered(self, k: int) -> bool:
         """Lockstep: the selected controller answered tick k — and, with shadow trials, every
@@ -341,12 +321,6 @@ def rtt_stats(values: Iterable[float]) -> dict[str, float]:
         return round(1e3 * v[min(len(v) - 1, max(0, math.ceil(q * len(v)) - 1))], 3)
 
     return {"n": len(v), "p50": rank(0.5), "p99": rank(0.99), "max": round(1e3 * v[-1], 3)}
-
-
-def load_scenario_arg_dict(doc: dict[str, Any], overrides: list[str]) -> Any:
-    from zentrack.components.scenario import load_scenario
-
-    return load_scenario(doc, overrides)
 
 
 class Outputs:
@@ -438,13 +412,14 @@ def run_lockstep(r: Robot, out: Outputs, stop: threading.Event) -> bool:
             with r.cond:
                 r.wait_until(lambda k=k: r.all_answered(k) or stop.is_set(), r.lockstep_timeout)
                 r.note_lagging(k)
-                # a switch at tick k needs (and the wait got) the new controller's answer to k
-                fev = r.check_fallback(k)
                 if stop.is_set():
                     return False
-                rs, dec = end_tick(r.spec, RobotState(r.plant, r.sv, r.shadow), k, r.T)
+                # a fallback switch at tick k needs (and the wait got) the new controller's
+                # answer to k; then the decision, the shadow scores; the plant moves
+                rs, dec = decide_tick(r.spec, r.state(), k, r.T, r.gains)
+                rs = advance(r.spec, rs, dec, r.T)
                 r.sv, r.plant, r.shadow = rs.sv, rs.plant, rs.shadow
-            deferred = (k, tk, dec._replace(events=(*fev, *dec.events)) if fev else dec)
+            deferred = (k, tk, dec)
         return True
     finally:
         flush()
@@ -540,13 +515,12 @@ def run_realtime(
         out.put_pose(k, tk, p)
         with r.cond:
             r.wait_answer(k, ticker.due(k + 1), stop, after_gap)
-            now = r.now()
-            fev = r.check_fallback(k, now)
-            r.sv, dec = sup.decide(r.sv, r.safety, now, k, r.T)
-            r.shadow, sev = shd.score(r.shadow, r.safety, r.T, r.sv.selected, r.sv.latest, k, now)
+            # the lockstep tick's order (control/robot.py): fallback -> decide -> shadow, at now
+            rs, dec = decide_tick(r.spec, r.state(), k, r.T, r.gains, r.now())
+            r.sv, r.shadow = rs.sv, rs.shadow
         be.actuate(k, dec.v, dec.w)
         out.put_applied(k, tk, dec)
-        out.events(tk, [*fev, *dec.events, *sev])
+        out.events(tk, dec.events)
 
 
 __all__ = [

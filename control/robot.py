@@ -7,7 +7,9 @@ A tick k: :func:`start_tick` (a select that is due takes effect, the plant is me
 pose, or ``None`` for a drop-out); then either :func:`dropout_tick` (nothing was published:
 the base holds the command it applied last, over the tick) or, once the controllers answered,
 :func:`end_tick` (the supervisor decides on tick k's answers — selection, velocity and
-acceleration limits, timeout — and the plant moves under the decision for one period).  A
+acceleration limits, timeout — and the plant moves under the decision for one period).
+The robot process runs :func:`decide_tick` (fallback → decide → shadow) in both timing modes:
+lockstep then :func:`advance`s the plant, realtime hands the decision to its backend.  A
 robot with fallback rules calls :func:`fallback_tick` just before :func:`end_tick`: the rules
 may change the selection at tick k — only to a controller whose answer to tick k is in (in
 process every finite one is; over Zenoh the robot waits for the possible targets' answers
@@ -69,14 +71,23 @@ def fallback_rules(spec: RobotSpec, T: float) -> fb.Rules | None:
 
 
 def fallback_tick(
-    spec: RobotSpec, s: RobotState, k: int, T: float, gains: Mapping[str, fb.Gains]
+    spec: RobotSpec,
+    s: RobotState,
+    k: int,
+    T: float,
+    gains: Mapping[str, fb.Gains],
+    now: float | None = None,
 ) -> tuple[RobotState, tuple[tuple[str, str], ...]]:
     """The fallback rules on tick k's answers (``gains``: the controllers' ControllerStates,
-    latest per controller): (state, events — non-empty when the selection changed)."""
+    latest per controller; ``now``: None in lockstep, the robot's clock in realtime): (state,
+    events — non-empty when the selection changed)."""
     rules = fallback_rules(spec, T)
     if rules is None:
         return s, ()
-    sv, events = sup.fallback_lockstep(s.sv, spec.safety, rules, k, T, gains)
+    if now is None:
+        sv, events = sup.fallback_lockstep(s.sv, spec.safety, rules, k, T, gains)
+    else:
+        sv, events = sup.fallback_realtime(s.sv, spec.safety, rules, now, k, T, gains)
     return replace(s, sv=sv, shadow=fallback_trust(s.shadow, sv, events)), events
 
 
@@ -89,18 +100,56 @@ def fallback_trust(
     return st
 
 
+def _decide(
+    spec: RobotSpec, s: RobotState, k: int, T: float, now: float | None
+) -> tuple[RobotState, sup.Decision]:
+    """The supervisor's decision on tick k (lockstep: on tick k's answers; realtime: at
+    ``now``), then the candidates' scores (control/shadow.py; their Events join the
+    decision's).  The plant does not move."""
+    if now is None:
+        sv, dec = sup.decide_lockstep(s.sv, spec.safety, k, T)
+    else:
+        sv, dec = sup.decide(s.sv, spec.safety, now, k, T)
+    sh, sev = shd.score(s.shadow, spec.safety, T, sv.selected, sv.latest, k, now)
+    return replace(s, sv=sv, shadow=sh), dec._replace(events=dec.events + sev) if sev else dec
+
+
+def decide_tick(
+    spec: RobotSpec,
+    s: RobotState,
+    k: int,
+    T: float,
+    gains: Mapping[str, fb.Gains],
+    now: float | None = None,
+) -> tuple[RobotState, sup.Decision]:
+    """The robot's decision of tick k in both timing modes, in one order: the fallback rules
+    (:func:`fallback_tick`), the supervisor's decision, the shadow scores.  ``now``: None in
+    lockstep (tick k's answers), the robot's clock in realtime (a command's age decides).
+    The decision's events: the fallback's, the supervisor's, the shadow's.  The plant does
+    not move: lockstep then :func:`advance`s it; realtime hands the decision to the backend."""
+    s, fev = fallback_tick(spec, s, k, T, gains, now)
+    s, dec = _decide(spec, s, k, T, now)
+    return s, dec._replace(events=fev + dec.events) if fev else dec
+
+
+def advance(spec: RobotSpec, s: RobotState, dec: sup.Decision, T: float) -> RobotState:
+    """The plant moves under the decision for one period."""
+    return replace(s, plant=spec.plant.step(s.plant, dec.v, dec.w, T))
+
+
 def end_tick(spec: RobotSpec, s: RobotState, k: int, T: float) -> tuple[RobotState, sup.Decision]:
-    """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``), score
-    the candidates' answers (control/shadow.py; its Events join the decision's) and move the
-    plant under the decision for one period."""
-    sv, dec = sup.decide_lockstep(s.sv, spec.safety, k, T)
-    sh, sev = shd.score(s.shadow, spec.safety, T, sv.selected, sv.latest, k)
-    plant = spec.plant.step(s.plant, dec.v, dec.w, T)
-    return RobotState(plant, sv, sh), dec._replace(events=dec.events + sev) if sev else dec
+    """Decide on tick k's answers (already in ``s.sv`` through ``supervisor.on_cmd``; the
+    fallback rules, when the caller has them, already applied: :func:`fallback_tick`), score
+    the candidates' answers and move the plant under the decision for one period — what
+    :func:`decide_tick` then :func:`advance` do, without the fallback step."""
+    s, dec = _decide(spec, s, k, T, None)
+    return advance(spec, s, dec, T), dec
 
 
 __all__ = [
     "RobotState",
+    "advance",
+    "decide_tick",
     "dropout_tick",
     "end_tick",
     "fallback_rules",

@@ -339,23 +339,20 @@ def test_selecting_the_fallback_controller_ends_the_fallback() -> None:
 
 def _robot(tmp_path: Path, timing: str):  # type: ignore[no-untyped-def]
     """The launched robot's tick-loop state (components/tick_loop.py), without Zenoh."""
-    import argparse
     import logging
 
-    from zentrack.components.tick_loop import Robot
+    from zentrack.components.common import SessionConfig
+    from zentrack.components.robot_process import RobotProcessConfig, robots_of
 
     path = tmp_path / f"{timing}.toml"
     path.write_text(LAUNCHED.replace('timing = "lockstep"', f'timing = "{timing}"'))
-    args = argparse.Namespace(
-        robot="r1",
+    cfg = RobotProcessConfig(
+        session=SessionConfig(prefix="zt"),
+        robots=("r1",),
         scenario=str(path),
-        selected=None,
-        overrides=["lockstep_timeout=0.01"],
-        timing=None,
-        name=None,
-        prefix="zt",
+        overrides=("lockstep_timeout=0.01",),
     )
-    r = Robot(args, logging.getLogger("test_fallback"))
+    (r,) = robots_of(cfg, logging.getLogger("test_fallback"))
     r.alive = {"paper", "fl"}
     return r
 

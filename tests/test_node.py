@@ -261,32 +261,41 @@ def test_a_failure_before_the_run_still_closes_and_summarises(caplog) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _sim_args(**kw: Any) -> argparse.Namespace:
-    base = dict(
-        robot="r1",
-        scenario=None,
-        selected=None,
-        overrides=["duration=0.2", "lockstep_timeout=0.01"],
+def _sim_robot(component: str = "sim") -> tuple[Any, Any]:
+    """A standalone robot's config and Robot (the typed standalone scenario, 2 ticks shorter
+    than a second and a 10 ms lockstep wait: every tick times out)."""
+    import dataclasses
+
+    from zentrack.components.common import SessionConfig
+    from zentrack.components.robot_process import (
+        RobotProcessConfig,
+        robots_of,
+        standalone_scenario,
+    )
+
+    cfg = RobotProcessConfig(
+        session=SessionConfig(prefix=PREFIX),
+        robots=("r1",),
+        component=component,  # type: ignore[arg-type]
         timing="lockstep",
-        name=None,
-        prefix=PREFIX,
-        wait_for=[],
-        expect_selects=[],
         wait_timeout=1.0,
     )
-    return argparse.Namespace(**{**base, **kw})
+    sc = dataclasses.replace(
+        standalone_scenario(cfg.robots, None), duration=0.2, lockstep_timeout=0.01
+    )
+    (r,) = robots_of(cfg, LOG, sc)
+    return cfg, r
 
 
 def test_the_sim_node_publishes_its_run_between_its_token_and_done(capsys) -> None:
     """Lockstep without a controller: every tick times out; start, poses, Applied, done."""
-    from zentrack.components.sim import Robot, SimNode
+    from zentrack.components.sim import SimNode
 
-    args = _sim_args()
-    r = Robot(args, LOG)
+    cfg, r = _sim_robot()
     session = FakeSession()
     stop = FakeStop(is_set=False)
     try:
-        rc = serve(opened(session), PREFIX, LOG, lambda s, st: [SimNode(s, r, args, st, LOG)], stop)
+        rc = serve(opened(session), PREFIX, LOG, lambda s, st: [SimNode(s, r, cfg, st, LOG)], stop)
     finally:
         stop.event.set()  # ends the node's wake-up thread
     assert rc == 0
@@ -314,14 +323,13 @@ def test_the_sim_node_publishes_its_run_between_its_token_and_done(capsys) -> No
 
 def test_the_sim_node_that_is_not_ready_says_stopped_then_done(capsys) -> None:
     from zentrack.components.backend import Backend
-    from zentrack.components.sim import Robot, SimNode
+    from zentrack.components.sim import SimNode
 
     class NotReady(Backend):
         def prepare(self, stop: Any, timeout: float) -> str | None:
             return "no odometry"
 
-    args = _sim_args()
-    r = Robot(args, LOG, component="bridge")
+    cfg, r = _sim_robot("bridge")
     session = FakeSession()
     stop = FakeStop(is_set=False)
     try:
@@ -329,7 +337,7 @@ def test_the_sim_node_that_is_not_ready_says_stopped_then_done(capsys) -> None:
             opened(session),
             PREFIX,
             LOG,
-            lambda s, st: [SimNode(s, r, args, st, LOG, lambda s_, out: NotReady())],
+            lambda s, st: [SimNode(s, r, cfg, st, LOG, lambda s_, out: NotReady())],
             stop,
         )
     finally:
