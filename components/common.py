@@ -131,7 +131,9 @@ def add_common_args(
     )
 
 
-class SessionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class SessionConfig(
+    msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True
+):
     """A process's Zenoh session and key prefix, resolved once in ``main`` from the flags of
     :func:`add_common_args` (:func:`session_config`); what :func:`zenoh_config` and
     :func:`~zentrack.components.node.serve_nodes` take (no Namespace below ``main``).  A

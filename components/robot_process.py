@@ -78,7 +78,9 @@ def _d(text: str) -> msgspec.Meta:
     return msgspec.Meta(description=text)
 
 
-class RobotProcessConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class RobotProcessConfig(
+    msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True
+):
     """Everything a robot process needs, resolved once in ``main`` (from its flags:
     :func:`config_from_args`; from the launcher: ``--config-json``)."""
 

@@ -28,6 +28,8 @@ from typing import Any
 import msgspec
 
 from zentrack.components.backend import backends
+from zentrack.components.common import SessionConfig
+from zentrack.components.robot_process import RobotProcessConfig, config_json
 from zentrack.deploy.operator import LAUNCHER_NAME, LOGGER_NAME
 from zentrack.deploy.scenario import RobotScenario, Scenario, home, router_connect
 from zentrack.messages.wire import Keys, run_alive
@@ -128,11 +130,21 @@ class _Planner:
              "--log-level", self.ctx.log_level]  # fmt: skip
         return (["--robot", robot] if robot else []) + a
 
-    def auth(self, role: str, robot: str | None = None, name: str | None = None) -> list[str]:
+    def auth_path(self, role: str, robot: str | None = None, name: str | None = None) -> str | None:
         """``--secure``: the identity's client config (a file path; the password is inside)."""
         if self.ctx.security is None:
-            return []
-        return ["--zenoh-config", str(self.ctx.security.client_config_path(role, robot, name))]
+            return None
+        return str(self.ctx.security.client_config_path(role, robot, name))
+
+    def auth(self, role: str, robot: str | None = None, name: str | None = None) -> list[str]:
+        path = self.auth_path(role, robot, name)
+        return [] if path is None else ["--zenoh-config", path]
+
+    def session(self, zenoh_config: str | None) -> SessionConfig:
+        """A config-taking child's session: what :meth:`common`'s flags say."""
+        c = self.ctx
+        return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
+                             zenoh_config=zenoh_config, log_level=c.log_level)  # fmt: skip
 
     def add(self, where: str, kind: str, label: str, argv: list[str], **kw: Any) -> ProcessSpec:
         """A spec placed on the scenario host ``where`` ("" : the default one)."""
@@ -204,19 +216,27 @@ class _Planner:
         )  # fmt: skip
 
     def robot(self, group: list[RobotScenario], wait_for: list[str]) -> None:
+        """The group's robot process: ``sim`` for a backend that can step (sim, mujoco, a
+        physics plugin), else ``bridge <backend>`` — started with its whole config as one
+        argument, ``--config-json`` (components/robot_process.py)."""
         names = [r.name for r in group]
-        waits = [a for k in wait_for for a in ("--wait-for", k)]
-        if self.sc.timing == "lockstep":  # pre-stamped switches, see operator.arm_schedule
-            for r in group:
-                if r.switches:
-                    n_sw = str(len(r.switches))
-                    waits += ["--expect-selects", f"{r.name}={n_sw}" if len(group) > 1 else n_sw]
         r = group[0]
-        # a backend that can step (sim, mujoco, a physics plugin) runs in the sim process
         kind = "sim" if backends()[r.backend].steppable else "bridge"
+        # lockstep: the pre-stamped switches it waits for (see operator.arm_schedule)
+        lockstep = self.sc.timing == "lockstep"
+        cfg = RobotProcessConfig(
+            session=self.session(self.auth_path("robot", r.name)),
+            robots=tuple(names),
+            component=kind,
+            backend=None if kind == "sim" else r.backend,
+            name=r.name,
+            scenario=self.scen,
+            timing=self.sc.timing,
+            wait_for=tuple(wait_for),
+            expect_selects={x.name: len(x.switches) for x in group if lockstep and x.switches},
+        )
         argv = [kind] if kind == "sim" else [kind, r.backend]
-        argv += ["--scenario", self.scen, *self.common(",".join(names), r.name)]
-        argv += [*self.auth("robot", r.name), *waits]
+        argv += ["--config-json", config_json(cfg)]
         self.add(
             r.host, kind, f"{_label(group)}/{kind}", argv, robots=tuple(names),
             tokens=tuple(Keys(n, self.prefix).alive(kind, n) for n in names),

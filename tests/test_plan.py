@@ -12,6 +12,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
 from zentrack.deploy.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
 from zentrack.deploy.scenario import Scenario, home, load_scenario
 from zentrack.messages.wire import Keys, run_alive
@@ -44,6 +45,11 @@ start_at = 2.0
 """
 
 
+def robot_config(s: ProcessSpec) -> RobotProcessConfig:
+    """A robot process's config: the one argument after ``--config-json``."""
+    return decode_config(s.argv[s.argv.index("--config-json") + 1])
+
+
 def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
     """What every plan must hold: the router first; one logger, on the logger's host; per robot
     one trajectory, every controller and one robot process, with the wire's keys; a remote
@@ -62,7 +68,12 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
         assert (s.argv == ()) == s.remote, s.label
         if not s.remote:
             assert s.argv[0] == s.kind, s.label
-            if s.kind not in ("router", "logger", "view"):
+            if s.kind in ROBOT_KINDS:  # one argument: the robot process's whole config
+                cfg = robot_config(s)
+                assert cfg.robots == s.robots and cfg.component == s.kind, s.label
+                assert s.argv[1:] == ((s.kind != "sim") * (cfg.backend,) + (
+                    "--config-json", config_json(cfg))), s.label  # fmt: skip
+            elif s.kind not in ("router", "logger", "view"):
                 assert s.argv[s.argv.index("--robot") + 1] == ",".join(s.robots), s.label
     for r in sc.robots:
         k = Keys(r.name, p)
@@ -88,7 +99,7 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
             assert s.start_at == c.start_at and s.restart == c.restart
             assert s.host == (home(sc, c.host) if host else None)
             if s.start_at is None and not robot.remote:  # the robot waits for it
-                assert s.tokens[j] in robot.argv
+                assert s.tokens[j] in robot_config(robot).wait_for
             if not s.remote:
                 assert s.argv[s.argv.index("--controller-name") + 1] == c.name
                 assert s.argv[s.argv.index("--law") + 1] == c.law
@@ -109,10 +120,10 @@ def test_plan_of_hotswap_expects_its_switches_in_lockstep() -> None:
     """hotswap.toml is realtime (no --expect-selects); in lockstep the sim expects both."""
     sc = load_scenario(DEPLOY / "hotswap.toml")
     (sim,) = [s for s in plan(sc, "") if s.kind == "sim"]
-    assert "--expect-selects" not in sim.argv
+    assert robot_config(sim).expect_selects == {}
     sc = load_scenario(DEPLOY / "hotswap.toml", ["timing=lockstep"])
     (sim,) = [s for s in plan(sc, "") if s.kind == "sim"]
-    assert sim.argv[sim.argv.index("--expect-selects") + 1] == "2"
+    assert robot_config(sim).expect_selects == {"r1": 2}
 
 
 def test_plan_across_two_hosts() -> None:
