@@ -51,6 +51,8 @@ from zentrack.components.scenario import (
     ControllerScenario,
     RobotScenario,
     Scenario,
+    load_scenario,
+    scenario_to_dict,
     validate,
 )
 from zentrack.components.tick_loop import Outputs, Robot, rtt_stats, run_lockstep, run_realtime
@@ -245,14 +247,14 @@ def standalone_scenario(robots: tuple[str, ...], selected: str | None) -> Scenar
 
 
 def scenario_of(cfg: RobotProcessConfig) -> Scenario:
-    """The process's scenario: its file with the overrides (loaded once), or the standalone
-    one (``--set`` needs a file)."""
+    """The process's scenario, once: its file with the overrides, or the standalone one —
+    with ``--set`` overrides applied by the scenario's own override rules (the one place a
+    typed scenario goes back through them: an override is a path into its table)."""
     if cfg.scenario:
         sc: Scenario = load_scenario_arg(cfg.scenario, cfg.overrides)
         return sc
-    if cfg.overrides:
-        raise ValueError(f"--set {cfg.overrides[0]}: needs --scenario FILE (standalone robot)")
-    return standalone_scenario(cfg.robots, cfg.selected)
+    sc = standalone_scenario(cfg.robots, cfg.selected)
+    return load_scenario(scenario_to_dict(sc), cfg.overrides) if cfg.overrides else sc
 
 
 def robots_of(cfg: RobotProcessConfig, log: Any, sc: Scenario | None = None) -> list[Robot]:

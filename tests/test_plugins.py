@@ -155,13 +155,16 @@ params = { k0 = 0.4, k1 = 0.8 }
 """
 
 
-def install(site: Path, entry_points: str = ENTRY_POINTS) -> dict[str, str]:
+def install(
+    site: Path, entry_points: str = ENTRY_POINTS, module: str = "zt_demo", source: str = PLUGIN
+) -> dict[str, str]:
     """The plugin, laid out as pip installs it, in ``site``; the environment that sees it."""
-    (site / "zt_demo").mkdir(parents=True)
-    (site / "zt_demo" / "__init__.py").write_text(PLUGIN)
-    info = site / "zt_demo-0.1.0.dist-info"
+    (site / module).mkdir(parents=True)
+    (site / module / "__init__.py").write_text(source)
+    dist = module.replace("_", "-")
+    info = site / f"{module}-0.1.0.dist-info"
     info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: zt-demo\nVersion: 0.1.0\n")
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 0.1.0\n")
     (info / "entry_points.txt").write_text(entry_points)
     return {**os.environ, "PYTHONPATH": str(site)}
 
@@ -298,3 +301,53 @@ def test_a_plugin_backend_drives_its_robot(procs, rt, tmp_path) -> None:
     assert "robots[0].backend_options.gain: must be a number > 0" in chk.text, chk.text
     unknown = procs.start(rt.zentrack_argv("simulate", str(sc)))  # without the plugin
     assert unknown.wait(60) == 2 and "robots[0].backend: one of" in unknown.text, unknown.text
+
+
+def _worked_example(rt) -> tuple[str, str, str]:
+    """docs/extending.md's worked example as written there: the plugin's module, its entry
+    point (as ``entry_points.txt``) and the scenario — its section's three fenced blocks."""
+    import re
+    import tomllib
+
+    text = (rt.REPO / "docs" / "extending.md").read_text()
+    section = text.split("### Worked example", 1)[1].split("\n### ", 1)[0]
+    module, entry, scenario = re.findall(r"```(?:python|toml)\n(.*?)```", section, re.S)
+    eps = tomllib.loads(entry)["project"]["entry-points"]
+    entry_points = "".join(
+        f"[{group}]\n" + "".join(f"{k} = {v}\n" for k, v in names.items())
+        for group, names in eps.items()
+    )
+    return module, entry_points, scenario
+
+
+def test_the_documented_steppable_backend_runs_in_lockstep(procs, rt, tmp_path) -> None:
+    """The worked example of docs/extending.md — a backend in one file with a ``plant`` plus
+    its entry point — runs in process (``simulate``) and launched in lockstep, the robot in
+    the ``zentrack sim`` process stepping the plugin's plant: the two agree (lockstep equals
+    simulate for a plugin backend too)."""
+    module, entry_points, scenario = _worked_example(rt)
+    env = install(tmp_path / "site", entry_points, "zt_lag", module)
+    sc = rt.write_scenario(tmp_path / "lag.toml", scenario)
+    sim = procs.start(rt.zentrack_argv("simulate", str(sc), "--json"), env=env)
+    assert sim.wait(60) == 0, sim.text
+    want = json.loads(sim.text)[0]
+    out = tmp_path / "run"
+    lc = procs.start(
+        rt.zentrack_argv(
+            "launch", str(sc), "--lockstep", "--out", str(out), "--port", str(rt.free_port())
+        ),
+        env=env,
+    )
+    assert lc.wait(120) == 0, lc.text[-4000:]
+    summaries = json.loads((out / "summaries.json").read_text())
+    robot = next(s for s in summaries if s.get("robot") == "r1" and s["component"] == "sim")
+    assert robot["completed"] and robot["timing"] == "lockstep" and robot["lag_tau"] == 0.3
+    an = procs.start(rt.zentrack_argv("analyze", str(out / "run.mcap"), "--json"), env=env)
+    assert an.wait(120) == 0, an.text
+    got = next(r for r in json.loads(an.text[an.text.index("[") :]) if r["robot"] == "r1")
+    for m in ("iae", "ise", "rms", "max", "final", "tv_v", "tv_w"):
+        assert abs(got[m] - want[m]) <= 1e-9 * max(1.0, abs(want[m])), (m, got[m], want[m])
+    ideal = procs.start(rt.zentrack_argv("simulate", str(sc), "--json",
+                                         "--set", "robots.0.backend=sim"), env=env)  # fmt: skip
+    assert ideal.wait(60) == 0, ideal.text
+    assert json.loads(ideal.text)[0]["iae"] != want["iae"], "the lagging plant was stepped"
