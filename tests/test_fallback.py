@@ -545,3 +545,40 @@ def test_the_study_sentence_is_computed_by_simulate() -> None:
     assert set(facts["fired"]) <= set(robot.fallback.when) and facts["fired"]
     assert facts["with"]["final"] < facts["with"]["max"] < facts["without"]["max"]
     assert facts["without"]["final"] > facts["with"]["final"]
+
+
+def test_both_timing_modes_decide_in_one_order(tmp_path) -> None:
+    """``control/robot.decide_tick`` is the tick's decision in both timing modes: fallback,
+    then the supervisor, then the shadow scores.  Lockstep (``now`` None) then ``advance`` is
+    what ``zentrack simulate`` runs (``fallback_tick`` then ``end_tick``); realtime (``now``)
+    takes the same order — the realtime shell no longer orders it by hand."""
+    from zentrack.control import shadow as shd
+    from zentrack.control.robot import (
+        RobotState,
+        advance,
+        decide_tick,
+        end_tick,
+        fallback_tick,
+    )
+    from zentrack.control.spec import initial_pose
+
+    path = tmp_path / "fallback.toml"
+    path.write_text(LAUNCHED)
+    sc = load_scenario(path)
+    spec, k = sc.robots[0], 0
+    sv = sup.init("paper")
+    for c in ("paper", "fl"):
+        sv = sup.on_cmd(sv, c, 0.1, 0.0, k, 0.0)
+    s = RobotState(spec.plant.init(initial_pose(spec), 0), sv, shd.init(spec.shadow, "paper"))
+    gains = {"paper": fb.Gains(k, 2.0, 0.0, 20.0, 20.0)}  # |kx| > 10, rho > 1: fall back
+    a, dec = decide_tick(spec, s, k, sc.T, gains)
+    b, fev = fallback_tick(spec, s, k, sc.T, gains)
+    b, dec_b = end_tick(spec, b, k, sc.T)
+    assert [kind for kind, _ in fev] == ["fallback"] and dec.selected == "fl"
+    assert dec.events == fev + dec_b.events and dec._replace(events=()) == dec_b._replace(events=())
+    stepped = advance(spec, a, dec, sc.T)
+    assert (stepped.sv, stepped.shadow) == (b.sv, b.shadow)
+    assert spec.plant.measure(stepped.plant) == spec.plant.measure(b.plant)
+    r, rdec = decide_tick(spec, s, k, sc.T, gains, now=0.05)
+    assert rdec.events[: len(fev)] == fev and rdec.selected == "fl"
+    assert r.plant is s.plant, "realtime: the backend moves the robot, not the decision"
