@@ -8,11 +8,13 @@ subclass of this plus a :class:`BackendKind` — built in, or from another packa
 ``zentrack.backends`` entry point group (docs/extending.md).
 
 Lockstep is a capability a backend declares: a kind with a ``plant`` factory (``sim``: the
-analytic plant of control/plant.py; ``mujoco``: a MuJoCo model, zentrack.physics) gives a
-:class:`~zentrack.control.plant.Plant` the robot tick steps, so it runs in the ``zentrack sim``
-process in lockstep and realtime, and in process under ``zentrack simulate``.  A kind without
-one (``ros2``, most plugins) drives a robot in realtime only, in the ``zentrack bridge <name>``
-process the launcher starts for it.
+analytic plant of control/plant.py; ``mujoco``: a MuJoCo model, zentrack.physics; a plugin's)
+gives a :class:`~zentrack.control.plant.Plant` the robot tick steps, so it runs in lockstep
+and realtime (its realtime backend: that plant under the loop, unless the kind has a
+``make``), and in process under ``zentrack simulate``.  A kind without one (``ros2``, a
+plugin driving a robot) runs in realtime only.  Every kind runs in the one robot process
+(components/robot_process.py): ``zentrack sim`` for a kind that steps, ``zentrack bridge
+<name>`` for the others (a worked example: docs/extending.md).
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
 """``zentrack bridge ros2 --scenario FILE --robot r1 [--transport …]``: a real ROS 2 robot as a
 zentrack robot component, drop-in for ``zentrack sim``.
 
-It is the simulator's process with the plant swapped for the robot (components/sim.py's
-:func:`run_robot`, components/tick_loop.py's realtime loop, the same safety layer and selection): it publishes Pose,
+It is the one robot process (components/robot_process.py: its config, :func:`run`; the
+realtime loop of components/tick_loop.py, the same safety layer and selection) on the ROS 2
+backend this module holds (:class:`RosRobot`, built by the ``ros2`` kind of
+components/backend.py; a plugin's kind runs as ``zentrack bridge KIND``): it publishes Pose,
 Applied and Events, subscribes ``cmd/*`` and ``select``, and on the ROS side subscribes
 ``nav_msgs/msg/Odometry`` (default ``odom``) and publishes ``geometry_msgs/msg/Twist``
 (default ``cmd_vel``).  At each tick (1/T on the drift-free ticker) the latest odometry is

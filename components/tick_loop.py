@@ -3,10 +3,11 @@
 :class:`Robot` is the state shared between the tick loop and Zenoh's callback threads (the
 scenario's robot, its plant, the safety layer's state, pending selects); :class:`Outputs` is
 what it publishes (Pose, Applied, Events); :func:`run_lockstep` and :func:`run_realtime` are
-the loops (timing: components/sim.py, docs/runtime.md), :class:`PlantBackend` the simulated
-plant under the realtime loop.  The process around them — subscribers, token, waits, ``done``,
-summary — is :class:`~zentrack.components.sim.SimNode` on the Node context
-(components/node.py); the ROS 2 bridge runs the same loop over its own backend.
+the loops (timing: docs/runtime.md), :class:`PlantBackend` the simulated
+plant under the realtime loop.  Both loops decide a tick with control/robot.py's
+``decide_tick`` (fallback → decide → shadow).  The process around them — subscribers, token,
+waits, ``done``, summary — is :class:`~zentrack.components.robot_process.SimNode` on the Node
+context (components/node.py), for every backend.
 """
 
 from __future__ import annotations

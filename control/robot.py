@@ -1,6 +1,6 @@
 """One lockstep robot tick, pure: the robot side of a tick that ``zentrack simulate``
 (:func:`zentrack.control.simulate.simulate_robot`) and the robot process in lockstep
-(``components/sim.py``) both run, so a launched lockstep run equals the in-process one by
+(``components/robot_process.py``) both run, so a launched lockstep run equals the in-process one by
 construction, not only by test.
 
 A tick k: :func:`start_tick` (a select that is due takes effect, the plant is measured: a

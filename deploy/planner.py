@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import msgspec
 
@@ -221,7 +221,7 @@ class _Planner:
         argument, ``--config-json`` (components/robot_process.py)."""
         names = [r.name for r in group]
         r = group[0]
-        kind = "sim" if backends()[r.backend].steppable else "bridge"
+        kind: Literal["sim", "bridge"] = "sim" if backends()[r.backend].steppable else "bridge"
         # lockstep: the pre-stamped switches it waits for (see operator.arm_schedule)
         lockstep = self.sc.timing == "lockstep"
         cfg = RobotProcessConfig(

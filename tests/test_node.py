@@ -289,7 +289,7 @@ def _sim_robot(component: str = "sim") -> tuple[Any, Any]:
 
 def test_the_sim_node_publishes_its_run_between_its_token_and_done(capsys) -> None:
     """Lockstep without a controller: every tick times out; start, poses, Applied, done."""
-    from zentrack.components.sim import SimNode
+    from zentrack.components.robot_process import SimNode
 
     cfg, r = _sim_robot()
     session = FakeSession()
@@ -323,7 +323,7 @@ def test_the_sim_node_publishes_its_run_between_its_token_and_done(capsys) -> No
 
 def test_the_sim_node_that_is_not_ready_says_stopped_then_done(capsys) -> None:
     from zentrack.components.backend import Backend
-    from zentrack.components.sim import SimNode
+    from zentrack.components.robot_process import SimNode
 
     class NotReady(Backend):
         def prepare(self, stop: Any, timeout: float) -> str | None:
