@@ -1,7 +1,7 @@
 """The conformance kit's pure half (``zentrack certify``): the scenarios a controller is driven
 through, the malformed inputs it is fed, and the checks on what it answered.
 
-No I/O here: :mod:`zentrack.deploy.certify` starts the controller, drives the runs over Zenoh
+No I/O here: :mod:`zentrack.deploy.tools.certify` starts the controller, drives the runs over Zenoh
 and fills one :class:`RunRecord` per run; the functions below turn records into verdicts, so
 they can be tested on hand-made command series.  docs/certify.md says what each check means.
 
@@ -249,7 +249,7 @@ def tail_lines(raw: bytes, n: int = TAIL_LINES) -> list[str]:
 
 @dataclass
 class RunRecord:
-    """What the harness saw in one run (filled by deploy/certify.py)."""
+    """What the harness saw in one run (filled by deploy/tools/certify.py)."""
 
     path: str
     run: str

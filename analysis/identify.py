@@ -1,4 +1,4 @@
-"""Plant identification from a log (pure numpy; the CLI is ``deploy/identify_cmd.py``;
+"""Plant identification from a log (pure numpy; the CLI is ``deploy/tools/identify_cmd.py``;
 docs/replay.md "Identification").
 
 Input: one robot's Applied commands (what the robot executed — after selection, deadman and

@@ -1,6 +1,6 @@
 """Introspection of a live run, pure: what ``zentrack echo`` / ``hz`` / ``top`` compute from the
 samples they receive (made-up times and messages in the tests; the Zenoh session, ``/proc``
-and the clock are the shell's, ``deploy/introspect.py``).
+and the clock are the shell's, ``deploy/tools/introspect.py``).
 
 - :func:`resolve_key` / :func:`short_key`: ``r1/pose`` ↔ ``zentrack/r1/pose`` (through
   ``messages/wire.py``); :func:`format_message` / :func:`message_json`: one line per message.

@@ -1,5 +1,5 @@
 """Replay and what-if from a log (pure: a :class:`~zentrack.analysis.log.RunLog` in, arrays and
-plain tables out; the CLI is ``deploy/replay_cmd.py``; docs/replay.md).
+plain tables out; the CLI is ``deploy/tools/replay_cmd.py``; docs/replay.md).
 
 **Open loop** (:func:`open_loop`): the logged poses and references of one robot, tick by tick,
 through a law — the logged controller's own (its parameters from the log's scenario, as the

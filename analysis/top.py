@@ -1,7 +1,7 @@
 """``zentrack top``'s table, pure: the launcher's run folder (``result.json``: label, kind,
 robots, pid, restarts) joined with the liveliness tokens seen, the keys each component publishes
 (:class:`~zentrack.analysis.live.Observer`), CPU and RSS from ``/proc`` texts
-(:func:`parse_stat`, :func:`parse_status`; the shell reads them, ``deploy/introspect.py``).
+(:func:`parse_stat`, :func:`parse_status`; the shell reads them, ``deploy/tools/introspect.py``).
 """
 
 from __future__ import annotations

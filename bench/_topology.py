@@ -27,7 +27,7 @@ from bench._common import Proc, Router, stop_all, zentrack_argv
 
 
 def launcher_available() -> bool:
-    return importlib.util.find_spec("zentrack.deploy.launcher") is not None
+    return importlib.util.find_spec("zentrack.deploy.launch.launcher") is not None
 
 
 def analyze_available() -> bool:

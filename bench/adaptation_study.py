@@ -17,7 +17,7 @@ In process (the pure core: ``control/``), no Zenoh.  What it does, every number 
    (the best kx = ky of the grid for that very cell, which no fixed design could know).
 4. IAE over 25 s (the project's definition, analysis/metrics.py: ρ from the measured pose);
    on noisy plants over ``--seeds`` seeds: mean with a 95 % t-interval, and the paired
-   difference gainadapt − tuned fixed per seed (deploy/study/stats.py).
+   difference gainadapt − tuned fixed per seed (deploy/experiments/study/stats.py).
 
 The tick loop is ``simulate_robot``'s (start_tick → trajectory → controller → supervisor →
 end_tick); with a constant gain it is checked against ``simulate_robot`` to 0 before the study.
@@ -54,7 +54,7 @@ from zentrack.control.simulate import (
     simulate_robot,
 )
 from zentrack.control.trajectories import default_trajectory, sample
-from zentrack.deploy.study.stats import mean_ci, paired
+from zentrack.deploy.experiments.study.stats import mean_ci, paired
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_SWEEP = REPO / "deploy" / "sweeps" / "paper.toml"

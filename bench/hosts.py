@@ -175,8 +175,8 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     if why is not None:
         raise RuntimeError(why)
     from zentrack.analysis.metrics import result_row
-    from zentrack.deploy.scenario import load_scenario
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.components.scenario import load_scenario
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     duration = 8.0 if opts.quick else 20.0
     sc = load_scenario(SCENARIO, [f"duration={duration:g}"])

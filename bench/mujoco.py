@@ -25,7 +25,7 @@ REPEAT = 5
 
 
 def _best(sc: Any, r: Any, n: int) -> tuple[float, Any]:
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     simulate_one(sc, r)  # warm-up: the model compiled, the caches filled
     best, res = float("inf"), None
@@ -37,8 +37,8 @@ def _best(sc: Any, r: Any, n: int) -> tuple[float, Any]:
 
 
 def run(opts: argparse.Namespace) -> dict[str, Any]:
-    from zentrack.deploy.scenario import load_scenario
-    from zentrack.deploy.simulate_cmd import result_metrics
+    from zentrack.components.scenario import load_scenario
+    from zentrack.deploy.experiments.simulate_cmd import result_metrics
 
     n = 2 if opts.quick else REPEAT
     rows = {}

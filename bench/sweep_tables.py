@@ -1,6 +1,6 @@
 """``python -m bench.sweep_tables A B``: two finished sweep folders of the same sweep (e.g. the
 default in-process run and a ``--through-processes`` run), cell by cell: the status and every
-metric within the verification tolerance (``zentrack.deploy.sweep.crosscheck.compare_tables``).
+metric within the verification tolerance (``zentrack.deploy.experiments.sweep.crosscheck.compare_tables``).
 Prints the cells compared, the largest difference, each disagreement; exit 1 on any."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from zentrack.deploy.sweep import load_results
-from zentrack.deploy.sweep.crosscheck import compare_tables
+from zentrack.deploy.experiments.sweep import load_results
+from zentrack.deploy.experiments.sweep.crosscheck import compare_tables
 
 
 def main(argv: list[str] | None = None) -> int:

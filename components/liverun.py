@@ -1,7 +1,7 @@
 """The live tools' link to a launched run (``select``, ``echo``, ``hz``, ``top``, ``view``).
 
 A launch records its router's endpoint in its run folder (``router.json``, written by the
-launcher once the router is ready: deploy/runfiles.py).  ``--run DIR`` connects there; inside
+launcher once the router is ready: deploy/launch/runfiles.py).  ``--run DIR`` connects there; inside
 a run folder (the current directory holds ``router.json``) that is the default; ``--connect``
 always wins.  With none of them (and no ``--listen``/``--zenoh-config``/``--scouting``) there
 is nothing to connect to: an error, not a session that hears nothing.

@@ -379,7 +379,7 @@ class View:
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="zentrack view", description=__doc__.split("\n\n")[0])
     add_live_args(ap, name=True)
-    # the launcher's view child (deploy/children.py, its common flags) still passes --timing:
+    # the launcher's view child (deploy/launch/children.py, its common flags) still passes --timing:
     # parsed, hidden and unused until it stops passing it
     ap.add_argument("--timing", help=argparse.SUPPRESS)
     ap.add_argument(

@@ -199,7 +199,7 @@ def logger_sync_all(prefix: str = DEFAULT_PREFIX) -> str:
 
 def run_record(prefix: str) -> str:
     """The logger's queryable through which a host without the logger hands over what its
-    components published (deploy/launcher.py, the record hand-over; docs/deployment.md)."""
+    components published (deploy/launch/launcher.py, the record hand-over; docs/deployment.md)."""
     return f"{check_prefix(prefix)}/{RUN_CHUNK}/record"
 
 

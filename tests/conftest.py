@@ -360,7 +360,7 @@ def check_robot(log: Any, sc: Any, robot: str, tol: float = 1e-9) -> dict[str, A
     drop-out tick publishes nothing, in both)."""
     import numpy as np
 
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
     from zentrack.messages.wire import Applied, Pose
 
     res = simulate_one(sc, sc.robot(robot))

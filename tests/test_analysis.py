@@ -28,8 +28,8 @@ from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_me
 from zentrack.analysis.pieces import NotOneRun, Piece, folder_files, missing_pieces, order_pieces
 from zentrack.analysis.report import analyze_run, jsonable, render_report
 from zentrack.analysis.simlog import sim_messages
-from zentrack.deploy.scenario import load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
+from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 from zentrack.messages.logfile import McapLog, Split
 from zentrack.messages.wire import (
     LOG_METADATA_RUN,
@@ -422,8 +422,8 @@ def test_metrics_of_a_run_whose_selected_controller_never_answered() -> None:
     import math
 
     from zentrack.analysis.metrics import result_row
-    from zentrack.deploy.scenario import load_scenario
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.components.scenario import load_scenario
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "deploy" / "hotswap.toml")
     res = simulate_one(sc, sc.robots[0])

@@ -34,8 +34,8 @@ from zentrack.components.bridge_options import (
     resolve_topic,
 )
 from zentrack.components.common import parse_summaries
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose, integrate_arc
-from zentrack.deploy.scenario import ScenarioError, load_scenario
 from zentrack.messages import ros2 as cdr
 from zentrack.messages.wire import Event, Keys, Pose
 
@@ -209,7 +209,7 @@ def test_core_install_needs_no_rclpy_and_says_which_extra() -> None:
     transport fails with an error naming the extra (exit 2)."""
     code = (
         "import sys\n"
-        "import zentrack.components.bridge, zentrack.deploy.launcher\n"
+        "import zentrack.components.bridge, zentrack.deploy.launch.launcher\n"
         "assert 'rclpy' not in sys.modules, 'rclpy imported'\n"
         "sys.modules['rclpy'] = None  # as if the ros2 extra were not installed\n"
         "from zentrack.components.bridge import main\n"

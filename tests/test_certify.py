@@ -15,7 +15,7 @@ import pytest
 from zentrack.analysis import certify as ck
 from zentrack.control.laws import RefIn
 from zentrack.control.limits import LimitParams
-from zentrack.deploy import certify as cli
+from zentrack.deploy.tools import certify as cli
 from zentrack.messages.wire import Keys, Pose, Reference, Twist, WireError, decode, encode
 
 SCRIPT = Path(__file__).parent / "data" / "certify_controller.py"

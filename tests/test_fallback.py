@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.control import fallback as fb
 from zentrack.control import supervisor as sup
 from zentrack.control.limits import limit
-from zentrack.deploy.scenario import ScenarioError, load_scenario
-from zentrack.deploy.simulate_cmd import simulate_one
+from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
 DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
 T = 0.1
@@ -537,8 +537,8 @@ def test_launched_fallback_equals_simulate_twice(launch, rt, tmp_path) -> None:
 
 
 def test_the_study_sentence_is_computed_by_simulate() -> None:
-    from zentrack.deploy.study import numbers as nb
-    from zentrack.deploy.study import render as rd
+    from zentrack.deploy.experiments.study import numbers as nb
+    from zentrack.deploy.experiments.study import render as rd
 
     facts = nb.fallback_facts(rd.FALLBACK_SCENARIO)
     sc = load_scenario(rd.FALLBACK_SCENARIO)

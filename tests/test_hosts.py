@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from zentrack.deploy.scenario import ScenarioError, load_scenario
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.messages.wire import alive_all
 
 pytestmark = pytest.mark.integration
@@ -93,7 +93,7 @@ def test_scenario_hosts_are_checked() -> None:
             ["robots.0.host=robot"],
         )
     sc = load_scenario(SCENARIO)
-    from zentrack.deploy.scenario import home, router_connect
+    from zentrack.components.scenario import home, router_connect
 
     assert home(sc, sc.robots[0].host) == "robot"
     assert home(sc, sc.robots[0].controllers[0].host) == "ws"  # default_host
@@ -459,7 +459,7 @@ def test_partition_over_the_end_that_never_heals_ends_both_hosts_naming_the_loss
     line naming the host it lost and the robot not done; the robot host holds its record
     RECORD_HOLD, then writes it to its run folder's record.mcap and exits 1 naming the host it
     lost.  Between the two files every message the robot published is there."""
-    from zentrack.deploy.launcher import PEER_LOST
+    from zentrack.deploy.launch.launcher import PEER_LOST
 
     flags = ("--set", "timing=realtime", "--set", "duration=16")
     with rt.two_hosts("n") as hosts:
@@ -610,7 +610,7 @@ def test_realtime_across_hosts_tracks_like_one_host(across, launch, rt, tmp_path
 
 
 def test_pose_watch_reports_silence_and_its_end() -> None:
-    from zentrack.deploy.operator import PoseWatch
+    from zentrack.deploy.launch.operator import PoseWatch
 
     w = PoseWatch(silent_after=0.5)
     assert w.on_pose("r1", 10.0, 4.0, 40) is None

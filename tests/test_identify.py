@@ -21,11 +21,11 @@ from zentrack.analysis.identify import IdentifyError, identify
 from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import ReplayError, closed_loop, load_plant_table, path_error
 from zentrack.analysis.simlog import sim_messages
+from zentrack.components.scenario import load_scenario, scenario_to_dict
 from zentrack.control.plant import PlantParams
-from zentrack.deploy.identify_cmd import main as identify_main
-from zentrack.deploy.identify_cmd import toml_text
-from zentrack.deploy.scenario import load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import simulate_scenario
+from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
+from zentrack.deploy.tools.identify_cmd import main as identify_main
+from zentrack.deploy.tools.identify_cmd import toml_text
 from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import TOPIC_APPLIED, Applied, Event, Keys, Pose, encode, parse_key
 

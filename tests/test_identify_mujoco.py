@@ -21,11 +21,11 @@ from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import closed_loop, open_loop, path_error
 from zentrack.analysis.replay_report import report
 from zentrack.analysis.simlog import sim_messages
+from zentrack.components.scenario import load_scenario, scenario_to_dict
 from zentrack.control.plant import PlantParams
-from zentrack.deploy.identify_cmd import main as identify_main
-from zentrack.deploy.replay_cmd import main as replay_main
-from zentrack.deploy.scenario import load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import simulate_scenario
+from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
+from zentrack.deploy.tools.identify_cmd import main as identify_main
+from zentrack.deploy.tools.replay_cmd import main as replay_main
 from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import encode
 

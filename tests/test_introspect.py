@@ -346,7 +346,7 @@ def test_proc_texts_parse() -> None:
 def test_the_introspection_is_read_only() -> None:
     """No publisher, no token, no put: an observer changes nothing a run does."""
     for path in (
-        ROOT / "deploy" / "introspect.py",
+        ROOT / "deploy" / "tools" / "introspect.py",
         ROOT / "analysis" / "live.py",
         ROOT / "analysis" / "top.py",
     ):
@@ -359,10 +359,11 @@ def test_the_introspection_is_read_only() -> None:
 
 
 def test_the_commands_are_dispatched() -> None:
-    from zentrack.deploy import cli, introspect
+    from zentrack.deploy import cli
+    from zentrack.deploy.tools import introspect
 
     for cmd, fn in (("echo", "echo_main"), ("hz", "hz_main"), ("top", "top_main")):
-        assert cli.COMMANDS[cmd][0] == f"zentrack.deploy.introspect:{fn}"
+        assert cli.COMMANDS[cmd][0] == f"zentrack.deploy.tools.introspect:{fn}"
         assert callable(getattr(introspect, fn))
     assert "echo" in cli.usage()
     assert cli.main(["echo", "r1/nope"]) == 2, "a bad key: exit 2 before any session"

@@ -27,7 +27,7 @@ from zentrack.control.simulate import (
     translated,
 )
 from zentrack.control.trajectories import default_trajectory
-from zentrack.deploy.simulate_cmd import result_metrics
+from zentrack.deploy.experiments.simulate_cmd import result_metrics
 
 K = {"kx": 2.0, "ky": 2.0}
 

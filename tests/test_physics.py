@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from zentrack.components.backend import backends, stepping
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose
-from zentrack.deploy.scenario import ScenarioError, load_scenario
-from zentrack.deploy.simulate_cmd import result_metrics, simulate_one
+from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_one
 from zentrack.physics.mujoco_plant import MujocoPlant
 from zentrack.physics.options import parse_options
 

@@ -1,4 +1,4 @@
-"""The process graph as data (deploy/planner.py): what ``plan(scenario, host)`` holds for the
+"""The process graph as data (deploy/launch/planner.py): what ``plan(scenario, host)`` holds for the
 shipped scenarios, ``zentrack launch --plan [--json]``, and that a real launch starts exactly
 the planned processes with the planned command lines."""
 
@@ -12,8 +12,8 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from zentrack.deploy.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
-from zentrack.deploy.scenario import Scenario, home, load_scenario
+from zentrack.components.scenario import Scenario, home, load_scenario
+from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
 from zentrack.messages.wire import Keys, run_alive
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"

@@ -10,6 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose
 from zentrack.control.plant import (
     THETA_SETS,
@@ -22,7 +23,6 @@ from zentrack.control.plant import (
     plant_step,
 )
 from zentrack.control.simulate import simulate_robot
-from zentrack.deploy.scenario import ScenarioError, load_scenario
 
 T = 0.1
 
@@ -184,8 +184,8 @@ def test_a_bad_event_fails_at_load_naming_the_field(events, where) -> None:
 
 
 def test_the_drift_sweep_carries_its_events_into_its_scenarios() -> None:
-    from zentrack.deploy.sweep.grid import plan, robot_table
-    from zentrack.deploy.sweep.spec import load_sweep
+    from zentrack.deploy.experiments.sweep.grid import plan, robot_table
+    from zentrack.deploy.experiments.sweep.spec import load_sweep
 
     sw, _ = load_sweep("deploy/sweeps/drift.toml", ["seeds=[0]"])
     cases = [c for lc in plan(sw) for c in lc.cases if c.controller == sw.controllers[0]]

@@ -18,9 +18,9 @@ from typing import Any
 from zentrack.analysis.plots import plot_replay, plot_sweep, save, sweep_grid
 from zentrack.analysis.report import command_out
 from zentrack.analysis.simlog import sim_messages
-from zentrack.deploy.replay_cmd import main as replay_main
-from zentrack.deploy.scenario import load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import simulate_scenario
+from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
+from zentrack.deploy.tools.replay_cmd import main as replay_main
 from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import encode
 
@@ -152,7 +152,7 @@ def test_no_figures_writes_none_and_imports_no_matplotlib(tmp_path: Path) -> Non
     log = write_log(tmp_path / "run.mcap")
     sweep = tmp_path / "tiny.toml"
     sweep.write_text(TINY_SWEEP)
-    tune = REPO / "deploy" / "tune" / "fixed_circle.toml"
+    tune = REPO / "deploy" / "tunes" / "fixed_circle.toml"
     commands = [
         ["compare", str(log), str(log), "--out", str(tmp_path / "cmp")],
         ["replay", str(log), "--out", str(tmp_path / "rep")],

@@ -224,7 +224,7 @@ def _argv(cmd: str, rt, tmp: Path) -> list[str]:
         "simulate": ["simulate", str(sc)],
         "launch": ["launch", str(sc), "--out", str(tmp / "launch"), "--port", "1"],
         "sweep": ["sweep", str(rt.DEPLOY / "sweeps" / "adaptive.toml"), "--out", str(tmp / "sw")],
-        "tune": ["tune", str(rt.DEPLOY / "tune" / "fixed_circle.toml"), "--out", str(tmp / "tu")],
+        "tune": ["tune", str(rt.DEPLOY / "tunes" / "fixed_circle.toml"), "--out", str(tmp / "tu")],
         "replay": ["replay", str(rt.REPO / "tests" / "data" / "wire-v1-legacy.mcap")],
         "certify": ["certify", "--paths", "circle", "--", "zentrack", "controller"],
     }

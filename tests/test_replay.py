@@ -18,11 +18,11 @@ from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import ReplayError, closed_loop, open_loop
 from zentrack.analysis.replay_report import figure, report
 from zentrack.analysis.simlog import sim_messages
+from zentrack.components.scenario import load_scenario, scenario_to_dict
 from zentrack.control.laws import Controller, PoseIn, RefIn
 from zentrack.control.spec import law_params
-from zentrack.deploy.replay_cmd import main as replay_main
-from zentrack.deploy.scenario import load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import simulate_scenario
+from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
+from zentrack.deploy.tools.replay_cmd import main as replay_main
 from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import TOPIC_CMD, TOPIC_STATE, encode, parse_key
 

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from zentrack.components.common import parse_summaries
-from zentrack.deploy.scenario import load_scenario
-from zentrack.deploy.simulate_cmd import simulate_one
+from zentrack.components.scenario import load_scenario
+from zentrack.deploy.experiments.simulate_cmd import simulate_one
 from zentrack.messages.wire import ControllerState, Event, Keys, Pose
 
 pytestmark = pytest.mark.integration

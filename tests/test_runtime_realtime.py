@@ -21,8 +21,8 @@ import pytest
 
 from zentrack.components.common import parse_summaries
 from zentrack.components.node import LivenessWatch
+from zentrack.components.scenario import load_scenario
 from zentrack.control.simulate import n_ticks
-from zentrack.deploy.scenario import load_scenario
 from zentrack.messages.wire import (
     Applied,
     ControllerState,

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zentrack.deploy.scenario import ScenarioError, load_scenario, scenario_to_dict
-from zentrack.deploy.simulate_cmd import result_metrics, simulate_scenario
+from zentrack.components.scenario import ScenarioError, load_scenario, scenario_to_dict
+from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 SCENARIOS = sorted(DEPLOY.glob("*.toml"))

@@ -17,9 +17,9 @@ from typing import Any
 
 import pytest
 
-from zentrack.deploy.children import Children
-from zentrack.deploy.launch_cmd import build_parser, prepare
-from zentrack.deploy.scenario import ScenarioError
+from zentrack.components.scenario import ScenarioError
+from zentrack.deploy.launch.children import Children
+from zentrack.deploy.launch.cli import build_parser, prepare
 
 FLEET = """
 name = "secure_fleet"

@@ -22,12 +22,12 @@ import msgpack
 import numpy as np
 import pytest
 
+from zentrack.components.scenario import ScenarioError, load_scenario
 from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.limits import AccelParams
 from zentrack.control.supervisor import Cmd, SafetyParams
-from zentrack.deploy.scenario import ScenarioError, load_scenario
-from zentrack.deploy.simulate_cmd import simulate_one
+from zentrack.deploy.experiments.simulate_cmd import simulate_one
 from zentrack.messages import wire
 from zentrack.messages.wire import Event, Keys, Pose, Select
 

@@ -202,7 +202,7 @@ def test_the_launcher_logs_the_stacks_of_a_child_it_must_kill(tmp_path) -> None:
     """The escalation SIGINT → SIGTERM → SIGUSR1 → SIGKILL: the run's log shows where a child
     that ignored both stop signals was stuck, and the stop counts as failed."""
     from zentrack.components.router import READY_TAG
-    from zentrack.deploy.supervise import Child, Exited, Output, Ready, Supervisor
+    from zentrack.deploy.launch.supervise import Child, Exited, Output, Ready, Supervisor
 
     out = Output(tmp_path / "launch.log", quiet=True)
     sup = Supervisor(out, program=(sys.executable, "-c", GIL_HELD))

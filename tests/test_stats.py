@@ -1,4 +1,4 @@
-"""deploy/study/stats.py against answers worked out by hand."""
+"""deploy/experiments/study/stats.py against answers worked out by hand."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from zentrack.deploy.study.stats import (
+from zentrack.deploy.experiments.study.stats import (
     bootstrap_mean_ci,
     mean_ci,
     paired,

@@ -16,13 +16,22 @@ import pytest
 
 from zentrack.analysis.metrics import METRIC_NAMES
 from zentrack.analysis.table import left_at, markdown, sig
-from zentrack.deploy.study import comparison as cmp
-from zentrack.deploy.study import fair as fr
-from zentrack.deploy.study import numbers as nb
-from zentrack.deploy.study import render as rd
-from zentrack.deploy.study import rows as rw
-from zentrack.deploy.study import tables as tb
-from zentrack.deploy.study.rows import BASE, FIX1, FL, MAIN_CTLS, MIT, MITK1, NOMINAL, PAPER
+from zentrack.deploy.experiments.study import comparison as cmp
+from zentrack.deploy.experiments.study import fair as fr
+from zentrack.deploy.experiments.study import numbers as nb
+from zentrack.deploy.experiments.study import render as rd
+from zentrack.deploy.experiments.study import rows as rw
+from zentrack.deploy.experiments.study import tables as tb
+from zentrack.deploy.experiments.study.rows import (
+    BASE,
+    FIX1,
+    FL,
+    MAIN_CTLS,
+    MIT,
+    MITK1,
+    NOMINAL,
+    PAPER,
+)
 
 TRAJS = ["circle", "lemniscate", "lissajous"]
 LOW = "P3-DX gain 0.5"
@@ -456,8 +465,8 @@ def test_paired_comparison_pairs_by_seed_and_counts_a_diverged_side_as_higher():
 
 
 def test_fair_doc_writes_the_tuned_values_into_the_sweep(tmp_path):
-    from zentrack.deploy import sweep as sweepmod
-    from zentrack.deploy.study.cli import sweep_file
+    from zentrack.deploy.experiments import sweep as sweepmod
+    from zentrack.deploy.experiments.study.cli import sweep_file
 
     _, paper = sweepmod.load_sweep(sweep_file("paper"))
     _, drift = sweepmod.load_sweep(sweep_file("drift"))
@@ -555,7 +564,7 @@ def test_the_page_fills_every_placeholder_from_the_numbers(tmp_path):
     assert "design plant, 12 s from the spec's start, penalties tv = 0.1." in text
     assert "k ∈ [0.5, 7] (log)" in text and "sampler seed 3" in text
     assert "| nominal | circle | 2 | 4 | 2.5 | 2 | 3 | 10 |" in text
-    assert "| `fixed` → `fixed tuned` | `deploy/tune/study_fixed.toml` |" in text
+    assert "| `fixed` → `fixed tuned` | `deploy/tunes/study_fixed.toml` |" in text
     assert "kx = 2.5, ky = 2.5 | 4 | circle 3, lemniscate 4, lissajous 5 |" in text
     # worked out from synthetic(): 3 trajectories × 2 plants = 6 cells; paper beats k = 0.1
     # except on the Lissajous curve (diverged): 4 of 6; mit everywhere
@@ -670,7 +679,7 @@ def test_velocity_and_other_plant_summaries():
 def test_the_study_writes_its_fair_sweep_into_its_folder_not_the_source_tree(tmp_path, monkeypatch):
     """``run_sweeps`` writes the fair sweep into the study folder; the shipped
     deploy/sweeps/fair.toml is left as it is (only a docs run copies it there)."""
-    from zentrack.deploy.study import cli
+    from zentrack.deploy.experiments.study import cli
 
     shipped = cli.sweep_file("fair")
     before = shipped.read_bytes()
@@ -716,7 +725,7 @@ def physics_sweep() -> rw.Sweep:
     """The six physics laws × three paths × the analytic nominal plant and two MuJoCo worlds
     × one seed.  On WORLD `mit` diverges on every path and `fl` is 20 % higher; on ODOM
     (wheel odometry) everything is as on the nominal plant."""
-    from zentrack.deploy.study import physics as ph
+    from zentrack.deploy.experiments.study import physics as ph
 
     rows = []
     for pl in (NOMINAL, WORLD, ODOM):
@@ -750,7 +759,7 @@ def physics_sweep() -> rw.Sweep:
 
 
 def test_physics_verdicts_and_the_changes_from_the_analytic_plants():
-    from zentrack.deploy.study import physics as ph
+    from zentrack.deploy.experiments.study import physics as ph
 
     ps = physics_sweep()
     assert ph.worlds_of(ps) == [WORLD, ODOM]
@@ -808,9 +817,9 @@ def test_the_physics_section_of_the_page(tmp_path):
 
 
 def test_physics_doc_writes_the_worlds_with_the_tuned_laws(tmp_path):
-    from zentrack.deploy import sweep as sweepmod
-    from zentrack.deploy.study import physics as ph
-    from zentrack.deploy.study.cli import sweep_file
+    from zentrack.deploy.experiments import sweep as sweepmod
+    from zentrack.deploy.experiments.study import physics as ph
+    from zentrack.deploy.experiments.study.cli import sweep_file
 
     _, worlds = sweepmod.load_sweep(sweep_file(ph.WORLDS))
     tunes = {
@@ -833,7 +842,7 @@ def test_only_physics_reruns_the_physics_sweep_with_the_folders_tunes(tmp_path, 
     into DIR; without the reports it stops naming them (exit 2)."""
     import json as _json
 
-    from zentrack.deploy.study import cli
+    from zentrack.deploy.experiments.study import cli
 
     ran: list[tuple[str, Any]] = []
     monkeypatch.setattr(cli, "run_one", lambda name, sw, folder, *a: ran.append((name, sw)))

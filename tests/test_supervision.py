@@ -1,6 +1,6 @@
 """Supervision like ros2 launch's respawn and systemd's restart limits, plus a watchdog.
 
-Pure (deploy/policy.py, made-up times): the restart backoff doubles within the window, caps,
+Pure (deploy/launch/policy.py, made-up times): the restart backoff doubles within the window, caps,
 forgets restarts older than the window, gives up at the burst; the hung-component rule fires
 once, only when outputs stop while inputs go on, and not for an idle or just-armed component.
 
@@ -25,7 +25,7 @@ from typing import Any
 import pytest
 
 from zentrack.components.scenario import Supervision
-from zentrack.deploy.policy import Heartbeats, RestartPolicy
+from zentrack.deploy.launch.policy import Heartbeats, RestartPolicy
 from zentrack.messages.wire import Keys, Twist
 
 # -- pure --------------------------------------------------------------------------------------
@@ -138,7 +138,7 @@ def test_never_answered_after_arming_is_hung() -> None:
 
 
 def test_bad_supervision_names_the_field(tmp_path) -> None:
-    from zentrack.deploy.scenario import ScenarioError, load_scenario
+    from zentrack.components.scenario import ScenarioError, load_scenario
 
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO.format(hung_after=0.0))

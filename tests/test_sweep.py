@@ -19,11 +19,11 @@ from pathlib import Path
 import pytest
 
 from zentrack.analysis.table import EMPTY
-from zentrack.deploy import sweep as sw
-from zentrack.deploy.scenario import load_scenario
-from zentrack.deploy.sweep import grid as pl
-from zentrack.deploy.sweep import launches, outputs, progress
-from zentrack.deploy.sweep import rows as cl
+from zentrack.components.scenario import load_scenario
+from zentrack.deploy.experiments import sweep as sw
+from zentrack.deploy.experiments.sweep import grid as pl
+from zentrack.deploy.experiments.sweep import launches, outputs, progress
+from zentrack.deploy.experiments.sweep import rows as cl
 
 REPO = Path(__file__).resolve().parent.parent
 SWEEPS = REPO / "deploy" / "sweeps"
@@ -395,7 +395,7 @@ def test_classify_rows_with_the_harness_checks():
 
 
 def test_a_raising_cell_fails_only_itself(monkeypatch):
-    from zentrack.deploy import simulate_cmd
+    from zentrack.deploy.experiments import simulate_cmd
 
     d = sw.parse_sweep(tiny_doc())
     lc = sw.plan(d)[0]
@@ -559,7 +559,7 @@ _STARTED, _SAW_STOP = threading.Event(), threading.Event()
 
 
 def _polling_task() -> None:
-    from zentrack.deploy.sweep import engine
+    from zentrack.deploy.experiments.sweep import engine
 
     _STARTED.set()
     while not engine.worker_closing():
@@ -572,7 +572,7 @@ def test_a_cancelled_task_is_told_to_stop():
     task's future is cancelled: the worker's state of the key is ``cancelled``."""
     from distributed import Client, LocalCluster
 
-    from zentrack.deploy.sweep import engine
+    from zentrack.deploy.experiments.sweep import engine
 
     assert not engine.worker_closing()  # outside a worker
     _STARTED.clear()
@@ -598,7 +598,7 @@ def test_a_cancelled_task_is_told_to_stop():
 def test_a_cross_check_without_its_in_process_cell_is_not_run_not_a_mismatch(tmp_path):
     """Interrupted after a cross-check launch ended but before its cells ran in process: those
     cells are ``not run`` (no row to compare, so no mismatch, no ``inf``), not ``failed``."""
-    from zentrack.deploy.sweep import crosscheck, run
+    from zentrack.deploy.experiments.sweep import crosscheck, run
 
     d = sw.parse_sweep(tiny_doc())
     plan = sw.plan(d)
@@ -759,7 +759,7 @@ def test_mujoco_cells_equal_their_launches_and_simulate(tmp_path):
     of robot): identical rows; the MuJoCo cell's IAE is `zentrack simulate`'s of the same
     robot, and not the analytic plant's."""
     from zentrack.analysis.metrics import result_row
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     d = sw.parse_sweep(tomllib.loads(WORLDS))
     res = sw.run_sweep(d, tmp_path / "out", workers=1, cross_check=1.0, progress=False)

@@ -23,9 +23,9 @@ from typing import Any
 
 import pytest
 
-from zentrack.deploy import sweep as sw
-from zentrack.deploy.sweep import crosscheck, journal
-from zentrack.deploy.sweep.cli import main as sweep_main
+from zentrack.deploy.experiments import sweep as sw
+from zentrack.deploy.experiments.sweep import crosscheck, journal
+from zentrack.deploy.experiments.sweep.cli import main as sweep_main
 
 pytestmark = pytest.mark.integration
 

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from zentrack.analysis.metrics import result_row
+from zentrack.components.scenario import ControllerScenario, load_scenario
 from zentrack.control.simulate import simulate_robot
-from zentrack.deploy.scenario import ControllerScenario, load_scenario
-from zentrack.deploy.tune import TuneError, evaluate, load_tune, main, run_tune
+from zentrack.deploy.experiments.tune import TuneError, evaluate, load_tune, main, run_tune
 
-FIXED_CIRCLE = Path(__file__).resolve().parent.parent / "deploy" / "tune" / "fixed_circle.toml"
+FIXED_CIRCLE = Path(__file__).resolve().parent.parent / "deploy" / "tunes" / "fixed_circle.toml"
 #: short runs: the transient (the 2.24 m start offset) is most of the IAE, as in 25 s
 SHORT = ["--set", "duration=10"]
 TRIALS, SEED = 24, 3
@@ -186,7 +186,7 @@ def test_a_law_parameter_named_like_an_alias_is_searched_itself(monkeypatch):
     from dataclasses import dataclass as _dc
     from types import SimpleNamespace
 
-    from zentrack.deploy.tune import spec as tspec
+    from zentrack.deploy.experiments.tune import spec as tspec
 
     assert tspec.searched("mit", "k0") == ("kx0", "ky0")
     assert tspec.searched("fixed", "k") == ("kx", "ky")
@@ -209,7 +209,7 @@ def test_a_tune_over_a_mujoco_world_steps_mujoco() -> None:
     """A ``[[plants]]`` entry naming a world (``backend = "mujoco"``), or ``[defaults]``
     naming the backend: the cell's IAE is ``zentrack simulate``'s of that robot with the trial's
     gains (deploy/mujoco_circle.toml), not the analytic plant's."""
-    from zentrack.deploy.simulate_cmd import simulate_one
+    from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     doc = tomllib.loads(FIXED_CIRCLE.read_text())
     doc.update(duration=5.0)

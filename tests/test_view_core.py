@@ -334,7 +334,7 @@ def test_a_mujoco_robot_is_drawn_to_its_model() -> None:
     scale) — the Pioneer's box body, wheels and track as the MJCF declares them."""
     pytest.importorskip("mujoco")
     view = pytest.importorskip("zentrack.components.view")
-    from zentrack.deploy.scenario import load_scenario
+    from zentrack.components.scenario import load_scenario
     from zentrack.physics.dimensions import dimensions
     from zentrack.physics.options import parse_options
 
@@ -476,13 +476,13 @@ def test_layout_file_is_current_and_reads_the_views_channels() -> None:
     assert '"/scene"' in text and '"topicToRender": "/events"' in text
 
 
-# -- launch --view: the child (deploy/children.py, pure data) and the flag ---------------------
+# -- launch --view: the child (deploy/launch/children.py, pure data) and the flag ---------------------
 
 
 def test_launch_view_child_and_flag(tmp_path) -> None:
-    from zentrack.deploy.children import Children
-    from zentrack.deploy.launch_cmd import build_parser, prepare
-    from zentrack.deploy.scenario import load_scenario
+    from zentrack.components.scenario import load_scenario
+    from zentrack.deploy.launch.children import Children
+    from zentrack.deploy.launch.cli import build_parser, prepare
 
     root = Path(__file__).resolve().parents[1]
     scenario = root / "deploy" / "sim_circle.toml"

@@ -1,0 +1,5 @@
+import sys
+
+from zentrack.deploy.experiments.study.cli import main
+
+sys.exit(main())

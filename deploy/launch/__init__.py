@@ -1,0 +1,1 @@
+"""Launching a run: the process graph, supervision, the launcher and ``zentrack launch``."""

@@ -1,0 +1,228 @@
+"""``zentrack launch``: the command line of the launcher (deploy/launch/launcher.py runs the run).
+
+Parses the flags, loads and checks the scenario (a run across hosts needs ``--host``, a secure
+one also ``--site``), makes the run folder and hands over to :class:`Launcher`.  The run itself
+— phases, files, exit status — is described in deploy/launch/launcher.py and docs/runtime.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from datetime import datetime
+from pathlib import Path
+
+from zentrack.components.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
+from zentrack.deploy.launch.launcher import Launcher
+from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
+from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
+from zentrack.deploy.launch.runfiles import clear_run, previous_run
+from zentrack.options import Parser, add_quiet
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = Parser(
+        prog="zentrack launch",
+        description=LAUNCH_DOC,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--realtime",
+        dest="timing",
+        action="store_const",
+        const="realtime",
+        help="10 Hz wall clock (default: the scenario's timing)",
+    )
+    mode.add_argument(
+        "--lockstep",
+        dest="timing",
+        action="store_const",
+        const="lockstep",
+        help="the robot is the clock: deterministic, as fast as messages go",
+    )
+    ap.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/); one that holds a run "
+        "already is refused unless --force",
+    )
+    ap.add_argument(
+        "--force",
+        action="store_true",
+        help="--out holds a run already: replace it (its log, records and analysis/ are "
+        "removed first)",
+    )
+    add_set_flag(ap, "a scenario field", "duration=10")
+    ap.add_argument(
+        "--host",
+        default=None,
+        metavar="NAME",
+        help="a run across machines: which of the scenario's [hosts] this machine is (starts "
+        "its router and the components placed on it; docs/deployment.md)",
+    )
+    ap.add_argument(
+        "--site",
+        default=None,
+        metavar="DIR",
+        help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
+    )
+    ap.add_argument(
+        "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
+    )
+    ap.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="fail the run if the robots are not done after this many seconds",
+    )
+    ap.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=60.0,
+        help="bound on each wait for components to be alive (s)",
+    )
+    ap.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="the children's logging level",
+    )
+    add_quiet(ap, "only the launcher's own lines on stdout (everything in launch.log)")
+    ap.add_argument(
+        "--secure",
+        action="store_true",
+        help="per-run credentials and a default-deny ACL for every process (also: secure = "
+        "true in the scenario); across hosts: --secure --site DIR (docs/security.md, "
+        "docs/deployment.md)",
+    )
+    ap.add_argument(
+        "--view",
+        type=int,
+        nargs="?",
+        const=8765,
+        default=None,
+        metavar="PORT",
+        help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
+        "(default 8765; docs/live-view.md)",
+    )
+    ap.add_argument(
+        "--view-host",
+        default="127.0.0.1",
+        metavar="ADDR",
+        help="the live view's address (default 127.0.0.1; 0.0.0.0: every interface)",
+    )
+    ap.add_argument(
+        "--plan",
+        action="store_true",
+        help="print the process graph this host would start (label, kind, host, token, inputs "
+        "-> outputs, restart, start_at) and exit 0; nothing is started or written",
+    )
+    ap.add_argument(
+        "--json", action="store_true", help="with --plan: the process specs as JSON on stdout"
+    )
+    return ap
+
+
+def load(args: argparse.Namespace) -> Scenario:
+    """The scenario of the run with the flags applied and checked (nothing written yet)."""
+    for flag, value in (("--timeout", args.timeout), ("--ready-timeout", args.ready_timeout)):
+        if value is not None and not 0 < value < math.inf:
+            raise ScenarioError(f"{flag}: must be > 0 s, got {value:g}")
+    overrides = list(args.overrides)
+    if args.timing:
+        overrides.append(f"timing={args.timing}")
+    if args.secure:  # one path: the flag is the scenario's field, checked and run as such
+        overrides.append("secure=true")
+    sc = load_scenario(args.scenario, overrides)
+    if sc.hosts and not args.host:
+        raise ScenarioError(
+            f"--host: the scenario places its components on hosts {sorted(sc.hosts)}; "
+            "say which one this machine is"
+        )
+    if args.host and args.host not in sc.hosts:
+        known = sorted(sc.hosts) if sc.hosts else "none: the scenario has no [hosts] table"
+        raise ScenarioError(f"--host {args.host}: not a host of the scenario (hosts: {known})")
+    if sc.hosts and sc.secure:
+        from zentrack.deploy.launch.site import SiteError, check_secure_hosts, load_site
+
+        check_secure_hosts(sc)
+        if not args.site:
+            raise ScenarioError("--site: a secure run across hosts needs the site folder "
+                                "(zentrack site init DIR --scenario …, copied to each host)")  # fmt: skip
+        try:
+            load_site(args.site, sc, args.host)
+        except SiteError as e:
+            raise ScenarioError(str(e)) from None
+    return sc
+
+
+def prepare(args: argparse.Namespace) -> tuple[Scenario, Path]:
+    """The checked scenario and the run folder, made (and emptied with ``--force``)."""
+    sc = load(args)
+    if args.out:
+        run_dir = Path(args.out)
+    else:
+        run_dir = Path("runs") / f"{sc.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    old = previous_run(run_dir)
+    if old and not getattr(args, "force", False):
+        shown = ", ".join(old[:4]) + (", …" if len(old) > 4 else "")
+        raise ScenarioError(
+            f"--out {run_dir}: holds a run already ({shown}): give another folder, or --force "
+            f"to replace it"
+        )
+    clear_run(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return sc, run_dir
+
+
+def show_plan(args: argparse.Namespace) -> int:
+    """``--plan``: the process graph of this host (deploy/launch/planner.py) on stdout.  The router's
+    port (unless ``--port``) and the run folder (unless ``--out``) are chosen when a run
+    starts: ``PORT`` and ``RUN`` stand for them; a ``--secure`` run's identities are made
+    then too, so its command lines here lack their ``--zenoh-config``."""
+    sc = load(args)
+    port = str(args.port) if args.port else "PORT"
+    ctx = RunContext(
+        Path(args.out) if args.out else RunContext.run_dir, f"tcp/127.0.0.1:{port}",
+        args.log_level, view=args.view, view_host=args.view_host,
+    )  # fmt: skip
+    specs = plan(sc, args.host or "", ctx)
+    if args.json:
+        sys.stdout.write(plan_json(specs).decode() + "\n")
+        return 0
+    where = f" (host {args.host})" if args.host else ""
+    print(f"scenario {sc.name}{where}, {sc.timing}: {len(specs)} processes; keys under {sc.prefix}/")
+    print(plan_table(specs, sc.prefix))
+    if sc.secure:
+        print("secure: each process also gets its identity's --zenoh-config, made at the start")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser().parse_args(argv)
+    args.argv = argv
+    try:
+        if args.json and not args.plan:
+            raise ScenarioError("--json: only with --plan (a run writes result.json)")
+        if args.plan:
+            return show_plan(args)
+        sc, run_dir = prepare(args)
+    except ScenarioError as e:
+        print(f"zentrack launch: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"zentrack launch: {e}", file=sys.stderr)
+        return 2
+    return Launcher(sc, run_dir, args, Path(args.scenario)).run()
+
+
+__all__ = ["build_parser", "load", "main", "prepare", "show_plan"]

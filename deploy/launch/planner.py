@@ -1,0 +1,295 @@
+"""The process graph of a run, as data: ``plan(scenario, host) -> [ProcessSpec]``.
+
+One place decides what a launch starts on a host: the router, the logger, the live view
+(``--view``), every robot's trajectory and controllers, and the robots (``sim``, or ``bridge
+<backend>``) — each a :class:`ProcessSpec` with the command line it is started with, the keys
+it answers and puts (messages/wire.py :class:`Keys`), the liveliness token(s) it is ready with,
+its restart rule, its mid-run start (``start_at``) and the host it runs on.  A spec of a
+component placed on another host is ``remote`` and has no command line here: this host only
+waits for its token.
+
+Pure: no process is started, no file written and no session opened (``deploy/launch/launcher.py``
+turns the specs into supervised children, deploy/launch/children.py; ``zentrack launch --plan``
+prints them).  Groups: ``robots_per_process`` puts consecutive simulated robots on the same
+host in one sim, one trajectory process and one process per controller name
+(:func:`robot_groups`).
+
+``ProcessSpec`` is a frozen dataclass like the scenario's records it is planned from
+(components/scenario.py) and the other deploy/ specs: a plain typed value the launcher reads;
+``msgspec.json.encode`` writes it as JSON (``--plan --json``) without a second schema.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from zentrack.components.backend import backends
+from zentrack.components.scenario import RobotScenario, Scenario, home, router_connect
+from zentrack.deploy.launch.operator import LAUNCHER_NAME, LOGGER_NAME
+from zentrack.messages.wire import Keys, run_alive
+
+#: the kinds of process that drive a robot (a robot is done when its process ended well)
+ROBOT_KINDS = ("sim", "bridge")
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """One process of a run.  ``argv``: the ``zentrack`` subcommand and flags it is started
+    with (empty when ``remote``: it runs on another host); ``robots``: the robots it serves
+    (one, several with ``robots_per_process``, none for a run-level process); ``tokens``: its
+    liveliness keys, one per robot served (none: ready once it printed ``ZENTRACK_READY`` —
+    the router, the view); ``inputs``: per robot served, the keys it answers together (a
+    controller: pose and reference; a trajectory: the pose; none for a robot, the clock of the
+    run, nor for the logger and the view, which answer nothing); ``outputs``: the keys it puts
+    on every tick — the hung-component watchdog reads both (deploy/launch/policy.py ``Heartbeats``)."""
+
+    kind: str  # router | logger | view | trajectory | controller | sim | bridge
+    label: str  # "router", "logger", "r1/trajectory", "r1/mit", "r1/sim", "r1+3/sim"
+    argv: tuple[str, ...]
+    host: str | None = None  # a scenario [hosts] name; None on a one-host run
+    remote: bool = False
+    robots: tuple[str, ...] = ()
+    tokens: tuple[str, ...] = ()
+    inputs: tuple[tuple[str, ...], ...] = ()
+    outputs: tuple[str, ...] = ()
+    restart: bool = False
+    start_at: float | None = None
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """Where the planned processes meet: the run folder (``scenario.json`` every child reads),
+    the local router's client endpoint, the children's log level, the ``--secure`` plan (its
+    client config paths; None: not secure) and the live view (``--view PORT``; None: none).
+    ``zentrack launch --plan`` plans with the defaults: placeholders for what is chosen when the
+    run starts."""
+
+    run_dir: Path = Path("RUN")
+    endpoint: str = "tcp/127.0.0.1:PORT"
+    log_level: str = "INFO"
+    security: Any = None
+    view: int | None = None
+    view_host: str = "127.0.0.1"
+
+
+def _label_names(names: list[str]) -> str:
+    """A process's label prefix: the robot, or ``first+N`` for a process serving N+1 robots."""
+    return names[0] if len(names) == 1 else f"{names[0]}+{len(names) - 1}"
+
+
+def _label(robots: list[RobotScenario]) -> str:
+    return _label_names([r.name for r in robots])
+
+
+def robot_groups(sc: Scenario) -> list[list[RobotScenario]]:
+    """The robots, in groups that share processes (``robots_per_process``): consecutive
+    simulated robots on the same host; a bridge, a restarting robot and every robot of a
+    secure run (one identity per robot) are alone."""
+    size = sc.robots_per_process
+    out: list[list[RobotScenario]] = []
+    open_group: dict[str, list[RobotScenario]] = {}
+    for r in sc.robots:
+        if size == 1 or r.backend != "sim" or r.restart or sc.secure:
+            out.append([r])
+            continue
+        host = home(sc, r.host)
+        g = open_group.get(host)
+        if g is None or len(g) >= size:
+            g = open_group[host] = []
+            out.append(g)
+        g.append(r)
+    return out
+
+
+@dataclass
+class _Planner:
+    """The plan of one host; its methods build one spec each (kept small, one per kind)."""
+
+    sc: Scenario
+    host: str
+    ctx: RunContext
+    specs: list[ProcessSpec] = field(default_factory=list)
+
+    @property
+    def prefix(self) -> str:
+        return self.sc.prefix
+
+    @property
+    def scen(self) -> str:
+        return str(self.ctx.run_dir / "scenario.json")
+
+    def common(self, robot: str | None, name: str) -> list[str]:
+        a = ["--prefix", self.prefix, "--name", name, "--mode", "client",
+             "--connect", self.ctx.endpoint, "--timing", self.sc.timing,
+             "--log-level", self.ctx.log_level]  # fmt: skip
+        return (["--robot", robot] if robot else []) + a
+
+    def auth(self, role: str, robot: str | None = None, name: str | None = None) -> list[str]:
+        """``--secure``: the identity's client config (a file path; the password is inside)."""
+        if self.ctx.security is None:
+            return []
+        return ["--zenoh-config", str(self.ctx.security.client_config_path(role, robot, name))]
+
+    def add(self, where: str, kind: str, label: str, argv: list[str], **kw: Any) -> ProcessSpec:
+        """A spec placed on the scenario host ``where`` ("" : the default one)."""
+        host = home(self.sc, where) if self.host else None
+        remote = bool(self.host) and host != self.host
+        spec = ProcessSpec(kind, label, () if remote else tuple(argv), host, remote, **kw)
+        self.specs.append(spec)
+        return spec
+
+    def router(self) -> None:
+        c = self.ctx
+        argv = ["router", "--listen", c.endpoint, "--log-level", c.log_level]
+        if self.host:
+            argv[1:1] = ["--name", self.host]
+            for ep in self.sc.hosts[self.host].listen:
+                argv += ["--listen", ep]
+            for ep in router_connect(self.sc, self.host):
+                argv += ["--connect", ep]
+        if c.security is not None:
+            argv += ["--zenoh-config", str(c.security.router_config_path)]
+        self.specs.append(ProcessSpec("router", "router", tuple(argv), self.host or None))
+
+    def logger(self) -> ProcessSpec:
+        rd, lg = self.ctx.run_dir, self.sc.logging
+        argv = ["logger", "--out", str(rd / "run.mcap"), "--metadata-json",
+                str(rd / "metadata.json"), *self.common(None, LOGGER_NAME), *self.auth("logger")]  # fmt: skip
+        if lg.split_size_mb is not None:  # [logging] roll-over bounds (none: one file)
+            argv += ["--split-size", repr(lg.split_size_mb)]
+        if lg.split_duration_s is not None:
+            argv += ["--split-duration", repr(lg.split_duration_s)]
+        token = run_alive(self.prefix, "logger", LOGGER_NAME)
+        return self.add(self.sc.logger_host, "logger", LOGGER_NAME, argv, tokens=(token,),
+                        restart=True)  # fmt: skip
+
+    def view(self) -> None:
+        """``zentrack view`` on this host (a client of its router: across hosts it sees every
+        host's keys through the routers).  No token: it is ready once it printed its
+        ``ZENTRACK_READY`` line, and the logger's drain never waits for it."""
+        c = self.ctx
+        argv = ["view", "--host", c.view_host, "--port", str(c.view), "--scenario", self.scen,
+                *self.common(None, "view"), *self.auth("view")]  # fmt: skip
+        self.specs.append(ProcessSpec("view", "view", tuple(argv), self.host or None))
+
+    def trajectory(self, rs: list[RobotScenario], where: str, restart: bool) -> ProcessSpec:
+        keys = [Keys(r.name, self.prefix) for r in rs]
+        argv = ["trajectory", "--scenario", self.scen,
+                *self.common(",".join(r.name for r in rs), rs[0].name),
+                *self.auth("trajectory", rs[0].name)]  # fmt: skip
+        return self.add(
+            where, "trajectory", f"{_label(rs)}/trajectory", argv,
+            robots=tuple(r.name for r in rs),
+            tokens=tuple(k.alive("trajectory", r.name) for k, r in zip(keys, rs, strict=True)),
+            inputs=tuple((k.pose,) for k in keys), outputs=tuple(k.reference for k in keys),
+            restart=restart,
+        )  # fmt: skip
+
+    def controller(
+        self, robots: list[str], name: str, law: str, where: str, restart: bool,
+        start_at: float | None = None,
+    ) -> ProcessSpec:  # fmt: skip
+        keys = [Keys(r, self.prefix) for r in robots]
+        argv = ["controller", "--scenario", self.scen, "--controller-name", name, "--law", law,
+                *self.common(",".join(robots), name), *self.auth("controller", robots[0], name)]  # fmt: skip
+        return self.add(
+            where, "controller", f"{_label_names(robots)}/{name}", argv,
+            robots=tuple(robots), tokens=tuple(k.alive_controller(name) for k in keys),
+            inputs=tuple((k.pose, k.reference) for k in keys),
+            outputs=tuple(k.cmd(name) for k in keys), restart=restart, start_at=start_at,
+        )  # fmt: skip
+
+    def robot(self, group: list[RobotScenario], wait_for: list[str]) -> None:
+        names = [r.name for r in group]
+        waits = [a for k in wait_for for a in ("--wait-for", k)]
+        if self.sc.timing == "lockstep":  # pre-stamped switches, see operator.arm_schedule
+            for r in group:
+                if r.switches:
+                    n_sw = str(len(r.switches))
+                    waits += ["--expect-selects", f"{r.name}={n_sw}" if len(group) > 1 else n_sw]
+        r = group[0]
+        # a backend that can step (sim, mujoco, a physics plugin) runs in the sim process
+        kind = "sim" if backends()[r.backend].steppable else "bridge"
+        argv = [kind] if kind == "sim" else [kind, r.backend]
+        argv += ["--scenario", self.scen, *self.common(",".join(names), r.name)]
+        argv += [*self.auth("robot", r.name), *waits]
+        self.add(
+            r.host, kind, f"{_label(group)}/{kind}", argv, robots=tuple(names),
+            tokens=tuple(Keys(n, self.prefix).alive(kind, n) for n in names),
+            outputs=tuple(Keys(n, self.prefix).pose for n in names), restart=r.restart,
+        )  # fmt: skip
+
+    def group(self, group: list[RobotScenario], logger: ProcessSpec) -> None:
+        """A group's trajectory and controller processes, then its robot process, which
+        waits for the logger's, the launcher's and their tokens (not a mid-run start's)."""
+        wait_for = [*logger.tokens, run_alive(self.prefix, "launcher", LAUNCHER_NAME)]
+        # one trajectory process per (host, restart) of the group's generators
+        by_traj: dict[tuple[str, bool], list[RobotScenario]] = {}
+        for r in group:
+            by_traj.setdefault((home(self.sc, r.trajectory_host), r.trajectory_restart), []).append(r)
+        for (where, restart), rs in by_traj.items():
+            wait_for += self.trajectory(rs, where, restart).tokens
+        # one process per controller name (and law, host, restart) of the group; a mid-run
+        # start (start_at) is its own process
+        by_ctrl: dict[tuple[str, str, str, bool], list[str]] = {}
+        for r in group:
+            for c in r.controllers:
+                if c.start_at is None:
+                    key = (c.name, c.law, home(self.sc, c.host), c.restart)
+                    by_ctrl.setdefault(key, []).append(r.name)
+                else:
+                    self.controller([r.name], c.name, c.law, c.host, c.restart, c.start_at)
+        for (cname, law, where, restart), rnames in by_ctrl.items():
+            wait_for += self.controller(rnames, cname, law, where, restart).tokens
+        self.robot(group, wait_for)
+
+
+def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:
+    """Every process of ``sc`` that host ``host`` ("" on a one-host run) starts or waits for,
+    in start order: the router, the logger, the view (``ctx.view``), then per robot group its
+    trajectory and controller processes and its robot process."""
+    p = _Planner(sc, host, ctx or RunContext())
+    p.router()
+    logger = p.logger()
+    if p.ctx.view is not None:
+        p.view()
+    for group in robot_groups(sc):
+        p.group(group, logger)
+    return p.specs
+
+
+# -- showing a plan (zentrack launch --plan) --------------------------------------------------
+
+
+def plan_json(specs: list[ProcessSpec]) -> bytes:
+    """The specs as a JSON array (``zentrack launch --plan --json``)."""
+    return msgspec.json.encode(specs)
+
+
+def _short(keys: Any, prefix: str) -> str:
+    cut = len(prefix) + 1
+    return ",".join(k[cut:] if k.startswith(prefix + "/") else k for k in keys) or "-"
+
+
+def plan_table(specs: list[ProcessSpec], prefix: str) -> str:
+    """A compact table of the plan: one line per process (keys shown under ``prefix/``)."""
+    rows = [("label", "kind", "host", "token", "inputs -> outputs", "restart", "start_at")]
+    for s in specs:
+        ins = " + ".join(_short(g, prefix) for g in s.inputs) or "-"
+        token = _short(s.tokens, prefix) if s.tokens else "(ready line)"
+        host = (s.host or "-") + (" (remote)" if s.remote else "")
+        start = "-" if s.start_at is None else f"{s.start_at:g} s"
+        rows.append((s.label, s.kind, host, token, f"{ins} -> {_short(s.outputs, prefix)}",
+                     "yes" if s.restart else "no", start))  # fmt: skip
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1]
+             for r in rows]  # fmt: skip
+    return "\n".join(x.rstrip() for x in lines)
+
+
+__all__ = ["ROBOT_KINDS", "ProcessSpec", "RunContext", "plan", "plan_json", "plan_table",
+           "robot_groups"]  # fmt: skip

@@ -1,5 +1,0 @@
-import sys
-
-from zentrack.deploy.study.cli import main
-
-sys.exit(main())

@@ -1,0 +1,1 @@
+"""Commands on one run or log: certify, replay, identify, select and the live introspection."""
