@@ -40,7 +40,7 @@ from zentrack.components.common import (
     open_session,
     zenoh_config,
 )
-from zentrack.components.scenario import add_set_flag
+from zentrack.config.scenario import add_set_flag
 from zentrack.messages.wire import Keys, Pose, Reference, Twist, encode
 
 RESULT_TAG = "BENCH_RESULT"
@@ -374,7 +374,7 @@ def stalls(args: argparse.Namespace) -> int:
 
 def simulate(args: argparse.Namespace) -> int:
     """The in-process run (``zentrack simulate``'s core), timed without interpreter start-up."""
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
 
     sc = load_scenario(args.scenario, args.overrides)
@@ -432,7 +432,7 @@ def genlog(args: argparse.Namespace) -> int:
     from the in-process simulation: per tick and robot Pose, Reference, ControllerState, Twist,
     Applied (with ``pose_seq``) in the order a lockstep run logs them, robots interleaved,
     payloads encoded by the wire codec, plus start/done Events and the run metadata."""
-    from zentrack.components.scenario import load_scenario, scenario_to_dict
+    from zentrack.config.scenario import load_scenario, scenario_to_dict
     from zentrack.deploy.experiments.simulate_cmd import simulate_one
     from zentrack.messages.logfile import McapLog, run_metadata
     from zentrack.messages.wire import Applied, ControllerState, Event, Keys

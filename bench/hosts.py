@@ -175,7 +175,7 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     if why is not None:
         raise RuntimeError(why)
     from zentrack.analysis.metrics import result_row
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     duration = 8.0 if opts.quick else 20.0

@@ -37,7 +37,7 @@ def _best(sc: Any, r: Any, n: int) -> tuple[float, Any]:
 
 
 def run(opts: argparse.Namespace) -> dict[str, Any]:
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import result_metrics
 
     n = 2 if opts.quick else REPEAT

@@ -1,31 +1,22 @@
-"""The robot backend interface: the plant side of a robot process's realtime loop, and the
-registry of backends a scenario's ``backend = "<name>"`` can name.
+"""The robot backend interface: the plant side of a robot process's realtime loop.
 
 ``components/tick_loop.py`` runs the loop (ticker, selection, safety layer, command age, Applied and
 Events) over a :class:`Backend`: ``PlantBackend`` (that file) is the simulated robot, the ROS
 2 bridge's ``RosRobot`` (``components/bridge.py``) a real one.  A new robot backend is a
 subclass of this plus a :class:`BackendKind` — built in, or from another package through the
-``zentrack.backends`` entry point group (docs/extending.md).
-
-Lockstep is a capability a backend declares: a kind with a ``plant`` factory (``sim``: the
-analytic plant of control/plant.py; ``mujoco``: a MuJoCo model, zentrack.physics) gives a
-:class:`~zentrack.control.plant.Plant` the robot tick steps, so it runs in the ``zentrack sim``
-process in lockstep and realtime, and in process under ``zentrack simulate``.  A kind without
-one (``ros2``, most plugins) drives a robot in realtime only, in the ``zentrack bridge <name>``
-process the launcher starts for it.
+``zentrack.backends`` entry point group (docs/extending.md).  The registry of kinds is data on the
+floor below (``zentrack.config.backends``: a scenario is validated against it without the
+components); :class:`BackendKind` and :func:`backends` are named here too because a backend's
+author writes both halves from this one module.
 """
 
 from __future__ import annotations
 
-import functools
 import threading
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import Any
 
+from zentrack.config.backends import BackendKind, backends, stepping
 from zentrack.control.laws import PoseIn
-from zentrack.control.plant import Plant
-from zentrack.control.spec import R, with_plant
 
 
 class Backend:
@@ -55,102 +46,4 @@ class Backend:
         return {}
 
 
-def _options_as_dict(options: Mapping[str, Any] | None) -> dict[str, Any]:
-    return dict(options or {})
-
-
-@dataclass(frozen=True)
-class BackendKind:
-    """A robot backend as data.  ``make(session, outputs, robot, options, log)`` builds the
-    :class:`Backend` of one robot process (``robot``: components/tick_loop.py's ``Robot`` — its
-    spec, period, safety; ``outputs``: where Events go); ``options(backend_options)`` checks
-    the scenario's ``[robots.backend_options]`` (raise ``ValueError("field: why")``) and
-    returns what ``make`` gets.  ``plant(options, robot)``, when given, is the robot's
-    :class:`~zentrack.control.plant.Plant` (``options``: what ``options`` returned): the backend
-    can step, so it runs lockstep too (:attr:`steppable`)."""
-
-    name: str
-    make: Callable[..., Backend]
-    options: Callable[[Mapping[str, Any] | None], Any] = _options_as_dict
-    description: str = ""
-    plant: Callable[[Any, Any], Plant] | None = None
-
-    @property
-    def steppable(self) -> bool:
-        """The robot tick can step this backend's plant: lockstep, ``zentrack sim``, simulate."""
-        return self.plant is not None
-
-
-def _make_ros2(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
-    from zentrack.components.bridge import make_backend
-
-    return make_backend(robot, options, log)(session, out)
-
-
-def _ros2_options(options: Mapping[str, Any] | None) -> Any:
-    from zentrack.components.bridge_options import parse_options
-
-    return parse_options(dict(options) if options is not None else None)
-
-
-def _make_sim(session: Any, out: Any, robot: Any, options: Any, log: Any) -> Backend:
-    from zentrack.components.tick_loop import PlantBackend
-
-    return PlantBackend(robot, out)
-
-
-def _sim_plant(options: Any, robot: Any) -> Plant:
-    plant: Plant = robot.plant
-    return plant
-
-
-def _mujoco_options(options: Mapping[str, Any] | None) -> Any:
-    from zentrack.physics.options import parse_options
-
-    return parse_options(options)
-
-
-def _mujoco_plant(options: Any, robot: Any) -> Plant:
-    from zentrack.physics.mujoco_plant import MujocoPlant
-
-    return MujocoPlant(options)
-
-
-#: the built-in backends: the simulator (its own process, ``zentrack sim``: lockstep too), a
-#: MuJoCo robot (the same process and modes: zentrack.physics) and a ROS 2 robot (``zentrack
-#: bridge ros2``, with its transport flags)
-BUILTIN: dict[str, BackendKind] = {
-    "sim": BackendKind(
-        "sim", _make_sim, description="the simulated plant (control/plant.py)", plant=_sim_plant
-    ),
-    "mujoco": BackendKind(
-        "mujoco",
-        _make_sim,
-        _mujoco_options,
-        "a MuJoCo robot model (zentrack.physics; docs/physics.md)",
-        plant=_mujoco_plant,
-    ),
-    "ros2": BackendKind("ros2", _make_ros2, _ros2_options, "a ROS 2 robot: Odometry in, Twist out"),
-}
-
-
-def stepping(robot: R) -> R:
-    """The robot with the plant its backend steps (``sim``: itself; ``mujoco``: its model) —
-    unchanged for a backend that cannot step (a real robot).  Raises ``ValueError`` naming the
-    option for bad ``backend_options``."""
-    kind = backends()[getattr(robot, "backend", "sim")]
-    if kind.plant is None or getattr(robot, "backend", "sim") == "sim":
-        return robot
-    opts = kind.options(getattr(robot, "backend_options", None))
-    return with_plant(robot, kind.plant(opts, robot))
-
-
-@functools.cache
-def backends() -> dict[str, BackendKind]:
-    """Every backend by name: the built-ins and the installed plugins'."""
-    from zentrack.control.registry import BACKENDS_GROUP, merged
-
-    return merged(BACKENDS_GROUP, BUILTIN, BackendKind, "backend")
-
-
-__all__ = ["BUILTIN", "Backend", "BackendKind", "backends", "stepping"]
+__all__ = ["Backend", "BackendKind", "backends", "stepping"]

@@ -38,7 +38,10 @@ from typing import Any
 import zenoh
 
 from zentrack.components.backend import Backend
-from zentrack.components.bridge_options import (
+from zentrack.components.common import setup_logging
+from zentrack.components.sim import Outputs, Robot, add_robot_args, run_robot
+from zentrack.config.backends import BUILTIN, backends
+from zentrack.config.bridge_options import (
     CMD_VEL_TYPES,
     RELIABILITIES,
     TRANSPORTS,
@@ -50,8 +53,6 @@ from zentrack.components.bridge_options import (
     parse_origin_flag,
     resolve_topic,
 )
-from zentrack.components.common import setup_logging
-from zentrack.components.sim import Outputs, Robot, add_robot_args, run_robot
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.spec import initial_pose
@@ -266,6 +267,13 @@ def make_backend(
     return make
 
 
+def make_ros2_backend(
+    session: zenoh.Session, out: Outputs, r: Robot, opts: BridgeOptions, log: Any
+) -> Backend:
+    """The ``ros2`` backend's ``make`` (zentrack.config.backends)."""
+    return make_backend(r, opts, log)(session, out)
+
+
 def add_ros2_args(ap: argparse.ArgumentParser) -> None:
     g = ap.add_argument_group("ROS 2 (override the scenario's [robots.backend_options])")
     g.add_argument("--transport", choices=TRANSPORTS, default=None, help="default: rclpy")
@@ -309,8 +317,6 @@ def options_from(r: Robot, args: argparse.Namespace) -> BridgeOptions:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.components.backend import BUILTIN, backends
-
     ap = Parser(
         prog="zentrack bridge",
         description=__doc__,

@@ -44,7 +44,7 @@ from zentrack.components.node import (
     robot_names,
     serve_nodes,
 )
-from zentrack.components.scenario import parse_param
+from zentrack.config.scenario import parse_param
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import Controller, PoseIn, RefIn, finite_answer, laws
 from zentrack.control.pairing import Pair, Pairing

@@ -60,7 +60,7 @@ def add_scenario_args(ap: Any) -> None:
     ap.add_argument(
         "--scenario", default=None, metavar="FILE", help="scenario file (.toml, or .json)"
     )
-    from zentrack.components.scenario import add_set_flag
+    from zentrack.config.scenario import add_set_flag
 
     add_set_flag(ap, "a scenario field", "duration=10")
 
@@ -68,7 +68,7 @@ def add_scenario_args(ap: Any) -> None:
 def load_scenario_arg(path: str | Path, overrides: Iterable[str] = ()) -> Any:
     """Load a scenario from TOML or from the resolved JSON a launcher wrote.
 
-    The typed loader is ``zentrack.components.scenario`` (deploy re-exports it).  Loaded once
+    The typed loader is ``zentrack.config.scenario`` (deploy re-exports it).  Loaded once
     per process for the same file and overrides (a scenario is immutable): a process serving
     many robots asks for it once per robot.
     """
@@ -82,7 +82,7 @@ def load_scenario_arg(path: str | Path, overrides: Iterable[str] = ()) -> Any:
 
 @functools.lru_cache(maxsize=8)
 def _load_scenario(path: str, overrides: tuple[str, ...], stamp: tuple[int, int]) -> Any:
-    from zentrack.components.scenario import ScenarioError, load_scenario
+    from zentrack.config.scenario import ScenarioError, load_scenario
 
     p = Path(path)
     if p.suffix == ".json":

@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from zentrack.components.bridge_options import BridgeOptions, OdomSample, odom_sample
+from zentrack.config.bridge_options import BridgeOptions, OdomSample, odom_sample
 
 EXTRA_HINT = (
     "the rclpy transport needs the optional ROS 2 packages: pip install 'zentrack[ros2]' "

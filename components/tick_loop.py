@@ -344,7 +344,7 @@ def rtt_stats(values: Iterable[float]) -> dict[str, float]:
 
 
 def load_scenario_arg_dict(doc: dict[str, Any], overrides: list[str]) -> Any:
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
 
     return load_scenario(doc, overrides)
 
@@ -503,6 +503,12 @@ class PlantBackend(Backend):
 
     def summary(self) -> dict[str, Any]:
         return self.r.spec.plant.summary(self.r.plant)
+
+
+def make_plant_backend(session: Any, out: Outputs, robot: Robot, options: Any, log: Any) -> Backend:
+    """The ``sim`` and ``mujoco`` backends' ``make`` (zentrack.config.backends): the plant the
+    robot tick steps."""
+    return PlantBackend(robot, out)
 
 
 def run_realtime(

@@ -223,7 +223,7 @@ def body_of(robot: Any) -> Body:
     generic diff-drive base (``view_core.DEFAULT_BODY``).  ``ValueError`` for bad options."""
     if getattr(robot, "backend", "sim") != "mujoco":
         return DEFAULT_BODY
-    from zentrack.components.backend import backends
+    from zentrack.config.backends import backends
     from zentrack.physics.dimensions import dimensions
 
     opts = backends()["mujoco"].options(robot.backend_options)
@@ -441,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     robot_bodies: dict[str, Body] = {}
     if scenario is not None:
         from zentrack.components.node import load_scenario_arg
-        from zentrack.components.scenario import ScenarioError
+        from zentrack.config.scenario import ScenarioError
 
         try:
             robot_bodies = bodies(load_scenario_arg(scenario))

@@ -107,13 +107,10 @@ def model_path(model: str) -> Path:
 
 
 def parse_options(options: dict[str, Any] | Any | None) -> MujocoOptions:
-    """``backend_options`` as :class:`MujocoOptions` (``ValueError("field: why")``); the model
-    is compiled once to check it has what docs/physics.md names."""
-    opts = convert(dict(options or {}), MujocoOptions, what="option")
-    from zentrack.physics.mujoco_plant import check_model
-
-    check_model(opts)  # raises ValueError("model: …") for a file without the names
-    return opts
+    """``backend_options`` as :class:`MujocoOptions` (``ValueError("field: why")``).  The
+    model itself is checked by :func:`zentrack.physics.mujoco_plant.check_model` (it compiles
+    it, so it needs mujoco: the scenario's validation calls both)."""
+    return convert(dict(options or {}), MujocoOptions, what="option")
 
 
 __all__ = ["MODELS", "FrictionRegion", "MujocoOptions", "Payload", "Slope", "parse_options"]

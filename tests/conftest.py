@@ -440,3 +440,22 @@ def rt() -> Any:
         netlab=netlab,
         foxglove=foxglove,
     )
+
+
+@pytest.fixture(scope="session")
+def package_tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The package as one ``zentrack/`` tree: every folder of pyproject's
+    ``[tool.setuptools.package-dir]`` copied where its package name says.  mypy and
+    import-linter (grimp) walk one folder per top-level package, so they cannot follow the
+    mapping the editable install uses (tests/test_types.py, tests/test_layers.py)."""
+    import shutil
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    dest = tmp_path_factory.mktemp("package")
+    with open(root / "pyproject.toml", "rb") as f:
+        dirs = tomllib.load(f)["tool"]["setuptools"]["package-dir"]
+    skip = shutil.ignore_patterns("__pycache__", ".mypy_cache", "*.toml", "*.json", "*.xml")
+    for name, folder in sorted(dirs.items(), key=lambda kv: kv[0].count(".")):
+        shutil.copytree(root / folder, dest.joinpath(*name.split(".")), dirs_exist_ok=True, ignore=skip)
+    return dest

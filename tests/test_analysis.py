@@ -28,7 +28,7 @@ from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, METRIC_NAMES, extra_me
 from zentrack.analysis.pieces import NotOneRun, Piece, folder_files, missing_pieces, order_pieces
 from zentrack.analysis.report import analyze_run, jsonable, render_report
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.config.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 from zentrack.messages.logfile import McapLog, Split
 from zentrack.messages.wire import (
@@ -422,7 +422,7 @@ def test_metrics_of_a_run_whose_selected_controller_never_answered() -> None:
     import math
 
     from zentrack.analysis.metrics import result_row
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "deploy" / "hotswap.toml")

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from zentrack.components.bridge_options import (
+from zentrack.components.common import parse_summaries
+from zentrack.config.bridge_options import (
     BridgeOptions,
     OdomFrame,
     odom_sample,
@@ -33,8 +34,7 @@ from zentrack.components.bridge_options import (
     parse_origin_flag,
     resolve_topic,
 )
-from zentrack.components.common import parse_summaries
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose, integrate_arc
 from zentrack.messages import ros2 as cdr
 from zentrack.messages.wire import Event, Keys, Pose

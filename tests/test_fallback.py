@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.control import fallback as fb
 from zentrack.control import supervisor as sup
 from zentrack.control.limits import limit

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from zentrack.components.node import robot_names
-from zentrack.components.scenario import load_scenario
 from zentrack.components.sim import expected_selects
+from zentrack.config.scenario import load_scenario
 from zentrack.deploy.launch.children import Children
 from zentrack.messages.wire import WireError, every_robot, robot_of
 

@@ -688,7 +688,7 @@ def test_fuzz_every_subscriber_through_zenoh(procs, rt, tmp_path) -> None:
         assert have >= n if key in normal | {K.event} else have == n, (key, have, n)
 
     # -- nothing out of limits ever reached the actuator -----------------------------------------
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
 
     safety = load_scenario(tmp_path / "fuzz.toml").robot("r1").safety
     lim, acc, T = safety.limits, safety.accel, load_scenario(tmp_path / "fuzz.toml").T

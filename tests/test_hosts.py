@@ -22,7 +22,7 @@ from typing import Any
 
 import pytest
 
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.messages.wire import alive_all
 
 pytestmark = pytest.mark.integration
@@ -93,7 +93,7 @@ def test_scenario_hosts_are_checked() -> None:
             ["robots.0.host=robot"],
         )
     sc = load_scenario(SCENARIO)
-    from zentrack.components.scenario import home, router_connect
+    from zentrack.config.scenario import home, router_connect
 
     assert home(sc, sc.robots[0].host) == "robot"
     assert home(sc, sc.robots[0].controllers[0].host) == "ws"  # default_host

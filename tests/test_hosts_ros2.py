@@ -33,7 +33,7 @@ from typing import Any
 
 import pytest
 
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 
 pytestmark = [pytest.mark.ros2, pytest.mark.integration]
 

@@ -21,7 +21,7 @@ from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import closed_loop, open_loop, path_error
 from zentrack.analysis.replay_report import report
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.config.scenario import load_scenario, scenario_to_dict
 from zentrack.control.plant import PlantParams
 from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
 from zentrack.deploy.tools.identify_cmd import main as identify_main

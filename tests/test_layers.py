@@ -1,62 +1,63 @@
-"""The floors of the architecture: no lower floor imports a higher one, nothing imports deploy.
-(zentrack/options.py, the shared CLI flags, is the floor below all: stdlib only.)"""
+"""The floors of the architecture, as import contracts (pyproject.toml ``[tool.importlinter]``)
+checked by import-linter on the source as it is, laid out as one ``zentrack/`` tree (conftest's
+``package_tree``: import-linter's graph, grimp, walks one folder per top-level package)."""
 
 from __future__ import annotations
 
 import ast
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-#: folder -> the zentrack subpackages it may import
-ALLOWED = {
-    "messages": {"messages"},
-    "control": {"control"},
-    # physics plants (MuJoCo) behind control's Plant protocol
-    "physics": {"control", "physics"},
-    "components": {"messages", "control", "physics", "components"},
-    "analysis": {"messages", "control", "analysis"},
-    "deploy": {"messages", "control", "physics", "components", "analysis", "deploy"},
-    # the benchmarks measure every floor (and never import the tests)
-    "bench": {"messages", "control", "physics", "components", "analysis", "deploy"},
-}
+LINT = Path(sys.executable).with_name("lint-imports")
 
 
-def imports(path: Path) -> set[str]:
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            names = [node.module]
-        elif isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
-        else:
-            continue
-        for n in names:
-            parts = n.split(".")
-            if parts[0] == "zentrack" and len(parts) > 1:
-                out.add(parts[1])
-    return out
+def lint(tree: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    return subprocess.run([str(LINT), "--no-cache", "pyproject.toml"], cwd=tree, env=env,
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
 
 
-@pytest.mark.parametrize("floor", sorted(ALLOWED))
-def test_floor_imports(floor):
-    bad = {}
-    for path in sorted((ROOT / floor).rglob("*.py")):
-        extra = imports(path) - ALLOWED[floor] - {"__version__", "options"}  # the CLI floor
-        if extra:
-            bad[str(path.relative_to(ROOT))] = sorted(extra)
-    assert not bad, f"{floor}/ imports higher floors: {bad}"
+@pytest.fixture(scope="module")
+def tree(package_tree: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """conftest's ``package_tree`` with the contracts beside it."""
+    if not LINT.exists():
+        pytest.skip(f"import-linter is not installed ({LINT}): pip install -e '.[test]'")
+    dest = shutil.copytree(package_tree, tmp_path_factory.mktemp("graph") / "tree")
+    shutil.copy(ROOT / "pyproject.toml", dest / "pyproject.toml")
+    return dest
 
 
-def test_core_imports_no_zenoh():
-    for path in sorted((ROOT / "control").rglob("*.py")):
-        tree = ast.parse(path.read_text())
-        mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not any(
-            m.split(".")[0] in ("zenoh", "mcap", "msgpack", "mujoco") for m in mods
-        ), path
+def test_the_import_contracts_hold(tree: Path) -> None:
+    r = lint(tree)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
+    assert "0 broken" in r.stdout and "Analyzed" in r.stdout, r.stdout[-2000:]
+
+
+@pytest.mark.parametrize(
+    ("where", "line", "broken"),
+    [
+        ("control/laws.py", "import zenoh", "the control core is pure"),
+        ("messages/wire.py", "import zentrack.components.node", "floors"),
+        ("config/scenario.py", "import zentrack.components.sim", "floors"),
+        ("components/backend.py", "import zentrack.components.sim", "no import cycle"),
+    ],
+)
+def test_a_forbidden_import_breaks_a_contract(
+    tree: Path, tmp_path: Path, where: str, line: str, broken: str
+) -> None:
+    """The contracts can fail: one import added where a floor forbids it breaks the one named."""
+    bad = shutil.copytree(tree, tmp_path / "bad")
+    f = bad / "zentrack" / where
+    f.write_text(f.read_text() + f"\n{line}  # added by the test\n")
+    r = lint(bad)
+    assert r.returncode != 0, r.stdout[-2000:]
+    assert any(broken in ln and "BROKEN" in ln for ln in r.stdout.splitlines()), r.stdout[-2000:]
 
 
 def test_bench_does_not_import_the_tests():
@@ -66,8 +67,3 @@ def test_bench_does_not_import_the_tests():
         mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         assert not any(m.split(".")[0] in ("tests", "pytest", "conftest") for m in mods), path
-
-
-def test_the_cli_floor_imports_nothing_of_zentrack():
-    path = ROOT / "src" / "zentrack" / "options.py"
-    assert not imports(path), path

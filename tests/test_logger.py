@@ -1130,7 +1130,7 @@ def test_split_flags_from_the_scenario_and_bad_ones_fail_at_start(tmp_path: Path
     """``[logging]`` becomes the logger's flags (none by default); a bad bound fails at start,
     naming the field or the flag."""
     from zentrack.components.logger import build_parser, split_of
-    from zentrack.components.scenario import ScenarioError, load_scenario
+    from zentrack.config.scenario import ScenarioError, load_scenario
     from zentrack.deploy.launch.children import Children
 
     repo = Path(__file__).resolve().parent.parent

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from zentrack.components.backend import backends, stepping
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.backends import backends, stepping
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose
 from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_one
 from zentrack.physics.mujoco_plant import MujocoPlant

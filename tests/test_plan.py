@@ -12,7 +12,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from zentrack.components.scenario import Scenario, home, load_scenario
+from zentrack.config.scenario import Scenario, home, load_scenario
 from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
 from zentrack.messages.wire import Keys, run_alive
 

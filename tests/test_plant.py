@@ -371,7 +371,7 @@ def test_messages_name_the_field_and_the_bound(table, message):
 
 
 def test_a_scenario_can_select_the_dynamic_plant():
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
 
     doc = {
         "robots": [

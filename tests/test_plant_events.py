@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.control.kinematics import BasePose
 from zentrack.control.plant import (
     THETA_SETS,

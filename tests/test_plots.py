@@ -18,7 +18,7 @@ from typing import Any
 from zentrack.analysis.plots import plot_replay, plot_sweep, save, sweep_grid
 from zentrack.analysis.report import command_out
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.config.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
 from zentrack.deploy.tools.replay_cmd import main as replay_main
 from zentrack.messages.logfile import McapLog

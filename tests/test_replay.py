@@ -18,7 +18,7 @@ from zentrack.analysis.log import read_log
 from zentrack.analysis.replay import ReplayError, closed_loop, open_loop
 from zentrack.analysis.replay_report import figure, report
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.config.scenario import load_scenario, scenario_to_dict
 from zentrack.control.laws import Controller, PoseIn, RefIn
 from zentrack.control.spec import law_params
 from zentrack.deploy.experiments.simulate_cmd import simulate_scenario

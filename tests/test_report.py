@@ -26,7 +26,7 @@ from zentrack.analysis.report import (
     write_demo_page,
 )
 from zentrack.analysis.simlog import sim_messages
-from zentrack.components.scenario import load_scenario, scenario_to_dict
+from zentrack.config.scenario import load_scenario, scenario_to_dict
 from zentrack.deploy.experiments.simulate_cmd import simulate_scenario
 from zentrack.messages.logfile import McapLog
 from zentrack.messages.wire import Event, Keys, encode

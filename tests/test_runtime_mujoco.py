@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from zentrack.components.common import parse_summaries
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 from zentrack.deploy.experiments.simulate_cmd import simulate_one
 from zentrack.messages.wire import ControllerState, Event, Keys, Pose
 

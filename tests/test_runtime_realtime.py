@@ -21,7 +21,7 @@ import pytest
 
 from zentrack.components.common import parse_summaries
 from zentrack.components.node import LivenessWatch
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 from zentrack.control.simulate import n_ticks
 from zentrack.messages.wire import (
     Applied,

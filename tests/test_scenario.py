@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zentrack.components.scenario import ScenarioError, load_scenario, scenario_to_dict
+from zentrack.config.scenario import ScenarioError, load_scenario, scenario_to_dict
 from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"

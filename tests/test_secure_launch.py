@@ -256,7 +256,7 @@ def test_secure_realtime_run_refuses_intruders_and_leaks_nothing(
 def test_secure_lockstep_launch_equals_simulate(launch, rt) -> None:
     """``--secure`` changes nothing a run computes: hotswap in lockstep, secured, logs the
     poses and commands of ``zentrack simulate`` (to 1e-9)."""
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     path = rt.DEPLOY / "hotswap.toml"

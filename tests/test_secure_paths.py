@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from zentrack.components.scenario import ScenarioError
+from zentrack.config.scenario import ScenarioError
 from zentrack.deploy.launch.children import Children
 from zentrack.deploy.launch.cli import build_parser, prepare
 

@@ -22,7 +22,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.control import shadow as shd
 from zentrack.control import supervisor as sup
 from zentrack.control.limits import AccelParams

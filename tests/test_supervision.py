@@ -24,7 +24,7 @@ from typing import Any
 
 import pytest
 
-from zentrack.components.scenario import Supervision
+from zentrack.config.scenario import Supervision
 from zentrack.deploy.launch.policy import Heartbeats, RestartPolicy
 from zentrack.messages.wire import Keys, Twist
 
@@ -138,7 +138,7 @@ def test_never_answered_after_arming_is_hung() -> None:
 
 
 def test_bad_supervision_names_the_field(tmp_path) -> None:
-    from zentrack.components.scenario import ScenarioError, load_scenario
+    from zentrack.config.scenario import ScenarioError, load_scenario
 
     path = tmp_path / "s.toml"
     path.write_text(SCENARIO.format(hung_after=0.0))

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from zentrack.analysis.table import EMPTY
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 from zentrack.deploy.experiments import sweep as sw
 from zentrack.deploy.experiments.sweep import grid as pl
 from zentrack.deploy.experiments.sweep import launches, outputs, progress

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from zentrack.analysis.metrics import result_row
-from zentrack.components.scenario import ControllerScenario, load_scenario
+from zentrack.config.scenario import ControllerScenario, load_scenario
 from zentrack.control.simulate import simulate_robot
 from zentrack.deploy.experiments.tune import TuneError, evaluate, load_tune, main, run_tune
 

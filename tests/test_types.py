@@ -2,14 +2,13 @@
 (``messages/``, ``control/``), the default checks on the whole package.
 
 The package's folders are mapped onto ``zentrack.*`` by setuptools' ``package-dir``, which mypy
-cannot follow, so the test lays the same mapping out as a tree of symbolic links in a
-temporary folder and checks ``-p zentrack`` there (with the repository's ``[tool.mypy]``).
+cannot follow, so the test checks ``-p zentrack`` on the same mapping laid out as one tree in a
+temporary folder (conftest's ``package_tree``) (with the repository's ``[tool.mypy]``).
 """
 
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -17,19 +16,12 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FOLDERS = ("messages", "control", "physics", "components", "analysis", "deploy")
 
 
 @pytest.fixture(scope="module")
-def tree(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    base = tmp_path_factory.mktemp("types")
-    pkg = base / "zentrack"
-    pkg.mkdir()
-    for f in (ROOT / "src" / "zentrack").glob("*.py"):
-        shutil.copy(f, pkg / f.name)
-    for d in FOLDERS:
-        (pkg / d).symlink_to(ROOT / d, target_is_directory=True)
-    return base
+def tree(package_tree: Path) -> Path:
+    """The package laid out as one tree (conftest's ``package_tree``)."""
+    return package_tree
 
 
 def mypy(tree: Path, *args: str) -> subprocess.CompletedProcess[str]:

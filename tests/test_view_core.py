@@ -334,7 +334,7 @@ def test_a_mujoco_robot_is_drawn_to_its_model() -> None:
     scale) — the Pioneer's box body, wheels and track as the MJCF declares them."""
     pytest.importorskip("mujoco")
     view = pytest.importorskip("zentrack.components.view")
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.physics.dimensions import dimensions
     from zentrack.physics.options import parse_options
 
@@ -480,7 +480,7 @@ def test_layout_file_is_current_and_reads_the_views_channels() -> None:
 
 
 def test_launch_view_child_and_flag(tmp_path) -> None:
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.launch.children import Children
     from zentrack.deploy.launch.cli import build_parser, prepare
 

@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from zentrack.components.scenario import ScenarioError, add_set_flag, load_scenario
+from zentrack.config.scenario import ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy import shipped
 from zentrack.deploy.launch import cli as launch_cmd
 from zentrack.deploy.launch.runfiles import previous_run

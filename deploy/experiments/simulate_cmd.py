@@ -7,8 +7,8 @@ import sys
 from typing import Any
 
 from zentrack.analysis.metrics import format_table, tracking_metrics
-from zentrack.components.backend import stepping
-from zentrack.components.scenario import (
+from zentrack.config.backends import stepping
+from zentrack.config.scenario import (
     RobotScenario,
     Scenario,
     ScenarioError,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from zentrack.components.scenario import RobotScenario, Scenario
+from zentrack.config.scenario import RobotScenario, Scenario
 from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, robot_groups
 from zentrack.deploy.launch.supervise import Child
 

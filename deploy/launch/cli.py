@@ -13,7 +13,7 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
-from zentrack.components.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
+from zentrack.config.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy.launch.launcher import Launcher
 from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table

@@ -73,7 +73,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.components.common import free_port
-from zentrack.components.scenario import (
+from zentrack.config.scenario import (
     Scenario,
     home,
     scenario_to_dict,

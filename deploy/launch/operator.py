@@ -34,7 +34,7 @@ from typing import Any
 
 from zentrack.components.common import SeqPublisher
 from zentrack.components.node import LivenessWatch
-from zentrack.components.scenario import Scenario
+from zentrack.config.scenario import Scenario
 from zentrack.deploy.launch.policy import Heartbeats
 from zentrack.deploy.launch.supervise import Alive, Child, LinkEvent, RobotDone, RunEvent, StartDue
 from zentrack.messages.wire import (

@@ -15,7 +15,7 @@ host in one sim, one trajectory process and one process per controller name
 (:func:`robot_groups`).
 
 ``ProcessSpec`` is a frozen dataclass like the scenario's records it is planned from
-(components/scenario.py) and the other deploy/ specs: a plain typed value the launcher reads;
+(src/zentrack/config/scenario.py) and the other deploy/ specs: a plain typed value the launcher reads;
 ``msgspec.json.encode`` writes it as JSON (``--plan --json``) without a second schema.
 """
 
@@ -27,8 +27,8 @@ from typing import Any
 
 import msgspec
 
-from zentrack.components.backend import backends
-from zentrack.components.scenario import RobotScenario, Scenario, home, router_connect
+from zentrack.config.backends import backends
+from zentrack.config.scenario import RobotScenario, Scenario, home, router_connect
 from zentrack.deploy.launch.operator import LAUNCHER_NAME, LOGGER_NAME
 from zentrack.messages.wire import Keys, run_alive
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
-from zentrack.components.scenario import Supervision
+from zentrack.config.scenario import Supervision
 
 
 @dataclass(frozen=True)

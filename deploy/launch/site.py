@@ -26,19 +26,19 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from zentrack.components.scenario import (
-    Scenario,
-    ScenarioError,
-    add_set_flag,
-    load_scenario,
-    router_connect,
-)
 from zentrack.components.security import (
     Credential,
     PeerRouters,
     TlsFiles,
     new_password,
     write_private,
+)
+from zentrack.config.scenario import (
+    Scenario,
+    ScenarioError,
+    add_set_flag,
+    load_scenario,
+    router_connect,
 )
 from zentrack.options import Parser
 

@@ -35,8 +35,8 @@ from zentrack.analysis.replay import (
 )
 from zentrack.analysis.replay_report import figure, report
 from zentrack.analysis.report import command_out
-from zentrack.components.backend import backends, stepping
-from zentrack.components.scenario import ScenarioError, load_scenario, parse_param, read_toml
+from zentrack.config.backends import backends, stepping
+from zentrack.config.scenario import ScenarioError, load_scenario, parse_param, read_toml
 from zentrack.control.plant import Plant, PlantParams
 from zentrack.options import Parser
 

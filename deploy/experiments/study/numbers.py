@@ -473,7 +473,7 @@ def fallback_facts(scenario: Any) -> dict[str, Any]:
     switch to the fallback, the rule that fired and the controllers."""
     from dataclasses import replace
 
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.control.fallback import compile_rules
     from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_one
 

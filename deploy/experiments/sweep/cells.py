@@ -38,7 +38,7 @@ def run_cells(
     """The rows of ``cases`` (cells of one launch of the plan), in process; with ``out``,
     each cell's log is written under ``out`` (see :func:`cells_log`)."""
     from zentrack.analysis.metrics import extra_metrics, result_row
-    from zentrack.components.scenario import load_scenario
+    from zentrack.config.scenario import load_scenario
     from zentrack.deploy.experiments.simulate_cmd import simulate_one
 
     sc = load_scenario(scenario_doc(sw, Launch(launch, seed, list(cases))))
@@ -67,7 +67,7 @@ def write_log(sc: Any, res: Any, path: Path) -> None:
     """One in-process robot's run as the logger's MCAP file (written to a temporary name,
     then renamed: a task run again rewrites it whole)."""
     from zentrack.analysis.simlog import sim_messages
-    from zentrack.components.scenario import scenario_to_dict
+    from zentrack.config.scenario import scenario_to_dict
     from zentrack.messages.logfile import McapLog
     from zentrack.messages.wire import encode
 

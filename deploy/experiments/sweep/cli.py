@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from zentrack.analysis.report import command_out
-from zentrack.components.scenario import add_set_flag
+from zentrack.config.scenario import add_set_flag
 from zentrack.deploy.experiments.sweep.grid import check_plan, plan, plan_text
 from zentrack.deploy.experiments.sweep.outputs import summary_text, write_figures
 from zentrack.deploy.experiments.sweep.run import run_sweep

@@ -12,7 +12,7 @@ from typing import Any
 
 import tomli_w
 
-from zentrack.components.scenario import ScenarioError, load_scenario
+from zentrack.config.scenario import ScenarioError, load_scenario
 from zentrack.deploy.experiments.sweep.spec import (
     ControllerVariant,
     SweepDef,

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from zentrack.analysis.metrics import METRIC_NAMES
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 from zentrack.deploy.experiments.sweep.grid import Case, Launch
 from zentrack.deploy.experiments.sweep.spec import SweepDef, Thresholds
 

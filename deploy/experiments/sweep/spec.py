@@ -12,7 +12,7 @@ from typing import Annotated, Any, TypeVar
 
 import msgspec
 
-from zentrack.components.scenario import ScenarioError, apply_override, merge_tables, read_toml
+from zentrack.config.scenario import ScenarioError, apply_override, merge_tables, read_toml
 from zentrack.control.config import ConfigError, convert
 
 _SLUG = re.compile(r"[^A-Za-z0-9_-]+")
@@ -210,7 +210,7 @@ def check_world(key: str, fields: dict[str, Any]) -> None:
     """A plant variant naming a world (``backend = "mujoco"``, ``backend_options = {…}``):
     a backend that steps its own plant, options it accepts, no analytic plant fields beside.
     Raises ``ValueError`` naming the field under ``key`` (``plants[2].backend_options.slope``)."""
-    from zentrack.components.backend import backends
+    from zentrack.config.backends import backends
 
     if "backend" not in fields:
         if "backend_options" in fields:

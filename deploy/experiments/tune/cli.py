@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from zentrack.analysis.report import command_out
-from zentrack.components.scenario import add_set_flag
+from zentrack.config.scenario import add_set_flag
 from zentrack.deploy.experiments.tune.spec import TuneError, load_tune
 from zentrack.options import Parser, add_quiet, add_workers
 

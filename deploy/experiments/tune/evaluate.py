@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from zentrack.analysis.metrics import result_row
-from zentrack.components.backend import stepping
+from zentrack.config.backends import stepping
 from zentrack.control.simulate import simulate_robot
 from zentrack.deploy.experiments.sweep.engine import compute_resources
 from zentrack.deploy.experiments.tune.spec import Cell, Penalties, TuneDef, controller_scenario

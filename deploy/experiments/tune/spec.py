@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from zentrack.components.scenario import (
+from zentrack.config.scenario import (
     ControllerScenario,
     RobotScenario,
     ScenarioError,

@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
-from zentrack.components.backend import backends
+from zentrack.config.backends import backends
 from zentrack.control import fallback
 from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import T_DEFAULT
