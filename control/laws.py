@@ -33,6 +33,7 @@ import numpy as np
 from zentrack.control.config import convert
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT, BasePose, point_h, wrap_angle
 from zentrack.control.limits import LimitParams, limit
+from zentrack.control.registry import LAWS_GROUP, merged
 from zentrack.control.trajectories import RefSample
 
 
@@ -588,8 +589,6 @@ LAWS: dict[str, Law] = {
 def laws() -> Mapping[str, Law]:
     """Every law by name: the built-in ones and those of installed plugins
     (control/registry.py, docs/extending.md; read once per process, on first use)."""
-    from zentrack.control.registry import LAWS_GROUP, merged
-
     return types.MappingProxyType(merged(LAWS_GROUP, LAWS, Law, "law"))
 
 

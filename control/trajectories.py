@@ -22,6 +22,7 @@ from typing import Annotated, Any, NamedTuple
 import msgspec
 
 from zentrack.control.config import convert
+from zentrack.control.registry import TRAJECTORIES_GROUP, merged
 
 
 class RefSample(NamedTuple):
@@ -148,8 +149,6 @@ SHAPES: dict[str, CurveFn] = {
 def shapes() -> Mapping[str, Shape]:
     """Every shape by name: the built-in ones and those of installed plugins (read once per
     process, on first use)."""
-    from zentrack.control.registry import TRAJECTORIES_GROUP, merged
-
     return MappingProxyType(merged(TRAJECTORIES_GROUP, _BUILTIN, Shape, "shape"))
 
 

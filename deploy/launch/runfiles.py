@@ -19,7 +19,7 @@ from typing import Any
 
 from zentrack.components.liverun import RUN_ROUTER
 from zentrack.deploy.launch.supervise import Child
-from zentrack.messages.logfile import parse_piece_name
+from zentrack.messages.logfile import McapLog, parse_piece_name, run_metadata
 
 #: what a launch writes into its run folder besides the log files (``run.mcap``, its pieces
 #: and a restarted logger's files)
@@ -77,8 +77,6 @@ def write_record(path: Path, prefix: str, host: str, samples: list[tuple[str, by
     """A host's record the logger never took (deploy/launch/launcher.py): an MCAP file of the run's
     layout (``zentrack analyze`` reads it), log time = when it is written.  False when the
     file could not be written."""
-    from zentrack.messages.logfile import McapLog, run_metadata
-
     try:
         log = McapLog(str(path), prefix=prefix, metadata=run_metadata(prefix, f"record-{host}", None))
         for key, payload in samples:

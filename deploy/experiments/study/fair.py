@@ -14,6 +14,9 @@ from typing import Any
 
 from zentrack.deploy import shipped
 from zentrack.deploy.experiments.study.rows import BASE, FL, MIT
+from zentrack.deploy.experiments.sweep.engine import open_client
+from zentrack.deploy.experiments.tune import load_tune
+from zentrack.deploy.experiments.tune.search import report, run_tune, write_outputs
 
 #: the fair sweep's controllers (labels)
 FIXED_T, MIT_T, GAIN_T = "fixed tuned", "mit tuned k0", "gainadapt tuned"
@@ -36,10 +39,6 @@ def run_tunes(folder: Path, jobs: int | None, say: Any = print) -> dict[str, dic
     """Each law of :data:`TUNED` tuned with ``zentrack tune``'s code on one Dask client of the
     sweep engine; the outputs in ``folder/<law>/`` (tuned.toml, tune.json).  Returns the
     tune.json reports by law."""
-    from zentrack.deploy.experiments.sweep.engine import open_client
-    from zentrack.deploy.experiments.tune import load_tune
-    from zentrack.deploy.experiments.tune.search import report, run_tune, write_outputs
-
     out: dict[str, dict[str, Any]] = {}
     with open_client(None, jobs) as client:
         for law, (stem, _) in TUNED.items():

@@ -14,6 +14,9 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from zentrack.analysis.metrics import METRIC_NAMES
+from zentrack.config.scenario import load_scenario
+from zentrack.control.fallback import compile_rules
+from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_one
 from zentrack.deploy.experiments.study.rows import (
     ADAPTIVE,
     BASE,
@@ -473,9 +476,6 @@ def fallback_facts(scenario: Any) -> dict[str, Any]:
     switch to the fallback, the rule that fired and the controllers."""
     from dataclasses import replace
 
-    from zentrack.config.scenario import load_scenario
-    from zentrack.control.fallback import compile_rules
-    from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_one
 
     sc = load_scenario(scenario)
     (robot,) = sc.robots

@@ -19,9 +19,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from zentrack.control.trajectories import default_trajectory, sample
 from zentrack.deploy.experiments.study import comparison as cmp
 from zentrack.deploy.experiments.study.fair import FAIR_SEEDS, FIXED_T, GAIN_T, tuned_controllers
 from zentrack.deploy.experiments.study.rows import BASE, FL, MIT, PAPER, Sweep, sel
+from zentrack.physics.options import parse_options
 
 #: the physics sweep's controllers (labels): the paper's comparison and §5's tuned laws
 PHYS_CTLS = (BASE, PAPER, MIT, FL, FIXED_T, GAIN_T)
@@ -199,8 +201,8 @@ def top_speed(fields: Mapping[str, Any]) -> float:
     control range) × the wheel radius (with ``wheel_radius_scale``), read from the model."""
     import math
 
+    # imported here, not at the top: mujoco only when this runs
     from zentrack.physics.mujoco_plant import load_model
-    from zentrack.physics.options import parse_options
 
     opts = parse_options(dict(fields.get("backend_options") or {}))
     md = load_model(opts)
@@ -216,8 +218,6 @@ def top_speed(fields: Mapping[str, Any]) -> float:
 
 def path_speeds(sw: Sweep) -> dict[str, float]:
     """Per path of the sweep, the largest feed-forward speed |vd| over its run (every tick)."""
-    from zentrack.control.trajectories import default_trajectory, sample
-
     d = sw.definition
     n = round(float(d["duration"]) / float(d["T"]))
     out = {}

@@ -270,6 +270,7 @@ def not_ok_table(bad: list[dict[str, Any]]) -> str:
 def ci_text(ci: Any, status: str) -> str:
     """A cell's mean IAE over the seeds, ``±`` the 95 % t-interval's half-width where the
     seeds differ, and the status mark."""
+    # imported here, not at the top: zentrack.deploy.experiments.study.tables is imported by it
     from zentrack.deploy.experiments.study import comparison as cmp
 
     if ci is None:
@@ -282,6 +283,7 @@ def ci_text(ci: Any, status: str) -> str:
 
 def fair_table(sw: Sweep, ctls: Sequence[str]) -> str:
     """Per plant × path, the IAE of each law (mean over the seeds ± 95 % CI)."""
+    # imported here, not at the top: zentrack.deploy.experiments.study.tables is imported by it
     from zentrack.deploy.experiments.study import comparison as cmp
 
     rows = []

@@ -22,9 +22,15 @@ import os
 from pathlib import Path
 from typing import Any
 
+from zentrack.analysis.metrics import extra_metrics, result_row
+from zentrack.analysis.simlog import sim_messages
+from zentrack.config.scenario import load_scenario, scenario_to_dict
+from zentrack.deploy.experiments.simulate_cmd import simulate_one
 from zentrack.deploy.experiments.sweep.grid import Case, Launch, scenario_doc
 from zentrack.deploy.experiments.sweep.rows import failed_row, judge, measured_row, relative
 from zentrack.deploy.experiments.sweep.spec import SweepDef
+from zentrack.messages.logfile import McapLog
+from zentrack.messages.wire import encode
 
 
 def cells_log(out: Path, launch: str, robot: str) -> Path:
@@ -37,10 +43,6 @@ def run_cells(
 ) -> list[dict[str, Any]]:
     """The rows of ``cases`` (cells of one launch of the plan), in process; with ``out``,
     each cell's log is written under ``out`` (see :func:`cells_log`)."""
-    from zentrack.analysis.metrics import extra_metrics, result_row
-    from zentrack.config.scenario import load_scenario
-    from zentrack.deploy.experiments.simulate_cmd import simulate_one
-
     sc = load_scenario(scenario_doc(sw, Launch(launch, seed, list(cases))))
     by_name = {r.name: r for r in sc.robots}
     rows = []
@@ -66,11 +68,6 @@ def run_cells(
 def write_log(sc: Any, res: Any, path: Path) -> None:
     """One in-process robot's run as the logger's MCAP file (written to a temporary name,
     then renamed: a task run again rewrites it whole)."""
-    from zentrack.analysis.simlog import sim_messages
-    from zentrack.config.scenario import scenario_to_dict
-    from zentrack.messages.logfile import McapLog
-    from zentrack.messages.wire import encode
-
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     doc = scenario_to_dict(sc)

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from zentrack import __version__
+from zentrack.analysis.plots import plot_sweep, save
 from zentrack.analysis.report import jsonable
 from zentrack.analysis.table import cell, left_in, left_of, markdown
 from zentrack.deploy.experiments.sweep.rows import (
@@ -179,8 +181,6 @@ def _mismatch_lines(meta: dict[str, Any]) -> list[str]:
 
 def host_info() -> dict[str, Any]:
     """Where the sweep ran (for ``sweep.json``)."""
-    from zentrack import __version__
-
     return {
         "cpu_count": os.cpu_count(),
         "host": socket.gethostname(),
@@ -263,8 +263,6 @@ def write_figures(sw: SweepDef, rows: list[dict[str, Any]], out: Path) -> list[P
     """``results_iae.png`` and ``.svg`` beside the tables: the IAE over the grid, a heatmap per
     trajectory (controllers × plants and offsets, the mean over seeds), the cross-checked cells
     outlined, the diverged/failed/not-run ones grey and named (analysis/plots.py)."""
-    from zentrack.analysis.plots import plot_sweep, save
-
     return save(plot_sweep(rows, FIGURE_METRIC, sw.name), out / f"results_{FIGURE_METRIC}")
 
 

@@ -12,8 +12,11 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from zentrack.analysis.log import read_log
 from zentrack.analysis.metrics import METRIC_NAMES
+from zentrack.analysis.report import run_rows
 from zentrack.config.scenario import load_scenario
+from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 from zentrack.deploy.experiments.sweep.grid import Case, Launch
 from zentrack.deploy.experiments.sweep.spec import SweepDef, Thresholds
 
@@ -206,8 +209,6 @@ def analyze_launch(
     """One row per grid point of a launch, from its log (and the in-process check)."""
     import numpy as np
 
-    from zentrack.analysis.log import read_log
-    from zentrack.analysis.report import run_rows
 
     mcap = run_dir / "run.mcap"
     glob = launch_problems(oc, {c.robot for c in lc.cases})
@@ -243,8 +244,6 @@ def analyze_launch(
 def inprocess_metrics(scenario_file: Path) -> dict[str, dict[str, Any]]:
     """The scenario run once more in process (``control.simulate``, no Zenoh): metrics by
     robot (none when it cannot run: the column stays NaN)."""
-    from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
-
     try:
         sc = load_scenario(scenario_file)
         return {m["robot"]: m for m in (result_metrics(r) for r in simulate_scenario(sc))}

@@ -12,6 +12,7 @@ from typing import Annotated, Any, TypeVar
 
 import msgspec
 
+from zentrack.config.backends import backends
 from zentrack.config.scenario import ScenarioError, apply_override, merge_tables, read_toml
 from zentrack.control.config import ConfigError, convert
 
@@ -210,8 +211,6 @@ def check_world(key: str, fields: dict[str, Any]) -> None:
     """A plant variant naming a world (``backend = "mujoco"``, ``backend_options = {…}``):
     a backend that steps its own plant, options it accepts, no analytic plant fields beside.
     Raises ``ValueError`` naming the field under ``key`` (``plants[2].backend_options.slope``)."""
-    from zentrack.config.backends import backends
-
     if "backend" not in fields:
         if "backend_options" in fields:
             raise ValueError(f"{key}.backend_options: given without a backend")

@@ -14,6 +14,7 @@ from typing import Any
 
 import tomli_w
 
+from zentrack.analysis.plots import plot_tune, save
 from zentrack.deploy.experiments.tune.evaluate import aggregate, evaluate_many
 from zentrack.deploy.experiments.tune.spec import TuneDef
 
@@ -147,8 +148,6 @@ def write_outputs(res: TuneResult, out: Path) -> tuple[Path, Path]:
 def write_figures(res: TuneResult, out: Path) -> list[Path]:
     """``tune.png`` and ``tune.svg`` beside ``tune.json``: the objective over the trials (and
     the best so far), then over each searched parameter (analysis/plots.py)."""
-    from zentrack.analysis.plots import plot_tune, save
-
     return save(plot_tune(report(res)), out / "tune")
 
 
