@@ -40,7 +40,10 @@ from typing import Any
 import zenoh
 
 from zentrack.components.backend import Backend
-from zentrack.components.bridge_options import (
+from zentrack.components.robot_process import add_robot_args, main_of
+from zentrack.components.tick_loop import Outputs, Robot
+from zentrack.config.backends import BUILTIN, backends
+from zentrack.config.bridge_options import (
     CMD_VEL_TYPES,
     RELIABILITIES,
     TRANSPORTS,
@@ -51,8 +54,6 @@ from zentrack.components.bridge_options import (
     parse_origin_flag,
     resolve_topic,
 )
-from zentrack.components.robot_process import add_robot_args, main_of
-from zentrack.components.tick_loop import Outputs, Robot
 from zentrack.control import supervisor as sup
 from zentrack.control.laws import PoseIn
 from zentrack.control.spec import initial_pose
@@ -267,6 +268,26 @@ def make_backend(
     return make
 
 
+def make_ros2_backend(
+    session: zenoh.Session, out: Outputs, r: Robot, opts: BridgeOptions, log: Any
+) -> Backend:
+    """The ``ros2`` backend's ``make`` (zentrack.config.backends)."""
+    return make_backend(r, opts, log)(session, out)
+
+
+def ros2_preflight(opts: BridgeOptions) -> None:
+    """The ``ros2`` backend's ``preflight`` (zentrack.config.backends): the rclpy transport
+    needs the optional ``ros2`` extra — said at start, naming it."""
+    if opts.transport != "rclpy":
+        return
+    from zentrack.components.ros2_node import Ros2Unavailable, require_rclpy  # rclpy: optional
+
+    try:
+        require_rclpy()
+    except Ros2Unavailable as e:
+        raise ValueError(str(e)) from None
+
+
 def add_ros2_args(ap: argparse.ArgumentParser) -> None:
     g = ap.add_argument_group("ROS 2 (override the scenario's [robots.backend_options])")
     g.add_argument("--transport", choices=TRANSPORTS, default=None, help="default: rclpy")
@@ -314,8 +335,6 @@ def ros2_flag_options(args: argparse.Namespace) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     """``zentrack bridge KIND``: the robot process (components/robot_process.py) on the
     backend KIND — ``ros2`` with its transport flags, or a plugin's."""
-    from zentrack.components.backend import BUILTIN, backends
-
     ap = Parser(
         prog="zentrack bridge",
         description=__doc__,

@@ -47,7 +47,8 @@ from zentrack.components.node import (
     robot_names,
     serve_nodes,
 )
-from zentrack.components.scenario import (
+from zentrack.components.tick_loop import Outputs, Robot, rtt_stats, run_lockstep, run_realtime
+from zentrack.config.scenario import (
     ControllerScenario,
     RobotScenario,
     Scenario,
@@ -55,7 +56,6 @@ from zentrack.components.scenario import (
     scenario_to_dict,
     validate,
 )
-from zentrack.components.tick_loop import Outputs, Robot, rtt_stats, run_lockstep, run_realtime
 from zentrack.control import fallback as fb
 from zentrack.control import shadow as shd
 from zentrack.messages.wire import (
@@ -239,7 +239,7 @@ def config_from_args(
 def standalone_scenario(robots: tuple[str, ...], selected: str | None) -> Scenario:
     """The scenario of robots run without a scenario file: defaults, one controller each
     (``selected``, else ``fixed``) of the fixed law.  Built typed and checked by the
-    scenario's own :func:`~zentrack.components.scenario.validate` (no document)."""
+    scenario's own :func:`~zentrack.config.scenario.validate` (no document)."""
     sel = selected or STANDALONE_LAW
     ctrl = ControllerScenario(name=sel, law=STANDALONE_LAW)
     rs = tuple(RobotScenario(name=n, selected=sel, controllers=(ctrl,)) for n in robots)

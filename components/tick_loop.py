@@ -481,6 +481,12 @@ class PlantBackend(Backend):
         return self.r.spec.plant.summary(self.r.plant)
 
 
+def make_plant_backend(session: Any, out: Outputs, robot: Robot, options: Any, log: Any) -> Backend:
+    """The ``sim`` and ``mujoco`` backends' ``make`` (zentrack.config.backends): the plant the
+    robot tick steps."""
+    return PlantBackend(robot, out)
+
+
 def run_realtime(
     r: Robot, out: Outputs, stop: threading.Event, be: Backend
 ) -> tuple[bool, Ticker]:
