@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from zentrack.components.node import robot_names
+from zentrack.components.robot_process import decode_config
 from zentrack.components.sim import expected_selects
 from zentrack.config.scenario import load_scenario
 from zentrack.deploy.launch.children import Children
@@ -92,8 +93,9 @@ def test_launcher_groups_robots(tmp_path, k, n, sizes):
     )
     for c in robots:
         assert len(c.tokens) == len(c.robots)
-        assert c.argv[c.argv.index("--robot") + 1] == ",".join(c.robots)
-        waits = {c.argv[i + 1] for i, a in enumerate(c.argv) if a == "--wait-for"}
+        cfg = decode_config(c.argv[c.argv.index("--config-json") + 1])  # its one argument
+        assert ",".join(cfg.robots) == ",".join(c.robots)
+        waits = set(cfg.wait_for)
         for w in workers:
             if set(w.robots) & set(c.robots) and w.start_at is None:
                 assert set(w.tokens) <= waits, (c.label, w.label)
