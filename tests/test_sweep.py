@@ -395,20 +395,20 @@ def test_classify_rows_with_the_harness_checks():
 
 
 def test_a_raising_cell_fails_only_itself(monkeypatch):
-    from zentrack.deploy.experiments import simulate_cmd
+    from zentrack.deploy.experiments.sweep import cells
 
     d = sw.parse_sweep(tiny_doc())
     lc = sw.plan(d)[0]
     assert lc.n >= 2
     bad = lc.cases[0].robot
-    real = simulate_cmd.simulate_one
+    real = cells.simulate_one
 
     def flaky(sc, robot):
         if robot.name == bad:
             raise RuntimeError("boom")
         return real(sc, robot)
 
-    monkeypatch.setattr(simulate_cmd, "simulate_one", flaky)
+    monkeypatch.setattr(cells, "simulate_one", flaky)
     rows = sw.run_cells(d, lc.id, lc.seed, lc.cases)
     assert [r["robot"] for r in rows] == [c.robot for c in lc.cases]
     assert rows[0]["status"] == "failed" and "RuntimeError: boom" in rows[0]["note"]
