@@ -5,10 +5,11 @@ metadata).  Layout: docs/logging.md; the reader is ``zentrack.analysis.log.read_
 Below both the logger process (``components/logger.py``) and the analysis: neither imports
 the other for the file format.
 
-Why one file of ~850 lines: it is the log format in one place (the architecture issue asks for
+Why one file of ~600 lines: it is the log format in one place (the architecture issue asks for
 exactly that) — the writer's hot path, the channel/schema bookkeeping, the light stamp/seq
 read and the pieces of a split log (:class:`Split`, :func:`piece_path`, the ``zentrack.piece``
-record) are one layout and change together; the reader side is ``analysis/mcapread.py`` (and
+record) are one layout and change together.  The MCAP bytes themselves (chunks, indexes,
+summary, CRCs) are ``messages/mcapwriter.py``; the reader side is ``analysis/mcapread.py`` (and
 ``analysis/pieces.py``: which files make one run).
 """
 
@@ -21,10 +22,8 @@ import os
 import platform
 import re
 import socket
-import struct
 import sys
 import time
-import zlib
 from array import array
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -34,22 +33,8 @@ from typing import IO, Any, Union
 import mcap
 import msgpack
 import msgspec
-import zstandard
-from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
-from mcap.records import (
-    Channel,
-    ChunkIndex,
-    DataEnd,
-    Footer,
-    Header,
-    Metadata,
-    MetadataIndex,
-    Schema,
-    Statistics,
-    SummaryOffset,
-)
 
+from zentrack.messages.mcapwriter import MESSAGE_HEAD, OP_MESSAGE, ChunkedMcap
 from zentrack.messages.wire import (
     DEFAULT_PREFIX,
     LOG_MALFORMED_ENCODING,
@@ -182,232 +167,6 @@ def stamp_ns(stamp: float) -> int:
         return U64_MAX
     ns = round(stamp * 1e9)
     return min(max(ns, 0), U64_MAX)
-
-
-_MAGIC = b"\x89MCAP0\r\n"
-#: a Message record's head: opcode, record length, channel id, sequence, log and publish time
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ").pack
-_OP_MESSAGE = int(Opcode.MESSAGE)
-_OP_CHUNK = int(Opcode.CHUNK)
-#: a zstd Chunk record's head: opcode, length, start/end time, uncompressed size and CRC,
-#: the compression name (length-prefixed), the records' length
-_CHUNK_HEAD = struct.Struct("<BQQQQII4sQ").pack
-_BIG_ENDIAN = sys.byteorder == "big"
-_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI").pack
-
-
-class _ChunkedMcap:
-    """A minimal MCAP writer for the log's one layout: every record in zstd chunks (schemas
-    and channels too, before their first message), each chunk followed by its message
-    indexes; metadata between chunks; a summary with the schemas, channels, statistics, chunk
-    indexes and metadata indexes; CRCs of every chunk, of the data section and of the summary.
-
-    The layout is the one the mcap library's ``Writer`` (``IndexType.ALL``, ``enable_crcs``,
-    ``enable_data_crcs``) writes, and the rare records are serialised by its record classes;
-    only the per-message work is done here, and cheaply: a message is one ``struct.pack`` of
-    its head and two bytearray appends, its index entry two appends to an ``array('Q')``
-    (written out per chunk as it is)."""
-
-    def __init__(self, stream: IO[bytes], chunk_size: int, profile: str, library: str) -> None:
-        self._stream = stream
-        self._chunk_size = chunk_size
-        self._data_crc = 0
-        self._zstd = zstandard.ZstdCompressor()
-        self._schemas: list[Schema] = []
-        self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
-        self._metadata_indexes: list[MetadataIndex] = []
-        self._channel_counts: dict[int, int] = {}
-        self.message_count = 0
-        self.metadata_count = 0
-        self._start_time: int | None = None
-        self._end_time = 0
-        #: the open chunk: its uncompressed records, and per channel the flat (log_time,
-        #: offset) pairs of its message index (payloads are copied in at once, so a chunk
-        #: holds ~its size in memory, not a Python object per message)
-        self._buf = bytearray()
-        self._index: dict[int, array[int]] = {}
-        self._emit(_MAGIC)
-        rb = RecordBuilder()
-        Header(profile=profile, library=library).write(rb)
-        self._emit(rb.end())
-
-    def _emit(self, data: bytes) -> None:
-        self._data_crc = zlib.crc32(data, self._data_crc)
-        self._stream.write(data)
-
-    def _record_in_chunk(self, record: Schema | Channel) -> None:
-        rb = RecordBuilder()
-        record.write(rb)
-        data = rb.end()
-        self._buf += data
-
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
-        self._schemas.append(schema)
-        self._record_in_chunk(schema)
-        return schema.id
-
-    def register_channel(
-        self, topic: str, message_encoding: str, schema_id: int, metadata: Mapping[str, str]
-    ) -> int:
-        ch = Channel(
-            id=len(self._channels) + 1,
-            topic=topic,
-            message_encoding=message_encoding,
-            metadata=dict(metadata),
-            schema_id=schema_id,
-        )
-        self._channels.append(ch)
-        self._record_in_chunk(ch)
-        return ch.id
-
-    def add_message(
-        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
-    ) -> None:
-        """One message (the slow, general form of what :meth:`McapLog.write` inlines)."""
-        buf = self._buf
-        idx = self._index.get(channel_id)
-        if idx is None:
-            idx = self._index[channel_id] = array("Q")
-        idx.append(log_time)
-        idx.append(len(buf))
-        buf += _MESSAGE_HEAD(
-            _OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
-        )
-        buf += data
-        if len(buf) > self._chunk_size:
-            self.finish_chunk()
-
-    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        rb = RecordBuilder()
-        Metadata(name=name, metadata=dict(data)).write(rb)
-        rec = rb.end()
-        self._metadata_indexes.append(
-            MetadataIndex(offset=self._stream.tell(), length=len(rec), name=name)
-        )
-        self.metadata_count += 1
-        self._emit(rec)
-
-    def finish_chunk(self) -> None:
-        """Write the open chunk (if it holds a message) and its message indexes."""
-        if not self._index:
-            return
-        data = self._buf
-        t0 = min(min(v[0::2]) for v in self._index.values())
-        t1 = max(max(v[0::2]) for v in self._index.values())
-        compressed = self._zstd.compress(data)
-        # the Chunk record (as mcap.records.Chunk writes it), without copying the data again
-        head = _CHUNK_HEAD(
-            _OP_CHUNK,
-            44 + len(compressed),
-            t0,
-            t1,
-            len(data),
-            zlib.crc32(data),
-            4,
-            b"zstd",
-            len(compressed),
-        )
-        chunk_start = self._stream.tell()
-        self._emit(head)
-        self._emit(compressed)
-        chunk_len = len(head) + len(compressed)
-        index_start = chunk_start + chunk_len
-        offsets: dict[int, int] = {}
-        pieces: list[bytes] = []
-        at = index_start
-        for cid, flat in self._index.items():
-            n = len(flat)
-            self._channel_counts[cid] = self._channel_counts.get(cid, 0) + n // 2
-            self.message_count += n // 2
-            if _BIG_ENDIAN:  # pragma: no cover - the index is little-endian
-                flat.byteswap()
-            body = flat.tobytes()
-            head = _MESSAGE_INDEX_HEAD(Opcode.MESSAGE_INDEX, 6 + 8 * n, cid, 8 * n)
-            offsets[cid] = at
-            pieces.append(head)
-            pieces.append(body)
-            at += len(head) + len(body)
-        self._emit(b"".join(pieces))
-        self._chunk_indexes.append(
-            ChunkIndex(
-                message_start_time=t0,
-                message_end_time=t1,
-                chunk_start_offset=chunk_start,
-                chunk_length=chunk_len,
-                message_index_offsets=offsets,
-                message_index_length=at - index_start,
-                compression="zstd",
-                compressed_size=len(compressed),
-                uncompressed_size=len(data),
-            )
-        )
-        self._start_time = t0 if self._start_time is None else min(self._start_time, t0)
-        self._end_time = max(self._end_time, t1)
-        self._buf = bytearray()
-        self._index = {}
-
-    def flush(self) -> None:
-        self.finish_chunk()
-        self._stream.flush()
-
-    def finish(self) -> None:
-        """The last chunk, DataEnd, the summary, the footer and the closing magic.  (Schemas
-        and channels never followed by a message are only in the summary, as with the mcap
-        library's Writer.)"""
-        self.finish_chunk()
-        rb = RecordBuilder()
-        DataEnd(data_section_crc=self._data_crc).write(rb)
-        self._stream.write(rb.end())
-        summary_start = self._stream.tell()
-        sb = RecordBuilder()
-        offsets: list[SummaryOffset] = []
-
-        def group(opcode: int, records: Iterable[Any]) -> None:
-            start = sb.count
-            for r in records:
-                r.write(sb)
-            offsets.append(
-                SummaryOffset(
-                    group_opcode=opcode,
-                    group_start=summary_start + start,
-                    group_length=sb.count - start,
-                )
-            )
-
-        group(Opcode.SCHEMA, self._schemas)
-        group(Opcode.CHANNEL, self._channels)
-        stats = Statistics(
-            attachment_count=0,
-            channel_count=len(self._channels),
-            channel_message_counts=dict(self._channel_counts),
-            chunk_count=len(self._chunk_indexes),
-            message_count=self.message_count,
-            message_end_time=self._end_time,
-            message_start_time=self._start_time or 0,
-            metadata_count=self.metadata_count,
-            schema_count=len(self._schemas),
-        )
-        group(Opcode.STATISTICS, [stats])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
-        group(Opcode.ATTACHMENT_INDEX, [])  # none, but the group is listed as by the library
-        group(Opcode.METADATA_INDEX, self._metadata_indexes)
-        summary_offset_start = summary_start + sb.count
-        for o in offsets:
-            o.write(sb)
-        summary = sb.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(
-            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
-        )
-        self._stream.write(summary)
-        rb = RecordBuilder()
-        Footer(
-            summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc
-        ).write(rb)
-        self._stream.write(rb.end())
-        self._stream.write(_MAGIC)
 
 
 @dataclass(slots=True)
@@ -549,7 +308,7 @@ class McapLog:
 
     # -- pieces -------------------------------------------------------------------------------
 
-    def _open(self, previous: _ChunkedMcap | None) -> None:
+    def _open(self, previous: ChunkedMcap | None) -> None:
         """Start piece ``self.piece``: its file, header, run and piece records, and (after the
         first piece) every schema and channel of the previous one, with the same ids."""
         if isinstance(self.out, str):
@@ -560,7 +319,7 @@ class McapLog:
         else:
             self._stream = self.out
             self._own_stream = False
-        w = self._writer = _ChunkedMcap(
+        w = self._writer = ChunkedMcap(
             self._stream, self.chunk_size, LOG_PROFILE, f"zentrack {_version()}"
         )
         w.add_metadata(LOG_METADATA_RUN, dict(self.metadata))
@@ -569,9 +328,9 @@ class McapLog:
             LOG_METADATA_PIECE, {"run": self._run_id, "piece": str(self.piece), "previous": prev}
         )
         if previous is not None:
-            for sc in previous._schemas:
+            for sc in previous.schemas:
                 w.register_schema(sc.name, sc.encoding, sc.data)
-            for ch in previous._channels:
+            for ch in previous.channels:
                 w.register_channel(ch.topic, ch.message_encoding, ch.schema_id, ch.metadata)
         self._stream.flush()
         #: data messages before this piece
@@ -665,7 +424,7 @@ class McapLog:
 
         The logger's hot path: one dict lookup for the key's channel, one msgspec decode of
         stamp/seq (:func:`_light_decode`), and the MCAP message record appended to the open
-        chunk inline (:meth:`_ChunkedMcap.add_message` is the same, as a method)."""
+        chunk inline (:meth:`ChunkedMcap.add_message` is the same, as a method)."""
         ch = self.channels.get(key)
         if ch is None:
             return self._write_first(log_ns, key, payload)
@@ -679,14 +438,14 @@ class McapLog:
         n = len(payload)
         w = self._writer
         cid = ch.channel_id
-        buf = w._buf
-        idx = w._index.get(cid)
+        buf = w.buf
+        idx = w.index.get(cid)
         if idx is None:
-            idx = w._index[cid] = array("Q")
+            idx = w.index[cid] = array("Q")
         idx.append(log_ns)
         idx.append(len(buf))
-        buf += _MESSAGE_HEAD(
-            _OP_MESSAGE,
+        buf += MESSAGE_HEAD(
+            OP_MESSAGE,
             22 + n,
             cid,
             seq % U32,
@@ -706,7 +465,7 @@ class McapLog:
                 elif seq <= last:
                     ch.seq_back += 1
             ch.last = seq
-        if len(buf) > w._chunk_size:
+        if len(buf) > w.chunk_size:
             w.finish_chunk()
             self._check_size()
         return True

@@ -398,7 +398,7 @@ def test_chunk_writer_is_byte_identical_to_the_mcap_writer() -> None:
 
     from mcap.writer import CompressionType, IndexType, Writer
 
-    from zentrack.messages.logfile import _ChunkedMcap
+    from zentrack.messages.mcapwriter import ChunkedMcap
 
     def feed(w, flush) -> None:
         rnd = random.Random(5)
@@ -432,7 +432,7 @@ def test_chunk_writer_is_byte_identical_to_the_mcap_writer() -> None:
     )
     lib.start(profile="p", library="l")
     feed(lib, lib.flush)
-    mine = _ChunkedMcap(ours, 32 * 1024, "p", "l")
+    mine = ChunkedMcap(ours, 32 * 1024, "p", "l")
     feed(mine, mine.flush)
     assert ours.getvalue() == theirs.getvalue()
 
