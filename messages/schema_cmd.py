@@ -61,7 +61,9 @@ def markdown() -> str:
         "The version is `zentrack.messages.WIRE_VERSION`. Adding an optional field or a new "
         "key is compatible (decoders ignore unknown fields); renaming, removing or re-typing a "
         "field, or changing a unit, makes a new version. The logger stores each type's JSON "
-        "Schema in the MCAP file, so a log documents the contract it was written with.",
+        "Schema in the MCAP file, so a log documents the contract it was written with; "
+        "`zentrack schema TYPE` prints it (from the message's msgspec Struct: types, the "
+        "decoder's bounds and each field's unit as above).",
         "",
     ]
     return "\n".join(lines)

@@ -22,6 +22,7 @@ from typing import Annotated, Any, ClassVar, TypeVar
 
 import msgpack
 import msgspec
+from msgspec import Meta
 
 WIRE_VERSION = 1
 DEFAULT_PREFIX = "zentrack"
@@ -287,13 +288,11 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
     Optional fields default to None and are left out of the map when None.
     """
 
-    stamp: Finite
-    seq: Int64
+    stamp: Annotated[Finite, Meta(description="s, the run's time base")]
+    seq: Annotated[Int64, Meta(description="per-publisher sequence number, +1 each message")]
 
     KIND: ClassVar[str] = "Message"
     DOC: ClassVar[str] = ""
-    #: field name -> unit/description
-    UNITS: ClassVar[dict[str, str]] = {}
     #: optional fields (not required on decode; None when absent); set from the fields below
     OPTIONAL: ClassVar[frozenset[str]] = frozenset()
 
@@ -307,95 +306,73 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
 
 
 class Pose(Message, frozen=True, kw_only=True, omit_defaults=True):
-    x: Finite
-    y: Finite
-    theta: Finite
-    v: Finite
-    w: Finite
+    x: Annotated[Finite, Meta(description="m, world frame")]
+    y: Annotated[Finite, Meta(description="m, world frame")]
+    theta: Annotated[
+        Finite, Meta(description="rad, heading of the base, counter-clockwise from world x")
+    ]
+    v: Annotated[Finite, Meta(description="m/s, measured forward velocity")]
+    w: Annotated[Finite, Meta(description="rad/s, measured yaw rate")]
 
     KIND: ClassVar[str] = "Pose"
     DOC: ClassVar[str] = (
         "Robot base pose (midpoint of the wheel axle) in the world frame, and measured velocities."
     )
-    UNITS: ClassVar[dict[str, str]] = {
-        "x": "m, world frame",
-        "y": "m, world frame",
-        "theta": "rad, heading of the base, counter-clockwise from world x",
-        "v": "m/s, measured forward velocity",
-        "w": "rad/s, measured yaw rate",
-    }
 
 
 class Reference(Message, frozen=True, kw_only=True, omit_defaults=True):
-    t: Finite
-    x: Finite
-    y: Finite
-    vx: Finite
-    vy: Finite
-    theta: Finite
-    v: Finite
-    w: Finite
-    shape: Text
-    pose_seq: Int64 | None = None
+    t: Annotated[Finite, Meta(description="s, trajectory time")]
+    x: Annotated[Finite, Meta(description="m, desired x of point h")]
+    y: Annotated[Finite, Meta(description="m, desired y of point h")]
+    vx: Annotated[Finite, Meta(description="m/s, desired x velocity of h")]
+    vy: Annotated[Finite, Meta(description="m/s, desired y velocity of h")]
+    theta: Annotated[Finite, Meta(description="rad, feed-forward heading")]
+    v: Annotated[Finite, Meta(description="m/s, feed-forward forward velocity")]
+    w: Annotated[Finite, Meta(description="rad/s, feed-forward yaw rate")]
+    shape: Annotated[Text, Meta(description="trajectory name")]
+    pose_seq: Annotated[
+        Int64 | None,
+        Meta(
+            description="optional: seq of the pose this sample answers (lockstep pairing)"
+        ),
+    ] = None
 
     KIND: ClassVar[str] = "Reference"
     DOC: ClassVar[str] = (
         "Desired position/velocity of the tracked point h and unicycle feed-forward, "
         "sampled at trajectory time t."
     )
-    UNITS: ClassVar[dict[str, str]] = {
-        "t": "s, trajectory time",
-        "x": "m, desired x of point h",
-        "y": "m, desired y of point h",
-        "vx": "m/s, desired x velocity of h",
-        "vy": "m/s, desired y velocity of h",
-        "theta": "rad, feed-forward heading",
-        "v": "m/s, feed-forward forward velocity",
-        "w": "rad/s, feed-forward yaw rate",
-        "shape": "trajectory name",
-        "pose_seq": "optional: seq of the pose this sample answers (lockstep pairing)",
-    }
 
 
 class Twist(Message, frozen=True, kw_only=True, omit_defaults=True):
-    v: Finite
-    w: Finite
-    controller: Text
-    pose_seq: Int64
+    v: Annotated[Finite, Meta(description="m/s, forward velocity command")]
+    w: Annotated[Finite, Meta(description="rad/s, yaw-rate command")]
+    controller: Annotated[Text, Meta(description="name of the publishing controller")]
+    pose_seq: Annotated[Int64, Meta(description="seq of the Pose this command answers")]
 
     KIND: ClassVar[str] = "Twist"
     DOC: ClassVar[str] = "Velocity command of one controller, answering the pose with seq pose_seq."
-    UNITS: ClassVar[dict[str, str]] = {
-        "v": "m/s, forward velocity command",
-        "w": "rad/s, yaw-rate command",
-        "controller": "name of the publishing controller",
-        "pose_seq": "seq of the Pose this command answers",
-    }
 
 
 class ControllerState(Message, frozen=True, kw_only=True, omit_defaults=True):
-    controller: Text
-    ex: Finite
-    ey: Finite
-    kx: Finite
-    ky: Finite
-    law: Text | None = None
-    pose_seq: Int64 | None = None
+    controller: Annotated[Text, Meta(description="controller name")]
+    ex: Annotated[Finite, Meta(description="m, xd - x of point h")]
+    ey: Annotated[Finite, Meta(description="m, yd - y of point h")]
+    kx: Annotated[Finite, Meta(description="1/s, x gain in use")]
+    ky: Annotated[Finite, Meta(description="1/s, y gain in use")]
+    law: Annotated[Text | None, Meta(description="optional: registered law name")] = None
+    pose_seq: Annotated[Int64 | None, Meta(description="optional: seq of the Pose answered")] = None
     #: None on the wire (or absent) reads as {}; an empty map is left out when encoding
-    extra: Extra | None = msgspec.field(default_factory=dict)
+    extra: Annotated[
+        Extra | None,
+        Meta(
+            description="optional: law-specific named floats "
+            "(reference-model state, guard counts, ...)"
+        ),
+    ] = msgspec.field(default_factory=dict)
 
     KIND: ClassVar[str] = "ControllerState"
     DOC: ClassVar[str] = "Internal state of a controller after answering a pose."
-    UNITS: ClassVar[dict[str, str]] = {
-        "controller": "controller name",
-        "ex": "m, xd - x of point h",
-        "ey": "m, yd - y of point h",
-        "kx": "1/s, x gain in use",
-        "ky": "1/s, y gain in use",
-        "law": "optional: registered law name",
-        "pose_seq": "optional: seq of the Pose answered",
-        "extra": "optional: law-specific named floats (reference-model state, guard counts, ...)",
-    }
 
     def __post_init__(self) -> None:
         if self.extra is None:
@@ -403,55 +380,68 @@ class ControllerState(Message, frozen=True, kw_only=True, omit_defaults=True):
 
 
 class Applied(Message, frozen=True, kw_only=True, omit_defaults=True):
-    v: Finite
-    w: Finite
-    controller: Text
-    saturated: bool
-    pose_seq: Int64 | None = None
-    selected: Text | None = None
-    sat_v: bool | None = None
-    sat_w: bool | None = None
-    cmd_seq: Int64 | None = None
-    sat_dv: bool | None = None
-    sat_dw: bool | None = None
+    v: Annotated[Finite, Meta(description="m/s, applied forward velocity")]
+    w: Annotated[Finite, Meta(description="rad/s, applied yaw rate")]
+    controller: Annotated[
+        Text, Meta(description="source controller, or a reason: 'deadman', 'timeout', 'none'")
+    ]
+    saturated: Annotated[
+        bool, Meta(description="true when a limit (velocity or acceleration) changed the command")
+    ]
+    pose_seq: Annotated[Int64 | None, Meta(description="optional: seq of the tick's Pose")] = None
+    selected: Annotated[
+        Text | None, Meta(description="optional: controller selected at this tick")
+    ] = None
+    sat_v: Annotated[
+        bool | None, Meta(description="optional: true when the v limit changed the command")
+    ] = None
+    sat_w: Annotated[
+        bool | None, Meta(description="optional: true when the w limit changed the command")
+    ] = None
+    cmd_seq: Annotated[
+        Int64 | None,
+        Meta(
+            description="optional: pose_seq of the command applied (its information is "
+            "pose_seq - cmd_seq ticks old); absent for a zero twist of the safety layer"
+        ),
+    ] = None
+    sat_dv: Annotated[
+        bool | None,
+        Meta(
+            description="optional: true when the acceleration limit changed v (absent: the robot "
+            "has no acceleration limits)"
+        ),
+    ] = None
+    sat_dw: Annotated[
+        bool | None,
+        Meta(
+            description="optional: true when the acceleration limit changed w (absent: as sat_dv)"
+        ),
+    ] = None
 
     KIND: ClassVar[str] = "Applied"
     DOC: ClassVar[str] = (
         "What the robot actually executed this tick, after selection, deadman and limits."
     )
-    UNITS: ClassVar[dict[str, str]] = {
-        "v": "m/s, applied forward velocity",
-        "w": "rad/s, applied yaw rate",
-        "controller": "source controller, or a reason: 'deadman', 'timeout', 'none'",
-        "saturated": "true when a limit (velocity or acceleration) changed the command",
-        "pose_seq": "optional: seq of the tick's Pose",
-        "selected": "optional: controller selected at this tick",
-        "sat_v": "optional: true when the v limit changed the command",
-        "sat_w": "optional: true when the w limit changed the command",
-        "cmd_seq": "optional: pose_seq of the command applied (its information is "
-        "pose_seq - cmd_seq ticks old); absent for a zero twist of the safety layer",
-        "sat_dv": "optional: true when the acceleration limit changed v (absent: the robot "
-        "has no acceleration limits)",
-        "sat_dw": "optional: true when the acceleration limit changed w (absent: as sat_dv)",
-    }
 
 
 class Select(Message, frozen=True, kw_only=True, omit_defaults=True):
-    controller: Text
+    controller: Annotated[Text, Meta(description="controller name to select")]
     #: True: past the robot's promotion gate; False is stored as None, so it is never on the
     #: wire (a v1 Select's bytes are unchanged)
-    force: bool | None = None
+    force: Annotated[
+        bool | None,
+        Meta(
+            description="optional: true overrides the robot's promotion gate (shadow trials); "
+            "absent (never false on the wire): the gate applies"
+        ),
+    ] = None
 
     KIND: ClassVar[str] = "Select"
     DOC: ClassVar[str] = (
         "Operator request: apply this controller's commands from the first tick at or after "
         "its stamp (never before the next tick)."
     )
-    UNITS: ClassVar[dict[str, str]] = {
-        "controller": "controller name to select",
-        "force": "optional: true overrides the robot's promotion gate (shadow trials); "
-        "absent (never false on the wire): the gate applies",
-    }
 
     def __post_init__(self) -> None:
         if self.force is False:
@@ -459,20 +449,21 @@ class Select(Message, frozen=True, kw_only=True, omit_defaults=True):
 
 
 class Event(Message, frozen=True, kw_only=True, omit_defaults=True):
-    kind: Text
-    detail: Text
-    source: Text
+    kind: Annotated[
+        Text,
+        Meta(
+            description="event kind, e.g. 'switch', 'select_refused', 'deadman', 'rejected', "
+            "'start', 'done'"
+        ),
+    ]
+    detail: Annotated[Text, Meta(description="human-readable detail")]
+    source: Annotated[Text, Meta(description="component/name that emitted it")]
 
     KIND: ClassVar[str] = "Event"
     DOC: ClassVar[str] = (
         "Something a component wants in the log: a switch, a refused select, a deadman, "
         "a dropped message, start/stop."
     )
-    UNITS: ClassVar[dict[str, str]] = {
-        "kind": "event kind, e.g. 'switch', 'select_refused', 'deadman', 'rejected', 'start', 'done'",
-        "detail": "human-readable detail",
-        "source": "component/name that emitted it",
-    }
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
@@ -622,44 +613,29 @@ def from_dict(cls: type[M], data: Any) -> M:
 # ---------------------------------------------------------------------------------------------
 
 
-def _json_type(t: Any) -> str:
-    if isinstance(t, msgspec.inspect.UnionType):  # T | None: the type of T
-        (t,) = [x for x in t.types if not isinstance(x, msgspec.inspect.NoneType)]
-    names: dict[type, str] = {
-        msgspec.inspect.FloatType: "number",
-        msgspec.inspect.IntType: "integer",
-        msgspec.inspect.StrType: "string",
-        msgspec.inspect.BoolType: "boolean",
-        msgspec.inspect.DictType: "object",
-    }
-    return names[type(t)]
+def _flat(prop: dict[str, Any]) -> dict[str, Any]:
+    """An optional field's ``T | None`` as ``T``: the wire leaves a None optional out (it is
+    never null), and the schema keeps one ``type`` per field for the readers that need one
+    (Foxglove, ``zentrack schema --markdown``)."""
+    if "anyOf" not in prop:
+        return prop
+    (inner,) = [t for t in prop["anyOf"] if t.get("type") != "null"]
+    rest = {k: v for k, v in prop.items() if k not in ("anyOf", "default")}
+    return {**inner, **rest}
 
 
 def json_schema(cls: type[Message]) -> dict[str, Any]:
-    """JSON Schema (draft 2020-12) of a message type."""
-    props: dict[str, Any] = {}
-    required = []
-    base_doc = {
-        "stamp": "s, the run's time base",
-        "seq": "per-publisher sequence number, +1 each message",
-    }
-    for f in _field_infos(cls):
-        prop: dict[str, Any] = {
-            "type": _json_type(f.type),
-            "description": base_doc.get(f.name) or cls.UNITS.get(f.name, ""),
-        }
-        if prop["type"] == "object":
-            prop = {"type": "object", "additionalProperties": {"type": "number"}, **prop}
-        props[f.name] = prop
-        if f.required:
-            required.append(f.name)
+    """JSON Schema (draft 2020-12) of a message type: ``msgspec.json.schema`` of its Struct
+    (types, bounds, the fields' ``Meta`` descriptions), with the contract's title and doc."""
+    (_,), defs = msgspec.json.schema_components([cls])
+    body = defs[cls.__name__]
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": f"zentrack.{cls.KIND}",
         "description": cls.DOC + f" (zentrack wire contract v{WIRE_VERSION})",
         "type": "object",
-        "properties": props,
-        "required": required,
+        "properties": {name: _flat(p) for name, p in body["properties"].items()},
+        "required": body.get("required", []),
         "additionalProperties": True,
     }
 

@@ -100,6 +100,41 @@ def test_every_type_has_a_sample_and_a_schema():
         assert set(sch["required"]) <= set(sch["properties"])
 
 
+
+def test_schema_descriptions_live_on_the_struct_fields():
+    """The units and meanings are the fields' msgspec ``Meta`` (what ``msgspec.json.schema``
+    sees), not a dict beside the class: every field has one, and the schema shows it."""
+    import msgspec
+
+    for name, cls in MESSAGE_TYPES.items():
+        theirs = msgspec.json.schema(cls)["$defs"][cls.__name__]["properties"]
+        ours = json_schema(cls)["properties"]
+        assert list(ours) == list(theirs) == list(cls.__struct_fields__), name
+        for f, prop in ours.items():
+            assert prop["description"], (name, f)
+            assert prop["description"] == theirs[f]["description"], (name, f)
+
+
+def test_schema_states_the_bounds_the_decoder_enforces():
+    """The schema's bounds are the decoder's: a string past ``maxLength``, an integer past
+    ``maximum`` and a float past the finite range are refused, one within them is not."""
+    sch = json_schema(Event)["properties"]
+    assert sch["detail"]["maxLength"] == 256 and sch["detail"]["type"] == "string"
+    assert sch["seq"]["maximum"] == 2**63 - 1 and sch["seq"]["minimum"] == -(2**63)
+    assert sch["stamp"]["maximum"] == -sch["stamp"]["minimum"] == 1.7976931348623157e308
+    ok = SAMPLES[-1].to_dict()
+    for field, good, bad in (
+        ("detail", "d" * sch["detail"]["maxLength"], "d" * (sch["detail"]["maxLength"] + 1)),
+        ("seq", sch["seq"]["maximum"], sch["seq"]["maximum"] + 1),
+        ("stamp", sch["stamp"]["maximum"], math.inf),
+    ):
+        assert decode(Event, msgpack.packb(ok | {field: good})).to_dict()[field] == good
+        with pytest.raises(WireError):
+            decode(Event, msgpack.packb(ok | {field: bad}))
+    extra = json_schema(ControllerState)["properties"]["extra"]
+    assert (extra["type"], extra["maxProperties"]) == ("object", 64)
+    assert "extra" not in json_schema(ControllerState)["required"]
+
 def test_payload_is_a_msgpack_map_with_string_keys():
     raw = msgpack.unpackb(encode(SAMPLES[0]))
     assert isinstance(raw, dict) and all(isinstance(k, str) for k in raw)
