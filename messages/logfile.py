@@ -28,9 +28,9 @@ from array import array
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
 from typing import IO, Any, Union
 
-import mcap
 import msgpack
 import msgspec
 
@@ -563,18 +563,12 @@ def run_metadata(
     prefix: str, name: str, scenario_json: str | None, argv: list[str] | None = None
 ) -> dict[str, str]:
     """The ``zentrack.run`` Metadata record (all values are strings, as MCAP wants)."""
-    try:
-        import zenoh
-
-        zenoh_version = getattr(zenoh, "__version__", "") or _dist_version("eclipse-zenoh")
-    except Exception:  # pragma: no cover
-        zenoh_version = ""
     now = time.time_ns()
     meta = {
         "zentrack_version": _version(),
         "wire_version": str(WIRE_VERSION),
-        "zenoh_version": zenoh_version,
-        "mcap_version": getattr(mcap, "__version__", "") or _dist_version("mcap"),
+        "zenoh_version": _dist_version("eclipse-zenoh"),
+        "mcap_version": _dist_version("mcap"),
         "python_version": platform.python_version(),
         "host": socket.gethostname(),
         "platform": platform.platform(),
@@ -590,16 +584,11 @@ def run_metadata(
 
 
 def _dist_version(dist: str) -> str:
-    """The installed version of a distribution, from its ``<name>-<version>.dist-info``
-    directory on ``sys.path`` (``importlib.metadata`` would do the same, but importing it —
-    and the ``email`` package it loads — costs the logger ~1.7 MB of resident memory)."""
-    norm = dist.replace("-", "_").replace(".", "_").lower() + "-"
-    for d in sys.path:
-        try:
-            names = os.listdir(d or ".")
-        except OSError:
-            continue
-        for n in names:
-            if n.endswith(".dist-info") and n.lower().startswith(norm):
-                return n[len(norm) : -len(".dist-info")]
-    return ""
+    """The installed version of a distribution ("" when it is not installed).
+
+    ``importlib.metadata`` (with the ``email`` package it loads) adds ~2 MB to the logger's
+    resident memory, measured: docs/performance.md 7."""
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return ""
