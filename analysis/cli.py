@@ -29,6 +29,7 @@ from zentrack.analysis.report import (
     jsonable,
     print_table,
 )
+from zentrack.analysis.style import scenario_controllers
 from zentrack.options import Parser
 
 
@@ -75,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(jsonable(rows), indent=2))
     else:
-        print(print_table(rows))
+        print(print_table(rows, scenario_controllers(log.scenario)))
         print()
         print(format_table(rows, AXIS_COLUMNS))
         print()

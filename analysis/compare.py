@@ -23,6 +23,7 @@ from typing import Any
 
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, LOG_COUNT_NAMES, METRIC_NAMES
 from zentrack.analysis.report import command_out, jsonable, run_rows
+from zentrack.analysis.table import cell, left_of, text
 from zentrack.options import Parser
 
 DEFAULT_METRICS = (
@@ -118,35 +119,20 @@ def _known(v: Any) -> bool:
     return isinstance(v, int | float) and not (isinstance(v, float) and math.isnan(v))
 
 
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.6g}"
-    return str(v)
+def _cell(v: Any) -> str:
+    """A compare cell: 6 significant digits (a difference of two close runs shows), an empty
+    value (None, NaN) as :data:`~zentrack.analysis.table.EMPTY`."""
+    return f"{v:.6g}" if isinstance(v, float) and not math.isnan(v) else cell(v)
 
 
 def format_compare(rows: list[dict[str, Any]]) -> str:
+    """The rows as a plain-text table (``analysis/table.py``): robot and metric left, the
+    runs and differences right, an empty line between robots."""
     if not rows:
         return "(no robots)"
-    cols = list(rows[0])
-    for r in rows:
-        cols += [c for c in r if c not in cols]
-    cells = [[_fmt(r.get(c)) for c in cols] for r in rows]
-    widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    lines = ["  ".join(c.ljust(widths[i]) for i, c in enumerate(cols))]
-    lines.append("  ".join("-" * w for w in widths))
-    prev = None
-    for r, row in zip(rows, cells, strict=True):
-        if prev is not None and r["robot"] != prev:
-            lines.append("")
-        prev = r["robot"]
-        lines.append(
-            "  ".join(
-                x.ljust(widths[i]) if i < 2 else x.rjust(widths[i]) for i, x in enumerate(row)
-            )
-        )
-    return "\n".join(lines)
+    cols = list(dict.fromkeys(c for r in rows for c in r))
+    gaps = {i for i in range(1, len(rows)) if rows[i]["robot"] != rows[i - 1]["robot"]}
+    return text(cols, [[_cell(r.get(c)) for c in cols] for r in rows], left_of(2), breaks=gaps)
 
 
 def write_figures(runs: list[Run], out: Path) -> list[Path]:

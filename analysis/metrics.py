@@ -8,62 +8,68 @@ limit changed the command.
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from zentrack.control.limits import SAT_FLAGS
 
-#: the metric names shared by ``zentrack simulate --json`` and ``zentrack analyze --json``
-METRIC_NAMES = (
-    "iae",
-    "ise",
-    "itae",
-    "rms",
-    "max",
-    "final",
-    "tv_v",
-    "tv_w",
-    "sat_v",
-    "sat_w",
-    "kx",
-    "ky",
-)
 
+class Metric(NamedTuple):
+    """One tracking metric of a run's row: its name (the JSON key and the table column), its
+    title in prose and headings, its unit, its definition (figure labels), and whether the
+    short tables (the demo's, a sweep's summary) show it."""
+
+    name: str
+    title: str
+    unit: str
+    formula: str = ""
+    short: bool = True
+
+
+#: the metric registry: every tracking metric of ``zentrack simulate --json`` and ``zentrack
+#: analyze --json``, in their column order; the names, titles, units and column lists below
+#: are read from it
+METRIC_REGISTRY = (
+    Metric("iae", "IAE", "m·s", "∫ρ dt"),
+    Metric("ise", "ISE", "m²·s", "∫ρ² dt", short=False),
+    Metric("itae", "ITAE", "m·s²", "∫tρ dt", short=False),
+    Metric("rms", "RMS ρ", "m"),
+    Metric("max", "max ρ", "m"),
+    Metric("final", "final ρ", "m"),
+    Metric("tv_v", "TV of v", "m/s"),
+    Metric("tv_w", "TV of ω", "rad/s"),
+    Metric("sat_v", "v saturated", "ticks"),
+    Metric("sat_w", "ω saturated", "ticks"),
+    Metric("kx", "final kx", "1/s"),
+    Metric("ky", "final ky", "1/s"),
+)
+#: the metric names shared by ``zentrack simulate --json`` and ``zentrack analyze --json``
+METRIC_NAMES = tuple(m.name for m in METRIC_REGISTRY)
 #: what each metric of METRIC_NAMES is called in prose and table headings, and its unit
-METRIC_TITLES = {
-    "iae": "IAE",
-    "ise": "ISE",
-    "itae": "ITAE",
-    "rms": "RMS ρ",
-    "max": "max ρ",
-    "final": "final ρ",
-    "tv_v": "TV of v",
-    "tv_w": "TV of ω",
-    "sat_v": "v saturated",
-    "sat_w": "ω saturated",
-    "kx": "final kx",
-    "ky": "final ky",
-}
-METRIC_UNITS = {
-    "iae": "m·s",
-    "ise": "m²·s",
-    "itae": "m·s²",
-    "rms": "m",
-    "max": "m",
-    "final": "m",
-    "tv_v": "m/s",
-    "tv_w": "rad/s",
-    "sat_v": "ticks",
-    "sat_w": "ticks",
-    "kx": "1/s",
-    "ky": "1/s",
-}
+METRIC_TITLES = {m.name: m.title for m in METRIC_REGISTRY}
+METRIC_UNITS = {m.name: m.unit for m in METRIC_REGISTRY}
+#: the metrics of the short tables (the demo's, a sweep's summary): all but ISE and ITAE
+SHORT_METRIC_NAMES = tuple(m.name for m in METRIC_REGISTRY if m.short)
+#: a metrics row's identity, before its metrics
+ID_COLUMNS = ("robot", "controller", "trajectory")
+#: the table of ``zentrack simulate`` and ``zentrack analyze``
+TABLE_COLUMNS = (*ID_COLUMNS, *METRIC_NAMES)
 
 
 def metric_heading(name: str) -> str:
     """``IAE [m·s]``: a metric's title with its unit."""
     return f"{METRIC_TITLES[name]} [{METRIC_UNITS[name]}]"
+
+
+def metric_label(name: str) -> str:
+    """A figure's name for a metric: ``IAE = ∫ρ dt [m·s]`` (its heading where it has no
+    formula; a name the registry does not hold, as it is)."""
+    m = next((m for m in METRIC_REGISTRY if m.name == name), None)
+    if m is None:
+        return name
+    return f"{m.title} = {m.formula} [{m.unit}]" if m.formula else metric_heading(name)
 
 
 def trapezoid(y: np.ndarray, t: np.ndarray) -> float:
@@ -120,11 +126,15 @@ def tracking_metrics(
     }
 
 
-def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    """A plain-text table (numbers with 4 significant digits, an empty value as –)."""
+def format_table(
+    rows: list[dict[str, Any]], columns: Sequence[str], heads: Mapping[str, str] | None = None
+) -> str:
+    """A plain-text table (numbers with 4 significant digits, an empty value as –); a column
+    is headed by its name, or by ``heads[name]`` (the gains: ``style.gain_heads``)."""
     from zentrack.analysis.table import cell, left_of, text
 
-    return text(columns, [[cell(r.get(c, "")) for c in columns] for r in rows], left_of(3))
+    head = [(heads or {}).get(c, c) for c in columns]
+    return text(head, [[cell(r.get(c, "")) for c in columns] for r in rows], left_of(3))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from zentrack.analysis import style
+from zentrack.analysis.metrics import metric_label
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -206,17 +207,6 @@ def sweep_grid(rows: Sequence[Mapping[str, Any]], metric: str) -> dict[str, Any]
     return {"controllers": ctls, "columns": col_labels, "panels": panels}
 
 
-#: axis and colour-bar names of the metrics a sweep figure may show
-METRIC_LABELS = {
-    "iae": "IAE = ∫ρ dt [m·s]",
-    "ise": "ISE = ∫ρ² dt [m²·s]",
-    "itae": "ITAE = ∫tρ dt [m·s²]",
-    "rms": "RMS ρ [m]",
-    "max_rho": "max ρ [m]",
-    "final_rho": "final ρ [m]",
-}
-
-
 def plot_sweep(rows: Sequence[Mapping[str, Any]], metric: str = "iae", name: str = "") -> Figure:
     """Small multiples of ``metric`` over a sweep's grid (:func:`sweep_grid`): a heatmap per
     trajectory on one colour scale (logarithmic over more than a decade), every cell
@@ -278,7 +268,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], metric: str = "iae", name: str
     seeds = len({r.get("seed") for r in rows})
     if im is not None:
         bar = fig.colorbar(im, ax=list(axes.flat), shrink=0.9 if not wide else 0.6)
-        bar.set_label(METRIC_LABELS.get(metric, metric))
+        bar.set_label(metric_label(metric))
         if isinstance(norm, LogNorm):
             bar.ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
             bar.ax.yaxis.set_minor_formatter("")
@@ -289,7 +279,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], metric: str = "iae", name: str
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=2, fontsize="small")
     fig.suptitle(
-        f"Sweep {name}: {METRIC_LABELS.get(metric, metric)} over the grid, mean over {seeds} seed(s)"
+        f"Sweep {name}: {metric_label(metric)} over the grid, mean over {seeds} seed(s)"
     )
     return fig
 

@@ -18,20 +18,21 @@ from zentrack.analysis.align import to_result
 from zentrack.analysis.log import RunLog, read_log
 from zentrack.analysis.metrics import (
     EXTRA_METRIC_NAMES,
+    ID_COLUMNS,
     LOG_COUNT_NAMES,
-    METRIC_NAMES,
+    SHORT_METRIC_NAMES,
+    TABLE_COLUMNS,
     extra_metrics,
     format_table,
     result_row,
     trapezoid,
 )
-from zentrack.analysis.style import scenario_controllers
+from zentrack.analysis.style import Controllers, gain_heads, row_laws, scenario_controllers
 from zentrack.analysis.table import left_in, markdown
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, parse_key
 
-ID_COLUMNS = ["robot", "controller", "trajectory"]
 #: the main table (same columns as ``zentrack simulate``)
-MAIN_COLUMNS = [*ID_COLUMNS, *METRIC_NAMES]
+MAIN_COLUMNS = list(TABLE_COLUMNS)
 #: the second table
 EXTRA_COLUMNS = [
     "robot",
@@ -697,8 +698,10 @@ def _events(log: RunLog) -> list[str]:
         out += [line, *(f"{name} — {x}" for x in lines)]
     return out
 
-def print_table(rows: list[dict[str, Any]]) -> str:
-    return format_table(rows, MAIN_COLUMNS)
+def print_table(rows: list[dict[str, Any]], controllers: Controllers | None = None) -> str:
+    """``zentrack analyze``'s table; the gain columns headed by the names of the rows' laws
+    (``controllers``: ``style.scenario_controllers`` of the log's scenario)."""
+    return format_table(rows, MAIN_COLUMNS, gain_heads(row_laws(rows, controllers or {})))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -706,11 +709,23 @@ def print_table(rows: list[dict[str, Any]]) -> str:
 # ---------------------------------------------------------------------------------------------
 
 #: the demo table's columns (after the path and the controller)
-DEMO_COLUMNS = ["iae", "rms", "max", "final", "tv_v", "tv_w", "sat_v", "sat_w", "kx", "ky"]
+DEMO_COLUMNS = list(SHORT_METRIC_NAMES)
 #: the figures the demo page sets side by side, one row per kind, one column per path
 DEMO_FIGURES = ("paths", "errors", "velocities", "gains", "events")
 #: final ρ below this: the robot ends on the reference
 ON_PATH = 0.05
+
+
+def demo_text(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The demo's terminal table: every run's metrics rows (``robot``, ``controller``,
+    ``trajectory`` and :data:`DEMO_COLUMNS` but ``max``), the gain columns headed by the
+    names of the rows' laws; "" when no run was analysed."""
+    rows = [r for run in runs for r in run["rows"]]
+    if not rows:
+        return ""
+    laws = [law for run in runs for law in row_laws(run["rows"], run.get("controllers") or {})]
+    cols = [*ID_COLUMNS, *(c for c in DEMO_COLUMNS if c != "max")]
+    return format_table(rows, [c for c in cols if c in rows[0]], gain_heads(laws))
 
 
 def start_errors(scenario: Mapping[str, Any] | None) -> dict[str, float]:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import zlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 #: the built-in laws' colours (Okabe–Ito)
@@ -133,6 +133,26 @@ def gain_names(law: str) -> tuple[Gain, Gain]:
     — the wire's names, since zentrack cannot know what they mean)."""
     return GAINS.get(law, (Gain("kx", "kx", ""), Gain("ky", "ky", "")))
 
+
+
+def gain_heads(laws: Iterable[str]) -> dict[str, str]:
+    """The heads of a table's ``kx`` and ``ky`` columns whose rows hold the final gains of
+    ``laws``: each law's own names for them (FL: ``k1=k3`` and ``k2``, eqs. (12)–(13)), joined
+    by ``/`` in order of appearance where the rows' laws name them differently."""
+    names: dict[str, dict[str, None]] = {"kx": {}, "ky": {}}
+    for law in laws:
+        for g in gain_names(law):
+            names[g.key][g.name.replace(" ", "")] = None
+    return {key: "/".join(got) or key for key, got in names.items()}
+
+
+def row_laws(rows: Iterable[Mapping[str, Any]], controllers: Controllers) -> list[str]:
+    """The law whose final gains each metrics row holds: that of the last controller in its
+    ``controller`` column (``a>b``: switched from a to b), by its robot's ``controllers``."""
+    return [
+        law_of(str(r.get("controller", "")).split(">")[-1], controllers.get(str(r.get("robot"))))
+        for r in rows
+    ]
 
 def _num(v: Any) -> str:
     if isinstance(v, bool):

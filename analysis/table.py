@@ -8,7 +8,7 @@ share one formatter.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
 #: an empty value (None, NaN) in every table a person reads: the terminal's, Markdown's,
@@ -34,8 +34,15 @@ def left_in(columns: Sequence[str], text_columns: set[str] | frozenset[str]) -> 
     return lambda i: columns[i] in text_columns
 
 
-def text(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align, indent: str = "") -> str:
-    """A plain-text table: a header, a rule of dashes, the rows; columns two spaces apart."""
+def text(
+    head: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    left: Align,
+    indent: str = "",
+    breaks: Collection[int] = (),
+) -> str:
+    """A plain-text table: a header, a rule of dashes, the rows; columns two spaces apart; an
+    empty line before each row whose index is in ``breaks`` (groups, one width)."""
     cells = [list(head), *[list(r) for r in rows]]
     widths = [max(len(r[i]) for r in cells) for i in range(len(head))]
 
@@ -47,7 +54,12 @@ def text(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align, indent
         return indent + "  ".join(parts)
 
     rule = indent + "  ".join("-" * w for w in widths)
-    return "\n".join([line(head, align=False), rule, *(line(r) for r in cells[1:])])
+    out = [line(head, align=False), rule]
+    for i, r in enumerate(cells[1:]):
+        if i in breaks:
+            out.append("")
+        out.append(line(r))
+    return "\n".join(out)
 
 
 def markdown(head: Sequence[str], rows: Sequence[Sequence[str]], left: Align) -> str:

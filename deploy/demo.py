@@ -123,16 +123,6 @@ def _print_runs(runs: list[dict[str, Any]]) -> None:
             print(f"  {'':18s} {'':10s} {'':7s}  report: {run['report'] / 'report.md'}")
 
 
-def _print_metrics(runs: list[dict[str, Any]], columns: list[str]) -> None:
-    """Every run's metrics rows, one table (nothing when no run was analysed)."""
-    metrics = [r for run in runs for r in run["rows"]]
-    if metrics:
-        from zentrack.analysis.metrics import format_table
-
-        cols = ["robot", "controller", "trajectory", *(c for c in columns if c != "max")]
-        print("\n" + format_table(metrics, [c for c in cols if c in metrics[0]]))
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="zentrack demo", description=__doc__)
     ap.add_argument(
@@ -200,7 +190,9 @@ def main(argv: list[str] | None = None) -> int:
         page = _comparison_page(report, out, runs, command)
     _print_runs(runs)
     if report is not None:
-        _print_metrics(runs, report.DEMO_COLUMNS)
+        table = report.demo_text(runs)
+        if table:
+            print("\n" + table)
     if page:
         print(f"\nthe comparison, one page: {page[0]} and {page[1]} (figures embedded)")
     if report is None:

@@ -6,7 +6,8 @@ import json
 import sys
 from typing import Any
 
-from zentrack.analysis.metrics import format_table, tracking_metrics
+from zentrack.analysis.metrics import TABLE_COLUMNS, format_table, tracking_metrics
+from zentrack.analysis.style import gain_heads, row_laws
 from zentrack.components.backend import stepping
 from zentrack.control.simulate import SimResult, simulate_robot
 from zentrack.deploy.scenario import (
@@ -18,23 +19,8 @@ from zentrack.deploy.scenario import (
 )
 from zentrack.options import Parser
 
-COLUMNS = [
-    "robot",
-    "controller",
-    "trajectory",
-    "iae",
-    "ise",
-    "itae",
-    "rms",
-    "max",
-    "final",
-    "tv_v",
-    "tv_w",
-    "sat_v",
-    "sat_w",
-    "kx",
-    "ky",
-]
+#: the table's columns (``zentrack analyze``'s, from the metric registry)
+COLUMNS = TABLE_COLUMNS
 
 
 def simulate_scenario(sc: Scenario) -> list[SimResult]:
@@ -84,6 +70,12 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     }
 
 
+def _gain_heads(sc: Scenario, rows: list[dict[str, Any]]) -> dict[str, str]:
+    """The gain columns' heads: the names the rows' laws give their gains (FL: k1=k3, k2)."""
+    laws = {r.name: {c.name: (c.law, {}) for c in r.controllers} for r in sc.robots}
+    return gain_heads(row_laws(rows, laws))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="zentrack simulate", description=__doc__)
     ap.add_argument("scenario", help="scenario TOML file (e.g. deploy/paper_circle.toml)")
@@ -100,5 +92,5 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(rows, indent=2))
     else:
         print(f"scenario {sc.name}: {sc.duration:g} s, T = {sc.T:g} s, in process\n")
-        print(format_table(rows, COLUMNS))
+        print(format_table(rows, COLUMNS, _gain_heads(sc, rows)))
     return 0

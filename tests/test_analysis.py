@@ -834,3 +834,21 @@ def test_restarted_logger_and_cut_piece_read_as_one_run(tmp_path: Path) -> None:
         text=True,
     )
     assert r.returncode == 2 and "not one run" in r.stderr
+
+
+def test_compare_table_one_renderer_and_one_empty_value() -> None:
+    """``compare``'s table is analysis/table.py's: robot and metric left, numbers right, an
+    empty line between robots, and a count the log lacks (NaN) shown as – like None."""
+    from zentrack.analysis.compare import format_compare
+
+    rows = [
+        {"robot": "r1", "metric": "iae", "a": 1.5, "b": 1.25, "b - a": -0.25},
+        {"robot": "r1", "metric": "logger_dropped", "a": math.nan, "b": 2, "b - a": None},
+        {"robot": "r2", "metric": "iae", "a": 10.0, "b": None, "b - a": None},
+    ]
+    lines = format_compare(rows).splitlines()
+    assert lines[0].split() == ["robot", "metric", "a", "b", "b", "-", "a"]
+    assert lines[2].split() == ["r1", "iae", "1.5", "1.25", "-0.25"]
+    assert lines[3].split() == ["r1", "logger_dropped", "–", "2", "–"]
+    assert lines[4] == "" and lines[5].split() == ["r2", "iae", "10", "–", "–"]
+    assert len({len(line) for line in lines if line}) == 1  # one width for every group

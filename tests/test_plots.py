@@ -129,6 +129,25 @@ def test_sweep_heatmaps_mark_the_cross_checked_and_the_diverged_cells(tmp_path: 
         assert want in text, (want, text)
 
 
+
+def test_sweep_figure_names_every_metric_with_its_unit() -> None:
+    """The colour bar and the title name a metric by the metric registry (its title, its
+    definition where it has one, its unit), for every metric a row holds."""
+    import matplotlib.pyplot as plt
+
+    from zentrack.analysis.metrics import METRIC_NAMES
+
+    want = {"iae": "IAE = ∫ρ dt [m·s]", "max": "max ρ [m]", "final": "final ρ [m]", "kx": "final kx [1/s]"}
+    for metric in METRIC_NAMES:
+        rows = [{**row("fixed", "circle", "nominal", 0, 1.0), metric: 2.0}]
+        fig = plot_sweep(rows, metric, "grid")
+        label = fig.axes[-1].get_ylabel()  # the colour bar
+        assert "[" in label and label.endswith("]"), (metric, label)
+        assert label in fig.get_suptitle(), (metric, fig.get_suptitle())
+        if metric in want:
+            assert label == want[metric]
+        plt.close(fig)
+
 def test_replay_figure_has_a_titled_axis_per_signal(tmp_path: Path) -> None:
     log = write_log(tmp_path / "run.mcap")
     out = tmp_path / "rep"

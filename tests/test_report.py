@@ -9,6 +9,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -295,3 +296,29 @@ def test_one_empty_value_per_output_kind() -> None:
     assert format_table(rows, ["robot", "controller", "trajectory", "iae"]).splitlines()[-1].split()[-1] == "–"
     assert table_block(rows, ["robot", "iae"])[1][1] == [["r", "–"]]
     assert json.dumps(jsonable(rows[0])).endswith('"iae": null}')
+
+
+def test_gain_columns_are_headed_by_the_names_of_the_rows_laws() -> None:
+    """FL reports k1 (= k3) and k2 where the eq. (6) laws report kx and ky: the terminal
+    tables of simulate, analyze and the demo head those columns by the rows' laws' names."""
+    zentrack = str(Path(sys.executable).with_name("zentrack"))
+    out = subprocess.run(
+        [zentrack, "simulate", str(REPO / "deploy" / "paper_circle.toml"), "--set", "duration=1"],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    head = next(line for line in out.splitlines() if line.startswith("robot")).split()
+    assert head[-2:] == ["kx/k1=k3", "ky/k2"], head  # fixed and paper: kx, ky; fl: k1 = k3, k2
+    from zentrack.analysis.report import demo_text, print_table
+
+    rows = [
+        {"robot": "a", "controller": "fixed", "kx": 0.1, "ky": 0.1},
+        {"robot": "b", "controller": "fast>slow", "kx": 1.0, "ky": 2.0},
+    ]
+    fl_last = {"b": {"fast": ("fixed", {}), "slow": ("fl", {})}}
+    fl_first = {"b": {"fast": ("fl", {}), "slow": ("fixed", {})}}
+    heads = [print_table(rows, c).splitlines()[0].split()[-2:] for c in (fl_last, fl_first, None)]
+    assert heads == [["kx/k1=k3", "ky/k2"], ["kx", "ky"], ["kx", "ky"]]  # the last one's gains
+    fl_only = [{**rows[1], "controller": "slow"}]
+    runs = [{"rows": fl_only, "controllers": fl_last}, {"rows": [], "controllers": {}}]
+    assert demo_text(runs).splitlines()[0].split()[-2:] == ["k1=k3", "k2"]
+    assert demo_text([{"rows": []}]) == ""

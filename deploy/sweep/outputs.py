@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from zentrack.analysis.metrics import SHORT_METRIC_NAMES
 from zentrack.analysis.report import jsonable
 from zentrack.analysis.table import cell, left_in, left_of, markdown
 from zentrack.deploy.sweep.rows import (
@@ -40,7 +41,7 @@ MD_COLUMNS = (
     "plant",
     "seed",
     "status",
-    *(m for m in METRICS if m not in ("ise", "itae")),
+    *SHORT_METRIC_NAMES,
     "inproc_dev",
     "note",
     "log",
