@@ -7,7 +7,7 @@ import sys
 from typing import Any
 
 from zentrack.analysis.metrics import TABLE_COLUMNS, format_table, tracking_metrics
-from zentrack.analysis.style import gain_heads, row_laws
+from zentrack.analysis.style import Controllers, gain_heads, row_laws
 from zentrack.components.backend import stepping
 from zentrack.control.simulate import SimResult, simulate_robot
 from zentrack.deploy.scenario import (
@@ -72,7 +72,7 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
 
 def _gain_heads(sc: Scenario, rows: list[dict[str, Any]]) -> dict[str, str]:
     """The gain columns' heads: the names the rows' laws give their gains (FL: k1=k3, k2)."""
-    laws = {r.name: {c.name: (c.law, {}) for c in r.controllers} for r in sc.robots}
+    laws: Controllers = {r.name: {c.name: (c.law, {}) for c in r.controllers} for r in sc.robots}
     return gain_heads(row_laws(rows, laws))
 
 
