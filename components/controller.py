@@ -29,7 +29,9 @@ import argparse
 import math
 import sys
 import time
-from typing import Any
+from typing import Annotated, Any, Literal
+
+import msgspec
 
 from zentrack.components.common import (
     SeqPublisher,
@@ -37,16 +39,24 @@ from zentrack.components.common import (
     add_common_args,
     setup_logging,
 )
+from zentrack.components.kinds import (
+    ComponentKind,
+    SessionConfig,
+    add_config_json,
+    config_or_args,
+    default_of,
+    serve_config,
+    session_of,
+)
 from zentrack.components.node import (
     RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
-    serve_nodes,
 )
 from zentrack.components.scenario import parse_param
 from zentrack.control.kinematics import T_DEFAULT
-from zentrack.control.laws import Controller, PoseIn, RefIn, finite_answer, laws
+from zentrack.control.laws import Controller, PoseIn, RefIn, finite_answer, get_law, laws, make_params
 from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.build import controller_state_message
@@ -64,31 +74,77 @@ from zentrack.options import Parser
 STALE_TICKS = 3.0
 
 
-def build_controller(args: argparse.Namespace, robot_name: str) -> tuple[str, str, Controller]:
-    """(name, law, Controller) of ``robot_name`` from the scenario entry and/or the flags."""
-    overrides = dict(parse_param(p) for p in args.param)
-    if args.scenario:
-        sc = load_scenario_arg(args.scenario, args.overrides)
+class ControllerRobot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """One robot's law in a controller process."""
+
+    robot: Annotated[str, msgspec.Meta(description="the robot answered")]
+    law: Annotated[str, msgspec.Meta(description="the registered control law")]
+    params: Annotated[
+        dict[str, Any],
+        msgspec.Meta(description="the law's parameters, resolved (the robot's a, T and limits in)"),
+    ]
+
+
+class ControllerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A controller process: one controller name, its law for each robot it serves."""
+
+    session: SessionConfig
+    name: Annotated[str, msgspec.Meta(description="the cmd/<name> key and liveliness name")]
+    robots: Annotated[
+        tuple[ControllerRobot, ...], msgspec.Meta(description="the robots served, in order")
+    ]
+    T: Annotated[float, msgspec.Meta(gt=0, description="control period (s)")]
+    timing: Annotated[Literal["lockstep", "realtime"], msgspec.Meta(description="timing mode")]
+    stale_ticks: Annotated[
+        float,
+        msgspec.Meta(gt=0, description="realtime: a pose older than this many periods is "
+                     "not answered"),
+    ] = STALE_TICKS  # fmt: skip
+
+
+def controller_robot(
+    sc: Any, robot_name: str, name: str | None, law: str | None, T: float | None,
+    overrides: dict[str, Any] | None = None,
+) -> tuple[str, ControllerRobot, float]:  # fmt: skip
+    """(name, the robot's law and parameters, T) from the scenario entry (``sc``: a Scenario,
+    or None: the law's defaults on a default robot), ``law`` (given: it wins over the entry's)
+    and ``overrides``.  ``name``: the controller name (None: the law); ``T`` (None: the
+    scenario's, else the default period)."""
+    if sc is not None:
         robot = sc.robot(robot_name)
-        T = sc.T if args.T is None else args.T
+        T = sc.T if T is None else T
         by_name = {c.name: c for c in robot.controllers}
-        name = args.controller_name or args.law
-        if name not in by_name and args.law is None:
+        name = name or law
+        if name not in by_name and law is None:
             raise ValueError(
                 f"robot {robot_name!r} has no controller {name!r} (has {sorted(by_name)})"
             )
         entry = by_name.get(name)
-        law = args.law or (entry.law if entry is not None else "")
+        law = law or (entry.law if entry is not None else "")
         params = dict(entry.params) if entry is not None and entry.law == law else {}
     else:
-        if args.law is None:
+        if law is None:
             raise ValueError("--law is required without --scenario")
-        robot, T = RobotSpec(name=robot_name), args.T or T_DEFAULT
-        law, name, params = args.law, args.controller_name or args.law, {}
-    spec = ControllerSpec(name=name, law=law, params={**params, **overrides})
-    p = law_params(robot, spec, T)
-    args.T = T  # the period in use (the staleness bound is counted in periods)
-    return name, law, Controller(laws()[law], p)
+        robot, T = RobotSpec(name=robot_name), T or T_DEFAULT
+        name, params = name or law, {}
+    assert name is not None
+    spec = ControllerSpec(name=name, law=law, params={**params, **(overrides or {})})
+    p = msgspec.to_builtins(law_params(robot, spec, T))
+    return name, ControllerRobot(robot_name, law, p), T
+
+
+def controller_config(
+    session: SessionConfig, sc: Any, robots: list[str], name: str | None, law: str | None,
+    timing: str, T: float | None = None, overrides: dict[str, Any] | None = None,
+    stale_ticks: float = STALE_TICKS,
+) -> ControllerConfig:  # fmt: skip
+    """The config of a controller process serving ``robots`` (the launcher's planner and the
+    flags both build it here): each robot's law checked now."""
+    entries = [controller_robot(sc, r, name, law, T, overrides) for r in robots]
+    names, T_used = {n for n, _, _ in entries}, entries[0][2]
+    (cname,) = names
+    return ControllerConfig(session, cname, tuple(e for _, e, _ in entries), T_used,
+                            timing, stale_ticks)  # type: ignore[arg-type]  # fmt: skip
 
 
 class ControllerNode(RobotNode):
@@ -100,15 +156,15 @@ class ControllerNode(RobotNode):
     def __init__(
         self,
         session: Any,
-        args: argparse.Namespace,
-        robot: str,
-        built: tuple[str, str, Controller],
+        cfg: ControllerConfig,
+        robot: ControllerRobot,
+        ctrl: Controller,
         stop: StopSignal,
         log: Any,
     ) -> None:
-        name, self.law, self.ctrl = built  # build_controller(args, robot)'s
-        super().__init__(session, Keys(robot, args.prefix), name, stop, log)
-        stale_after = args.stale_ticks * args.T if args.timing == "realtime" else math.inf
+        self.law, self.ctrl = robot.law, ctrl
+        super().__init__(session, Keys(robot.robot, cfg.session.prefix), cfg.name, stop, log)
+        stale_after = cfg.stale_ticks * cfg.T if cfg.timing == "realtime" else math.inf
         self.pairing: Pairing[Pose, Reference] = Pairing(stale_after=stale_after)
         self.stats = {"answered": 0, "nonfinite": 0, "errors": 0}
         self.cmd_pub = SeqPublisher(session, self.keys.cmd(self.name))
@@ -183,8 +239,9 @@ class ControllerNode(RobotNode):
             self.answer(self.pairing.on_ref(ref.pose_seq, ref, time.monotonic()))
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> Parser:
     ap = Parser(prog="zentrack controller", description=__doc__)
+    add_config_json(ap)
     add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument("--law", choices=sorted(laws()), default=None, help="registered control law")
@@ -204,30 +261,59 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--stale-ticks",
         type=float,
-        default=STALE_TICKS,
+        default=default_of(ControllerConfig, "stale_ticks"),
         metavar="N",
         help="realtime: do not answer a pose whose reference arrived more than N periods "
         "after it (default %(default)g)",
     )
-    args = ap.parse_args(argv)
-    log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
+    return ap
+
+
+def config_of_args(args: argparse.Namespace) -> ControllerConfig:
+    """The flags' config (``--scenario`` read once, here)."""
+    if not args.stale_ticks > 0:
+        raise ValueError(f"--stale-ticks: must be > 0, got {args.stale_ticks}")
+    sc = load_scenario_arg(args.scenario, args.overrides) if args.scenario else None
+    overrides = dict(parse_param(p) for p in args.param)
+    return controller_config(
+        session_of(args), sc, robot_names(args.robot), args.controller_name, args.law,
+        args.timing, args.T, overrides, args.stale_ticks,
+    )  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args = config_or_args(build_parser(), argv, ControllerConfig)
+    if cfg is None:
+        assert args is not None
+        log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
+        try:
+            cfg = config_of_args(args)
+        except (ValueError, KeyError, TypeError) as e:
+            log.error("%s", e)
+            return 2
+    return run(cfg)
+
+
+def run(cfg: ControllerConfig) -> int:
+    """The process of ``cfg``: every robot's controller built (its configuration checked)
+    before anything starts, then one :class:`ControllerNode` each."""
+    log = setup_logging(
+        cfg.session.log_level, f"{','.join(r.robot for r in cfg.robots)}/{cfg.name}"
+    )
     try:
-        # every robot's controller built (its configuration checked) before anything starts
-        built = {robot: build_controller(args, robot) for robot in robot_names(args.robot)}
-        for robot, (name, _, _) in built.items():
-            Keys(robot, args.prefix).cmd(name)
-        if not args.stale_ticks > 0:
-            raise ValueError(f"--stale-ticks: must be > 0, got {args.stale_ticks}")
+        built = [(r, Controller(get_law(r.law), make_params(r.law, r.params))) for r in cfg.robots]
+        for r in cfg.robots:
+            Keys(r.robot, cfg.session.prefix).cmd(cfg.name)
     except (ValueError, KeyError, TypeError) as e:
         log.error("%s", e)
         return 2
-    return serve_nodes(
-        args,
-        log,
-        lambda session, stop: [
-            ControllerNode(session, args, r, b, stop, log) for r, b in built.items()
-        ],
-    )
+    return serve_config(
+        cfg.session, log,
+        lambda session, stop: [ControllerNode(session, cfg, r, c, stop, log) for r, c in built],
+    )  # fmt: skip
+
+
+KIND = ComponentKind("controller", ControllerConfig, run)
 
 
 if __name__ == "__main__":

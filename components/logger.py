@@ -31,8 +31,19 @@ import math
 import sys
 import threading
 import time
-from typing import Any
+from typing import Annotated, Any
 
+import msgspec
+
+from zentrack.components.kinds import (
+    ComponentKind,
+    SessionConfig,
+    add_config_json,
+    config_or_args,
+    default_of,
+    serve_config,
+    session_of,
+)
 from zentrack.components.node import Node
 from zentrack.messages.logfile import McapLog, Split, run_metadata
 from zentrack.messages.wire import (
@@ -357,10 +368,53 @@ def _fix_mmap_threshold() -> None:
         pass
 
 
+def _desc(text: str, **meta: Any) -> Any:
+    return msgspec.Meta(description=text, **meta)
+
+
+class LoggerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The logger process: where it writes, its queue, its drain and its roll-over rule."""
+
+    session: SessionConfig
+    out: Annotated[str, _desc("the MCAP file to write")]
+    name: Annotated[str, _desc("the logger's name (its token, its logs)")] = "logger"
+    metadata_json: Annotated[
+        str | None, _desc("JSON file with the run's scenario, stored in the zentrack.run metadata")
+    ] = None
+    queue_size: Annotated[int, _desc("receive queue capacity (samples)", ge=1)] = 100_000
+    drain_timeout: Annotated[
+        float, _desc("at stop, wait at most this long (s) for the other components' tokens", ge=0)
+    ] = 5.0
+    drain_grace: Annotated[
+        float, _desc("at stop, how long (s) to wait for a gone component's done marker", ge=0)
+    ] = 0.5
+    drain_ignore: Annotated[
+        tuple[str, ...], _desc("component kinds whose tokens the drain does not wait for")
+    ] = ("launcher", "logger")
+    flush_interval: Annotated[
+        float, _desc("close the chunk and flush the file this often (s; 0: never)")
+    ] = 1.0
+    chunk_size: Annotated[int, _desc("uncompressed chunk size (bytes)", ge=1)] = 256 * 1024
+    split_size: Annotated[
+        float | None, _desc("go on in the next file once a file holds this many MB", gt=0)
+    ] = None
+    split_duration: Annotated[
+        float | None, _desc("go on in the next file once a file spans this long (s)", gt=0)
+    ] = None
+    write_delay: Annotated[
+        float, _desc("sleep this long (s) after each message (exercises the overflow)", ge=0)
+    ] = 0.0
+
+
+def _d(name: str) -> Any:
+    return default_of(LoggerConfig, name)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from zentrack.components.common import add_common_args
 
     ap = Parser(prog="zentrack logger", description=__doc__.split("\n\n")[0])
+    add_config_json(ap)
     ap.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
     ap.add_argument(
         "--metadata-json",
@@ -368,18 +422,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="JSON file with the run's scenario, stored in the zentrack.run metadata",
     )
     ap.add_argument(
-        "--queue-size", type=int, default=100_000, help="receive queue capacity (samples)"
+        "--queue-size", type=int, default=_d("queue_size"), help="receive queue capacity (samples)"
     )
     ap.add_argument(
         "--drain-timeout",
         type=float,
-        default=5.0,
+        default=_d("drain_timeout"),
         help="at stop, wait at most this long (s) for the other components' tokens to go",
     )
     ap.add_argument(
         "--drain-grace",
         type=float,
-        default=0.5,
+        default=_d("drain_grace"),
         help="at stop, how long (s) to wait after a component's token went for its 'done' "
         "marker (data still in flight) when it did not send one",
     )
@@ -394,13 +448,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--flush-interval",
         type=float,
-        default=1.0,
+        default=_d("flush_interval"),
         help="close the chunk and flush the file this often (s); bounds what a kill loses",
     )
     ap.add_argument(
         "--chunk-size",
         type=int,
-        default=256 * 1024,
+        default=_d("chunk_size"),
         help="uncompressed chunk size (bytes); the open chunk is held in memory",
     )
     ap.add_argument(
@@ -419,7 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--write-delay",
         type=float,
-        default=0.0,
+        default=_d("write_delay"),
         help="sleep this long (s) after writing each message: slows the writer to exercise "
         "the queue-overflow accounting",
     )
@@ -438,10 +492,23 @@ def _positive(text: str) -> float:
     return v
 
 
-def split_of(args: argparse.Namespace) -> Split:
-    """The roll-over rule of the flags (``--split-size`` in MB = 10^6 bytes)."""
-    size = None if args.split_size is None else max(1, round(args.split_size * 1e6))
-    return Split(max_bytes=size, max_seconds=args.split_duration)
+def config_of_args(args: argparse.Namespace) -> LoggerConfig:
+    """The flags' config."""
+    ignore = args.drain_ignore if args.drain_ignore is not None else _d("drain_ignore")
+    return LoggerConfig(
+        session=session_of(args), out=args.out, name=args.name or _d("name"),
+        metadata_json=args.metadata_json, queue_size=args.queue_size,
+        drain_timeout=args.drain_timeout, drain_grace=args.drain_grace,
+        drain_ignore=tuple(ignore), flush_interval=args.flush_interval,
+        chunk_size=args.chunk_size, split_size=args.split_size,
+        split_duration=args.split_duration, write_delay=args.write_delay,
+    )  # fmt: skip
+
+
+def split_of(cfg: LoggerConfig) -> Split:
+    """The roll-over rule of the config (``split_size`` in MB = 10^6 bytes)."""
+    size = None if cfg.split_size is None else max(1, round(cfg.split_size * 1e6))
+    return Split(max_bytes=size, max_seconds=cfg.split_duration)
 
 
 class LoggerNode(Node):
@@ -455,23 +522,22 @@ class LoggerNode(Node):
 
     def __init__(
         self,
-        args: argparse.Namespace,
-        name: str,
+        cfg: LoggerConfig,
         own_key: str,
         mlog: McapLog,
-        ignore: tuple[str, ...],
         stop: Any,
         log: Any,
     ) -> None:
-        super().__init__(name, stop, log)
-        self.args = args
+        super().__init__(cfg.name, stop, log)
+        self.cfg = cfg
+        self.prefix = prefix = cfg.session.prefix
         self.own_key = own_key
         self.mlog = mlog
-        self.ignore = ignore
-        self.rec = Recorder(mlog, args.queue_size, args.write_delay, log)
-        self.watch = AliveWatch(own_key, args.prefix)
+        self.ignore = cfg.drain_ignore
+        self.rec = Recorder(mlog, cfg.queue_size, cfg.write_delay, log)
+        self.watch = AliveWatch(own_key, prefix)
         self.rec.on_event = self.watch.on_event
-        self.watch_keys = [alive_all(args.prefix), f"{args.prefix}/{RUN_CHUNK}/{TOPIC_ALIVE}/**"]
+        self.watch_keys = [alive_all(prefix), f"{prefix}/{RUN_CHUNK}/{TOPIC_ALIVE}/**"]
         self.watchers: list[Any] = []
         self.sync: Any = None
         self.liveliness: Any = None
@@ -489,26 +555,26 @@ class LoggerNode(Node):
         return self.own_key
 
     def subscriptions(self) -> list[tuple[str, Any]]:
-        return [(all_keys(self.args.prefix), self.rec.on_sample)]
+        return [(all_keys(self.prefix), self.rec.on_sample)]
 
     def announce(self, session: Any) -> None:
         # the sync queryable (see node.sync_loggers): declared after the data subscriber, so
         # its reply follows every sample that reached this session before the query
         self.sync = session.declare_queryable(
-            logger_sync(self.args.prefix, self.name), self._on_sync
+            logger_sync(self.prefix, self.name), self._on_sync
         )
         self.liveliness = session.liveliness()
         self.watchers = [
             self.liveliness.declare_subscriber(k, self.watch.on_sample, history=True)
             for k in self.watch_keys
         ]
-        self._record_q = session.declare_queryable(run_record(self.args.prefix), self.take_record)
+        self._record_q = session.declare_queryable(run_record(self.prefix), self.take_record)
         super().announce(session)
-        self.log.info("recording %s/** to %s", self.args.prefix, self.args.out)
+        self.log.info("recording %s/** to %s", self.prefix, self.cfg.out)
 
     def run(self) -> None:
         super().run()
-        a = self.args
+        a = self.cfg
         self.watch.query(self.liveliness, self.watch_keys, min(1.0, a.drain_timeout))
         self.drain = _drain(self.watch, a.drain_timeout, a.drain_grace, self.ignore, self.log)
 
@@ -600,7 +666,7 @@ class LoggerNode(Node):
         try:
             summary = self.mlog.close(extra)
         except Exception as e:
-            log.error("could not finish %s: %s: %s", self.args.out, type(e).__name__, e)
+            log.error("could not finish %s: %s: %s", self.cfg.out, type(e).__name__, e)
             summary = {**self.mlog.stats(), **extra}
             self.rc = 1
         if rec.drops.total:
@@ -609,56 +675,66 @@ class LoggerNode(Node):
                 rec.drops.total,
                 dict(rec.drops.counts),
             )
-        print_summary("logger", self.name, out=self.args.out, files=self.mlog.paths, **summary)
+        print_summary("logger", self.name, out=self.cfg.out, files=self.mlog.paths, **summary)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.components.common import StopSignal, setup_logging
-    from zentrack.components.node import serve_nodes
+    cfg, args = config_or_args(build_parser(), argv, LoggerConfig)
+    if cfg is None:
+        assert args is not None
+        if args.queue_size < 1:
+            print("zentrack logger: --queue-size must be >= 1", file=sys.stderr)
+            return 2
+        cfg = config_of_args(args)
+    return run(cfg, argv)
 
-    args = build_parser().parse_args(argv)
+
+def run(cfg: LoggerConfig, argv: list[str] | None = None) -> int:
+    """The logger of ``cfg`` (``argv``: the command line recorded in the metadata; None: the
+    process')."""
+    from zentrack.components.common import StopSignal, setup_logging
+
     _fix_mmap_threshold()
-    name = args.name or "logger"
-    log = setup_logging(args.log_level, f"logger/{name}")
+    prefix = cfg.session.prefix
+    log = setup_logging(cfg.session.log_level, f"logger/{cfg.name}")
     try:
-        check_prefix(args.prefix)
-        own_key = run_alive(args.prefix, "logger", name)
+        check_prefix(prefix)
+        own_key = run_alive(prefix, "logger", cfg.name)
     except WireError as e:
         print(f"zentrack logger: {e}", file=sys.stderr)
         return 2
-    if args.queue_size < 1:
-        print("zentrack logger: --queue-size must be >= 1", file=sys.stderr)
-        return 2
     scenario_json = None
-    if args.metadata_json:
+    if cfg.metadata_json:
         try:
-            with open(args.metadata_json, encoding="utf-8") as f:
+            with open(cfg.metadata_json, encoding="utf-8") as f:
                 scenario_json = json.dumps(json.load(f), sort_keys=True)
         except (OSError, ValueError) as e:
-            print(f"zentrack logger: --metadata-json {args.metadata_json}: {e}", file=sys.stderr)
+            print(f"zentrack logger: --metadata-json {cfg.metadata_json}: {e}", file=sys.stderr)
             return 2
-    ignore = tuple(args.drain_ignore if args.drain_ignore is not None else ("launcher", "logger"))
-    # no stop watchdog: the drain is bounded by --drain-timeout, a second signal hurries it,
+    # no stop watchdog: the drain is bounded by drain_timeout, a second signal hurries it,
     # and the MCAP file must be finished, never cut off by a hard exit
     stop = StopSignal(grace=None)
-    meta = run_metadata(args.prefix, name, scenario_json, argv)
+    meta = run_metadata(prefix, cfg.name, scenario_json, argv)
     try:
         mlog = McapLog(
-            args.out,
-            prefix=args.prefix,
+            cfg.out,
+            prefix=prefix,
             metadata=meta,
-            chunk_size=args.chunk_size,
-            flush_interval=args.flush_interval if args.flush_interval > 0 else None,
-            split=split_of(args),
+            chunk_size=cfg.chunk_size,
+            flush_interval=cfg.flush_interval if cfg.flush_interval > 0 else None,
+            split=split_of(cfg),
         )
     except OSError as e:
-        print(f"zentrack logger: --out {args.out}: {e}", file=sys.stderr)
+        print(f"zentrack logger: --out {cfg.out}: {e}", file=sys.stderr)
         return 2
-    node = LoggerNode(args, name, own_key, mlog, ignore, stop, log)
+    node = LoggerNode(cfg, own_key, mlog, stop, log)
     try:
-        return serve_nodes(args, log, lambda session, stop: [node], stop)
+        return serve_config(cfg.session, log, lambda session, stop: [node], stop)
     finally:
-        node.summary()  # a no-op once serve_nodes printed it; else the session never opened
+        node.summary()  # a no-op once serve printed it; else the session never opened
+
+
+KIND = ComponentKind("logger", LoggerConfig, run)
 
 
 def _drain(

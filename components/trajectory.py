@@ -19,7 +19,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from typing import Any
+from typing import Annotated, Any
+
+import msgspec
 
 from zentrack.components.common import (
     SeqPublisher,
@@ -27,12 +29,19 @@ from zentrack.components.common import (
     add_common_args,
     setup_logging,
 )
+from zentrack.components.kinds import (
+    ComponentKind,
+    SessionConfig,
+    add_config_json,
+    config_or_args,
+    serve_config,
+    session_of,
+)
 from zentrack.components.node import (
     RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
-    serve_nodes,
 )
 from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
@@ -56,52 +65,77 @@ def _defaults(shape: str) -> dict[str, float]:
     return dict(known[shape].defaults) if shape in known else {}
 
 
-@dataclasses.dataclass(frozen=True)
-class TrajectoryConfig:
-    """What one robot's generator needs: the curve, the period, the last tick of the run
-    (None without a scenario: no end) and the lookahead."""
+class TrajectoryRobot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """What one robot's generator needs: the curve, the last tick of the run and the
+    lookahead."""
 
-    params: TrajectoryParams
-    T: float
-    last_tick: int | None
-    lookahead: int
+    robot: Annotated[str, msgspec.Meta(description="the robot whose poses are answered")]
+    name: Annotated[str, msgspec.Meta(description="the generator's liveliness name")]
+    params: Annotated[TrajectoryParams, msgspec.Meta(description="the reference curve")]
+    last_tick: Annotated[
+        int | None,
+        msgspec.Meta(ge=0, description="no reference beyond this tick (None: no end)"),
+    ]
+    lookahead: Annotated[
+        int, msgspec.Meta(ge=0, description="on pose k also the references up to tick k+N")
+    ]
 
 
-def trajectory_config(args: argparse.Namespace, robot: str) -> TrajectoryConfig:
-    """Scenario's trajectory of ``robot`` (if any), then the spec default of the shape, then
-    explicit flags.  ``T``: the flag, else the scenario's, else the default period; lookahead:
-    the flag, else the scenario's ``trajectory_lookahead``, else the timing's default."""
-    last_tick = None
-    scenario_lookahead = None
-    T = args.T
-    if args.scenario:
-        sc = load_scenario_arg(args.scenario, args.overrides)
+class TrajectoryConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A trajectory process: the period and each robot's generator."""
+
+    session: SessionConfig
+    T: Annotated[float, msgspec.Meta(gt=0, description="tick period (s)")]
+    robots: Annotated[
+        tuple[TrajectoryRobot, ...], msgspec.Meta(description="the robots served, in order")
+    ]
+
+
+def trajectory_robot(
+    sc: Any, robot: str, name: str, timing: str, T: float | None = None,
+    flags: dict[str, Any] | None = None, lookahead: int | None = None,
+) -> tuple[TrajectoryRobot, float]:  # fmt: skip
+    """Scenario's trajectory of ``robot`` (``sc``: a Scenario, or None), then the spec default
+    of the shape, then ``flags`` (``shape`` and the numbers of TrajectoryParams given).  ``T``:
+    the given one, else the scenario's, else the default period; lookahead: the given one,
+    else the scenario's ``trajectory_lookahead``, else the timing's default.  (config, T)."""
+    flags = flags or {}
+    last_tick = scenario_lookahead = None
+    if sc is not None:
         base = sc.robot(robot).trajectory
         scenario_lookahead = sc.robot(robot).trajectory_lookahead
         T = sc.T if T is None else T
         last_tick = n_ticks(sc.duration, sc.T) - 1  # no reference beyond the run
         values = dataclasses.asdict(base)
     else:
-        shape = args.shape or "circle"
+        shape = flags.get("shape") or "circle"
         values = {"shape": shape, **_defaults(shape)}
     T = T_DEFAULT if T is None else T
     if not T > 0:
         raise ValueError(f"--T: must be > 0, got {T}")
-    if args.shape and args.shape != values["shape"]:
-        values = {"shape": args.shape, **_defaults(args.shape)}
-    for name in _NUM_FIELDS:
-        v = getattr(args, name)
-        if v is not None:
-            values[name] = v
-    lookahead = args.lookahead
+    shape = flags.get("shape")
+    if shape and shape != values["shape"]:
+        values = {"shape": shape, **_defaults(shape)}
+    values.update({k: v for k, v in flags.items() if k != "shape" and v is not None})
     if lookahead is None:
         lookahead = scenario_lookahead
     if lookahead is None:
-        lookahead = 1 if args.timing == "lockstep" else 0
+        lookahead = 1 if timing == "lockstep" else 0
     if lookahead < 0:
         raise ValueError(f"--lookahead: must be >= 0, got {lookahead}")
     params = convert(values, TrajectoryParams, at="trajectory")  # a flag's range: its annotation
-    return TrajectoryConfig(params, T, last_tick, lookahead)
+    return TrajectoryRobot(robot, name, params, last_tick, lookahead), T
+
+
+def trajectory_config(
+    session: SessionConfig, sc: Any, robots: list[str], names: list[str], timing: str,
+    T: float | None = None, flags: dict[str, Any] | None = None, lookahead: int | None = None,
+) -> TrajectoryConfig:  # fmt: skip
+    """The config of a trajectory process serving ``robots`` (named ``names``): the
+    launcher's planner and the flags both build it here."""
+    out = [trajectory_robot(sc, r, n, timing, T, flags, lookahead)
+           for r, n in zip(robots, names, strict=True)]  # fmt: skip
+    return TrajectoryConfig(session, out[0][1], tuple(r for r, _ in out))
 
 
 class TrajectoryNode(RobotNode):
@@ -110,10 +144,12 @@ class TrajectoryNode(RobotNode):
     component = "trajectory"
 
     def __init__(
-        self, session: Any, cfg: TrajectoryConfig, keys: Keys, name: str, stop: StopSignal, log: Any
+        self, session: Any, cfg: TrajectoryRobot, T: float, prefix: str, stop: StopSignal, log: Any
     ) -> None:
-        super().__init__(session, keys, name, stop, log)
+        keys = Keys(cfg.robot, prefix)
+        super().__init__(session, keys, cfg.name, stop, log)
         self.cfg = cfg
+        self.T = T
         self.ahead = Ahead()
         self.ref_pub = SeqPublisher(session, keys.reference)
         self.publishers = [self.ref_pub]
@@ -146,12 +182,13 @@ class TrajectoryNode(RobotNode):
             for j in ticks:  # tick j's stamp is j·T; the pose's own tick: its stamp
                 if j != pose.seq and cfg.last_tick is not None and j > cfg.last_tick:
                     break
-                t = pose.stamp if j == pose.seq else j * cfg.T
+                t = pose.stamp if j == pose.seq else j * self.T
                 self.ref_pub.put(sample_ref(cfg.params, t, j, self.ref_pub.next_seq()))
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> Parser:
     ap = Parser(prog="zentrack trajectory", description=__doc__)
+    add_config_json(ap)
     add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument(
@@ -174,25 +211,54 @@ def main(argv: list[str] | None = None) -> int:
         help="on pose k also publish the references of ticks up to k+N (default: the "
         "scenario's trajectory_lookahead, else 1 in lockstep, 0 in realtime)",
     )
-    args = ap.parse_args(argv)
-    log = setup_logging(args.log_level, f"{args.robot}/trajectory")
+    return ap
+
+
+def config_of_args(args: argparse.Namespace) -> TrajectoryConfig:
+    """The flags' config (``--scenario`` read once, here)."""
+    robots = robot_names(args.robot)
+    # one robot: its --name (default the robot); several: each robot's own name
+    names = [args.name or robots[0]] if len(robots) == 1 else robots
+    sc = load_scenario_arg(args.scenario, args.overrides) if args.scenario else None
+    flags = {"shape": args.shape, **{n: getattr(args, n) for n in _NUM_FIELDS}}
+    return trajectory_config(
+        session_of(args), sc, robots, names, args.timing, args.T, flags, args.lookahead
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, args = config_or_args(build_parser(), argv, TrajectoryConfig)
+    if cfg is None:
+        assert args is not None
+        log = setup_logging(args.log_level, f"{args.robot}/trajectory")
+        try:
+            cfg = config_of_args(args)
+        except (ValueError, KeyError) as e:
+            log.error("%s", e)
+            return 2
+    return run(cfg)
+
+
+def run(cfg: TrajectoryConfig) -> int:
+    """The process of ``cfg``: one :class:`TrajectoryNode` per robot."""
+    log = setup_logging(
+        cfg.session.log_level, f"{','.join(r.robot for r in cfg.robots)}/trajectory"
+    )
     try:
-        robots = robot_names(args.robot)
-        # one robot: its --name (default the robot); several: each robot's own name
-        names = [args.name or robots[0]] if len(robots) == 1 else robots
-        cfgs = [trajectory_config(args, r) for r in robots]
-        keys = [Keys(r, args.prefix) for r in robots]
-    except (ValueError, KeyError) as e:
+        for r in cfg.robots:  # the names and the prefix, before anything starts
+            Keys(r.robot, cfg.session.prefix).alive("trajectory", r.name)
+    except ValueError as e:
         log.error("%s", e)
         return 2
-    return serve_nodes(
-        args,
-        log,
+    return serve_config(
+        cfg.session, log,
         lambda session, stop: [
-            TrajectoryNode(session, c, k, n, stop, log)
-            for c, k, n in zip(cfgs, keys, names, strict=True)
+            TrajectoryNode(session, r, cfg.T, cfg.session.prefix, stop, log) for r in cfg.robots
         ],
-    )
+    )  # fmt: skip
+
+
+KIND = ComponentKind("trajectory", TrajectoryConfig, run)
 
 
 def sample_ref(params: TrajectoryParams, t: float, tick: int, seq: int) -> Reference:

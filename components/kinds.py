@@ -1,0 +1,205 @@
+"""Component kinds: a process type as data, and the config every component process is run with.
+
+A **component kind** (:class:`ComponentKind`) is a name, its config type (a frozen
+``msgspec.Struct`` with field descriptions), its ``run(config) -> exit status`` and its planner
+entry (``plan(scenario, planning) -> [ProcessSpec]``: the processes of that kind a launch
+starts, or None for the kinds deploy/planner.py plans itself: the trajectory, the controllers
+and the logger are placed by the robot groups and the run).  :data:`KINDS` lists the built-in
+ones; a package adds one through the ``zentrack.components`` entry point group (as a law or a
+backend: control/registry.py).  Adding a kind is one file plus one entry (docs/extending.md
+"A new component kind").
+
+Each ``main`` is flags -> config -> ``run(config)``; nothing below ``main`` sees an argparse
+Namespace.  A launched child gets its config as ONE argument, ``--config-json JSON`` (the
+config as a JSON object: :func:`config_argv`), never re-serialised flags; ``zentrack node
+KIND --config-json JSON`` runs any registered kind.  :class:`SessionConfig` is the Zenoh side
+every config holds (the transport flags of components/common.add_common_args).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Annotated, Any, TypeVar
+
+import msgspec
+
+from zentrack.options import fail
+
+C = TypeVar("C")
+
+#: the one argument a launched component gets: its config as a JSON object
+CONFIG_FLAG = "--config-json"
+
+
+class SessionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The Zenoh session of a component process and where its keys live."""
+
+    prefix: Annotated[str, msgspec.Meta(description="key-expression prefix of the run")]
+    mode: Annotated[
+        str | None,
+        msgspec.Meta(description="Zenoh mode: client, peer or router (None: the default rule)"),
+    ]
+    connect: Annotated[tuple[str, ...], msgspec.Meta(description="endpoints to connect to")]
+    listen: Annotated[tuple[str, ...], msgspec.Meta(description="endpoints to listen on")]
+    zenoh_config: Annotated[
+        str | None, msgspec.Meta(description="a Zenoh JSON5 config file (--secure: its identity)")
+    ]
+    scouting: Annotated[bool, msgspec.Meta(description="multicast scouting (off: explicit endpoints)")]
+    log_level: Annotated[str, msgspec.Meta(description="DEBUG, INFO, WARNING or ERROR")]
+
+
+def session_of(args: argparse.Namespace) -> SessionConfig:
+    """The session part of the flags (components/common.add_common_args)."""
+    return SessionConfig(
+        prefix=args.prefix, mode=args.mode, connect=tuple(args.connect),
+        listen=tuple(args.listen), zenoh_config=args.zenoh_config, scouting=args.scouting,
+        log_level=args.log_level,
+    )  # fmt: skip
+
+
+def serve_config(session: SessionConfig, log: Any, make: Callable[[Any, Any], Sequence[Any]],
+                 stop: Any = None) -> int:  # fmt: skip
+    """components/node.serve on the session of ``session`` (a stop signal with its watchdog
+    unless given)."""
+    from zentrack.components.common import StopSignal, open_session, zenoh_config
+    from zentrack.components.node import serve
+
+    stop = StopSignal() if stop is None else stop
+    # zenoh_config reads the transport fields by name: SessionConfig has exactly those
+    return serve(open_session(zenoh_config(session)), session.prefix, log, make, stop)  # type: ignore[arg-type]
+
+
+def default_of(cls: type, name: str) -> Any:
+    """A config field's default: the flag that sets it shows the same one (one place)."""
+    for f in msgspec.structs.fields(cls):
+        if f.name == name:
+            return f.default
+    raise KeyError(name)
+
+
+def config_argv(kind: str, config: Any) -> list[str]:
+    """A launched child's command line: ``KIND --config-json JSON``."""
+    return [kind, CONFIG_FLAG, msgspec.json.encode(config).decode()]
+
+
+def add_config_json(ap: argparse.ArgumentParser) -> None:
+    """``--config-json JSON`` in the help (it is taken before the flags: :func:`config_or_args`)."""
+    ap.add_argument(
+        CONFIG_FLAG, metavar="JSON", default=None,
+        help="the whole config as one JSON object (what the launcher gives; no other flag)",
+    )  # fmt: skip
+
+
+def decode_config(prog: str, text: str, cls: type[C]) -> C:
+    """A config from its JSON, checked (ranges, unknown fields); a bad one is the one-line
+    error naming the field, exit 2."""
+    from zentrack.control.config import ConfigError, convert
+
+    try:
+        doc = msgspec.json.decode(text)
+    except msgspec.DecodeError as e:
+        fail(prog, f"{CONFIG_FLAG}: not valid JSON: {e}")
+    if not isinstance(doc, dict):
+        fail(prog, f"{CONFIG_FLAG}: expected a JSON object")
+    try:
+        return convert(doc, cls, at="config")
+    except (ConfigError, ValueError) as e:
+        fail(prog, f"{CONFIG_FLAG}: {e}")
+
+
+def config_or_args(
+    ap: argparse.ArgumentParser, argv: list[str] | None, cls: type[C]
+) -> tuple[C | None, argparse.Namespace | None]:
+    """``--config-json JSON`` alone: (the config, None); else (None, the parsed flags)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    given = any(a == CONFIG_FLAG or a.startswith(CONFIG_FLAG + "=") for a in argv)
+    if not given or {"-h", "--help"} & set(argv):
+        return None, ap.parse_args(argv)
+    if argv[0].startswith(CONFIG_FLAG + "="):
+        argv = [CONFIG_FLAG, argv[0].split("=", 1)[1], *argv[1:]]
+    if len(argv) != 2 or argv[0] != CONFIG_FLAG:
+        fail(ap.prog, f"{CONFIG_FLAG}: give no other flag (the config holds them all)")
+    return decode_config(ap.prog, argv[1], cls), None
+
+
+# -- the registry ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ComponentKind:
+    """A kind of component process.  ``config``: its config type (a frozen msgspec Struct);
+    ``run``: ``run(config) -> exit status`` (the process' body: session, nodes, summary);
+    ``plan``: its planner entry, ``plan(scenario, planning) -> [ProcessSpec]`` — the processes
+    of this kind a launch starts on a host (``planning``: deploy/planner.Planning, the run's
+    session and names), or None when deploy/planner.py places them itself (trajectory,
+    controller, logger: tied to the robot groups and the run)."""
+
+    name: str
+    config: type
+    run: Callable[[Any], int]
+    plan: Callable[[Any, Any], list[Any]] | None = None
+
+
+#: the built-in kinds: name -> "module:attribute" of its :class:`ComponentKind` (imported
+#: when asked for: ``zentrack simulate`` never imports Zenoh)
+KINDS: dict[str, str] = {
+    "trajectory": "zentrack.components.trajectory:KIND",
+    "controller": "zentrack.components.controller:KIND",
+    "logger": "zentrack.components.logger:KIND",
+}
+
+#: the entry point group of a package's component kinds
+GROUP = "zentrack.components"
+
+
+def _load(ref: str) -> Any:
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def kinds() -> dict[str, ComponentKind]:
+    """Every component kind: the built-in ones, then the plugins' (``zentrack.components``
+    entry points; one that does not load or is not a ComponentKind is a PluginError, as for
+    the other groups: control/registry.py)."""
+    from importlib.metadata import entry_points
+
+    from zentrack.control.registry import PluginError
+
+    out = {name: _load(ref) for name, ref in KINDS.items()}
+    for ep in entry_points(group=GROUP):
+        where = f"entry point {GROUP}:{ep.name} = {ep.value!r}"
+        try:
+            kind = ep.load()
+        except Exception as e:
+            raise PluginError(f"{where} does not load: {type(e).__name__}: {e}") from None
+        if not isinstance(kind, ComponentKind) or kind.name != ep.name:
+            raise PluginError(f"{where}: expected a ComponentKind named {ep.name!r}")
+        if kind.name in out:
+            raise PluginError(f"{where}: cannot replace the built-in kind {kind.name!r}")
+        out[kind.name] = kind
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``zentrack node KIND --config-json JSON``: run one registered component kind."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    prog = "zentrack node"
+    known = kinds()
+    if not argv or argv[0] in ("-h", "--help"):
+        print(f"usage: {prog} KIND {CONFIG_FLAG} JSON\n\nkinds: {', '.join(sorted(known))}")
+        return 0 if argv else 2
+    kind = known.get(argv[0])
+    if kind is None:
+        fail(prog, f"unknown kind {argv[0]!r}; one of {sorted(known)}")
+    if len(argv) != 3 or argv[1] != CONFIG_FLAG:
+        fail(prog, f"usage: {prog} KIND {CONFIG_FLAG} JSON")
+    return kind.run(decode_config(f"{prog} {kind.name}", argv[2], kind.config))
+
+
+__all__ = ["CONFIG_FLAG", "KINDS", "ComponentKind", "SessionConfig", "add_config_json",
+           "config_argv", "config_or_args", "decode_config", "default_of", "kinds",
+           "serve_config", "session_of"]  # fmt: skip
