@@ -35,28 +35,36 @@ import msgspec
 
 from zentrack.components.common import (
     SeqPublisher,
+    SessionConfig,
     StopSignal,
     add_common_args,
+    session_config,
     setup_logging,
 )
 from zentrack.components.kinds import (
     ComponentKind,
-    SessionConfig,
     add_config_json,
     config_or_args,
     default_of,
-    serve_config,
-    session_of,
 )
 from zentrack.components.node import (
     RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
+    serve_nodes,
 )
 from zentrack.components.scenario import parse_param
 from zentrack.control.kinematics import T_DEFAULT
-from zentrack.control.laws import Controller, PoseIn, RefIn, finite_answer, get_law, laws, make_params
+from zentrack.control.laws import (
+    Controller,
+    PoseIn,
+    RefIn,
+    finite_answer,
+    get_law,
+    laws,
+    make_params,
+)
 from zentrack.control.pairing import Pair, Pairing
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params
 from zentrack.messages.build import controller_state_message
@@ -276,7 +284,7 @@ def config_of_args(args: argparse.Namespace) -> ControllerConfig:
     sc = load_scenario_arg(args.scenario, args.overrides) if args.scenario else None
     overrides = dict(parse_param(p) for p in args.param)
     return controller_config(
-        session_of(args), sc, robot_names(args.robot), args.controller_name, args.law,
+        session_config(args), sc, robot_names(args.robot), args.controller_name, args.law,
         args.timing, args.T, overrides, args.stale_ticks,
     )  # fmt: skip
 
@@ -307,7 +315,7 @@ def run(cfg: ControllerConfig) -> int:
     except (ValueError, KeyError, TypeError) as e:
         log.error("%s", e)
         return 2
-    return serve_config(
+    return serve_nodes(
         cfg.session, log,
         lambda session, stop: [ControllerNode(session, cfg, r, c, stop, log) for r, c in built],
     )  # fmt: skip

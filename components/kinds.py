@@ -12,8 +12,8 @@ backend: control/registry.py).  Adding a kind is one file plus one entry (docs/e
 Each ``main`` is flags -> config -> ``run(config)``; nothing below ``main`` sees an argparse
 Namespace.  A launched child gets its config as ONE argument, ``--config-json JSON`` (the
 config as a JSON object: :func:`config_argv`), never re-serialised flags; ``zentrack node
-KIND --config-json JSON`` runs any registered kind.  :class:`SessionConfig` is the Zenoh side
-every config holds (the transport flags of components/common.add_common_args).
+KIND --config-json JSON`` runs any registered kind.  The Zenoh side every config holds is
+:class:`~zentrack.components.common.SessionConfig`.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Annotated, Any, TypeVar
+from typing import Any, TypeVar
 
 import msgspec
 
@@ -33,44 +33,6 @@ C = TypeVar("C")
 
 #: the one argument a launched component gets: its config as a JSON object
 CONFIG_FLAG = "--config-json"
-
-
-class SessionConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """The Zenoh session of a component process and where its keys live."""
-
-    prefix: Annotated[str, msgspec.Meta(description="key-expression prefix of the run")]
-    mode: Annotated[
-        str | None,
-        msgspec.Meta(description="Zenoh mode: client, peer or router (None: the default rule)"),
-    ]
-    connect: Annotated[tuple[str, ...], msgspec.Meta(description="endpoints to connect to")]
-    listen: Annotated[tuple[str, ...], msgspec.Meta(description="endpoints to listen on")]
-    zenoh_config: Annotated[
-        str | None, msgspec.Meta(description="a Zenoh JSON5 config file (--secure: its identity)")
-    ]
-    scouting: Annotated[bool, msgspec.Meta(description="multicast scouting (off: explicit endpoints)")]
-    log_level: Annotated[str, msgspec.Meta(description="DEBUG, INFO, WARNING or ERROR")]
-
-
-def session_of(args: argparse.Namespace) -> SessionConfig:
-    """The session part of the flags (components/common.add_common_args)."""
-    return SessionConfig(
-        prefix=args.prefix, mode=args.mode, connect=tuple(args.connect),
-        listen=tuple(args.listen), zenoh_config=args.zenoh_config, scouting=args.scouting,
-        log_level=args.log_level,
-    )  # fmt: skip
-
-
-def serve_config(session: SessionConfig, log: Any, make: Callable[[Any, Any], Sequence[Any]],
-                 stop: Any = None) -> int:  # fmt: skip
-    """components/node.serve on the session of ``session`` (a stop signal with its watchdog
-    unless given)."""
-    from zentrack.components.common import StopSignal, open_session, zenoh_config
-    from zentrack.components.node import serve
-
-    stop = StopSignal() if stop is None else stop
-    # zenoh_config reads the transport fields by name: SessionConfig has exactly those
-    return serve(open_session(zenoh_config(session)), session.prefix, log, make, stop)  # type: ignore[arg-type]
 
 
 def default_of(cls: type, name: str) -> Any:
@@ -200,6 +162,5 @@ def main(argv: list[str] | None = None) -> int:
     return kind.run(decode_config(f"{prog} {kind.name}", argv[2], kind.config))
 
 
-__all__ = ["CONFIG_FLAG", "KINDS", "ComponentKind", "SessionConfig", "add_config_json",
-           "config_argv", "config_or_args", "decode_config", "default_of", "kinds",
-           "serve_config", "session_of"]  # fmt: skip
+__all__ = ["CONFIG_FLAG", "KINDS", "ComponentKind", "add_config_json", "config_argv",
+           "config_or_args", "decode_config", "default_of", "kinds"]  # fmt: skip

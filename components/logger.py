@@ -35,16 +35,14 @@ from typing import Annotated, Any
 
 import msgspec
 
+from zentrack.components.common import SessionConfig, session_config
 from zentrack.components.kinds import (
     ComponentKind,
-    SessionConfig,
     add_config_json,
     config_or_args,
     default_of,
-    serve_config,
-    session_of,
 )
-from zentrack.components.node import Node
+from zentrack.components.node import Node, serve_nodes
 from zentrack.messages.logfile import McapLog, Split, run_metadata
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -496,7 +494,7 @@ def config_of_args(args: argparse.Namespace) -> LoggerConfig:
     """The flags' config."""
     ignore = args.drain_ignore if args.drain_ignore is not None else _d("drain_ignore")
     return LoggerConfig(
-        session=session_of(args), out=args.out, name=args.name or _d("name"),
+        session=session_config(args), out=args.out, name=args.name or _d("name"),
         metadata_json=args.metadata_json, queue_size=args.queue_size,
         drain_timeout=args.drain_timeout, drain_grace=args.drain_grace,
         drain_ignore=tuple(ignore), flush_interval=args.flush_interval,
@@ -729,7 +727,7 @@ def run(cfg: LoggerConfig, argv: list[str] | None = None) -> int:
         return 2
     node = LoggerNode(cfg, own_key, mlog, stop, log)
     try:
-        return serve_config(cfg.session, log, lambda session, stop: [node], stop)
+        return serve_nodes(cfg.session, log, lambda session, stop: [node], stop)
     finally:
         node.summary()  # a no-op once serve printed it; else the session never opened
 

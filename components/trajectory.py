@@ -25,23 +25,23 @@ import msgspec
 
 from zentrack.components.common import (
     SeqPublisher,
+    SessionConfig,
     StopSignal,
     add_common_args,
+    session_config,
     setup_logging,
 )
 from zentrack.components.kinds import (
     ComponentKind,
-    SessionConfig,
     add_config_json,
     config_or_args,
-    serve_config,
-    session_of,
 )
 from zentrack.components.node import (
     RobotNode,
     add_scenario_args,
     load_scenario_arg,
     robot_names,
+    serve_nodes,
 )
 from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
@@ -222,7 +222,7 @@ def config_of_args(args: argparse.Namespace) -> TrajectoryConfig:
     sc = load_scenario_arg(args.scenario, args.overrides) if args.scenario else None
     flags = {"shape": args.shape, **{n: getattr(args, n) for n in _NUM_FIELDS}}
     return trajectory_config(
-        session_of(args), sc, robots, names, args.timing, args.T, flags, args.lookahead
+        session_config(args), sc, robots, names, args.timing, args.T, flags, args.lookahead
     )
 
 
@@ -250,7 +250,7 @@ def run(cfg: TrajectoryConfig) -> int:
     except ValueError as e:
         log.error("%s", e)
         return 2
-    return serve_config(
+    return serve_nodes(
         cfg.session, log,
         lambda session, stop: [
             TrajectoryNode(session, r, cfg.T, cfg.session.prefix, stop, log) for r in cfg.robots
