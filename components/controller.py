@@ -26,6 +26,7 @@ extreme but valid inputs costs that tick only.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -137,7 +138,7 @@ def controller_robot(
         name, params = name or law, {}
     assert name is not None
     spec = ControllerSpec(name=name, law=law, params={**params, **(overrides or {})})
-    p = msgspec.to_builtins(law_params(robot, spec, T))
+    p = dataclasses.asdict(law_params(robot, spec, T))  # every value, defaults included
     return name, ControllerRobot(robot_name, law, p), T
 
 

@@ -370,6 +370,9 @@ def _desc(text: str, **meta: Any) -> Any:
     return msgspec.Meta(description=text, **meta)
 
 
+_Positive = Annotated[float, msgspec.Meta(gt=0)]
+
+
 class LoggerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """The logger process: where it writes, its queue, its drain and its roll-over rule."""
 
@@ -394,10 +397,10 @@ class LoggerConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     ] = 1.0
     chunk_size: Annotated[int, _desc("uncompressed chunk size (bytes)", ge=1)] = 256 * 1024
     split_size: Annotated[
-        float | None, _desc("go on in the next file once a file holds this many MB", gt=0)
+        _Positive | None, _desc("go on in the next file once a file holds this many MB")
     ] = None
     split_duration: Annotated[
-        float | None, _desc("go on in the next file once a file spans this long (s)", gt=0)
+        _Positive | None, _desc("go on in the next file once a file spans this long (s)")
     ] = None
     write_delay: Annotated[
         float, _desc("sleep this long (s) after each message (exercises the overflow)", ge=0)

@@ -73,8 +73,8 @@ class TrajectoryRobot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     name: Annotated[str, msgspec.Meta(description="the generator's liveliness name")]
     params: Annotated[TrajectoryParams, msgspec.Meta(description="the reference curve")]
     last_tick: Annotated[
-        int | None,
-        msgspec.Meta(ge=0, description="no reference beyond this tick (None: no end)"),
+        Annotated[int, msgspec.Meta(ge=0)] | None,
+        msgspec.Meta(description="no reference beyond this tick (None: no end)"),
     ]
     lookahead: Annotated[
         int, msgspec.Meta(ge=0, description="on pose k also the references up to tick k+N")

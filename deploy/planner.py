@@ -28,6 +28,11 @@ from typing import Any
 import msgspec
 
 from zentrack.components.backend import backends
+from zentrack.components.common import SessionConfig
+from zentrack.components.controller import controller_config
+from zentrack.components.kinds import config_argv
+from zentrack.components.logger import LoggerConfig
+from zentrack.components.trajectory import trajectory_config
 from zentrack.deploy.operator import LAUNCHER_NAME, LOGGER_NAME
 from zentrack.deploy.scenario import RobotScenario, Scenario, home, router_connect
 from zentrack.messages.wire import Keys, run_alive
@@ -155,17 +160,24 @@ class _Planner:
             argv += ["--zenoh-config", str(c.security.router_config_path)]
         self.specs.append(ProcessSpec("router", "router", tuple(argv), self.host or None))
 
+    def session(self, role: str, robot: str | None = None, name: str | None = None) -> SessionConfig:
+        """A child's session: a client of the local router (``--secure``: its identity's
+        client config)."""
+        c = self.ctx
+        zc = None if c.security is None else str(c.security.client_config_path(role, robot, name))
+        return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
+                             zenoh_config=zc, log_level=c.log_level)  # fmt: skip
+
     def logger(self) -> ProcessSpec:
         rd, lg = self.ctx.run_dir, self.sc.logging
-        argv = ["logger", "--out", str(rd / "run.mcap"), "--metadata-json",
-                str(rd / "metadata.json"), *self.common(None, LOGGER_NAME), *self.auth("logger")]  # fmt: skip
-        if lg.split_size_mb is not None:  # [logging] roll-over bounds (none: one file)
-            argv += ["--split-size", repr(lg.split_size_mb)]
-        if lg.split_duration_s is not None:
-            argv += ["--split-duration", repr(lg.split_duration_s)]
+        cfg = LoggerConfig(
+            session=self.session("logger"), out=str(rd / "run.mcap"), name=LOGGER_NAME,
+            metadata_json=str(rd / "metadata.json"), split_size=lg.split_size_mb,
+            split_duration=lg.split_duration_s,  # [logging] roll-over bounds (none: one file)
+        )  # fmt: skip
         token = run_alive(self.prefix, "logger", LOGGER_NAME)
-        return self.add(self.sc.logger_host, "logger", LOGGER_NAME, argv, tokens=(token,),
-                        restart=True)  # fmt: skip
+        return self.add(self.sc.logger_host, "logger", LOGGER_NAME, config_argv("logger", cfg),
+                        tokens=(token,), restart=True)  # fmt: skip
 
     def view(self) -> None:
         """``zentrack view`` on this host (a client of its router: across hosts it sees every
@@ -178,12 +190,12 @@ class _Planner:
 
     def trajectory(self, rs: list[RobotScenario], where: str, restart: bool) -> ProcessSpec:
         keys = [Keys(r.name, self.prefix) for r in rs]
-        argv = ["trajectory", "--scenario", self.scen,
-                *self.common(",".join(r.name for r in rs), rs[0].name),
-                *self.auth("trajectory", rs[0].name)]  # fmt: skip
+        names = [r.name for r in rs]
+        cfg = trajectory_config(self.session("trajectory", names[0]), self.sc, names, names,
+                                self.sc.timing)  # fmt: skip
         return self.add(
-            where, "trajectory", f"{_label(rs)}/trajectory", argv,
-            robots=tuple(r.name for r in rs),
+            where, "trajectory", f"{_label(rs)}/trajectory", config_argv("trajectory", cfg),
+            robots=tuple(names),
             tokens=tuple(k.alive("trajectory", r.name) for k, r in zip(keys, rs, strict=True)),
             inputs=tuple((k.pose,) for k in keys), outputs=tuple(k.reference for k in keys),
             restart=restart,
@@ -194,10 +206,10 @@ class _Planner:
         start_at: float | None = None,
     ) -> ProcessSpec:  # fmt: skip
         keys = [Keys(r, self.prefix) for r in robots]
-        argv = ["controller", "--scenario", self.scen, "--controller-name", name, "--law", law,
-                *self.common(",".join(robots), name), *self.auth("controller", robots[0], name)]  # fmt: skip
+        cfg = controller_config(self.session("controller", robots[0], name), self.sc, robots,
+                                name, law, self.sc.timing)  # fmt: skip
         return self.add(
-            where, "controller", f"{_label_names(robots)}/{name}", argv,
+            where, "controller", f"{_label_names(robots)}/{name}", config_argv("controller", cfg),
             robots=tuple(robots), tokens=tuple(k.alive_controller(name) for k in keys),
             inputs=tuple((k.pose, k.reference) for k in keys),
             outputs=tuple(k.cmd(name) for k in keys), restart=restart, start_at=start_at,

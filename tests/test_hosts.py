@@ -922,7 +922,7 @@ def test_logger_merges_only_what_its_record_misses_after_the_last_recorded(
     import logging
     import threading
 
-    from zentrack.components.logger import LoggerNode, build_parser, pack_record
+    from zentrack.components.logger import LoggerNode, build_parser, config_of_args, pack_record
     from zentrack.messages.logfile import McapLog
     from zentrack.messages.wire import Event, Keys, Pose, encode
 
@@ -930,7 +930,10 @@ def test_logger_merges_only_what_its_record_misses_after_the_last_recorded(
     out = tmp_path / "run.mcap"
     args = build_parser().parse_args(["--out", str(out)])
     mlog = McapLog(str(out), prefix="zentrack")
-    node = LoggerNode(args, "logger", "k", mlog, (), threading.Event(), logging.getLogger("t"))
+    import msgspec
+
+    cfg = msgspec.structs.replace(config_of_args(args), drain_ignore=())
+    node = LoggerNode(cfg, "k", mlog, threading.Event(), logging.getLogger("t"))
 
     def pose(k: int) -> bytes:
         return encode(Pose(stamp=0.1 * k, seq=k, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))

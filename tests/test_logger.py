@@ -1129,23 +1129,28 @@ def test_rate_20k_per_s(tmp_path: Path, router: str, client) -> None:
 def test_split_flags_from_the_scenario_and_bad_ones_fail_at_start(tmp_path: Path) -> None:
     """``[logging]`` becomes the logger's flags (none by default); a bad bound fails at start,
     naming the field or the flag."""
-    from zentrack.components.logger import build_parser, split_of
+    from zentrack.components.kinds import config_or_args
+    from zentrack.components.logger import LoggerConfig, build_parser, config_of_args, split_of
     from zentrack.deploy.children import Children
     from zentrack.deploy.scenario import ScenarioError, load_scenario
 
     repo = Path(__file__).resolve().parent.parent
     circle = repo / "deploy" / "paper_circle.toml"
 
-    def logger_argv(*over: str) -> list[str]:
+    def logger_config(*over: str) -> LoggerConfig:
         sc = load_scenario(circle, over)
-        return Children(sc, tmp_path, "tcp/127.0.0.1:7447").build()[0].argv
+        argv = Children(sc, tmp_path, "tcp/127.0.0.1:7447").build()[0].argv
+        cfg, args = config_or_args(build_parser(), argv[1:], LoggerConfig)
+        assert cfg is not None and args is None, argv  # the launcher gives one JSON argument
+        return cfg
 
-    plain = logger_argv()
-    assert "--split-size" not in plain and "--split-duration" not in plain
-    argv = logger_argv("logging.split_size_mb=0.5", "logging.split_duration_s=600")
-    args = build_parser().parse_args(argv[1:])
-    assert split_of(args) == Split(max_bytes=500_000, max_seconds=600.0)
-    assert split_of(build_parser().parse_args(plain[1:])) == Split()
+    plain = logger_config()
+    assert plain.split_size is None and plain.split_duration is None
+    cfg = logger_config("logging.split_size_mb=0.5", "logging.split_duration_s=600")
+    assert split_of(cfg) == Split(max_bytes=500_000, max_seconds=600.0)
+    assert split_of(plain) == Split()
+    flags = ["--out", "x.mcap", "--split-size", "0.5", "--split-duration", "600"]
+    assert split_of(config_of_args(build_parser().parse_args(flags))) == split_of(cfg)
     with pytest.raises(ScenarioError, match=r"logging\.split_size_mb"):
         load_scenario(circle, ["logging.split_size_mb=0"])
     for flag, value in (("--split-size", "0"), ("--split-duration", "nan")):

@@ -345,20 +345,22 @@ def test_the_sim_node_that_is_not_ready_says_stopped_then_done(capsys) -> None:
 def test_the_logger_node_watches_before_its_token_and_stops_recording_before_it_goes(
     tmp_path: Path, capsys
 ) -> None:
-    from zentrack.components.logger import LoggerNode
+    from zentrack.components.common import SessionConfig
+    from zentrack.components.logger import LoggerConfig, LoggerNode
     from zentrack.messages.logfile import McapLog
     from zentrack.messages.wire import alive_all, all_keys, logger_sync, run_alive, run_record
 
-    args = argparse.Namespace(
-        prefix=PREFIX,
+    cfg = LoggerConfig(
+        session=SessionConfig(prefix=PREFIX),
         out=str(tmp_path / "x.mcap"),
+        name="lg",
         queue_size=10,
-        write_delay=0.0,
         drain_timeout=0.1,
         drain_grace=0.0,
+        drain_ignore=(),
     )
     own = run_alive(PREFIX, "logger", "lg")
-    node = LoggerNode(args, "lg", own, McapLog(args.out, prefix=PREFIX), (), FakeStop(), LOG)
+    node = LoggerNode(cfg, own, McapLog(cfg.out, prefix=PREFIX), FakeStop(), LOG)
     session = FakeSession()
     assert serve(opened(session), PREFIX, LOG, lambda s, st: [node], node.stop) == 0
     run_watch = f"{PREFIX}/@run/alive/**"
@@ -381,7 +383,7 @@ def test_the_logger_node_watches_before_its_token_and_stops_recording_before_it_
     assert not node.rec.accepting  # its last words: the buffer was written before the token went
     node.summary()  # once only: what the logger's main calls again when the session never opened
     (summ,) = parse_summaries(capsys.readouterr().out)
-    assert summ["component"] == "logger" and summ["out"] == args.out
+    assert summ["component"] == "logger" and summ["out"] == cfg.out
     assert summ["drain"]["hurried"] is False
 
 

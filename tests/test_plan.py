@@ -44,6 +44,20 @@ start_at = 2.0
 """
 
 
+def config_of(spec: ProcessSpec) -> dict:
+    """A launched component's config: the one ``--config-json JSON`` argument after its kind."""
+    assert spec.argv[1] == "--config-json" and len(spec.argv) == 3, spec.argv
+    return json.loads(spec.argv[2])
+
+
+def served(spec: ProcessSpec) -> list[str]:
+    """The robots a local spec's process serves, from its command line (its config, or the
+    ``--robot`` flag of a robot process)."""
+    if spec.kind in ("trajectory", "controller"):
+        return [r["robot"] for r in config_of(spec)["robots"]]
+    return spec.argv[spec.argv.index("--robot") + 1].split(",")
+
+
 def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
     """What every plan must hold: the router first; one logger, on the logger's host; per robot
     one trajectory, every controller and one robot process, with the wire's keys; a remote
@@ -63,7 +77,7 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
         if not s.remote:
             assert s.argv[0] == s.kind, s.label
             if s.kind not in ("router", "logger", "view"):
-                assert s.argv[s.argv.index("--robot") + 1] == ",".join(s.robots), s.label
+                assert served(s) == list(s.robots), s.label
     for r in sc.robots:
         k = Keys(r.name, p)
         serving = [s for s in specs if r.name in s.robots]
@@ -90,8 +104,9 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
             if s.start_at is None and not robot.remote:  # the robot waits for it
                 assert s.tokens[j] in robot.argv
             if not s.remote:
-                assert s.argv[s.argv.index("--controller-name") + 1] == c.name
-                assert s.argv[s.argv.index("--law") + 1] == c.law
+                cfg = config_of(s)
+                assert cfg["name"] == c.name
+                assert cfg["robots"][j]["law"] == c.law
 
 
 @pytest.mark.parametrize("name", ["paper_circle", "hotswap"])
