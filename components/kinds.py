@@ -2,9 +2,9 @@
 
 A **component kind** (:class:`ComponentKind`) is a name, its config type (a frozen
 ``msgspec.Struct`` with field descriptions), its ``run(config) -> exit status`` and its planner
-entry (``plan(scenario, planning) -> [ProcessSpec]``: the processes of that kind a launch
-starts, or None for the kinds deploy/planner.py plans itself: the trajectory, the controllers
-and the logger are placed by the robot groups and the run).  :data:`KINDS` lists the built-in
+entry (``plan(scenario, planner)``: adds the processes of that kind a launch starts through
+``planner.component(...)``, or None for the kinds deploy/planner.py places itself: the
+trajectory, the controllers and the logger belong to the robot groups and the run).  :data:`KINDS` lists the built-in
 ones; a package adds one through the ``zentrack.components`` entry point group (as a law or a
 backend: control/registry.py).  Adding a kind is one file plus one entry (docs/extending.md
 "A new component kind").
@@ -44,8 +44,10 @@ def default_of(cls: type, name: str) -> Any:
 
 
 def config_argv(kind: str, config: Any) -> list[str]:
-    """A launched child's command line: ``KIND --config-json JSON``."""
-    return [kind, CONFIG_FLAG, msgspec.json.encode(config).decode()]
+    """A launched child's command line: ``KIND --config-json JSON`` for a built-in kind (its
+    own ``zentrack`` command), ``node KIND --config-json JSON`` for a plugin's."""
+    head = [kind] if kind in KINDS else ["node", kind]
+    return [*head, CONFIG_FLAG, msgspec.json.encode(config).decode()]
 
 
 def add_config_json(ap: argparse.ArgumentParser) -> None:
@@ -95,15 +97,16 @@ def config_or_args(
 class ComponentKind:
     """A kind of component process.  ``config``: its config type (a frozen msgspec Struct);
     ``run``: ``run(config) -> exit status`` (the process' body: session, nodes, summary);
-    ``plan``: its planner entry, ``plan(scenario, planning) -> [ProcessSpec]`` — the processes
-    of this kind a launch starts on a host (``planning``: deploy/planner.Planning, the run's
-    session and names), or None when deploy/planner.py places them itself (trajectory,
-    controller, logger: tied to the robot groups and the run)."""
+    ``plan``: its planner entry, ``plan(scenario, planner)``, called once per host planned:
+    it adds the processes of this kind a launch starts with ``planner.component(where, kind,
+    label, config, robots=…, tokens=…)`` (a child's session: ``planner.session(role)``), or
+    None when deploy/planner.py places them itself (trajectory, controller, logger: tied to
+    the robot groups and the run)."""
 
     name: str
     config: type
     run: Callable[[Any], int]
-    plan: Callable[[Any, Any], list[Any]] | None = None
+    plan: Callable[[Any, Any], None] | None = None
 
 
 #: the built-in kinds: name -> "module:attribute" of its :class:`ComponentKind` (imported
@@ -148,18 +151,18 @@ def kinds() -> dict[str, ComponentKind]:
 
 def main(argv: list[str] | None = None) -> int:
     """``zentrack node KIND --config-json JSON``: run one registered component kind."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    prog = "zentrack node"
+    from zentrack.options import Parser
+
     known = kinds()
-    if not argv or argv[0] in ("-h", "--help"):
-        print(f"usage: {prog} KIND {CONFIG_FLAG} JSON\n\nkinds: {', '.join(sorted(known))}")
-        return 0 if argv else 2
-    kind = known.get(argv[0])
-    if kind is None:
-        fail(prog, f"unknown kind {argv[0]!r}; one of {sorted(known)}")
-    if len(argv) != 3 or argv[1] != CONFIG_FLAG:
-        fail(prog, f"usage: {prog} KIND {CONFIG_FLAG} JSON")
-    return kind.run(decode_config(f"{prog} {kind.name}", argv[2], kind.config))
+    ap = Parser(prog="zentrack node", description="Run a registered component kind (built in "
+                "or a plugin's) from its config, as the launcher does.")  # fmt: skip
+    ap.add_argument("kind", metavar="KIND", choices=sorted(known),
+                    help=f"the component kind: {', '.join(sorted(known))}")  # fmt: skip
+    ap.add_argument(CONFIG_FLAG, dest="config_json", required=True, metavar="JSON",
+                    help="its config as one JSON object")  # fmt: skip
+    args = ap.parse_args(argv)
+    kind = known[args.kind]
+    return kind.run(decode_config(f"zentrack node {kind.name}", args.config_json, kind.config))
 
 
 __all__ = ["CONFIG_FLAG", "KINDS", "ComponentKind", "add_config_json", "config_argv",

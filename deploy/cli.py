@@ -39,6 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("zentrack.components.sim", "robot simulator process (model, safety layer, selection)"),
     "bridge": ("zentrack.components.bridge", "robot bridge process (ROS 2), drop-in for sim"),
     "logger": ("zentrack.components.logger", "MCAP logger process"),
+    "node": ("zentrack.components.kinds", "run a registered component kind from its config"),
     "view": ("zentrack.components.view", "live view of a run in Foxglove (WebSocket server)"),
     "router": ("zentrack.components.router", "a Zenoh router process (loopback, scouting off)"),
     "analyze": ("zentrack.analysis.cli", "metrics table, paper figures and report from a log"),

@@ -30,7 +30,7 @@ import msgspec
 from zentrack.components.backend import backends
 from zentrack.components.common import SessionConfig
 from zentrack.components.controller import controller_config
-from zentrack.components.kinds import config_argv
+from zentrack.components.kinds import config_argv, kinds
 from zentrack.components.logger import LoggerConfig
 from zentrack.components.trajectory import trajectory_config
 from zentrack.deploy.operator import LAUNCHER_NAME, LOGGER_NAME
@@ -201,6 +201,11 @@ class _Planner:
             restart=restart,
         )  # fmt: skip
 
+    def component(self, where: str, kind: str, label: str, config: Any, **kw: Any) -> ProcessSpec:
+        """A spec of a component kind run from its config (``where``: a scenario host, "": the
+        default one): what a kind's planner entry returns (components/kinds.ComponentKind)."""
+        return self.add(where, kind, label, config_argv(kind, config), **kw)
+
     def controller(
         self, robots: list[str], name: str, law: str, where: str, restart: bool,
         start_at: float | None = None,
@@ -263,7 +268,9 @@ class _Planner:
 def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:
     """Every process of ``sc`` that host ``host`` ("" on a one-host run) starts or waits for,
     in start order: the router, the logger, the view (``ctx.view``), then per robot group its
-    trajectory and controller processes and its robot process."""
+    trajectory and controller processes and its robot process, then those of the component
+    kinds with a planner entry (components/kinds.py: a plugin's, e.g. docs/extending.md's
+    heartbeat)."""
     p = _Planner(sc, host, ctx or RunContext())
     p.router()
     logger = p.logger()
@@ -271,6 +278,9 @@ def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[Pr
         p.view()
     for group in robot_groups(sc):
         p.group(group, logger)
+    for kind in kinds().values():  # the kinds that plan themselves (a plugin's)
+        if kind.plan is not None:
+            kind.plan(sc, p)  # each spec through p.component
     return p.specs
 
 
