@@ -182,6 +182,7 @@ def _explain(text: str, doc: Any, tp: Any) -> ConfigError:
         return ConfigError(path, f"expected {kind} of {most} {m.group(3)}{got}")
     if what.startswith("Invalid enum value"):
         lit = t.types if isinstance(t, mi.UnionType) else (t,)
+        lit = tuple(x.type if isinstance(x, mi.Metadata) else x for x in lit)  # described
         values = [v for x in lit if isinstance(x, mi.LiteralType) for v in x.values]
         return ConfigError(path, f"one of {tuple(values)}{got}")
     return ConfigError(path, what)  # a __post_init__'s own message
