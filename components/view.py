@@ -223,7 +223,7 @@ def body_of(robot: Any) -> Body:
     generic diff-drive base (``view_core.DEFAULT_BODY``).  ``ValueError`` for bad options."""
     if getattr(robot, "backend", "sim") != "mujoco":
         return DEFAULT_BODY
-    from zentrack.components.backend import backends
+    from zentrack.config.backends import backends
     from zentrack.physics.dimensions import dimensions
 
     opts = backends()["mujoco"].options(robot.backend_options)
@@ -379,7 +379,7 @@ class View:
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="zentrack view", description=__doc__.split("\n\n")[0])
     add_live_args(ap, name=True)
-    # the launcher's view child (deploy/children.py, its common flags) still passes --timing:
+    # the launcher's view child (deploy/launch/children.py, its common flags) still passes --timing:
     # parsed, hidden and unused until it stops passing it
     ap.add_argument("--timing", help=argparse.SUPPRESS)
     ap.add_argument(
@@ -441,7 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     robot_bodies: dict[str, Body] = {}
     if scenario is not None:
         from zentrack.components.node import load_scenario_arg
-        from zentrack.components.scenario import ScenarioError
+        from zentrack.config.scenario import ScenarioError
 
         try:
             robot_bodies = bodies(load_scenario_arg(scenario))
