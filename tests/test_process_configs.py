@@ -13,8 +13,8 @@ import pytest
 
 from zentrack.components import controller, logger, trajectory
 from zentrack.components.kinds import config_or_args, kinds
-from zentrack.deploy.launch.planner import RunContext, plan
 from zentrack.config.scenario import load_scenario, scenario_to_dict
+from zentrack.deploy.launch.planner import RunContext, plan
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
 ENDPOINT = "tcp/127.0.0.1:7999"
