@@ -27,7 +27,8 @@ from typing import Any, TypeVar
 
 import msgspec
 
-from zentrack.options import fail
+from zentrack.control.config import ConfigError, convert
+from zentrack.options import Parser, fail
 
 C = TypeVar("C")
 
@@ -61,8 +62,6 @@ def add_config_json(ap: argparse.ArgumentParser) -> None:
 def decode_config(prog: str, text: str, cls: type[C]) -> C:
     """A config from its JSON, checked (ranges, unknown fields); a bad one is the one-line
     error naming the field, exit 2."""
-    from zentrack.control.config import ConfigError, convert
-
     try:
         doc = msgspec.json.decode(text)
     except msgspec.DecodeError as e:
@@ -130,6 +129,8 @@ def kinds() -> dict[str, ComponentKind]:
     """Every component kind: the built-in ones, then the plugins' (``zentrack.components``
     entry points; one that does not load or is not a ComponentKind is a PluginError, as for
     the other groups: control/registry.py)."""
+    # here, not at the top: importlib.metadata costs the logger (which imports this module)
+    # ~1.7 MB of resident memory (messages/logfile._dist_version)
     from importlib.metadata import entry_points
 
     from zentrack.control.registry import PluginError
@@ -151,8 +152,6 @@ def kinds() -> dict[str, ComponentKind]:
 
 def main(argv: list[str] | None = None) -> int:
     """``zentrack node KIND --config-json JSON``: run one registered component kind."""
-    from zentrack.options import Parser
-
     known = kinds()
     ap = Parser(prog="zentrack node", description="Run a registered component kind (built in "
                 "or a plugin's) from its config, as the launcher does.")  # fmt: skip

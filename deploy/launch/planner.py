@@ -67,7 +67,8 @@ class ProcessSpec:
 
 @dataclass(frozen=True)
 class RunContext:
-    """Where the planned processes meet: the run folder (``scenario.json`` every child reads),
+    """Where the planned processes meet: the run folder (``scenario.json`` the robot processes
+    and the view read; the trajectory, controller and logger get ``--config-json``),
     the local router's client endpoint, the children's log level, the ``--secure`` plan (its
     client config paths; None: not secure) and the live view (``--view PORT``; None: none).
     ``zentrack launch --plan`` plans with the defaults: placeholders for what is chosen when the
