@@ -127,27 +127,14 @@ def _load(ref: str) -> Any:
 
 def kinds() -> dict[str, ComponentKind]:
     """Every component kind: the built-in ones, then the plugins' (``zentrack.components``
-    entry points; one that does not load or is not a ComponentKind is a PluginError, as for
-    the other groups: control/registry.py)."""
-    # here, not at the top: importlib.metadata costs the logger (which imports this module)
-    # ~1.7 MB of resident memory (messages/logfile._dist_version)
-    from importlib.metadata import entry_points
+    entry points, loaded and checked as the other groups' by control/registry.merged: one
+    that does not load, is no ComponentKind or takes a built-in's name is a PluginError)."""
+    # here, not at the top: importlib.metadata (control/registry) costs the logger, which
+    # imports this module, ~1.7 MB of resident memory (messages/logfile._dist_version)
+    from zentrack.control.registry import merged
 
-    from zentrack.control.registry import PluginError
-
-    out = {name: _load(ref) for name, ref in KINDS.items()}
-    for ep in entry_points(group=GROUP):
-        where = f"entry point {GROUP}:{ep.name} = {ep.value!r}"
-        try:
-            kind = ep.load()
-        except Exception as e:
-            raise PluginError(f"{where} does not load: {type(e).__name__}: {e}") from None
-        if not isinstance(kind, ComponentKind) or kind.name != ep.name:
-            raise PluginError(f"{where}: expected a ComponentKind named {ep.name!r}")
-        if kind.name in out:
-            raise PluginError(f"{where}: cannot replace the built-in kind {kind.name!r}")
-        out[kind.name] = kind
-    return out
+    builtin = {name: _load(ref) for name, ref in KINDS.items()}
+    return merged(GROUP, builtin, ComponentKind, "component kind")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -99,3 +99,19 @@ def test_the_heartbeat_runs_in_a_real_launch(procs, rt, tmp_path: Path) -> None:
     beats = [s for s in summaries if s.get("component") == "heartbeat"]
     assert sorted(s["robot"] for s in beats) == ["fixed", "fl", "paper"]
     assert all(s["poses"] == 21 and s["rejected"] == {} for s in beats)
+
+
+def test_a_broken_kind_is_one_line_naming_its_entry_point(rt, tmp_path: Path) -> None:
+    """An entry point that is no ComponentKind stops ``launch`` (it plans every kind) at
+    start, as a broken law or backend does: one line naming the group, the entry point and
+    its package, exit 2."""
+    env = install(tmp_path / "site")
+    info = tmp_path / "site" / "zt_heartbeat-0.1.0.dist-info" / "entry_points.txt"
+    info.write_text("[zentrack.components]\nheartbeat = zt_heartbeat:HeartbeatConfig\n")
+    argv = rt.zentrack_argv("launch", str(SCENARIO), "--plan")
+    run = subprocess.run(argv, env=env, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and run.stdout == "", run.stderr
+    assert run.stderr.splitlines() == [
+        "zentrack launch: entry point zentrack.components:heartbeat (from zt-heartbeat 0.1.0): "
+        "expected a ComponentKind, got StructMeta"
+    ]
