@@ -21,6 +21,10 @@ extreme but valid inputs costs that tick only.
 
 ``--robot r1,r2,…``: one process runs this controller for each robot (a
 :class:`ControllerNode` each: its own law state, pairing, keys, token and summary line).
+
+The flags (and ``--scenario``) are resolved once, in ``main``, into a :class:`ControllerConfig`;
+``run(config)`` is the process.  A launched one gets that config as its one argument,
+``--config-json JSON`` (components/kinds.py).
 """
 
 from __future__ import annotations

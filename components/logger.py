@@ -19,6 +19,10 @@ the one writer of it (tests and benchmarks build logs of in-process runs through
 ``--split-size MB`` / ``--split-duration S``: a long session goes on in the next file
 (``run.p001.mcap``, …) at a chunk boundary, each file complete (``Split``, docs/logging.md
 "Long sessions"); ``zentrack analyze`` reads them as one run.
+
+The flags (and ``--scenario``) are resolved once, in ``main``, into a :class:`LoggerConfig`;
+``run(config)`` is the process.  A launched one gets that config as its one argument,
+``--config-json JSON`` (components/kinds.py).
 """
 
 from __future__ import annotations

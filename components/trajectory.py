@@ -12,6 +12,10 @@ robot within the stop-time guarantee, not N ticks later.
 
 ``--robot r1,r2,…``: one process generates each robot's references (a
 :class:`TrajectoryNode` each, one pose subscriber for all).
+
+The flags (and ``--scenario``) are resolved once, in ``main``, into a :class:`TrajectoryConfig`;
+``run(config)`` is the process.  A launched one gets that config as its one argument,
+``--config-json JSON`` (components/kinds.py).
 """
 
 from __future__ import annotations
