@@ -31,7 +31,6 @@ RESHAPING = "being reshaped in issue 25 (h25b/h25c)"
 PENDING: dict[str, str] = {
     "deploy/tools/certify.py::certify": RESHAPING,
     "deploy/launch/cli.py::build_parser": RESHAPING,
-    "deploy/tools/select_cmd.py::main": RESHAPING,
 }
 
 

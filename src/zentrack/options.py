@@ -11,7 +11,14 @@ A flag means one thing wherever it appears (tests/test_cli_convention.py walks e
 - ``--out``: where the output goes, its metavar saying what it is (``DIR`` or ``FILE.ext``);
 - ``--connect ENDPOINT`` / ``--run DIR``: the live run (a Zenoh endpoint / a launch's folder);
 - ``--workers/-j N``: processes at once (``-w`` and ``--jobs`` still parse, hidden);
-- ``--quiet/-q``: no progress on stderr (``--no-progress`` still parses, hidden).
+- ``--quiet/-q``: no progress on stderr (``--no-progress`` still parses, hidden);
+- ``--host NAME``: which of the scenario's ``[hosts]`` this machine is (``launch``);
+- ``--port PORT``: the Zenoh router's port on 127.0.0.1 (``launch``, ``certify``); the live
+  view's WebSocket is ``--ws-port PORT`` on ``--bind ADDR`` (its old ``--port``/``--host``
+  still parse, hidden, with a deprecation line: :func:`add_renamed`).
+
+Help is plain text a screen long: a short description, the options, an ``examples:`` epilog
+(:func:`examples`); the long story is in docs/*.md.
 
 Errors are one line on stderr and exit 2 (:func:`fail`); the parser's own (an unknown flag, a
 missing argument, a bad value) too (:class:`Parser`), with no usage block before it.
@@ -31,12 +38,32 @@ def fail(prog: str, why: str) -> NoReturn:
     raise SystemExit(2)
 
 
+def existing(prog: str, path: str | Path) -> Path:
+    """``path`` (a file or a folder) as a Path; not there: :func:`fail` ("no such file or
+    folder PATH")."""
+    p = Path(path)
+    if not p.exists():
+        fail(prog, f"no such file or folder {p}")
+    return p
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line (``PROG: MESSAGE (PROG --help)``),
-    exit 2.  Subcommands' parsers are of this class too (argparse's ``parser_class``)."""
+    exit 2, and whose help keeps its description's and epilog's lines as written (plain text:
+    :func:`examples`).  Subcommands' parsers are of this class too (argparse's
+    ``parser_class``)."""
+
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        kw.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        super().__init__(*a, **kw)
 
     def error(self, message: str) -> NoReturn:
         fail(self.prog, f"{message} ({self.prog} --help)")
+
+
+def examples(*lines: str) -> str:
+    """A command's help epilog: ``examples:`` and one command line each, indented."""
+    return "\n".join(["examples:", *(f"  {line}" for line in lines)])
 
 
 def parser(prog: str, doc: str | None = None, **kw: Any) -> Parser:
@@ -52,9 +79,30 @@ def add_json(ap: argparse.ArgumentParser, what: str = "the result") -> None:
 def add_out(
     ap: argparse.ArgumentParser, metavar: str, help: str, *, default: Any = None, **kw: Any
 ) -> None:
-    """``--out``; ``metavar`` names the kind: ``DIR`` (a folder) or ``FILE.ext``/``NAME.ext``."""
+    """``--out``; ``metavar`` names the kind: ``DIR`` (a folder) or ``FILE.ext``/``NAME.ext``,
+    and a path of the other kind is refused (:func:`out_kind`: a parser error, one line)."""
     kind = "a folder" if metavar == "DIR" else f"a {Path(metavar).suffix} file"
-    ap.add_argument("--out", default=default, metavar=metavar, help=f"{help} ({kind})", **kw)
+    ap.add_argument(
+        "--out", default=default, metavar=metavar, type=out_kind(metavar),
+        help=f"{help} ({kind})", **kw,
+    )  # fmt: skip
+
+
+def out_kind(metavar: str) -> Any:
+    """The ``type`` of an ``--out METAVAR``: the path as given (a str) when it can be that
+    kind — ``DIR``: not an existing file; ``FILE.ext``: ending ``.ext`` and not a folder."""
+    suffix = "" if metavar == "DIR" else Path(metavar).suffix
+
+    def check(value: str) -> str:
+        p = Path(value)
+        if not suffix and p.exists() and not p.is_dir():
+            raise argparse.ArgumentTypeError(f"{value}: a file, not a folder (--out is a folder)")
+        if suffix and (p.suffix != suffix or p.is_dir()):
+            raise argparse.ArgumentTypeError(f"{value}: not a {suffix} file")
+        return value
+
+    check.__name__ = "DIR" if not suffix else f"{suffix} file"
+    return check
 
 
 def add_json_out_alias(ap: argparse.ArgumentParser) -> None:
@@ -93,6 +141,25 @@ def add_run(ap: argparse.ArgumentParser) -> None:
         help="a launch's run folder: connect to its router (its router.json; default: the "
         "current folder, when it is one; --connect wins)",
     )
+
+
+class _Renamed(argparse.Action):
+    """A flag's old spelling: sets the new one's ``dest`` and says, one line on stderr, that
+    it is deprecated (help hidden)."""
+
+    def __init__(self, option_strings: list[str], dest: str, new: str = "", **kw: Any) -> None:
+        self.new = new
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kw)
+
+    def __call__(self, ap: argparse.ArgumentParser, ns: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:  # fmt: skip
+        print(f"{ap.prog}: {option_string} is deprecated: give {self.new}", file=sys.stderr)
+        setattr(ns, self.dest, values)
+
+
+def add_renamed(ap: argparse.ArgumentParser, old: str, new: str, dest: str, **kw: Any) -> None:
+    """``old`` still parses into ``dest`` (the flag ``new``'s), hidden, with a deprecation line."""
+    ap.add_argument(old, dest=dest, action=_Renamed, new=new, default=argparse.SUPPRESS, **kw)
 
 
 def add_workers(ap: argparse.ArgumentParser, help: str) -> None:
