@@ -17,6 +17,7 @@ docs/replay.md.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -37,7 +38,7 @@ from zentrack.analysis.log import NotALog, RunLog, read_log
 from zentrack.analysis.replay import ReplayError
 from zentrack.analysis.report import command_out, jsonable
 from zentrack.analysis.table import left_of, sig, text
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, add_out, examples, existing, fail
 
 #: the plant table's name in the default folder
 PLANT = "plant.toml"
@@ -122,18 +123,35 @@ def fit_figure(log: RunLog, ident: Identification, stem: Path) -> list[Path]:
     return save(plot_identify(resp, title), stem)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack identify", description=__doc__.split("\n\n")[0])
+DESCRIPTION = """\
+Identify a robot's plant from its log: the command delay, the static gains,
+the velocity time constants (and the dynamic model's cross terms) from the
+Applied commands and the measured velocities.  Prints the fit and its
+residuals; writes the plant table (TOML: [robots.plant], a sweep's [[plants]],
+replay --plant) and the fit's figure beside it.  Details: docs/replay.md."""
+
+PROG = "zentrack identify"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack identify runs/mujoco_circle-20260101-120000",
+            "zentrack identify run.mcap --model kinematic --out plant.toml --no-figures",
+        ),
+    )
     ap.add_argument("log", help="a zentrack MCAP log, or a run folder")
     ap.add_argument("--robot", help="the robot (default: the log's only one)")
     ap.add_argument("--model", choices=("dynamic", "kinematic"), default="dynamic")
     ap.add_argument(
         "--max-delay", type=int, default=MAX_DELAY, help="largest delay tried (ticks, ≥ 0)"
     )
-    ap.add_argument(
-        "--out",
-        metavar="PLANT.toml",
-        help="write the plant table there, and its fit's figure beside it (PLANT_fit.png/.svg) "
+    add_out(
+        ap,
+        "PLANT.toml",
+        "write the plant table there, and its fit's figure beside it (PLANT_fit.png/.svg) "
         f"(default runs/identify-<YYYYmmdd-HHMMSS>/{PLANT})",
     )
     ap.add_argument(
@@ -141,23 +159,22 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="no PLANT_fit.png/.svg (nor matplotlib); without --out: nothing written",
     )
-    ap.add_argument("--json", action="store_true", help="print the identification as JSON")
-    args = ap.parse_args(argv)
-    path = Path(args.log)
+    add_json(ap, "the identification")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         check_max_delay(args.max_delay)  # before reading a log
     except IdentifyError as e:
-        print(f"zentrack identify: {e}", file=sys.stderr)
-        return 2
-    if not path.exists():
-        print(f"zentrack identify: no such file or folder {path}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
+    path = existing(PROG, args.log)
     try:
         log = read_log(path)
         ident = identify(log, args.robot, args.model, args.max_delay)
     except (ReplayError, NotALog) as e:
-        print(f"zentrack identify: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     written = []
     out = Path(args.out) if args.out else None if args.no_figures else command_out("identify") / PLANT
     if out is not None:
@@ -167,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_figures:
             written += fit_figure(log, ident, out.with_name(f"{out.stem}_fit"))
     for w in ident.warnings:
-        print(f"zentrack identify: warning: {w}", file=sys.stderr)
+        print(f"{PROG}: warning: {w}", file=sys.stderr)
     if args.json:
         print(json.dumps(jsonable(ident.as_dict()), allow_nan=False))
     else:

@@ -66,7 +66,7 @@ from zentrack.messages.wire import (
     parse_alive,
     run_alive_all,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, examples, fail
 
 #: samples waiting for the main thread at most; beyond, new ones are dropped and counted
 QUEUE_MAX = 10_000
@@ -103,10 +103,8 @@ class Feed:
             self._sub.undeclare()
 
 
-def _parser(prog: str, doc: str) -> argparse.ArgumentParser:
-    return Parser(
-        prog=prog, description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+def _parser(prog: str, doc: str, *example: str) -> argparse.ArgumentParser:
+    return Parser(prog=prog, description=doc, epilog=examples(*example))
 
 
 def _stop_args(ap: argparse.ArgumentParser, what: str) -> None:
@@ -114,22 +112,19 @@ def _stop_args(ap: argparse.ArgumentParser, what: str) -> None:
     ap.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s")
 
 
-def _bad_stop(prog: str, args: argparse.Namespace) -> bool:
+def _check_stop(prog: str, args: argparse.Namespace) -> None:
     """``--count`` / ``--duration`` below 0 (0: no bound) is the flag's one-line error."""
     for flag, value in (("--count", getattr(args, "count", 0)), ("--duration", args.duration)):
         if not value >= 0:
-            print(f"{prog}: {flag}: must be >= 0 (0: no bound), got {value:g}", file=sys.stderr)
-            return True
-    return False
+            fail(prog, f"{flag}: must be >= 0 (0: no bound), got {value:g}")
 
 
-def _key(prog: str, spec: str, prefix: str) -> str | None:
+def _key(prog: str, spec: str, prefix: str) -> str:
     try:
         key = resolve_key(spec, prefix)
         zenoh.KeyExpr(key)
     except (WireError, zenoh.ZError, ValueError) as e:
-        print(f"{prog}: {e}", file=sys.stderr)
-        return None
+        fail(prog, str(e))
     return key
 
 
@@ -158,27 +153,29 @@ class _Out:
 # ---------------------------------------------------------------------------------------------
 
 ECHO_DOC = """\
-zentrack echo KEY: print every message on KEY, decoded with the wire type of its topic.
+Print every message on KEY of a live run, decoded with its topic's wire type.
 
-KEY: a key expression under the prefix (zentrack/r1/pose, zentrack/*/cmd/*) or a short form
-<robot>/<topic>[/<controller>] (r1/pose, r1/cmd/a, r1/cmd = every controller's, */pose).
-One line per message (--json: one JSON object {"key", "type", "msg"}); a malformed sample
-prints "malformed: <reason>" (--json: {"key", "malformed"}) and is counted, never fatal."""
+KEY: a key expression under the prefix (zentrack/r1/pose, zentrack/*/cmd/*) or
+a short form <robot>/<topic>[/<controller>] (r1/pose, r1/cmd/a, r1/cmd: every
+controller's, */pose).  One line per message (--json: one JSON object
+{"key", "type", "msg"}); a malformed sample is printed and counted, never
+fatal.  Details: docs/runtime.md."""
 
 
 def echo_main(argv: list[str] | None = None) -> int:
-    ap = _parser("zentrack echo", ECHO_DOC)
+    ap = _parser(
+        "zentrack echo", ECHO_DOC,
+        "zentrack echo r1/pose --run runs/hotswap-20260101-120000 --count 5",
+        "zentrack echo 'r1/cmd' --connect tcp/127.0.0.1:7447 --json",
+    )  # fmt: skip
     ap.add_argument("key", help="key expression or short form (r1/pose)")
-    ap.add_argument("--json", action="store_true", help="one JSON object per line")
+    add_json(ap, "each message (one object a line)")
     _stop_args(ap, "messages (malformed samples not counted)")
     add_live_args(ap)
     args = ap.parse_args(argv)
     prog = "zentrack echo"
-    if _bad_stop(prog, args):
-        return 2
+    _check_stop(prog, args)
     key = _key(prog, args.key, args.prefix)
-    if key is None:
-        return 2
     stop = StopSignal()
     out = _Out(stop)
     n = bad = 0
@@ -206,30 +203,31 @@ def echo_main(argv: list[str] | None = None) -> int:
 # ---------------------------------------------------------------------------------------------
 
 HZ_DOC = """\
-zentrack hz KEY: the rate of KEY (wall clock, from receive times) and the period from the
-messages' own stamps (min/mean/max/std over the last --window messages, between consecutive
-seqs), seq gaps (messages missing), resets (the seq went back: a restarted publisher) and
-malformed samples; one line per concrete key every --every seconds and at the end."""
+The rate of KEY in a live run (wall clock, from receive times) and the period
+from the messages' own stamps (min/mean/max/std over the last --window
+messages), seq gaps (messages missing), resets (a restarted publisher) and
+malformed samples: one line per concrete key every --every seconds and at the
+end.  Details: docs/runtime.md."""
 
 
 def hz_main(argv: list[str] | None = None) -> int:
-    ap = _parser("zentrack hz", HZ_DOC)
+    ap = _parser(
+        "zentrack hz", HZ_DOC,
+        "zentrack hz r1/pose --run runs/hotswap-20260101-120000 --duration 10",
+        "zentrack hz '*/cmd' --connect tcp/127.0.0.1:7447 --json",
+    )  # fmt: skip
     ap.add_argument("key", help="key expression or short form (r1/pose)")
     ap.add_argument("--window", type=int, default=100, metavar="N", help="messages per window")
     ap.add_argument("--every", type=float, default=1.0, metavar="S", help="report period (s)")
-    ap.add_argument("--json", action="store_true", help="one JSON object per report line")
+    add_json(ap, "each report line")
     _stop_args(ap, "messages (all keys together)")
     add_live_args(ap)
     args = ap.parse_args(argv)
     prog = "zentrack hz"
     if args.window < 2 or args.every <= 0:
-        print(f"{prog}: --window must be >= 2 and --every > 0", file=sys.stderr)
-        return 2
-    if _bad_stop(prog, args):
-        return 2
+        fail(prog, "--window must be >= 2 and --every > 0")
+    _check_stop(prog, args)
     key = _key(prog, args.key, args.prefix)
-    if key is None:
-        return 2
     stop = StopSignal()
     out = _Out(stop)
     stats: dict[str, KeyStats] = {}
@@ -276,16 +274,10 @@ def hz_main(argv: list[str] | None = None) -> int:
 # ---------------------------------------------------------------------------------------------
 
 TOP_DOC = """\
-zentrack top: the live run, one row per component (and a line per key it publishes).
-
-alive: its liveliness tokens (one per robot it serves; the router has none: its process);
-Hz: messages received per second in the interval (wall clock); stamp Hz: 1 / the mean period
-of the messages' stamps; gaps: seq gaps since top started; bad: malformed samples received
-(the samples every subscriber of that key drops — the components' own rejection counts are
-only in their ZENTRACK_SUMMARY lines at exit, summaries.json); pose→cmd ms: median / max of
-a command's receive time minus that of the pose it answers (its pose_seq), both seen here;
-events: the Events it put (by kind, since top started); cpu %, rss MB: from /proc, for the
-children of --run DIR (result.json: pids and restarts) running on this machine."""
+A live run, one row per component (and a line per key it publishes): alive
+(its liveliness tokens), Hz and stamp Hz, seq gaps, malformed samples,
+pose->cmd latency, the Events it put, and CPU % / RSS MB with restarts for the
+children of --run DIR on this machine.  The columns: docs/runtime.md."""
 
 
 def read_proc(pid: int) -> ProcSample | None:
@@ -325,19 +317,21 @@ def alive_tokens(session: zenoh.Session, prefix: str, timeout: float) -> list[Al
 
 
 def top_main(argv: list[str] | None = None) -> int:
-    ap = _parser("zentrack top", TOP_DOC)
+    ap = _parser(
+        "zentrack top", TOP_DOC,
+        "zentrack top --run runs/hotswap-20260101-120000",
+        "zentrack top --once --json --connect tcp/127.0.0.1:7447",
+    )  # fmt: skip
     ap.add_argument("--once", action="store_true", help="one table after one interval, exit")
     ap.add_argument("--interval", type=float, default=1.0, metavar="S", help="table period (s)")
-    ap.add_argument("--json", action="store_true", help="one JSON document per interval")
+    add_json(ap, "each interval's table (one document a line)")
     ap.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S s")
     add_live_args(ap)
     args = ap.parse_args(argv)
     prog = "zentrack top"
     if args.interval <= 0:
-        print(f"{prog}: --interval must be > 0", file=sys.stderr)
-        return 2
-    if _bad_stop(prog, args):
-        return 2
+        fail(prog, "--interval must be > 0")
+    _check_stop(prog, args)
     stop = StopSignal()
     out = _Out(stop)
     clk_tck = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

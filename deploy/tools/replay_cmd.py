@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,9 @@ from zentrack.analysis.report import command_out
 from zentrack.components.backend import backends, stepping
 from zentrack.components.scenario import ScenarioError, load_scenario, parse_param, read_toml
 from zentrack.control.plant import Plant, PlantParams
-from zentrack.options import Parser
+from zentrack.options import Parser, add_out, examples, existing, fail
+
+PROG = "zentrack replay"
 
 
 def scenario_plant(log: Any, robot: str) -> tuple[Plant, str]:
@@ -84,8 +85,23 @@ def choose_plant(log: Any, robot: str, which: str) -> tuple[Plant, str]:
     return load_plant_table(doc, where=path.name), f"table {path.name}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack replay", description=__doc__.split("\n\n")[0])
+DESCRIPTION = """\
+Replay a log through a law: its commands diffed tick by tick against the
+logged controller's (open loop, always); with --closed-loop the robot also
+re-simulated from the log's first pose (what-if: another law, other
+parameters, another plant).  --check: exit 1 when a tick differs.
+Details: docs/replay.md."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = Parser(
+        prog="zentrack replay",
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack replay runs/hotswap-20260101-120000 --check",
+            "zentrack replay run.mcap --law mit --param kx0=0.3 --closed-loop --plant nominal",
+        ),
+    )
     ap.add_argument("log", help="a zentrack MCAP log, or a run folder")
     ap.add_argument("--robot", help="the robot (default: the log's only one)")
     ap.add_argument("--controller", help="the logged controller to diff against")
@@ -103,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
         metavar="scenario|nominal|identified|TABLE.toml",
         help="the closed loop's plant (default: the log's scenario plant)",
     )
-    ap.add_argument(
-        "--out",
-        metavar="DIR",
-        help="write replay.md, replay.json and the figure replay.png/.svg (ρ(t), Δv, Δω) there "
+    add_out(
+        ap,
+        "DIR",
+        "write replay.md, replay.json and the figure replay.png/.svg (ρ(t), Δv, Δω) there "
         "(default runs/replay-<YYYYmmdd-HHMMSS>/)",
     )
     ap.add_argument(
@@ -117,11 +133,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", action="store_true", help=argparse.SUPPRESS)  # now the default
     ap.add_argument("--json", action="store_true", help="print the report as JSON")
     ap.add_argument("--check", action="store_true", help="exit 1 when a command differs")
-    args = ap.parse_args(argv)
-    path = Path(args.log)
-    if not path.exists():
-        print(f"zentrack replay: no such file or folder {path}", file=sys.stderr)
-        return 2
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    path = existing(PROG, args.log)
     try:
         log = read_log(path)
         params = dict(parse_param(p) for p in args.param)
@@ -135,8 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             cl = closed_loop(log, robot, ol.law, params, controller, plant)
         rep = report(log, ol, cl, plant, source)
     except (ReplayError, ScenarioError, NotALog) as e:
-        print(f"zentrack replay: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     out = Path(args.out) if args.out else None if args.no_figures else command_out("replay")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
