@@ -22,7 +22,9 @@ from zentrack.components.scenario import ScenarioError, add_set_flag, load_scena
 from zentrack.deploy import shipped
 from zentrack.deploy.launch import cli as launch_cmd
 from zentrack.deploy.launch.runfiles import previous_run
-from zentrack.options import Parser
+from zentrack.options import Parser, add_out, examples, fail
+
+PROG = "zentrack demo"
 
 SCENARIOS = ("paper_circle", "paper_lemniscate", "paper_lissajous")
 
@@ -134,14 +136,21 @@ def _print_metrics(runs: list[dict[str, Any]], columns: list[str]) -> None:
         print("\n" + format_table(metrics, [c for c in cols if c in metrics[0]]))
 
 
+DESCRIPTION = """\
+The paper comparison end to end, as separate processes: paper_circle,
+paper_lemniscate and paper_lissajous through the launcher in lockstep (one
+Zenoh router, every component its own process, MCAP logs), each for one whole
+period of its path, then each run's report and the demo's page (report.md,
+report.html).  Details: README.md (quick start)."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack demo", description=__doc__)
-    ap.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="demo folder (default runs/demo-<YYYYmmdd-HHMMSS>/)",
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples("zentrack demo", "zentrack demo --set duration=25 --out runs/demo --force"),
     )
+    add_out(ap, "DIR", "demo folder (default runs/demo-<YYYYmmdd-HHMMSS>/)")
     add_set_flag(ap, "a field of every scenario", "duration=10")
     ap.add_argument("--verbose", action="store_true", help="every process's output on stdout")
     ap.add_argument(
@@ -154,17 +163,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             load_scenario(scenario_path(name), [*args.overrides, "timing=lockstep"])
         except ScenarioError as e:
-            print(f"zentrack demo: {e}", file=sys.stderr)
-            return 2
+            fail(PROG, str(e))
     out = Path(args.out or f"runs/demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
     earlier = [name for name in SCENARIOS if previous_run(out / name)]
     if earlier and not args.force:  # said once, before any run (launch would refuse each)
-        print(
-            f"zentrack demo: --out {out}: holds an earlier demo's runs ({', '.join(earlier)}); "
+        fail(
+            PROG,
+            f"--out {out}: holds an earlier demo's runs ({', '.join(earlier)}); "
             "give --force to replace them, or another --out",
-            file=sys.stderr,
         )
-        return 2
     out.mkdir(parents=True, exist_ok=True)
     report = _analysis()
     command = ["zentrack", "demo", *(sys.argv[1:] if argv is None else argv)]

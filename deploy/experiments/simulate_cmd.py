@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from typing import Any
 
 from zentrack.analysis.metrics import format_table, tracking_metrics
@@ -16,7 +15,7 @@ from zentrack.components.scenario import (
     load_scenario,
 )
 from zentrack.control.simulate import SimResult, simulate_robot
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, examples, fail
 
 COLUMNS = [
     "robot",
@@ -84,17 +83,29 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     }
 
 
+DESCRIPTION = """\
+Run a scenario in process (no Zenoh, no processes: the robots stepped in
+lockstep) and print each robot's tracking metrics.  What a launch in lockstep
+gives, bit for bit.  Scenario fields: docs/runtime.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack simulate", description=__doc__)
+    ap = Parser(
+        prog="zentrack simulate",
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack simulate deploy/paper_circle.toml",
+            "zentrack simulate deploy/hotswap.toml --set duration=10 --json",
+        ),
+    )
     ap.add_argument("scenario", help="scenario TOML file (e.g. deploy/paper_circle.toml)")
     add_set_flag(ap, "a scenario field", "duration=10 or robots.0.trajectory.period=30")
-    ap.add_argument("--json", action="store_true", help="print the metrics as a JSON list")
+    add_json(ap, "the metrics (a list)")
     args = ap.parse_args(argv)
     try:
         sc = load_scenario(args.scenario, args.overrides)
     except ScenarioError as e:
-        print(f"zentrack simulate: {e}", file=sys.stderr)
-        return 2
+        fail("zentrack simulate", str(e))
     rows = [result_metrics(r) for r in simulate_scenario(sc)]
     if args.json:
         print(json.dumps(rows, indent=2))

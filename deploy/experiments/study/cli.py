@@ -25,7 +25,6 @@ here from those tables, reports and logs; nothing is typed in.
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 import time
@@ -47,7 +46,7 @@ from zentrack.deploy.experiments.study.figures import write_study_figures
 from zentrack.deploy.experiments.study.physics import PHYS_CTLS, WORLDS, physics_doc, physics_header
 from zentrack.deploy.experiments.study.render import context, render
 from zentrack.deploy.experiments.study.rows import SWEEPS, Sweep, log_rows
-from zentrack.options import Parser, add_out, add_quiet, add_workers
+from zentrack.options import Parser, add_out, add_quiet, add_workers, examples, fail
 
 #: the sweeps whose cells' logs the page reads (figures, gains): run with ``--logs``
 LOGGED = ("paper", "translation")
@@ -220,11 +219,22 @@ def write_report(folder: Path, out: Path) -> Path:
     return out
 
 
+DESCRIPTION = """\
+Regenerate docs/reproduction.md: run the study's sweeps and tunes (paper,
+translation, fixed gains, fair, physics, tune) and write the page, its figures
+and tables from their results; --from DIR writes it from finished runs
+instead."""
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(
         prog="zentrack study",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack study -j 2",
+            "zentrack study --from runs/study-20260101-120000 --out /tmp/reproduction.md",
+            "zentrack study --from runs/study-20260101-120000 --only physics",
+        ),
     )
     add_out(ap, "FILE.md", "the report (Markdown)", default="docs/reproduction.md")
     ap.add_argument(
@@ -284,8 +294,7 @@ def main(argv: list[str] | None = None) -> int:
             print("zentrack study: interrupted", file=sys.stderr)
             return 130
         except sweepmod.SweepError as e:
-            print(f"zentrack study: {e}", file=sys.stderr)
-            return 2
+            fail("zentrack study", str(e))
     out = write_report(folder, Path(args.out))
     print(
         f"zentrack study: wrote {out} and {out.parent / out.stem}/ ({time.monotonic() - t0:.0f} s)"

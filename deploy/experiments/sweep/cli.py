@@ -14,7 +14,7 @@ from zentrack.deploy.experiments.sweep.grid import check_plan, plan, plan_text
 from zentrack.deploy.experiments.sweep.outputs import summary_text, write_figures
 from zentrack.deploy.experiments.sweep.run import run_sweep
 from zentrack.deploy.experiments.sweep.spec import SweepError, load_sweep
-from zentrack.options import Parser, add_quiet, add_workers
+from zentrack.options import Parser, add_out, add_quiet, add_workers, examples, fail
 
 
 def _add_mode_flags(ap: argparse.ArgumentParser) -> None:
@@ -50,13 +50,25 @@ def _add_mode_flags(ap: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from zentrack.deploy.experiments import sweep as package  # its doc is the user doc of a sweep
+PROG = "zentrack sweep"
+DESCRIPTION = """\
+Run a grid of scenarios (controllers x trajectories x plants x seeds) in
+lockstep on a Dask cluster and write one table (results.csv/.json/.md), with
+a fraction of the cells cross-checked through the launcher and a figure of
+the IAE over the grid.  Journaled: --resume goes on with a sweep killed at any
+point.  Exit 1 when a row failed or a cross-check differs, 130 when
+interrupted.  Details: docs/performance.md (Sweeps on Dask)."""
 
+
+def build_parser() -> argparse.ArgumentParser:
     ap = Parser(
-        prog="zentrack sweep",
-        description=package.__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack sweep deploy/sweeps/paper.toml -j 2",
+            "zentrack sweep deploy/sweeps/paper.toml --set seeds=[0] --plan",
+            "zentrack sweep deploy/sweeps/paper.toml --resume runs/sweep-paper-20260101-120000",
+        ),
     )
     ap.add_argument("sweep", help="sweep TOML file, e.g. deploy/sweeps/paper.toml")
     add_workers(
@@ -68,20 +80,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--cluster",
         default=None,
         metavar="ADDRESS",
-        help="a running Dask scheduler (tcp://host:port, `dask scheduler`) instead of a "
+        help="a running Dask scheduler (tcp://host:port, dask scheduler) instead of a "
         "local cluster",
     )
-    ap.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="sweep folder (default runs/sweep-<name>-<YYYYmmdd-HHMMSS>/)",
-    )
+    add_out(ap, "DIR", "sweep folder (default runs/sweep-<name>-<YYYYmmdd-HHMMSS>/)")
     ap.add_argument(
         "--resume",
         default=None,
-        metavar="OUT",
-        help="go on with the sweep journaled in OUT (same definition and options): the cells "
+        metavar="DIR",
+        help="go on with the sweep journaled in DIR (same definition and options): the cells "
         "already journaled are not run again",
     )
     add_set_flag(ap, "a field of the sweep file", "duration=10 or seeds=[0]")
@@ -122,26 +129,20 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     for flag, least in (("workers", 1), ("retries", 0)):
         if getattr(args, flag) is not None and getattr(args, flag) < least:
-            print(f"zentrack sweep: --{flag}: must be >= {least}", file=sys.stderr)
-            return 2
+            fail(PROG, f"--{flag}: must be >= {least}")
     try:
         sw, raw = load_sweep(args.sweep, args.overrides)
         launches = plan(sw)
         check_plan(sw, launches)
     except SweepError as e:
-        print(f"zentrack sweep: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     if args.plan:
         print(plan_text(sw, launches), end="")
         return 0
     if args.resume and args.out and Path(args.out) != Path(args.resume):
-        print(
-            "zentrack sweep: --resume OUT is the folder; do not give another --out", file=sys.stderr
-        )
-        return 2
+        fail(PROG, "--resume DIR is the sweep's folder; do not give another --out")
     if not 0 <= args.cross_check <= 1:
-        print("zentrack sweep: --cross-check: a fraction in [0, 1]", file=sys.stderr)
-        return 2
+        fail(PROG, "--cross-check: a fraction in [0, 1]")
     out = Path(args.resume or args.out or command_out("sweep", sw.name))
     src = None if args.overrides else Path(args.sweep)
     try:
@@ -163,8 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             verbose=args.verbose,
         )
     except SweepError as e:
-        print(f"zentrack sweep: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     figs = [] if args.no_figures or not res.rows else write_figures(sw, res.rows, out)
     say(summary_text(res) + (f"\n  figure: {figs[0]} (.svg)" if figs else ""))
     if res.interrupted:
