@@ -22,21 +22,35 @@ from zentrack.components.common import (
     setup_logging,
     zenoh_config,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, examples, fail
 
 READY_TAG = "ZENTRACK_READY"
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 
+DESCRIPTION = """\
+A Zenoh router in its own process: --listen (default tcp/127.0.0.1:7447),
+--connect to link it to other routers, --zenoh-config for TLS or access
+control; scouting off unless --scouting.  Once open it prints one line
+"ZENTRACK_READY router <zid> <endpoint> ..." on stdout; it closes on
+SIGINT/SIGTERM and exits 0.  Details: docs/deployment.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack router", description=__doc__)
+    ap = Parser(
+        prog="zentrack router",
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack router",
+            "zentrack router --listen tcp/0.0.0.0:7447 --connect tcp/10.0.0.2:7447",
+        ),
+    )
     add_common_args(ap, robot=False, prefix=False, timing=False)  # a router has no use for them
     ap.set_defaults(name="router", mode="router")
     args = ap.parse_args(argv)
     log = setup_logging(args.log_level, f"router/{args.name}")
     if args.mode != "router":
-        log.error("--mode %s: a router runs in router mode", args.mode)
-        return 2
+        fail(ap.prog, f"--mode {args.mode}: a router runs in router mode")
     args.listen = args.listen or [DEFAULT_LISTEN]
     stop = StopSignal()
     conf = zenoh_config(args)  # a router dialling others retries a lost link as clients do

@@ -1,10 +1,10 @@
-"""``zentrack view [--robot a,b] [--host H] [--port P]``: the run live in Foxglove.
+"""``zentrack view [--robot a,b] [--bind ADDR] [--ws-port PORT]``: the run live in Foxglove.
 
 Subscribes to every robot's keys under the prefix (one subscriber on ``<prefix>/**``, routed
 by :func:`~zentrack.messages.wire.parse_key`), decodes them strictly (a malformed sample is
 dropped and counted) and serves them with the Foxglove SDK's WebSocket server (protocol
 ``foxglove.sdk.v1``): the channels of components/view_core.py, created as robots appear.
-Open ``ws://HOST:PORT`` in Foxglove (or the layout ``deploy/foxglove/zentrack-layout.json``).
+Open ``ws://ADDR:PORT`` in Foxglove (or the layout ``deploy/foxglove/zentrack-layout.json``).
 
 Read-only: the view declares no publisher and no liveliness token (the launcher waits for
 its ``ZENTRACK_READY view ws://…`` line, the logger's drain never waits for it) — nothing it
@@ -85,7 +85,15 @@ from zentrack.messages.wire import (
     parse_key,
     robot_of,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, add_renamed, examples, fail
+
+PROG = "zentrack view"
+DESCRIPTION = """\
+A live run in Foxglove: every robot's keys under the prefix, decoded (a
+malformed sample dropped and counted), served on a Foxglove WebSocket; open
+ws://ADDR:PORT in Foxglove (layout: deploy/foxglove/zentrack-layout.json).
+Read-only: it publishes nothing and declares no token.  Prints
+"ZENTRACK_READY view ws://..." once serving.  Details: docs/live-view.md."""
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -377,7 +385,15 @@ class View:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = Parser(prog="zentrack view", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack view --run runs/hotswap-20260101-120000",
+            "zentrack view --connect tcp/127.0.0.1:7447 --robot r1,r2 --ws-port 9000",
+            "zentrack launch deploy/sim_circle.toml --view   # the same, started by the launch",
+        ),
+    )
     add_live_args(ap, name=True)
     # the launcher's view child (deploy/launch/children.py, its common flags) still passes --timing:
     # parsed, hidden and unused until it stops passing it
@@ -389,11 +405,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="show only these robots (a,b; default: every robot under the prefix)",
     )
     ap.add_argument(
-        "--host", default=DEFAULT_HOST, help=f"WebSocket address (default {DEFAULT_HOST})"
+        "--bind",
+        default=DEFAULT_HOST,
+        metavar="ADDR",
+        help=f"the WebSocket's address (default {DEFAULT_HOST}; 0.0.0.0: every interface)",
     )
     ap.add_argument(
-        "--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT})"
+        "--ws-port",
+        type=int,
+        default=DEFAULT_PORT,
+        metavar="PORT",
+        help=f"the WebSocket's port (default {DEFAULT_PORT}; 0: a free one)",
     )
+    add_renamed(ap, "--host", "--bind ADDR", "bind")  # the old spellings (issue 25)
+    add_renamed(ap, "--port", "--ws-port PORT", "ws_port", type=int)
     ap.add_argument(
         "--write-layout",
         default=None,
@@ -431,9 +456,8 @@ def main(argv: list[str] | None = None) -> int:
         check_prefix(args.prefix)
         only = frozenset(robot_names(args.robot)) if args.robot else None
     except (WireError, ValueError) as e:
-        print(f"zentrack view: {e}", file=sys.stderr)
-        return 2
-    resolve_run(args, "zentrack view")  # before serving: a view of nothing is an error
+        fail(PROG, str(e))
+    resolve_run(args, PROG)  # before serving: a view of nothing is an error
     zenoh_config(args)  # a bad transport flag fails before the server starts
     scenario = args.scenario
     if scenario is None and args.run is not None and (Path(args.run) / "scenario.json").is_file():
@@ -446,21 +470,20 @@ def main(argv: list[str] | None = None) -> int:
         try:
             robot_bodies = bodies(load_scenario_arg(scenario))
         except (ScenarioError, ValueError) as e:
-            print(f"zentrack view: --scenario {scenario}: {e}", file=sys.stderr)
-            return 2
+            fail(PROG, f"--scenario {scenario}: {e}")
     stop = StopSignal()
     context = foxglove.Context()
     view = View(args.prefix, only, Channels(context, args.scene_rate), log, robot_bodies)
     try:
         server = foxglove.start_server(
-            name=f"zentrack {args.prefix}", host=args.host, port=args.port, context=context
+            name=f"zentrack {args.prefix}", host=args.bind, port=args.ws_port, context=context
         )
     except Exception as e:  # the port is taken, a bad address
-        print(f"zentrack view: cannot serve on {args.host}:{args.port}: {e}", file=sys.stderr)
+        print(f"{PROG}: cannot serve on {args.bind}:{args.ws_port}: {e}", file=sys.stderr)
         return 1
-    url = f"ws://{args.host}:{server.port}"
+    url = f"ws://{args.bind}:{server.port}"
     try:
-        with open_live(args, "zentrack view") as session:
+        with open_live(args, PROG) as session:
             sub = session.declare_subscriber(all_keys(args.prefix), view.on_sample)
             print(f"{READY_TAG} view {url}", flush=True)
             log.info("serving %s/** on %s (Foxglove: open connection, %s)", args.prefix, url, url)

@@ -491,7 +491,7 @@ def test_launch_view_child_and_flag(tmp_path) -> None:
     assert not [c for c in workers if c.kind == "view"]
     _, workers, _ = Children(sc, tmp_path, "tcp/127.0.0.1:7447", view=9000).build()
     (view,) = [c for c in workers if c.kind == "view"]
-    assert view.argv[:5] == ["view", "--host", "127.0.0.1", "--port", "9000"]
+    assert view.argv[:5] == ["view", "--bind", "127.0.0.1", "--ws-port", "9000"]
     assert "--robot" not in view.argv and "tcp/127.0.0.1:7447" in view.argv
     i = view.argv.index("--scenario")  # the robots' sizes: the run's resolved scenario
     assert view.argv[i + 1] == str(tmp_path / "scenario.json")

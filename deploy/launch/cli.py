@@ -15,10 +15,17 @@ from pathlib import Path
 
 from zentrack.components.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy.launch.launcher import Launcher
-from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
-from zentrack.options import Parser, add_quiet
+from zentrack.options import Parser, add_quiet, add_renamed, examples
+
+DESCRIPTION = """\
+Start every process of a scenario (a router, the logger, each robot's
+trajectory, controllers and robot process) and run it to the end, in a run
+folder: run.mcap, launch.log (every child's output), result.json.  A crashed
+component is restarted per the scenario; Ctrl-C stops every child in order.
+Exit 0 when every component ended well, 1 if one failed, 2 for a bad
+scenario or flag.  Details: docs/runtime.md, docs/deployment.md."""
 
 # ---------------------------------------------------------------------------------------------
 # CLI
@@ -28,8 +35,12 @@ from zentrack.options import Parser, add_quiet
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(
         prog="zentrack launch",
-        description=LAUNCH_DOC,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack launch deploy/hotswap.toml --lockstep --out runs/hotswap",
+            "zentrack launch deploy/sim_circle.toml --realtime --view",
+            "zentrack launch deploy/two_hosts.toml --host ws --plan",
+        ),
     )
     ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
     mode = ap.add_mutually_exclusive_group()
@@ -114,11 +125,13 @@ def build_parser() -> argparse.ArgumentParser:
         "(default 8765; docs/live-view.md)",
     )
     ap.add_argument(
-        "--view-host",
+        "--view-bind",
+        dest="view_host",
         default="127.0.0.1",
         metavar="ADDR",
         help="the live view's address (default 127.0.0.1; 0.0.0.0: every interface)",
     )
+    add_renamed(ap, "--view-host", "--view-bind ADDR", "view_host")  # the old spelling
     ap.add_argument(
         "--plan",
         action="store_true",

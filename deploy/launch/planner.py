@@ -172,7 +172,7 @@ class _Planner:
         host's keys through the routers).  No token: it is ready once it printed its
         ``ZENTRACK_READY`` line, and the logger's drain never waits for it."""
         c = self.ctx
-        argv = ["view", "--host", c.view_host, "--port", str(c.view), "--scenario", self.scen,
+        argv = ["view", "--bind", c.view_host, "--ws-port", str(c.view), "--scenario", self.scen,
                 *self.common(None, "view"), *self.auth("view")]  # fmt: skip
         self.specs.append(ProcessSpec("view", "view", tuple(argv), self.host or None))
 

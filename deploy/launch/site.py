@@ -19,7 +19,6 @@ host's components are still made fresh by each launcher and deleted after the ru
 
 from __future__ import annotations
 
-import argparse
 import ipaddress
 import subprocess
 import sys
@@ -40,7 +39,15 @@ from zentrack.components.security import (
     new_password,
     write_private,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, examples, fail
+
+SITE_DOC = """\
+Credentials for a secure run across machines: the certificates and the
+secret the hosts' routers authenticate each other with (mutual TLS and a
+password).  Made once with "site init", copied to each machine, read by
+"zentrack launch S --secure --host NAME --site DIR".  The per-run credentials
+of each host's components are still made fresh by each launch.
+Details: docs/deployment.md, docs/security.md."""
 
 ROUTER_USER = "zentrack-router"
 DAYS = 825
@@ -156,10 +163,24 @@ def check_secure_hosts(sc: Scenario) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack site", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = Parser(
+        prog="zentrack site",
+        description=SITE_DOC,
+        epilog=examples(
+            "zentrack site init site/ --scenario lab.toml   # its [hosts] listen on tls/...",
+            "zentrack launch lab.toml --host robot --secure --site site/",
+        ),
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
-    init = sub.add_parser("init", help="make the CA, each host's router certificate, the secret")
+    init = sub.add_parser(
+        "init",
+        help="make the CA, each host's router certificate, the secret",
+        description="Make a site folder for a scenario's [hosts]: a CA, each host's router "
+        "certificate\nand the routers' secret.  Copy it to each machine (it is secret).",
+        epilog=examples(
+            "zentrack site init site/ --scenario lab.toml   # its [hosts] listen on tls/...",
+        ),
+    )
     init.add_argument("directory", type=Path)
     init.add_argument("--scenario", required=True, help="the scenario whose [hosts] to cover")
     add_set_flag(init, "a scenario field", "'hosts.ws.listen=[\"tls/10.0.0.2:7447\"]'")
@@ -169,8 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         check_secure_hosts(sc)
         d = init_site(args.directory, sc)
     except (ScenarioError, SiteError) as e:
-        print(f"zentrack site: {e}", file=sys.stderr)
-        return 2
+        fail("zentrack site", str(e))
     print(f"site for hosts {sorted(sc.hosts)} in {d}: copy it to each machine (it is secret)")
     return 0
 

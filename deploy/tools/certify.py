@@ -102,7 +102,7 @@ def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ap.add_argument("--duration", type=float, default=10.0, help="robot time per run (s)")
     add_out(ap, "REPORT.json", "write the JSON report here")
     add_json_out_alias(ap)  # the old --json OUT
-    ap.add_argument("--port", type=int, default=None, help="the harness's loopback port")
+    ap.add_argument("--port", type=int, default=None, help="the harness router's port on 127.0.0.1 (default: a free one)")
     ap.add_argument(
         "--latency-bound",
         type=float,
