@@ -29,36 +29,45 @@ from zentrack.analysis.report import (
     jsonable,
     print_table,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, add_out, examples, existing, fail
+
+PROG = "zentrack analyze"
+DESCRIPTION = """\
+Metrics, the paper's figures and a report from a log: every robot's messages
+aligned on its ticks, the metrics printed (those of zentrack simulate), the
+report (figures as PNG and SVG, metrics.json, report.md, report.html) written
+to --out.  The log: one file, a run folder, or the files of one run (a split
+log's pieces, a restarted logger's files).  Details: docs/logging.md."""
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack analyze", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack analyze runs/hotswap-20260101-120000",
+            "zentrack analyze run.mcap --no-figures --json",
+            "zentrack analyze run.mcap run.1.mcap --out /tmp/report",
+        ),
+    )
     ap.add_argument(
         "log",
         nargs="+",
         help="a zentrack MCAP log (run.mcap), a run folder, or the files of one run",
     )
-    ap.add_argument(
-        "--out",
-        metavar="DIR",
-        help="report folder (default: report/ in the run folder, <stem>.report/ beside another log)",
+    add_out(
+        ap, "DIR", "report folder (default: report/ in the run folder, <stem>.report/ beside another log)"
     )
     ap.add_argument("--no-figures", action="store_true", help="print the metrics only")
-    ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
+    add_json(ap, "the rows (a list)")
     args = ap.parse_args(argv)
-    paths = [Path(p) for p in args.log]
-    for path in paths:
-        if not path.exists():
-            print(f"zentrack analyze: no such file or folder {path}", file=sys.stderr)
-            return 2
+    paths = [existing(PROG, p) for p in args.log]
     first = paths[0]
     out = None if args.no_figures else Path(args.out) if args.out else default_out(paths)
     try:
         log = read_log(paths)
     except (NotOneRun, NotALog) as e:
-        print(f"zentrack analyze: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     except Exception as e:  # a broken log: say so, do not trace back
         print(f"zentrack analyze: {first}: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
@@ -67,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rows = analyze_log(log, out, ["zentrack", "analyze", *(sys.argv[1:] if argv is None else argv)])
     except OutputTaken as e:  # said before anything is written
-        print(f"zentrack analyze: --out {e}", file=sys.stderr)
-        return 2
+        fail(PROG, f"--out {e}")
     except Exception as e:
         print(f"zentrack analyze: {first}: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

@@ -23,7 +23,7 @@ from typing import Any
 
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, LOG_COUNT_NAMES, METRIC_NAMES
 from zentrack.analysis.report import command_out, jsonable, run_rows
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, add_out, examples, existing, fail
 
 DEFAULT_METRICS = (
     *METRIC_NAMES,
@@ -177,16 +177,31 @@ def write_figures(runs: list[Run], out: Path) -> list[Path]:
     ]
 
 
+PROG = "zentrack compare"
+DESCRIPTION = """\
+The metrics of several runs side by side, per robot (matched by name), with
+each run's difference to the first; figures of the error norm and the paths
+of every run overlaid.  Each run is a log file or a run folder.
+Details: docs/logging.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack compare", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack compare runs/a/run.mcap runs/b/run.mcap",
+            "zentrack compare runs/a runs/b --metrics iae,rms --no-figures --json",
+        ),
+    )
     ap.add_argument(
         "logs", nargs="+", help="two or more zentrack MCAP logs (a file or a run folder each)"
     )
-    ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
-    ap.add_argument(
-        "--out",
-        metavar="DIR",
-        help="figures folder: compare_rho, compare_paths (.png, .svg) "
+    add_json(ap, "the rows (a list)")
+    add_out(
+        ap,
+        "DIR",
+        "figures folder: compare_rho, compare_paths (.png, .svg) "
         "(default runs/compare-<YYYYmmdd-HHMMSS>/)",
     )
     ap.add_argument("--no-figures", action="store_true", help="print the table only")
@@ -198,26 +213,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     if len(args.logs) < 2:
-        print("zentrack compare: give at least two logs", file=sys.stderr)
-        return 2
+        fail(PROG, "give at least two logs")
     known = {*METRIC_NAMES, *EXTRA_METRIC_NAMES, *LOG_COUNT_NAMES}
     metrics = tuple(m.strip() for m in args.metrics.split(",") if m.strip())
     bad = [m for m in metrics if m not in known]
     if bad:
-        print(f"zentrack compare: unknown metric(s) {bad}", file=sys.stderr)
-        return 2
+        fail(PROG, f"unknown metric(s) {bad}")
     for p in args.logs:
-        if not Path(p).exists():
-            print(f"zentrack compare: no such file or folder {p}", file=sys.stderr)
-            return 2
+        existing(PROG, p)
     from zentrack.analysis.log import NotALog
 
     try:
         runs = read_runs(args.logs)
         rows = rows_of(runs, metrics)
     except NotALog as e:
-        print(f"zentrack compare: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     except Exception as e:
         print(f"zentrack compare: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

@@ -35,7 +35,15 @@ from zentrack.messages.wire import (
     WireError,
     decode,
 )
-from zentrack.options import Parser, add_json_out_alias, add_out, out_or_alias
+from zentrack.options import (
+    Parser,
+    add_json_out_alias,
+    add_out,
+    examples,
+    existing,
+    fail,
+    out_or_alias,
+)
 
 EXPORT_METADATA = "zentrack.export"
 
@@ -161,8 +169,24 @@ def _channel(
     return topic_ids[ch.topic], cls
 
 
+PROG = "zentrack export"
+DESCRIPTION = """\
+Rewrite a log with JSON-encoded messages (for Foxglove, or any tool that reads
+MCAP + JSON Schema without a msgpack decoder): one channel per key, every
+message as received; messages that fail the wire contract's strict decoding
+are left out and counted.  The files of one run go into one --out file.
+Details: docs/logging.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack export", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack export runs/hotswap-20260101-120000 --out hotswap.json.mcap",
+            "zentrack export run.mcap run.1.mcap --out /tmp/run-json.mcap",
+        ),
+    )
     ap.add_argument(
         "log",
         nargs="+",
@@ -175,14 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     if out is None:
         ap.error("the following arguments are required: --out")
     for p in args.log:
-        if not Path(p).exists():
-            print(f"zentrack export: no such file or folder {p}", file=sys.stderr)
-            return 2
+        existing(PROG, p)
     try:
         info = export_json(args.log, out)
     except NotALog as e:
-        print(f"zentrack export: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     except Exception as e:
         print(f"zentrack export: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

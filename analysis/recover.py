@@ -15,7 +15,6 @@ copied the same way (a no-op rewrite).
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from zentrack.analysis.mcapread import require_mcap
-from zentrack.options import Parser
+from zentrack.options import Parser, examples, fail
 
 RECOVERED_METADATA = "zentrack.recovered"
 
@@ -156,16 +155,26 @@ def _writer(f: Any, profile: str, library: str) -> Writer:
     return w
 
 
+DESCRIPTION = """\
+Rescue a log cut short (the logger killed, power lost): the records read in
+order up to the first one cut short (a complete chunk that fails its CRC is
+skipped and counted), rewritten into a new, fully indexed file.  A complete
+file is copied the same way.  Details: docs/logging.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack recover", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog="zentrack recover",
+        description=DESCRIPTION,
+        epilog=examples("zentrack recover runs/killed/run.mcap runs/killed/recovered.mcap"),
+    )
     ap.add_argument("broken", help="the MCAP file cut short")
     ap.add_argument("out", help="the recovered MCAP file to write")
     args = ap.parse_args(argv)
     try:
         info = recover(args.broken, args.out)
     except (OSError, ValueError) as e:
-        print(f"zentrack recover: {e}", file=sys.stderr)
-        return 2
+        fail("zentrack recover", str(e))
     state = "was complete" if info["source_complete"] else f"cut short ({info['stopped_at']})"
     if info["bad_chunks"]:
         state += f"; skipped {info['bad_chunks']} corrupt chunk(s)"

@@ -15,7 +15,7 @@ from zentrack.messages.wire import (
     Keys,
     json_schema,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, examples
 
 
 def markdown() -> str:
@@ -122,7 +122,12 @@ def _message_sections() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack schema", description=__doc__)
+    ap = Parser(
+        prog="zentrack schema",
+        description="The wire contract: each message type's JSON Schema, or (--markdown) the "
+        "page\ndocs/wire-contract.md is generated from.",
+        epilog=examples("zentrack schema Pose Twist", "zentrack schema --markdown"),
+    )
     ap.add_argument("types", nargs="*", help=f"message types (default all): {list(MESSAGE_TYPES)}")
     ap.add_argument("--markdown", action="store_true", help="print the wire-contract page")
     args = ap.parse_args(argv)
