@@ -308,20 +308,29 @@ def options_from(r: Robot, args: argparse.Namespace) -> BridgeOptions:
     return parse_options(getattr(r.spec, "backend_options", None), **flags)
 
 
+BRIDGE_HELP = """\
+A real robot as a zentrack robot process, drop-in for zentrack sim: the same
+safety layer and selection, the plant swapped for the robot (ros2: Odometry in,
+Twist out; or a backend a package adds).  Started by zentrack launch.
+Details: docs/robots.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
     from zentrack.components.backend import BUILTIN, backends
 
     ap = Parser(
         prog="zentrack bridge",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=BRIDGE_HELP,
+        epilog="examples:\n  zentrack bridge ros2 --scenario deploy/bridge_circle.toml --robot r1 "
+        "-e tcp/127.0.0.1:7447",
     )
     kinds = ap.add_subparsers(dest="kind", required=True, metavar="KIND")
     p = kinds.add_parser(
         "ros2",
         help="a ROS 2 robot (Odometry in, Twist out)",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=BRIDGE_HELP,
+        epilog="examples:\n  zentrack bridge ros2 --scenario deploy/bridge_circle.toml --robot r1 "
+        "-e tcp/127.0.0.1:7447",
     )
     add_robot_args(p)
     add_ros2_args(p)

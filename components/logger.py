@@ -360,7 +360,13 @@ def _fix_mmap_threshold() -> None:
 def build_parser() -> argparse.ArgumentParser:
     from zentrack.components.common import add_common_args
 
-    ap = Parser(prog="zentrack logger", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog="zentrack logger",
+        description="Record every sample under <prefix>/** into an MCAP file (a full buffer "
+        "drops and\ncounts, never blocks); on SIGINT/SIGTERM it drains until the other "
+        "components'\ntokens are gone.  Started by zentrack launch.  Details: docs/logging.md.",
+        epilog="examples:\n  zentrack logger --out run.mcap -e tcp/127.0.0.1:7447",
+    )
     ap.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
     ap.add_argument(
         "--metadata-json",

@@ -319,8 +319,12 @@ def expected_selects(values: list[str], robot: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(
         prog="zentrack sim",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The simulated robot: integrates the plant; its safety layer decides each "
+        "tick which\ncommand reaches the actuator (the selected controller's, limited, "
+        "with a deadman).\nPublishes Pose, Applied and Events.  Started by zentrack launch.  "
+        "Details:\ndocs/runtime.md, docs/control.md.",
+        epilog="examples:\n  zentrack sim --scenario deploy/hotswap.toml --robot r1 "
+        "--timing lockstep -e tcp/127.0.0.1:7447",
     )
     add_robot_args(ap, several=True)
     args = ap.parse_args(argv)

@@ -151,7 +151,15 @@ class TrajectoryNode(RobotNode):
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack trajectory", description=__doc__)
+    ap = Parser(
+        prog="zentrack trajectory",
+        description="The trajectory generator of one robot (or several): answers every Pose "
+        "with a\nReference sampled at the pose's stamp.  The curve from flags or from "
+        "--scenario.\nStarted by zentrack launch.  Details: docs/runtime.md.",
+        epilog="examples:\n  zentrack trajectory --robot r1 --shape circle -e "
+        "tcp/127.0.0.1:7447\n  zentrack trajectory --scenario deploy/hotswap.toml --robot r1 "
+        "-e tcp/127.0.0.1:7447",
+    )
     add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument(

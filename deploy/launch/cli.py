@@ -21,11 +21,9 @@ from zentrack.options import Parser, add_quiet, add_renamed, examples
 
 DESCRIPTION = """\
 Start every process of a scenario (a router, the logger, each robot's
-trajectory, controllers and robot process) and run it to the end, in a run
-folder: run.mcap, launch.log (every child's output), result.json.  A crashed
-component is restarted per the scenario; Ctrl-C stops every child in order.
-Exit 0 when every component ended well, 1 if one failed, 2 for a bad
-scenario or flag.  Details: docs/runtime.md, docs/deployment.md."""
+trajectory, controllers and robot) and run it to the end, in a run folder
+(run.mcap, launch.log, result.json).  Exit 0 when every component ended well,
+1 if one failed, 2 for a bad scenario or flag.  Details: docs/runtime.md."""
 
 # ---------------------------------------------------------------------------------------------
 # CLI
@@ -76,8 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--host",
         default=None,
         metavar="NAME",
-        help="a run across machines: which of the scenario's [hosts] this machine is (starts "
-        "its router and the components placed on it; docs/deployment.md)",
+        help="a run across machines: which of the scenario's [hosts] this machine is",
     )
     ap.add_argument(
         "--site",
@@ -86,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
     )
     ap.add_argument(
-        "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
+        "--port", type=int, default=None, help="the router's port on 127.0.0.1 (default: a free one)"
     )
     ap.add_argument(
         "--timeout",
@@ -111,8 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--secure",
         action="store_true",
         help="per-run credentials and a default-deny ACL for every process (also: secure = "
-        "true in the scenario); across hosts: --secure --site DIR (docs/security.md, "
-        "docs/deployment.md)",
+        "true in the scenario; docs/security.md)",
     )
     ap.add_argument(
         "--view",
@@ -135,8 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--plan",
         action="store_true",
-        help="print the process graph this host would start (label, kind, host, token, inputs "
-        "-> outputs, restart, start_at) and exit 0; nothing is started or written",
+        help="print the process graph this host would start and exit 0; nothing is started "
+        "or written",
     )
     ap.add_argument(
         "--json", action="store_true", help="with --plan: the process specs as JSON on stdout"

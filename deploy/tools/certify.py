@@ -92,9 +92,12 @@ def parse(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ap = Parser(
         prog="zentrack certify",
         description="Conformance kit: drive a controller command through lockstep runs and "
-        "check determinism, latency, robustness, limits and invariance.",
+        "check\ndeterminism, latency, robustness, limits and invariance.  Placeholders in CMD:"
+        "\n{endpoint} {robots} {robot} {prefix}.  Details: docs/certify.md.",
         usage="zentrack certify [options] -- CMD [ARG …]",
-        epilog="Placeholders in CMD: {endpoint} {robots} {robot} {prefix} (docs/certify.md).",
+        epilog="examples:\n  zentrack certify --out report.json -- zentrack controller --law "
+        "fixed --robot {robots} -e {endpoint}\n  zentrack certify --paths circle --duration 4 "
+        "-- python my_law.py {endpoint}",
     )
     ap.add_argument(
         "--paths", default="circle,lemniscate,lissajous", help="comma-separated trajectories"

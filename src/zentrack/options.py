@@ -47,14 +47,36 @@ def existing(prog: str, path: str | Path) -> Path:
     return p
 
 
+class Help(argparse.RawDescriptionHelpFormatter):
+    """The help of every command: the description's and epilog's lines as written (plain
+    text, :func:`examples`), a one-line usage (``PROG [options] REQUIRED… POSITIONAL…``: the
+    options are listed below it anyway)."""
+
+
+    def add_usage(self, usage: Any, actions: Any, groups: Any, prefix: Any = None) -> None:
+        if usage is None:
+            parts = ["%(prog)s"]
+            if any(a.option_strings and not a.required for a in actions):
+                parts.append("[options]")
+            for a in actions:
+                if a.option_strings and a.required:
+                    metavar = self._get_default_metavar_for_optional(a)
+                    parts.append(f"{a.option_strings[0]} {self._format_args(a, metavar)}")
+            for a in actions:
+                if not a.option_strings and a.help is not argparse.SUPPRESS:
+                    metavar = self._get_default_metavar_for_positional(a)
+                    parts.append(self._format_args(a, metavar))
+            usage = " ".join(parts)
+        super().add_usage(usage, actions, groups, prefix)
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line (``PROG: MESSAGE (PROG --help)``),
-    exit 2, and whose help keeps its description's and epilog's lines as written (plain text:
-    :func:`examples`).  Subcommands' parsers are of this class too (argparse's
-    ``parser_class``)."""
+    exit 2, and whose help is :class:`Help`'s.  Subcommands' parsers are of this class too
+    (argparse's ``parser_class``)."""
 
     def __init__(self, *a: Any, **kw: Any) -> None:
-        kw.setdefault("formatter_class", argparse.RawDescriptionHelpFormatter)
+        kw.setdefault("formatter_class", Help)
         super().__init__(*a, **kw)
 
     def error(self, message: str) -> NoReturn:
