@@ -188,11 +188,11 @@ def main(argv: list[str] | None = None) -> int:
         prog="zentrack controller",
         description="One controller process (any registered law): pairs every Pose with the "
         "Reference\nthat answers it, steps the law once per pair, publishes Twist on "
-        "cmd/<name>, then\nControllerState.  Started by zentrack launch; alone, for "
-        "development.  Details:\ndocs/runtime.md, docs/develop-a-controller.md.",
+        "cmd/<name>,\nthen ControllerState.  Started by zentrack launch.  Details: "
+        "docs/runtime.md.",
         epilog="examples:\n  zentrack controller --scenario deploy/hotswap.toml --robot r1 "
-        "--controller-name mit -e tcp/127.0.0.1:7447\n  zentrack controller --robot r1 --law "
-        "fixed --param kx=1.5 -e tcp/127.0.0.1:7447",
+        "--controller-name mit\n  zentrack controller --robot r1 --law fixed -e "
+        "tcp/127.0.0.1:7447",
     )
     add_common_args(ap, several=True)
     add_scenario_args(ap)

@@ -320,9 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = Parser(
         prog="zentrack sim",
         description="The simulated robot: integrates the plant; its safety layer decides each "
-        "tick which\ncommand reaches the actuator (the selected controller's, limited, "
-        "with a deadman).\nPublishes Pose, Applied and Events.  Started by zentrack launch.  "
-        "Details:\ndocs/runtime.md, docs/control.md.",
+        "tick\nwhich command reaches the actuator (the selected controller's, limited, with "
+        "a\ndeadman).  Publishes Pose, Applied and Events.  Started by zentrack launch.\n"
+        "Details: docs/runtime.md, docs/control.md.",
         epilog="examples:\n  zentrack sim --scenario deploy/hotswap.toml --robot r1 "
         "--timing lockstep -e tcp/127.0.0.1:7447",
     )

@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             dest=name,
             default=None,
             type=int if "int" in str(tp) else float,
-            help=f"trajectory {name} (see zentrack.control.trajectories)",
+            help=f"trajectory {name} (docs/runtime.md: the curves)",
         )
     ap.add_argument("--T", type=float, default=None, help="tick period (default: scenario)")
     ap.add_argument(

@@ -391,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=examples(
             "zentrack view --run runs/hotswap-20260101-120000",
             "zentrack view --connect tcp/127.0.0.1:7447 --robot r1,r2 --ws-port 9000",
-            "zentrack launch deploy/sim_circle.toml --view   # the same, started by the launch",
+            "zentrack launch deploy/sim_circle.toml --view   # started by the launch",
         ),
     )
     add_live_args(ap, name=True)

@@ -84,8 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # here, not at exit: a closed pipe is then caught below
         return rc
     except PluginError as e:
-        print(f"zentrack {argv[0]}: {e}", file=sys.stderr)
-        return 2
+        fail(f"zentrack {argv[0]}", str(e))
     except BrokenPipeError:
         if not _stdout_closed():  # another pipe (a child's, a socket): a real error
             raise
