@@ -32,7 +32,7 @@ def _cases(rt, tmp: Path) -> dict[str, tuple[list[str], list[str]]]:
         "echo --connect": (["echo", "r1/pose", *bare, "--duration", "1"], want_bare),
         "select --connect": (["select", "r1", "fixed", *bare], want_bare),
         "top --connect": (["top", "--once", *bare], want_bare),
-        "view --connect": (["view", "--port", str(rt.free_port()), *bare], want_bare),
+        "view --connect": (["view", "--ws-port", str(rt.free_port()), *bare], want_bare),
         "simulate folder": (["simulate", str(folder)], [str(folder), "cannot read"]),
         "simulate binary": (["simulate", str(binary)], [str(binary), "not UTF-8"]),
         "select --timeout": (["select", "r1", "fixed", "--timeout", "-1"], ["--timeout", "-1"]),

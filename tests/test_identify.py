@@ -185,9 +185,11 @@ def test_bad_input_gives_a_clear_error(tmp_path: Path, capsys: Any) -> None:
     good = write_log(tmp_path / "b.mcap", scenario(PLANT, 3.0))
     with pytest.raises(ReplayError, match="no robot 'r9' in the log"):
         identify(read_log(good), "r9")
-    assert identify_main([str(no_applied)]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        identify_main([str(no_applied)])
     assert "no Applied messages" in capsys.readouterr().err
-    assert identify_main([str(tmp_path / "missing.mcap")]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        identify_main([str(tmp_path / "missing.mcap")])
     assert not math.isnan(identify(read_log(good)).v.gain)
 
 
@@ -325,7 +327,8 @@ def test_a_plant_the_model_does_not_fit_is_warned(tmp_path: Path, capsys: Any) -
 
 def test_a_negative_max_delay_is_a_usage_error(tmp_path: Path, capsys: Any) -> None:
     path = lag_robot_log(tmp_path / "lag.mcap", 0.0, duration=3.0)
-    assert identify_main([str(path), "--max-delay", "-2"]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        identify_main([str(path), "--max-delay", "-2"])
     err = capsys.readouterr().err
     assert err == "zentrack identify: --max-delay: must be ≥ 0 ticks, got -2\n"
 

@@ -111,7 +111,8 @@ def test_a_robot_that_tipped_over_is_refused(nominal: Path, capsys: Any) -> None
     it then drives backwards under forward commands — no plant to fit, and said so."""
     with pytest.raises(IdentifyError, match="static gain .* ≤ 0"):
         identify(read_log(nominal), "paper")
-    assert identify_main([str(nominal), "--robot", "paper"]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        identify_main([str(nominal), "--robot", "paper"])
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "tipped over" in err[0]
 

@@ -366,7 +366,8 @@ def test_the_commands_are_dispatched() -> None:
         assert cli.COMMANDS[cmd][0] == f"zentrack.deploy.tools.introspect:{fn}"
         assert callable(getattr(introspect, fn))
     assert "echo" in cli.usage()
-    assert cli.main(["echo", "r1/nope"]) == 2, "a bad key: exit 2 before any session"
+    with pytest.raises(SystemExit, match="^2$"):  # a bad key: exit 2 before any session
+        cli.main(["echo", "r1/nope"])
 
 
 # -- through processes -------------------------------------------------------------------------
@@ -505,7 +506,7 @@ def test_live_tools_without_a_run_to_connect_to_say_so(procs, rt, tmp_path) -> N
     """No --connect, no --run, not in a run folder: one line, exit 2 (before: a peer session
     linked to nothing, an empty result and exit 0)."""
     for argv in (["echo", "r1/pose", "--count", "1"], ["hz", "r1/pose", "--count", "1"],
-                 ["top", "--once"], ["select", "r1", "a"], ["view", "--port", "0"]):  # fmt: skip
+                 ["top", "--once"], ["select", "r1", "a"], ["view", "--ws-port", "0"]):  # fmt: skip
         rc, out = tool(procs, rt, *argv, cwd=tmp_path)
         assert rc == 2 and out == [
             f"zentrack {argv[0]}: nothing to connect to: give --connect ENDPOINT or --run DIR "
@@ -548,7 +549,7 @@ def test_live_tools_find_a_launched_run_by_its_folder(launch, procs, rt, tmp_pat
         rc, out = tool(procs, rt, "select", "r1", "b", "--run", run)
         assert rc == 0 and any(x.startswith("zentrack select: r1: switched:") for x in out), out
 
-        view = procs.start(rt.zentrack_argv("view", "--run", run, "--port", str(rt.free_port())))
+        view = procs.start(rt.zentrack_argv("view", "--run", run, "--ws-port", str(rt.free_port())))
         view.wait_line(lambda x: "ZENTRACK_READY view ws://" in x, 60)
         os.kill(view.proc.pid, signal.SIGINT)
         assert view.wait(30) == 0, view.text

@@ -233,7 +233,9 @@ def test_bad_input_is_a_clear_error(tmp_path: Path, capsys: Any) -> None:
         open_loop(log, controller="pid")
     with pytest.raises(ReplayError, match="unknown control law"):
         open_loop(log, law="nope", controller="mit")
-    assert replay_main([str(path), "--robot", "r9"]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        replay_main([str(path), "--robot", "r9"])
     assert "no robot 'r9'" in capsys.readouterr().err
-    assert replay_main([str(path), "--controller", "mit", "--param", "bogus=1"]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        replay_main([str(path), "--controller", "mit", "--param", "bogus=1"])
     assert "bogus" in capsys.readouterr().err

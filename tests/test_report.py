@@ -216,7 +216,8 @@ def test_a_report_folder_holds_one_log_s_report(run_report: Path, tmp_path: Path
     before = sorted(p.name for p in (tmp_path / "a.report").iterdir())
     stamp = (tmp_path / "a.report" / "report.md").stat().st_mtime_ns
     capsys.readouterr()
-    assert main([str(tmp_path / "b.mcap"), "--out", str(tmp_path / "a.report")]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        main([str(tmp_path / "b.mcap"), "--out", str(tmp_path / "a.report")])
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and "a.mcap" in err[0] and "--out" in err[0], err
     assert sorted(p.name for p in (tmp_path / "a.report").iterdir()) == before

@@ -851,7 +851,8 @@ def test_only_physics_reruns_the_physics_sweep_with_the_folders_tunes(tmp_path, 
     (folder / "tune" / "fixed").mkdir(parents=True)
     rep = {"best": {"params": {"k": 2.5}, "law_params": {"kx": 2.5, "ky": 2.5}}}
     (folder / "tune" / "fixed" / "tune.json").write_text(_json.dumps(rep))
-    assert cli.main(["--from", str(folder), "--only", "physics", "--no-progress"]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        cli.main(["--from", str(folder), "--only", "physics", "--no-progress"])
     (folder / "tune" / "gainadapt").mkdir()
     (folder / "tune" / "gainadapt" / "tune.json").write_text(_json.dumps(rep))
     assert cli.main(["--from", str(folder), "--only", "physics", "--no-progress"]) == 0

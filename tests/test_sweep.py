@@ -648,7 +648,8 @@ def test_bad_counts_are_one_line_and_exit_2(tmp_path, capsys, flags, message):
     f = tmp_path / "tiny.toml"
     f.write_text(TINY)
     out = tmp_path / "out"
-    assert sw.main([str(f), "--out", str(out), "--cross-check", "0", *flags]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        sw.main([str(f), "--out", str(out), "--cross-check", "0", *flags])
     err = capsys.readouterr().err
     assert err == message + "\n"
     assert not out.exists()  # refused before anything ran

@@ -172,7 +172,8 @@ def test_a_bad_tune_file_fails_naming_the_field(edit, where) -> None:
 def test_the_command_reports_a_bad_file_and_exits_2(tmp_path, capsys) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(FIXED_CIRCLE.read_text().replace('aggregate = "mean"', 'aggregate = "max"'))
-    assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
+    with pytest.raises(SystemExit, match="^2$"):
+        main([str(bad), "--out", str(tmp_path / "o")])
     assert (
         "zentrack tune: aggregate: one of ('mean', 'worst'), got 'max'" in capsys.readouterr().err
     )

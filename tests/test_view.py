@@ -197,7 +197,7 @@ def test_view_beside_a_router_drops_malformed_and_filters(procs, rt) -> None:
     router.wait_line(lambda s: "ZENTRACK_READY router" in s, 60)
     view = procs.start(
         rt.zentrack_argv(
-            "view", "--connect", endpoint, "--port", str(vport), "--robot", "a,b",
+            "view", "--connect", endpoint, "--ws-port", str(vport), "--robot", "a,b",
         )
     )  # fmt: skip
     url = rt.foxglove.view_url(view)
