@@ -33,7 +33,7 @@ A Zenoh router in its own process: --listen (default tcp/127.0.0.1:7447),
 --connect to link it to other routers, --zenoh-config for TLS or access
 control; scouting off unless --scouting.  Once open it prints one line
 "ZENTRACK_READY router <zid> <endpoint> ..." on stdout; it closes on
-SIGINT/SIGTERM and exits 0.  Details: docs/deployment.md."""
+SIGINT/SIGTERM and exits 0.  Details: docs/runtime.md."""
 
 
 def main(argv: list[str] | None = None) -> int:
