@@ -202,6 +202,8 @@ def test_help_is_plain_text_a_screen_long_with_examples(parsers, monkeypatch) ->
                 p.formatter_class, argparse.RawDescriptionHelpFormatter
             ), p.prog
             assert p.description and len(p.description.splitlines()) <= 8, p.prog
+            wide = [w for w in p.description.splitlines() if len(w) > SCREEN_COLS]
+            assert not wide, (p.prog, wide)
         text = ap.format_help()
         assert f"\nexamples:\n  zentrack {cmd}" in text or (
             "\nexamples:\n  " in text and f"zentrack {cmd} " in text.split("\nexamples:\n")[1]

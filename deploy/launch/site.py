@@ -175,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     init = sub.add_parser(
         "init",
         help="make the CA, each host's router certificate, the secret",
-        description="Make a site folder for a scenario's [hosts]: a CA, each host's router "
-        "certificate\nand the routers' secret.  Copy it to each machine (it is secret).",
+        description="Make a site folder for a scenario's [hosts]: a CA, each host's router\n"
+        "certificate and the routers' secret.  Copy it to each machine (it is secret).",
         epilog=examples(
             "zentrack site init site/ --scenario lab.toml   # its [hosts] listen on tls/...",
         ),

@@ -41,12 +41,11 @@ def _alive_controllers(session, keys: Keys, timeout: float) -> list[str]:
 
 
 DESCRIPTION = """\
-Hot swap: select a robot's controller, by key, and wait for the robot to confirm it.
-
-Refuses (exit 2, nothing selected) a controller that is not running for the robot, and
-reports the robot's refusal (its promotion gate: shadow trials not yet passed; --force
-selects past it).  Exit 0 when confirmed, 2 when refused, 1 without an answer.
-Details: docs/control.md (hot swap, shadow trials)."""
+Hot swap: select a robot's controller, by key, and wait for the robot to
+confirm it.  Refuses (exit 2, nothing selected) a controller that is not
+running for the robot, and reports the robot's refusal (its promotion gate:
+shadow trials not yet passed; --force selects past it).  Exit 0 when
+confirmed, 2 when refused, 1 without an answer.  Details: docs/control.md."""
 
 
 def build_parser() -> argparse.ArgumentParser:
