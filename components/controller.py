@@ -253,7 +253,16 @@ class ControllerNode(RobotNode):
 
 
 def build_parser() -> Parser:
-    ap = Parser(prog="zentrack controller", description=__doc__)
+    ap = Parser(
+        prog="zentrack controller",
+        description="One controller process (any registered law): pairs every Pose with the "
+        "Reference\nthat answers it, steps the law once per pair, publishes Twist on "
+        "cmd/<name>,\nthen ControllerState.  Started by zentrack launch.  Details: "
+        "docs/runtime.md.",
+        epilog="examples:\n  zentrack controller --scenario deploy/hotswap.toml --robot r1 "
+        "--controller-name mit\n  zentrack controller --robot r1 --law fixed -e "
+        "tcp/127.0.0.1:7447",
+    )
     add_config_json(ap)
     add_common_args(ap, several=True)
     add_scenario_args(ap)

@@ -191,7 +191,15 @@ class TrajectoryNode(RobotNode):
 
 
 def build_parser() -> Parser:
-    ap = Parser(prog="zentrack trajectory", description=__doc__)
+    ap = Parser(
+        prog="zentrack trajectory",
+        description="The trajectory generator of one robot (or several): answers every Pose "
+        "with a\nReference sampled at the pose's stamp.  The curve from flags or from "
+        "--scenario.\nStarted by zentrack launch.  Details: docs/runtime.md.",
+        epilog="examples:\n  zentrack trajectory --robot r1 --shape circle -e "
+        "tcp/127.0.0.1:7447\n  zentrack trajectory --scenario deploy/hotswap.toml --robot r1 "
+        "-e tcp/127.0.0.1:7447",
+    )
     add_config_json(ap)
     add_common_args(ap, several=True)
     add_scenario_args(ap)
@@ -204,7 +212,7 @@ def build_parser() -> Parser:
             dest=name,
             default=None,
             type=int if "int" in str(tp) else float,
-            help=f"trajectory {name} (see zentrack.control.trajectories)",
+            help=f"trajectory {name} (docs/runtime.md: the curves)",
         )
     ap.add_argument("--T", type=float, default=None, help="tick period (default: scenario)")
     ap.add_argument(

@@ -15,10 +15,15 @@ from pathlib import Path
 
 from zentrack.config.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy.launch.launcher import Launcher
-from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
-from zentrack.options import Parser, add_quiet
+from zentrack.options import Parser, add_quiet, add_renamed, examples
+
+DESCRIPTION = """\
+Start every process of a scenario (a router, the logger, each robot's
+trajectory, controllers and robot) and run it to the end, in a run folder
+(run.mcap, launch.log, result.json).  Exit 0 when every component ended well,
+1 if one failed, 2 for a bad scenario or flag.  Details: docs/runtime.md."""
 
 # ---------------------------------------------------------------------------------------------
 # CLI
@@ -28,8 +33,12 @@ from zentrack.options import Parser, add_quiet
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(
         prog="zentrack launch",
-        description=LAUNCH_DOC,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack launch deploy/hotswap.toml --lockstep --out runs/hotswap",
+            "zentrack launch deploy/sim_circle.toml --realtime --view",
+            "zentrack launch deploy/two_hosts.toml --host ws --plan",
+        ),
     )
     ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
     mode = ap.add_mutually_exclusive_group()
@@ -65,8 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--host",
         default=None,
         metavar="NAME",
-        help="a run across machines: which of the scenario's [hosts] this machine is (starts "
-        "its router and the components placed on it; docs/deployment.md)",
+        help="a run across machines: which of the scenario's [hosts] this machine is",
     )
     ap.add_argument(
         "--site",
@@ -75,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
     )
     ap.add_argument(
-        "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
+        "--port", type=int, default=None, help="the router's port on 127.0.0.1 (default: a free one)"
     )
     ap.add_argument(
         "--timeout",
@@ -100,8 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--secure",
         action="store_true",
         help="per-run credentials and a default-deny ACL for every process (also: secure = "
-        "true in the scenario); across hosts: --secure --site DIR (docs/security.md, "
-        "docs/deployment.md)",
+        "true in the scenario; docs/security.md)",
     )
     ap.add_argument(
         "--view",
@@ -114,16 +121,18 @@ def build_parser() -> argparse.ArgumentParser:
         "(default 8765; docs/live-view.md)",
     )
     ap.add_argument(
-        "--view-host",
+        "--view-bind",
+        dest="view_host",
         default="127.0.0.1",
         metavar="ADDR",
         help="the live view's address (default 127.0.0.1; 0.0.0.0: every interface)",
     )
+    add_renamed(ap, "--view-host", "--view-bind ADDR", "view_host")  # the old spelling
     ap.add_argument(
         "--plan",
         action="store_true",
-        help="print the process graph this host would start (label, kind, host, token, inputs "
-        "-> outputs, restart, start_at) and exit 0; nothing is started or written",
+        help="print the process graph this host would start and exit 0; nothing is started "
+        "or written",
     )
     ap.add_argument(
         "--json", action="store_true", help="with --plan: the process specs as JSON on stdout"
