@@ -81,7 +81,7 @@ from zentrack.messages.wire import (
     Reference,
     Twist,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, fail
 
 #: realtime: a pair whose pose waited longer than this many periods is stale (not answered)
 STALE_TICKS = 3.0
@@ -260,7 +260,7 @@ def build_parser() -> Parser:
         "cmd/<name>,\nthen ControllerState.  Started by zentrack launch.  Details: "
         "docs/runtime.md.",
         epilog="examples:\n  zentrack controller --scenario deploy/hotswap.toml --robot r1 "
-        "--controller-name mit\n  zentrack controller --robot r1 --law fixed -e "
+        "--law mit\n  zentrack controller --robot r1 --law fixed -e "
         "tcp/127.0.0.1:7447",
     )
     add_config_json(ap)
@@ -270,7 +270,8 @@ def build_parser() -> Parser:
     ap.add_argument(
         "--controller-name",
         default=None,
-        help="the cmd/<name> key and liveliness name (default: the law)",
+        metavar="NAME",
+        help="its cmd/<NAME> key and liveliness name (default: the law)",
     )
     ap.add_argument(
         "--param",
@@ -285,8 +286,7 @@ def build_parser() -> Parser:
         type=float,
         default=default_of(ControllerConfig, "stale_ticks"),
         metavar="N",
-        help="realtime: do not answer a pose whose reference arrived more than N periods "
-        "after it (default %(default)g)",
+        help="realtime: skip a pose whose reference is N periods late (%(default)g)",
     )
     return ap
 
@@ -307,12 +307,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg, args = config_or_args(build_parser(), argv, ControllerConfig)
     if cfg is None:
         assert args is not None
-        log = setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
+        setup_logging(args.log_level, f"{args.robot}/{args.controller_name or args.law}")
         try:
             cfg = config_of_args(args)
         except (ValueError, KeyError, TypeError) as e:
-            log.error("%s", e)
-            return 2
+            fail("zentrack controller", str(e))
     return run(cfg)
 
 
@@ -327,8 +326,7 @@ def run(cfg: ControllerConfig) -> int:
         for r in cfg.robots:
             Keys(r.robot, cfg.session.prefix).cmd(cfg.name)
     except (ValueError, KeyError, TypeError) as e:
-        log.error("%s", e)
-        return 2
+        fail("zentrack controller", str(e))
     return serve_nodes(
         cfg.session, log,
         lambda session, stop: [ControllerNode(session, cfg, r, c, stop, log) for r, c in built],

@@ -28,7 +28,7 @@ from typing import Any, TypeVar
 import msgspec
 
 from zentrack.control.config import ConfigError, convert
-from zentrack.options import Parser, fail
+from zentrack.options import Parser, examples, fail
 
 C = TypeVar("C")
 
@@ -140,8 +140,10 @@ def kinds() -> dict[str, ComponentKind]:
 def main(argv: list[str] | None = None) -> int:
     """``zentrack node KIND --config-json JSON``: run one registered component kind."""
     known = kinds()
-    ap = Parser(prog="zentrack node", description="Run a registered component kind (built in "
-                "or a plugin's) from its config, as the launcher does.")  # fmt: skip
+    ap = Parser(prog="zentrack node", description="Run a registered component kind (built in or a\n"
+                "plugin's) from its config, as the launcher does.  Details: docs/extending.md.",
+                epilog=examples("zentrack node logger --config-json JSON   # one child, as launched",
+                                "zentrack launch deploy/paper_circle.toml --plan --json   # the JSONs"))  # fmt: skip
     ap.add_argument("kind", metavar="KIND", choices=sorted(known),
                     help=f"the component kind: {', '.join(sorted(known))}")  # fmt: skip
     ap.add_argument(CONFIG_FLAG, dest="config_json", required=True, metavar="JSON",

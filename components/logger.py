@@ -32,7 +32,6 @@ import collections
 import contextlib
 import json
 import math
-import sys
 import threading
 import time
 from typing import Annotated, Any
@@ -64,7 +63,7 @@ from zentrack.messages.wire import (
     run_alive,
     run_record,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, fail
 
 # ---------------------------------------------------------------------------------------------
 # the process
@@ -689,13 +688,15 @@ class LoggerNode(Node):
         print_summary("logger", self.name, out=self.cfg.out, files=self.mlog.paths, **summary)
 
 
+PROG = "zentrack logger"
+
+
 def main(argv: list[str] | None = None) -> int:
     cfg, args = config_or_args(build_parser(), argv, LoggerConfig)
     if cfg is None:
         assert args is not None
         if args.queue_size < 1:
-            print("zentrack logger: --queue-size must be >= 1", file=sys.stderr)
-            return 2
+            fail(PROG, "--queue-size must be >= 1")
         cfg = config_of_args(args)
     return run(cfg, argv)
 
@@ -712,16 +713,14 @@ def run(cfg: LoggerConfig, argv: list[str] | None = None) -> int:
         check_prefix(prefix)
         own_key = run_alive(prefix, "logger", cfg.name)
     except WireError as e:
-        print(f"zentrack logger: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     scenario_json = None
     if cfg.metadata_json:
         try:
             with open(cfg.metadata_json, encoding="utf-8") as f:
                 scenario_json = json.dumps(json.load(f), sort_keys=True)
         except (OSError, ValueError) as e:
-            print(f"zentrack logger: --metadata-json {cfg.metadata_json}: {e}", file=sys.stderr)
-            return 2
+            fail(PROG, f"--metadata-json {cfg.metadata_json}: {e}")
     # no stop watchdog: the drain is bounded by drain_timeout, a second signal hurries it,
     # and the MCAP file must be finished, never cut off by a hard exit
     stop = StopSignal(grace=None)
@@ -736,8 +735,7 @@ def run(cfg: LoggerConfig, argv: list[str] | None = None) -> int:
             split=split_of(cfg),
         )
     except OSError as e:
-        print(f"zentrack logger: --out {cfg.out}: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, f"--out {cfg.out}: {e}")
     node = LoggerNode(cfg, own_key, mlog, stop, log)
     try:
         return serve_nodes(cfg.session, log, lambda session, stop: [node], stop)

@@ -59,7 +59,7 @@ from zentrack.messages.wire import (
     Pose,
     Reference,
 )
-from zentrack.options import Parser
+from zentrack.options import Parser, fail
 
 _NUM_FIELDS = {f.name: f.type for f in dataclasses.fields(TrajectoryParams) if f.name != "shape"}
 
@@ -242,12 +242,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg, args = config_or_args(build_parser(), argv, TrajectoryConfig)
     if cfg is None:
         assert args is not None
-        log = setup_logging(args.log_level, f"{args.robot}/trajectory")
+        setup_logging(args.log_level, f"{args.robot}/trajectory")
         try:
             cfg = config_of_args(args)
         except (ValueError, KeyError) as e:
-            log.error("%s", e)
-            return 2
+            fail("zentrack trajectory", str(e))
     return run(cfg)
 
 
@@ -260,8 +259,7 @@ def run(cfg: TrajectoryConfig) -> int:
         for r in cfg.robots:  # the names and the prefix, before anything starts
             Keys(r.robot, cfg.session.prefix).alive("trajectory", r.name)
     except ValueError as e:
-        log.error("%s", e)
-        return 2
+        fail("zentrack trajectory", str(e))
     return serve_nodes(
         cfg.session, log,
         lambda session, stop: [

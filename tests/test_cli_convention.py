@@ -295,9 +295,6 @@ HAND_WRITTEN: dict[str, tuple[int, str]] = {
     "deploy/cli.py": (1, "zentrack alone: the usage, several lines by design, exit 2"),
     "components/bridge.py": (4, "h25f (the robot process)"),
     "components/sim.py": (1, "h25f (the robot process)"),
-    "components/controller.py": (1, "h25g (controller config)"),
-    "components/trajectory.py": (1, "h25g (trajectory config)"),
-    "components/logger.py": (4, "h25g (logger config)"),
     "deploy/launch/cli.py": (2, "the launcher's owner"),
 }
 
