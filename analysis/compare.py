@@ -21,7 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from zentrack.analysis import style
+from zentrack.analysis.log import NotALog, read_log
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, LOG_COUNT_NAMES, METRIC_NAMES
+from zentrack.analysis.plots import plot_compare_paths, plot_compare_rho, save
 from zentrack.analysis.report import command_out, jsonable, run_rows
 from zentrack.analysis.table import cell, left_of, text
 from zentrack.options import Parser, add_json, add_out, examples, existing, fail
@@ -61,8 +64,6 @@ class Run:
 
 
 def read_runs(paths: list[str | Path]) -> list[Run]:
-    from zentrack.analysis.log import read_log
-
     taken: set[str] = set()
     runs = []
     for p in paths:
@@ -140,9 +141,6 @@ def write_figures(runs: list[Run], out: Path) -> list[Path]:
     paths, the reference on top) in ``out``, PNG and SVG; a curve's colour is its law's, its
     line style the run's rank among the runs of that law, its legend the run and the
     controller with its parameters (analysis/style.py)."""
-    from zentrack.analysis import style
-    from zentrack.analysis.plots import plot_compare_paths, plot_compare_rho, save
-
     series = [(r.label, r.results) for r in runs]
     labels: dict[tuple[str, str], str] = {}
     styles: dict[tuple[str, str], dict[str, Any]] = {}
@@ -207,7 +205,6 @@ def main(argv: list[str] | None = None) -> int:
         fail(PROG, f"unknown metric(s) {bad}")
     for p in args.logs:
         existing(PROG, p)
-    from zentrack.analysis.log import NotALog
 
     try:
         runs = read_runs(args.logs)

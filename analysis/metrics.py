@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from zentrack.analysis.table import cell, left_of, text
 from zentrack.control.limits import SAT_FLAGS
 
 
@@ -131,8 +132,6 @@ def format_table(
 ) -> str:
     """A plain-text table (numbers with 4 significant digits, an empty value as –); a column
     is headed by its name, or by ``heads[name]`` (the gains: ``style.gain_heads``)."""
-    from zentrack.analysis.table import cell, left_of, text
-
     head = [(heads or {}).get(c, c) for c in columns]
     return text(head, [[cell(r.get(c, "")) for c in columns] for r in rows], left_of(3))
 

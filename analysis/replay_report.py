@@ -14,6 +14,7 @@ import numpy as np
 from zentrack.analysis.align import to_result
 from zentrack.analysis.log import RunLog
 from zentrack.analysis.metrics import METRIC_NAMES, result_row, tracking_metrics
+from zentrack.analysis.plots import plot_replay, save
 from zentrack.analysis.replay import (
     OpenLoop,
     distance,
@@ -181,8 +182,6 @@ def report(
 def figure(rep: Report, path: Path) -> Path:
     """The replay's figure (:func:`zentrack.analysis.plots.plot_replay`: ρ over time, Δv and
     Δω each on its own axis) as ``path`` (PNG) and the same name's ``.svg``; returns ``path``."""
-    from zentrack.analysis.plots import plot_replay, save
-
     path = Path(path)
     save(plot_replay(rep.data), path.with_suffix(""))
     return path.with_suffix(".png")

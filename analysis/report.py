@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from zentrack import __version__
 from zentrack.analysis.align import to_result
 from zentrack.analysis.log import RunLog, read_log
 from zentrack.analysis.metrics import (
@@ -27,8 +28,17 @@ from zentrack.analysis.metrics import (
     result_row,
     trapezoid,
 )
-from zentrack.analysis.style import Controllers, gain_heads, row_laws, scenario_controllers
-from zentrack.analysis.table import left_in, markdown
+from zentrack.analysis.style import (
+    EVENT_CATEGORIES,
+    Controllers,
+    controller_label,
+    gain_heads,
+    law_of,
+    row_laws,
+    run_label,
+    scenario_controllers,
+)
+from zentrack.analysis.table import cell, left_in, markdown
 from zentrack.messages.wire import DEFAULT_PREFIX, WireError, parse_key
 
 #: the main table (same columns as ``zentrack simulate``)
@@ -223,6 +233,7 @@ def analyze_log(
     :class:`OutputTaken` before anything is written when ``out_dir`` holds another log's."""
     rows, results = run_rows(log)
     if out_dir is not None:
+        # imported here, not at the top: matplotlib only when this runs
         from zentrack.analysis.figures import write_figures
 
         out = Path(out_dir)
@@ -251,7 +262,6 @@ def provenance(log: RunLog, command: Sequence[str] | None) -> dict[str, str]:
     start time and host; and the command that made the report."""
     import shlex
 
-    from zentrack import __version__
 
     meta: dict[str, Any] = {}
     raw = log.run.get("scenario")
@@ -350,8 +360,6 @@ Block = tuple[str, Any]
 def table_block(rows: list[dict[str, Any]], columns: list[str], text: set[str] | None = None) -> Block:
     """A table of rows, numbers with 4 significant digits, an empty value as
     :data:`~zentrack.analysis.table.EMPTY`."""
-    from zentrack.analysis.table import cell
-
     cells = [[cell(r.get(c)) for c in columns] for r in rows]
     return ("table", (columns, cells, set(ID_COLUMNS) | (text or set())))
 
@@ -511,8 +519,6 @@ def write_page(out: Path, title: str, blocks: Sequence[Block], stem: str = "repo
 def robot_rows(log: RunLog) -> list[dict[str, Any]]:
     """Per robot of the scenario: trajectory, start, controllers (with their legend text),
     selected at start, plant model."""
-    from zentrack.analysis.style import controller_label
-
     out = []
     for r in (log.scenario or {}).get("robots", []) or []:
         if not isinstance(r, dict):
@@ -683,8 +689,6 @@ def render_report(log: RunLog, rows: list[dict[str, Any]], figs: list[Path], out
 def _events(log: RunLog) -> list[str]:
     """Event counts per robot and kind, and every switch/refusal/deadman/fallback/fault in
     time order (at most 20 per robot)."""
-    from zentrack.analysis.style import EVENT_CATEGORIES
-
     out: list[str] = []
     for name, evs in sorted(run_events(log).items()):
         counts: dict[str, int] = {}
@@ -742,8 +746,6 @@ def start_errors(scenario: Mapping[str, Any] | None) -> dict[str, float]:
 
 def _law_rows(run: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """A demo run's rows by the law of the controller each robot ran first."""
-    from zentrack.analysis.style import law_of
-
     out: dict[str, dict[str, Any]] = {}
     for r in run["rows"]:
         first = str(r.get("controller", "")).split(">")[0]
@@ -806,9 +808,6 @@ def _what_ran(runs: Sequence[Mapping[str, Any]], notes: Sequence[str]) -> list[B
 
 def _demo_table(runs: Sequence[Mapping[str, Any]]) -> list[Block]:
     """The comparison: one table, a row per path and controller."""
-    from zentrack.analysis.style import run_label
-    from zentrack.analysis.table import cell
-
     head = ["path", "controller", *DEMO_COLUMNS]
     cells = []
     for run in runs:
@@ -830,8 +829,6 @@ def _demo_table(runs: Sequence[Mapping[str, Any]]) -> list[Block]:
 
 def _demo_verdicts(runs: Sequence[Mapping[str, Any]]) -> list[Block]:
     """The verdicts on the paper's claims, one column per path."""
-    from zentrack.analysis.style import run_label
-
     by = [_law_rows(run) for run in runs]
     vhead = ["claim", *(str(run.get("shape", run["name"])) for run in runs)]
     vrows = [
@@ -865,8 +862,6 @@ def _demo_verdicts(runs: Sequence[Mapping[str, Any]]) -> list[Block]:
 
 def _no_divergence(runs: Sequence[Mapping[str, Any]], by: Sequence[dict[str, Any]]) -> list[str]:
     """Per path, whether each law's ρ stayed at or below its start value ρ(0)."""
-    from zentrack.analysis.table import cell
-
     stays = []
     for b, run in zip(by, runs, strict=True):
         run_rho0 = run.get("rho0") or {}
@@ -903,7 +898,6 @@ def _demo_provenance(runs: Sequence[Mapping[str, Any]], command: Sequence[str] |
     """Where the demo and each of its runs came from."""
     import shlex
 
-    from zentrack import __version__
 
     prov = [f"**demo**: `{shlex.join(map(str, command)) if command else '– (a library call)'}`", f"**zentrack**: {__version__}"]
     for run in runs:

@@ -165,6 +165,7 @@ def _num(v: Any) -> str:
 
 def _defaults(law: str) -> dict[str, Any]:
     """The default of every parameter of a known law (its dataclass's), {} for an unknown."""
+    # imported here, not at the top: numpy only when this runs
     from zentrack.control.laws import laws
 
     lw = laws().get(law)

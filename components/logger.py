@@ -38,7 +38,15 @@ from typing import Annotated, Any
 
 import msgspec
 
-from zentrack.components.common import SessionConfig, session_config
+from zentrack.components.common import (
+    Rejections,
+    SessionConfig,
+    StopSignal,
+    add_common_args,
+    print_summary,
+    session_config,
+    setup_logging,
+)
 from zentrack.components.kinds import (
     ComponentKind,
     add_config_json,
@@ -104,8 +112,6 @@ class Recorder:
     Event only when the buffer goes from empty to non-empty."""
 
     def __init__(self, log: McapLog, queue_size: int, write_delay: float, logger: Any) -> None:
-        from zentrack.components.common import Rejections
-
         self.log = log
         self.buf: collections.deque[tuple[int, str, bytes]] = collections.deque()
         self.queue_size = queue_size
@@ -415,8 +421,6 @@ def _d(name: str) -> Any:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from zentrack.components.common import add_common_args
-
     ap = Parser(
         prog="zentrack logger",
         description="Record every sample under <prefix>/** into an MCAP file (a full buffer "
@@ -656,7 +660,6 @@ class LoggerNode(Node):
         if self.finished:
             return
         self.finished = True
-        from zentrack.components.common import print_summary
 
         rec, log = self.rec, self.log
         rec.stop()
@@ -704,8 +707,6 @@ def main(argv: list[str] | None = None) -> int:
 def run(cfg: LoggerConfig, argv: list[str] | None = None) -> int:
     """The logger of ``cfg`` (``argv``: the command line recorded in the metadata; None: the
     process')."""
-    from zentrack.components.common import StopSignal, setup_logging
-
     _fix_mmap_threshold()
     prefix = cfg.session.prefix
     log = setup_logging(cfg.session.log_level, f"logger/{cfg.name}")

@@ -58,7 +58,7 @@ from zentrack.components.common import (
     zenoh_config,
 )
 from zentrack.components.liverun import add_live_args, open_live, resolve_run
-from zentrack.components.node import Counts, robot_names
+from zentrack.components.node import Counts, load_scenario_arg, robot_names
 from zentrack.components.router import READY_TAG
 from zentrack.components.view_core import (
     BASE,
@@ -76,6 +76,7 @@ from zentrack.components.view_core import (
     step,
     wanted,
 )
+from zentrack.components.view_layout import layout_json
 from zentrack.messages.wire import (
     TOPIC_TYPES,
     WireError,
@@ -231,7 +232,10 @@ def body_of(robot: Any) -> Body:
     generic diff-drive base (``view_core.DEFAULT_BODY``).  ``ValueError`` for bad options."""
     if getattr(robot, "backend", "sim") != "mujoco":
         return DEFAULT_BODY
+    # imported here, not at the top: numpy only when this runs
     from zentrack.config.backends import backends
+
+    # imported here, not at the top: mujoco, numpy only when this runs
     from zentrack.physics.dimensions import dimensions
 
     opts = backends()["mujoco"].options(robot.backend_options)
@@ -445,8 +449,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.write_layout:
-        from zentrack.components.view_layout import layout_json
-
         with open(args.write_layout, "w", encoding="utf-8") as f:
             f.write(layout_json())
         return 0
@@ -464,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
         scenario = Path(args.run) / "scenario.json"
     robot_bodies: dict[str, Body] = {}
     if scenario is not None:
-        from zentrack.components.node import load_scenario_arg
+        # imported here, not at the top: numpy only when this runs
         from zentrack.config.scenario import ScenarioError
 
         try:

@@ -22,6 +22,8 @@ import select
 import signal
 import sys
 
+from zentrack import __version__
+from zentrack.control.registry import PluginError
 from zentrack.options import fail
 
 #: subcommand -> (module, one-line help)
@@ -77,8 +79,6 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.control.registry import PluginError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         rc = dispatch(argv)
@@ -113,8 +113,6 @@ def dispatch(argv: list[str]) -> int:
         print(usage())
         return 0
     if argv[0] == "--version":
-        from zentrack import __version__
-
         print(f"zentrack {__version__}")
         return 0
     cmd, rest = argv[0], argv[1:]

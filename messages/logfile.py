@@ -34,6 +34,7 @@ from typing import IO, Any, Union
 import msgpack
 import msgspec
 
+from zentrack import __version__
 from zentrack.messages.mcapwriter import MESSAGE_HEAD, OP_MESSAGE, ChunkedMcap
 from zentrack.messages.wire import (
     DEFAULT_PREFIX,
@@ -552,8 +553,6 @@ class McapLog:
 
 def _version() -> str:
     try:
-        from zentrack import __version__
-
         return __version__
     except Exception:  # pragma: no cover
         return "unknown"

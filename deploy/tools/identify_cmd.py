@@ -35,6 +35,7 @@ from zentrack.analysis.identify import (
     series,
 )
 from zentrack.analysis.log import NotALog, RunLog, read_log
+from zentrack.analysis.plots import plot_identify, save
 from zentrack.analysis.replay import ReplayError
 from zentrack.analysis.report import command_out, jsonable
 from zentrack.analysis.table import left_of, sig, text
@@ -108,8 +109,6 @@ def summary(ident: Identification) -> str:
 def fit_figure(log: RunLog, ident: Identification, stem: Path) -> list[Path]:
     """The identified plant's velocities under the logged commands against the measured ones,
     and the residuals (``stem``.png, .svg)."""
-    from zentrack.analysis.plots import plot_identify, save
-
     _, s = series(log, ident.robot)
     resp = response(s, ident.plant())
     rms = {k: float(np.sqrt(np.nanmean((resp[f"y_{k}"] - resp[f"m_{k}"]) ** 2))) for k in "vw"}

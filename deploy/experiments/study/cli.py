@@ -33,6 +33,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from zentrack.analysis.align import to_result
+from zentrack.analysis.log import read_log
 from zentrack.deploy import HERE, shipped
 from zentrack.deploy.experiments import sweep as sweepmod
 from zentrack.deploy.experiments.study.fair import (
@@ -174,9 +176,6 @@ def load_sweeps(folder: Path) -> dict[str, Sweep]:
 
 def read_results(sweeps: dict[str, Sweep]) -> dict[tuple[str, str, str], Any]:
     """The results of the runs whose logs the page reads (each log read once)."""
-    from zentrack.analysis.align import to_result
-    from zentrack.analysis.log import read_log
-
     logs: dict[Path, Any] = {}
     results: dict[tuple[str, str, str], Any] = {}
     for name, row in log_rows(sweeps["paper"], sweeps["translation"]):

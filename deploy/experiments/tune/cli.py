@@ -9,6 +9,9 @@ from pathlib import Path
 
 from zentrack.analysis.report import command_out
 from zentrack.config.scenario import add_set_flag
+from zentrack.deploy.experiments.sweep.engine import open_client
+from zentrack.deploy.experiments.sweep.spec import SweepError
+from zentrack.deploy.experiments.tune.search import run_tune, write_figures, write_outputs
 from zentrack.deploy.experiments.tune.spec import TuneError, load_tune
 from zentrack.options import Parser, add_out, add_quiet, add_workers, examples, fail
 
@@ -56,9 +59,6 @@ def main(argv: list[str] | None = None) -> int:
         td, _ = load_tune(args.tune, args.overrides)
     except TuneError as e:
         fail(PROG, str(e))
-    from zentrack.deploy.experiments.sweep.engine import open_client
-    from zentrack.deploy.experiments.sweep.spec import SweepError
-    from zentrack.deploy.experiments.tune.search import run_tune, write_figures, write_outputs
 
     out = Path(args.out) if args.out else command_out("tune", td.name)
 
