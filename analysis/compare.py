@@ -21,9 +21,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from zentrack.analysis import style
+from zentrack.analysis.log import NotALog, read_log
 from zentrack.analysis.metrics import EXTRA_METRIC_NAMES, LOG_COUNT_NAMES, METRIC_NAMES
+from zentrack.analysis.plots import plot_compare_paths, plot_compare_rho, save
 from zentrack.analysis.report import command_out, jsonable, run_rows
-from zentrack.options import Parser
+from zentrack.analysis.table import cell, left_of, text
+from zentrack.options import Parser, add_json, add_out, examples, existing, fail
 
 DEFAULT_METRICS = (
     *METRIC_NAMES,
@@ -60,8 +64,6 @@ class Run:
 
 
 def read_runs(paths: list[str | Path]) -> list[Run]:
-    from zentrack.analysis.log import read_log
-
     taken: set[str] = set()
     runs = []
     for p in paths:
@@ -118,35 +120,20 @@ def _known(v: Any) -> bool:
     return isinstance(v, int | float) and not (isinstance(v, float) and math.isnan(v))
 
 
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else f"{v:.6g}"
-    return str(v)
+def _cell(v: Any) -> str:
+    """A compare cell: 6 significant digits (a difference of two close runs shows), an empty
+    value (None, NaN) as :data:`~zentrack.analysis.table.EMPTY`."""
+    return f"{v:.6g}" if isinstance(v, float) and not math.isnan(v) else cell(v)
 
 
 def format_compare(rows: list[dict[str, Any]]) -> str:
+    """The rows as a plain-text table (``analysis/table.py``): robot and metric left, the
+    runs and differences right, an empty line between robots."""
     if not rows:
         return "(no robots)"
-    cols = list(rows[0])
-    for r in rows:
-        cols += [c for c in r if c not in cols]
-    cells = [[_fmt(r.get(c)) for c in cols] for r in rows]
-    widths = [max(len(c), *(len(x[i]) for x in cells)) for i, c in enumerate(cols)]
-    lines = ["  ".join(c.ljust(widths[i]) for i, c in enumerate(cols))]
-    lines.append("  ".join("-" * w for w in widths))
-    prev = None
-    for r, row in zip(rows, cells, strict=True):
-        if prev is not None and r["robot"] != prev:
-            lines.append("")
-        prev = r["robot"]
-        lines.append(
-            "  ".join(
-                x.ljust(widths[i]) if i < 2 else x.rjust(widths[i]) for i, x in enumerate(row)
-            )
-        )
-    return "\n".join(lines)
+    cols = list(dict.fromkeys(c for r in rows for c in r))
+    gaps = {i for i in range(1, len(rows)) if rows[i]["robot"] != rows[i - 1]["robot"]}
+    return text(cols, [[_cell(r.get(c)) for c in cols] for r in rows], left_of(2), breaks=gaps)
 
 
 def write_figures(runs: list[Run], out: Path) -> list[Path]:
@@ -154,9 +141,6 @@ def write_figures(runs: list[Run], out: Path) -> list[Path]:
     paths, the reference on top) in ``out``, PNG and SVG; a curve's colour is its law's, its
     line style the run's rank among the runs of that law, its legend the run and the
     controller with its parameters (analysis/style.py)."""
-    from zentrack.analysis import style
-    from zentrack.analysis.plots import plot_compare_paths, plot_compare_rho, save
-
     series = [(r.label, r.results) for r in runs]
     labels: dict[tuple[str, str], str] = {}
     styles: dict[tuple[str, str], dict[str, Any]] = {}
@@ -177,16 +161,31 @@ def write_figures(runs: list[Run], out: Path) -> list[Path]:
     ]
 
 
+PROG = "zentrack compare"
+DESCRIPTION = """\
+The metrics of several runs side by side, per robot (matched by name), with
+each run's difference to the first; figures of the error norm and the paths
+of every run overlaid.  Each run is a log file or a run folder.
+Details: docs/logging.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack compare", description=__doc__.split("\n\n")[0])
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack compare runs/a/run.mcap runs/b/run.mcap",
+            "zentrack compare runs/a runs/b --metrics iae,rms --no-figures --json",
+        ),
+    )
     ap.add_argument(
         "logs", nargs="+", help="two or more zentrack MCAP logs (a file or a run folder each)"
     )
-    ap.add_argument("--json", action="store_true", help="print the rows as a JSON list")
-    ap.add_argument(
-        "--out",
-        metavar="DIR",
-        help="figures folder: compare_rho, compare_paths (.png, .svg) "
+    add_json(ap, "the rows (a list)")
+    add_out(
+        ap,
+        "DIR",
+        "figures folder: compare_rho, compare_paths (.png, .svg) "
         "(default runs/compare-<YYYYmmdd-HHMMSS>/)",
     )
     ap.add_argument("--no-figures", action="store_true", help="print the table only")
@@ -198,26 +197,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     if len(args.logs) < 2:
-        print("zentrack compare: give at least two logs", file=sys.stderr)
-        return 2
+        fail(PROG, "give at least two logs")
     known = {*METRIC_NAMES, *EXTRA_METRIC_NAMES, *LOG_COUNT_NAMES}
     metrics = tuple(m.strip() for m in args.metrics.split(",") if m.strip())
     bad = [m for m in metrics if m not in known]
     if bad:
-        print(f"zentrack compare: unknown metric(s) {bad}", file=sys.stderr)
-        return 2
+        fail(PROG, f"unknown metric(s) {bad}")
     for p in args.logs:
-        if not Path(p).exists():
-            print(f"zentrack compare: no such file or folder {p}", file=sys.stderr)
-            return 2
-    from zentrack.analysis.log import NotALog
+        existing(PROG, p)
 
     try:
         runs = read_runs(args.logs)
         rows = rows_of(runs, metrics)
     except NotALog as e:
-        print(f"zentrack compare: {e}", file=sys.stderr)
-        return 2
+        fail(PROG, str(e))
     except Exception as e:
         print(f"zentrack compare: {type(e).__name__}: {e}", file=sys.stderr)
         return 1

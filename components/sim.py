@@ -37,7 +37,6 @@ each with its own keys, token, Events and summary line, as if alone.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 from zentrack.components.robot_process import (
@@ -61,8 +60,12 @@ from zentrack.options import Parser
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(
         prog="zentrack sim",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The simulated robot: integrates the plant; its safety layer decides each "
+        "tick\nwhich command reaches the actuator (the selected controller's, limited, with "
+        "a\ndeadman).  Publishes Pose, Applied and Events.  Started by zentrack launch.\n"
+        "Details: docs/runtime.md, docs/control.md.",
+        epilog="examples:\n  zentrack sim --scenario deploy/hotswap.toml --robot r1 "
+        "--timing lockstep -e tcp/127.0.0.1:7447",
     )
     add_robot_args(ap, several=True)
     return main_of(ap, argv, "sim")

@@ -50,6 +50,19 @@ def robot_config(s: ProcessSpec) -> RobotProcessConfig:
     return decode_config(s.argv[s.argv.index("--config-json") + 1])
 
 
+def config_of(spec: ProcessSpec) -> dict:
+    """A launched component's config: the one ``--config-json JSON`` argument after its kind."""
+    assert spec.argv[1] == "--config-json" and len(spec.argv) == 3, spec.argv
+    return json.loads(spec.argv[2])
+
+
+def served(spec: ProcessSpec) -> list[str]:
+    """The robots a local spec's process serves, from its command line (its config)."""
+    if spec.kind in ("trajectory", "controller"):
+        return [r["robot"] for r in config_of(spec)["robots"]]
+    return list(robot_config(spec).robots)
+
+
 def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
     """What every plan must hold: the router first; one logger, on the logger's host; per robot
     one trajectory, every controller and one robot process, with the wire's keys; a remote
@@ -70,11 +83,11 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
             assert s.argv[0] == s.kind, s.label
             if s.kind in ROBOT_KINDS:  # one argument: the robot process's whole config
                 cfg = robot_config(s)
-                assert cfg.robots == s.robots and cfg.component == s.kind, s.label
+                assert cfg.component == s.kind, s.label
                 assert s.argv[1:] == ((s.kind != "sim") * (cfg.backend,) + (
                     "--config-json", config_json(cfg))), s.label  # fmt: skip
-            elif s.kind not in ("router", "logger", "view"):
-                assert s.argv[s.argv.index("--robot") + 1] == ",".join(s.robots), s.label
+            if s.kind not in ("router", "logger", "view"):
+                assert served(s) == list(s.robots), s.label
     for r in sc.robots:
         k = Keys(r.name, p)
         serving = [s for s in specs if r.name in s.robots]
@@ -101,8 +114,9 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
             if s.start_at is None and not robot.remote:  # the robot waits for it
                 assert s.tokens[j] in robot_config(robot).wait_for
             if not s.remote:
-                assert s.argv[s.argv.index("--controller-name") + 1] == c.name
-                assert s.argv[s.argv.index("--law") + 1] == c.law
+                cfg = config_of(s)
+                assert cfg["name"] == c.name
+                assert cfg["robots"][j]["law"] == c.law
 
 
 @pytest.mark.parametrize("name", ["paper_circle", "hotswap"])

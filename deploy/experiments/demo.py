@@ -22,7 +22,9 @@ from zentrack.config.scenario import ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy import shipped
 from zentrack.deploy.launch import cli as launch_cmd
 from zentrack.deploy.launch.runfiles import previous_run
-from zentrack.options import Parser
+from zentrack.options import Parser, add_out, examples, fail
+
+PROG = "zentrack demo"
 
 SCENARIOS = ("paper_circle", "paper_lemniscate", "paper_lissajous")
 
@@ -124,24 +126,21 @@ def _print_runs(runs: list[dict[str, Any]]) -> None:
             print(f"  {'':18s} {'':10s} {'':7s}  report: {run['report'] / 'report.md'}")
 
 
-def _print_metrics(runs: list[dict[str, Any]], columns: list[str]) -> None:
-    """Every run's metrics rows, one table (nothing when no run was analysed)."""
-    metrics = [r for run in runs for r in run["rows"]]
-    if metrics:
-        from zentrack.analysis.metrics import format_table
-
-        cols = ["robot", "controller", "trajectory", *(c for c in columns if c != "max")]
-        print("\n" + format_table(metrics, [c for c in cols if c in metrics[0]]))
+DESCRIPTION = """\
+The paper comparison end to end, as separate processes: paper_circle,
+paper_lemniscate and paper_lissajous through the launcher in lockstep (one
+Zenoh router, every component its own process, MCAP logs), each for one whole
+period of its path, then each run's report and the demo's page (report.md,
+report.html).  Details: README.md (quick start)."""
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack demo", description=__doc__)
-    ap.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="demo folder (default runs/demo-<YYYYmmdd-HHMMSS>/)",
+    ap = Parser(
+        prog=PROG,
+        description=DESCRIPTION,
+        epilog=examples("zentrack demo", "zentrack demo --set duration=25 --out runs/demo --force"),
     )
+    add_out(ap, "DIR", "demo folder (default runs/demo-<YYYYmmdd-HHMMSS>/)")
     add_set_flag(ap, "a field of every scenario", "duration=10")
     ap.add_argument("--verbose", action="store_true", help="every process's output on stdout")
     ap.add_argument(
@@ -154,17 +153,15 @@ def main(argv: list[str] | None = None) -> int:
         try:
             load_scenario(scenario_path(name), [*args.overrides, "timing=lockstep"])
         except ScenarioError as e:
-            print(f"zentrack demo: {e}", file=sys.stderr)
-            return 2
+            fail(PROG, str(e))
     out = Path(args.out or f"runs/demo-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
     earlier = [name for name in SCENARIOS if previous_run(out / name)]
     if earlier and not args.force:  # said once, before any run (launch would refuse each)
-        print(
-            f"zentrack demo: --out {out}: holds an earlier demo's runs ({', '.join(earlier)}); "
+        fail(
+            PROG,
+            f"--out {out}: holds an earlier demo's runs ({', '.join(earlier)}); "
             "give --force to replace them, or another --out",
-            file=sys.stderr,
         )
-        return 2
     out.mkdir(parents=True, exist_ok=True)
     report = _analysis()
     command = ["zentrack", "demo", *(sys.argv[1:] if argv is None else argv)]
@@ -201,7 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         page = _comparison_page(report, out, runs, command)
     _print_runs(runs)
     if report is not None:
-        _print_metrics(runs, report.DEMO_COLUMNS)
+        table = report.demo_text(runs)
+        if table:
+            print("\n" + table)
     if page:
         print(f"\nthe comparison, one page: {page[0]} and {page[1]} (figures embedded)")
     if report is None:

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
-import sys
 from typing import Any
 
-from zentrack.analysis.metrics import format_table, tracking_metrics
+from zentrack.analysis.metrics import TABLE_COLUMNS, format_table, tracking_metrics
+from zentrack.analysis.style import Controllers, gain_heads, row_laws
 from zentrack.config.backends import stepping
 from zentrack.config.scenario import (
     RobotScenario,
@@ -16,25 +16,10 @@ from zentrack.config.scenario import (
     load_scenario,
 )
 from zentrack.control.simulate import SimResult, simulate_robot
-from zentrack.options import Parser
+from zentrack.options import Parser, add_json, examples, fail
 
-COLUMNS = [
-    "robot",
-    "controller",
-    "trajectory",
-    "iae",
-    "ise",
-    "itae",
-    "rms",
-    "max",
-    "final",
-    "tv_v",
-    "tv_w",
-    "sat_v",
-    "sat_w",
-    "kx",
-    "ky",
-]
+#: the table's columns (``zentrack analyze``'s, from the metric registry)
+COLUMNS = TABLE_COLUMNS
 
 
 def simulate_scenario(sc: Scenario) -> list[SimResult]:
@@ -84,21 +69,39 @@ def result_metrics(res: SimResult) -> dict[str, Any]:
     }
 
 
+def _gain_heads(sc: Scenario, rows: list[dict[str, Any]]) -> dict[str, str]:
+    """The gain columns' heads: the names the rows' laws give their gains (FL: k1=k3, k2)."""
+    laws: Controllers = {r.name: {c.name: (c.law, {}) for c in r.controllers} for r in sc.robots}
+    return gain_heads(row_laws(rows, laws))
+
+
+DESCRIPTION = """\
+Run a scenario in process (no Zenoh, no processes: the robots stepped in
+lockstep) and print each robot's tracking metrics.  What a launch in lockstep
+gives, bit for bit.  Scenario fields: docs/runtime.md."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = Parser(prog="zentrack simulate", description=__doc__)
+    ap = Parser(
+        prog="zentrack simulate",
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack simulate deploy/paper_circle.toml",
+            "zentrack simulate deploy/hotswap.toml --set duration=10 --json",
+        ),
+    )
     ap.add_argument("scenario", help="scenario TOML file (e.g. deploy/paper_circle.toml)")
     add_set_flag(ap, "a scenario field", "duration=10 or robots.0.trajectory.period=30")
-    ap.add_argument("--json", action="store_true", help="print the metrics as a JSON list")
+    add_json(ap, "the metrics (a list)")
     args = ap.parse_args(argv)
     try:
         sc = load_scenario(args.scenario, args.overrides)
     except ScenarioError as e:
-        print(f"zentrack simulate: {e}", file=sys.stderr)
-        return 2
+        fail("zentrack simulate", str(e))
     rows = [result_metrics(r) for r in simulate_scenario(sc)]
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
         print(f"scenario {sc.name}: {sc.duration:g} s, T = {sc.T:g} s, in process\n")
-        print(format_table(rows, COLUMNS))
+        print(format_table(rows, COLUMNS, _gain_heads(sc, rows)))
     return 0

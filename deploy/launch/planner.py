@@ -28,7 +28,11 @@ from typing import Any, Literal
 import msgspec
 
 from zentrack.components.common import SessionConfig
+from zentrack.components.controller import controller_config
+from zentrack.components.kinds import config_argv, kinds
+from zentrack.components.logger import LoggerConfig
 from zentrack.components.robot_process import RobotProcessConfig, config_json
+from zentrack.components.trajectory import trajectory_config
 from zentrack.config.backends import backends
 from zentrack.config.scenario import RobotScenario, Scenario, home, router_connect
 from zentrack.deploy.launch.operator import LAUNCHER_NAME, LOGGER_NAME
@@ -64,7 +68,8 @@ class ProcessSpec:
 
 @dataclass(frozen=True)
 class RunContext:
-    """Where the planned processes meet: the run folder (``scenario.json`` every child reads),
+    """Where the planned processes meet: the run folder (``scenario.json`` the robot processes
+    and the view read; the trajectory, controller and logger get ``--config-json``),
     the local router's client endpoint, the children's log level, the ``--secure`` plan (its
     client config paths; None: not secure) and the live view (``--view PORT``; None: none).
     ``zentrack launch --plan`` plans with the defaults: placeholders for what is chosen when the
@@ -130,21 +135,11 @@ class _Planner:
              "--log-level", self.ctx.log_level]  # fmt: skip
         return (["--robot", robot] if robot else []) + a
 
-    def auth_path(self, role: str, robot: str | None = None, name: str | None = None) -> str | None:
+    def auth(self, role: str, robot: str | None = None, name: str | None = None) -> list[str]:
         """``--secure``: the identity's client config (a file path; the password is inside)."""
         if self.ctx.security is None:
-            return None
-        return str(self.ctx.security.client_config_path(role, robot, name))
-
-    def auth(self, role: str, robot: str | None = None, name: str | None = None) -> list[str]:
-        path = self.auth_path(role, robot, name)
-        return [] if path is None else ["--zenoh-config", path]
-
-    def session(self, zenoh_config: str | None) -> SessionConfig:
-        """A config-taking child's session: what :meth:`common`'s flags say."""
-        c = self.ctx
-        return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
-                             zenoh_config=zenoh_config, log_level=c.log_level)  # fmt: skip
+            return []
+        return ["--zenoh-config", str(self.ctx.security.client_config_path(role, robot, name))]
 
     def add(self, where: str, kind: str, label: str, argv: list[str], **kw: Any) -> ProcessSpec:
         """A spec placed on the scenario host ``where`` ("" : the default one)."""
@@ -167,49 +162,61 @@ class _Planner:
             argv += ["--zenoh-config", str(c.security.router_config_path)]
         self.specs.append(ProcessSpec("router", "router", tuple(argv), self.host or None))
 
+    def session(self, role: str, robot: str | None = None, name: str | None = None) -> SessionConfig:
+        """A child's session: a client of the local router (``--secure``: its identity's
+        client config)."""
+        c = self.ctx
+        zc = None if c.security is None else str(c.security.client_config_path(role, robot, name))
+        return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
+                             zenoh_config=zc, log_level=c.log_level)  # fmt: skip
+
     def logger(self) -> ProcessSpec:
         rd, lg = self.ctx.run_dir, self.sc.logging
-        argv = ["logger", "--out", str(rd / "run.mcap"), "--metadata-json",
-                str(rd / "metadata.json"), *self.common(None, LOGGER_NAME), *self.auth("logger")]  # fmt: skip
-        if lg.split_size_mb is not None:  # [logging] roll-over bounds (none: one file)
-            argv += ["--split-size", repr(lg.split_size_mb)]
-        if lg.split_duration_s is not None:
-            argv += ["--split-duration", repr(lg.split_duration_s)]
+        cfg = LoggerConfig(
+            session=self.session("logger"), out=str(rd / "run.mcap"), name=LOGGER_NAME,
+            metadata_json=str(rd / "metadata.json"), split_size=lg.split_size_mb,
+            split_duration=lg.split_duration_s,  # [logging] roll-over bounds (none: one file)
+        )  # fmt: skip
         token = run_alive(self.prefix, "logger", LOGGER_NAME)
-        return self.add(self.sc.logger_host, "logger", LOGGER_NAME, argv, tokens=(token,),
-                        restart=True)  # fmt: skip
+        return self.add(self.sc.logger_host, "logger", LOGGER_NAME, config_argv("logger", cfg),
+                        tokens=(token,), restart=True)  # fmt: skip
 
     def view(self) -> None:
         """``zentrack view`` on this host (a client of its router: across hosts it sees every
         host's keys through the routers).  No token: it is ready once it printed its
         ``ZENTRACK_READY`` line, and the logger's drain never waits for it."""
         c = self.ctx
-        argv = ["view", "--host", c.view_host, "--port", str(c.view), "--scenario", self.scen,
+        argv = ["view", "--bind", c.view_host, "--ws-port", str(c.view), "--scenario", self.scen,
                 *self.common(None, "view"), *self.auth("view")]  # fmt: skip
         self.specs.append(ProcessSpec("view", "view", tuple(argv), self.host or None))
 
     def trajectory(self, rs: list[RobotScenario], where: str, restart: bool) -> ProcessSpec:
         keys = [Keys(r.name, self.prefix) for r in rs]
-        argv = ["trajectory", "--scenario", self.scen,
-                *self.common(",".join(r.name for r in rs), rs[0].name),
-                *self.auth("trajectory", rs[0].name)]  # fmt: skip
+        names = [r.name for r in rs]
+        cfg = trajectory_config(self.session("trajectory", names[0]), self.sc, names, names,
+                                self.sc.timing)  # fmt: skip
         return self.add(
-            where, "trajectory", f"{_label(rs)}/trajectory", argv,
-            robots=tuple(r.name for r in rs),
+            where, "trajectory", f"{_label(rs)}/trajectory", config_argv("trajectory", cfg),
+            robots=tuple(names),
             tokens=tuple(k.alive("trajectory", r.name) for k, r in zip(keys, rs, strict=True)),
             inputs=tuple((k.pose,) for k in keys), outputs=tuple(k.reference for k in keys),
             restart=restart,
         )  # fmt: skip
+
+    def component(self, where: str, kind: str, label: str, config: Any, **kw: Any) -> ProcessSpec:
+        """A spec of a component kind run from its config (``where``: a scenario host, "": the
+        default one): what a kind's planner entry returns (components/kinds.ComponentKind)."""
+        return self.add(where, kind, label, config_argv(kind, config), **kw)
 
     def controller(
         self, robots: list[str], name: str, law: str, where: str, restart: bool,
         start_at: float | None = None,
     ) -> ProcessSpec:  # fmt: skip
         keys = [Keys(r, self.prefix) for r in robots]
-        argv = ["controller", "--scenario", self.scen, "--controller-name", name, "--law", law,
-                *self.common(",".join(robots), name), *self.auth("controller", robots[0], name)]  # fmt: skip
+        cfg = controller_config(self.session("controller", robots[0], name), self.sc, robots,
+                                name, law, self.sc.timing)  # fmt: skip
         return self.add(
-            where, "controller", f"{_label_names(robots)}/{name}", argv,
+            where, "controller", f"{_label_names(robots)}/{name}", config_argv("controller", cfg),
             robots=tuple(robots), tokens=tuple(k.alive_controller(name) for k in keys),
             inputs=tuple((k.pose, k.reference) for k in keys),
             outputs=tuple(k.cmd(name) for k in keys), restart=restart, start_at=start_at,
@@ -225,7 +232,7 @@ class _Planner:
         # lockstep: the pre-stamped switches it waits for (see operator.arm_schedule)
         lockstep = self.sc.timing == "lockstep"
         cfg = RobotProcessConfig(
-            session=self.session(self.auth_path("robot", r.name)),
+            session=self.session("robot", r.name),
             robots=tuple(names),
             component=kind,
             backend=None if kind == "sim" else r.backend,
@@ -271,7 +278,9 @@ class _Planner:
 def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:
     """Every process of ``sc`` that host ``host`` ("" on a one-host run) starts or waits for,
     in start order: the router, the logger, the view (``ctx.view``), then per robot group its
-    trajectory and controller processes and its robot process."""
+    trajectory and controller processes and its robot process, then those of the component
+    kinds with a planner entry (components/kinds.py: a plugin's, e.g. docs/extending.md's
+    heartbeat)."""
     p = _Planner(sc, host, ctx or RunContext())
     p.router()
     logger = p.logger()
@@ -279,6 +288,9 @@ def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[Pr
         p.view()
     for group in robot_groups(sc):
         p.group(group, logger)
+    for kind in kinds().values():  # the kinds that plan themselves (a plugin's)
+        if kind.plan is not None:
+            kind.plan(sc, p)  # each spec through p.component
     return p.specs
 
 

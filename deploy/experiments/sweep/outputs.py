@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack import __version__
+from zentrack.analysis.metrics import SHORT_METRIC_NAMES
 from zentrack.analysis.plots import plot_sweep, save
 from zentrack.analysis.report import jsonable
 from zentrack.analysis.table import cell, left_in, left_of, markdown
@@ -42,7 +43,7 @@ MD_COLUMNS = (
     "plant",
     "seed",
     "status",
-    *(m for m in METRICS if m not in ("ise", "itae")),
+    *SHORT_METRIC_NAMES,
     "inproc_dev",
     "note",
     "log",
