@@ -155,21 +155,20 @@ def add_robot_args(ap: argparse.ArgumentParser, several: bool = False) -> None:
         action="append",
         default=[],
         metavar="[ROBOT=]N",
-        help="before tick 0, also wait until N (pre-stamped) selects have arrived (for one "
-        "robot of several: ROBOT=N, repeatable)",
+        help="before tick 0, also wait for N pre-stamped selects (ROBOT=N: one robot's)",
     )
     ap.add_argument(
         "--wait-timeout",
         type=float,
         default=WAIT_TIMEOUT,
+        metavar="S",
         help="bound on the wait for --wait-for tokens (s)",
     )
     ap.add_argument(
         "--config-json",
         default=None,
         metavar="JSON",
-        help="the whole process config as one JSON object (what the launcher gives; no other "
-        "flag with it)",
+        help="the whole config as one JSON object (what the launcher gives)",
     )
 
 
@@ -500,16 +499,15 @@ class SimNode(RobotNode):
 
 
 def run(cfg: RobotProcessConfig, log: Any = None) -> int:
-    """The robot process: its robots and their backends (a bad one: logged, exit 2, before
-    any session opens), then its nodes on one session (:func:`serve_nodes`)."""
+    """The robot process: its robots and their backends (a bad one: its one-line error, exit
+    2, before any session opens), then its nodes on one session (:func:`serve_nodes`)."""
     label = cfg.robots[0] if len(cfg.robots) == 1 else ",".join(cfg.robots)
     log = setup_logging(cfg.session.log_level, f"{label}/{cfg.component}") if log is None else log
     try:
         robots = robots_of(cfg, log)
         makers = [robot_backend(r, cfg, log) for r in robots]
     except (ValueError, KeyError) as e:
-        log.error("%s", e)
-        return 2
+        fail(f"zentrack {cfg.component}" + (f" {cfg.backend}" if cfg.backend else ""), str(e))
 
     def make(session: zenoh.Session, stop: StopSignal) -> list[SimNode]:
         # one watch of the wait_for tokens for all the robots (see SimNode.waits)

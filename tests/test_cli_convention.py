@@ -293,8 +293,6 @@ SWEEP, TUNE = str(REPO / "deploy/sweeps/paper.toml"), str(REPO / "deploy/tunes/f
 #: only shrinks
 HAND_WRITTEN: dict[str, tuple[int, str]] = {
     "deploy/cli.py": (1, "zentrack alone: the usage, several lines by design, exit 2"),
-    "components/bridge.py": (4, "h25f (the robot process)"),
-    "components/sim.py": (1, "h25f (the robot process)"),
     "deploy/launch/cli.py": (2, "the launcher's owner"),
 }
 
