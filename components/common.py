@@ -28,7 +28,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal
 
 import msgspec
 import zenoh
@@ -38,8 +38,7 @@ from zentrack.options import add_connect
 
 SUMMARY_TAG = "ZENTRACK_SUMMARY"
 TIMING_MODES = ("lockstep", "realtime")
-LogLevel = Literal["DEBUG", "INFO", "WARNING", "ERROR"]
-LOG_LEVELS: tuple[str, ...] = get_args(LogLevel)
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 LOG_LEVEL = "INFO"
 #: how every session retries a link it lost (a client its router, a router another host's):
 #: at once, then after 0.05 s, 0.1 s, then every 0.2 s (Zenoh's default: 1 s doubling to 4 s,
@@ -164,7 +163,7 @@ class SessionConfig(
         bool, msgspec.Meta(description="multicast scouting (off: explicit endpoints)")
     ] = False
     log_level: Annotated[
-        LogLevel, msgspec.Meta(description="logging level: DEBUG, INFO, WARNING or ERROR")
+        str, msgspec.Meta(description="logging level: DEBUG, INFO, WARNING or ERROR")
     ] = LOG_LEVEL
 
 

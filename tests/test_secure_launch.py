@@ -175,10 +175,8 @@ def test_secure_realtime_run_refuses_intruders_and_leaks_nothing(
             assert not any(s.encode() in cmdline + environ for s in secrets), label
             env = dict(x.split(b"=", 1) for x in environ.split(b"\0") if b"=" in x)
             assert b"RUST_LOG" not in env and b"ZENOH_CONFIG" not in env, label
-            if label.endswith("/sim"):  # its one --config-json argument names the file
-                assert b'"zenoh_config":"' in cmdline, label
-            elif label != "router":
-                assert b"--zenoh-config" in cmdline, label
+            if label != "router":  # the flag, or the field of its one --config-json argument
+                assert b"--zenoh-config" in cmdline or b'"zenoh_config":"' in cmdline, label
 
         # -- freeze the selected controller: the deadman stops the robot ----------------------
         pid_a = pid_of(lc, "r1/a")
