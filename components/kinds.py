@@ -44,11 +44,31 @@ def default_of(cls: type, name: str) -> Any:
     raise KeyError(name)
 
 
+def encode_config(config: Any) -> str:
+    """A config as the one JSON argument a launched child gets (``--config-json``)."""
+    return msgspec.json.encode(config).decode()
+
+
+def parse_config(text: str, cls: type[C]) -> C:
+    """A config from its JSON, checked (ranges, unknown fields); ``ValueError`` naming the
+    field (``--config-json: config.T: must be > 0``)."""
+    try:
+        doc = msgspec.json.decode(text)
+    except msgspec.DecodeError as e:
+        raise ValueError(f"{CONFIG_FLAG}: not valid JSON: {e}") from None
+    if not isinstance(doc, dict):
+        raise ValueError(f"{CONFIG_FLAG}: expected a JSON object")
+    try:
+        return convert(doc, cls, at="config")
+    except (ConfigError, ValueError) as e:
+        raise ValueError(f"{CONFIG_FLAG}: {e}") from None
+
+
 def config_argv(kind: str, config: Any) -> list[str]:
     """A launched child's command line: ``KIND --config-json JSON`` for a built-in kind (its
     own ``zentrack`` command), ``node KIND --config-json JSON`` for a plugin's."""
     head = [kind] if kind in KINDS else ["node", kind]
-    return [*head, CONFIG_FLAG, msgspec.json.encode(config).decode()]
+    return [*head, CONFIG_FLAG, encode_config(config)]
 
 
 def add_config_json(ap: argparse.ArgumentParser) -> None:
@@ -60,18 +80,11 @@ def add_config_json(ap: argparse.ArgumentParser) -> None:
 
 
 def decode_config(prog: str, text: str, cls: type[C]) -> C:
-    """A config from its JSON, checked (ranges, unknown fields); a bad one is the one-line
-    error naming the field, exit 2."""
+    """:func:`parse_config`; a bad config is the one-line error naming the field, exit 2."""
     try:
-        doc = msgspec.json.decode(text)
-    except msgspec.DecodeError as e:
-        fail(prog, f"{CONFIG_FLAG}: not valid JSON: {e}")
-    if not isinstance(doc, dict):
-        fail(prog, f"{CONFIG_FLAG}: expected a JSON object")
-    try:
-        return convert(doc, cls, at="config")
-    except (ConfigError, ValueError) as e:
-        fail(prog, f"{CONFIG_FLAG}: {e}")
+        return parse_config(text, cls)
+    except ValueError as e:
+        fail(prog, str(e))
 
 
 def config_or_args(
@@ -153,5 +166,16 @@ def main(argv: list[str] | None = None) -> int:
     return kind.run(decode_config(f"zentrack node {kind.name}", args.config_json, kind.config))
 
 
-__all__ = ["CONFIG_FLAG", "KINDS", "ComponentKind", "add_config_json", "config_argv",
-           "config_or_args", "decode_config", "default_of", "kinds"]  # fmt: skip
+__all__ = [
+    "CONFIG_FLAG",
+    "KINDS",
+    "ComponentKind",
+    "add_config_json",
+    "config_argv",
+    "config_or_args",
+    "decode_config",
+    "default_of",
+    "encode_config",
+    "kinds",
+    "parse_config",
+]  # fmt: skip

@@ -39,6 +39,7 @@ from zentrack.components.common import (
     session_config,
     setup_logging,
 )
+from zentrack.components.kinds import add_config_json, encode_config, parse_config
 from zentrack.components.node import (
     LivenessWatch,
     RobotNode,
@@ -121,15 +122,12 @@ class RobotProcessConfig(
 
 def config_json(cfg: RobotProcessConfig) -> str:
     """The config as the one JSON argument a launched robot process gets (``--config-json``)."""
-    return msgspec.json.encode(cfg).decode()
+    return encode_config(cfg)
 
 
 def decode_config(text: str) -> RobotProcessConfig:
     """``--config-json``'s config; ``ValueError`` naming the field when it is not one."""
-    try:
-        return msgspec.json.decode(text, type=RobotProcessConfig)
-    except msgspec.DecodeError as e:  # ValidationError included: it names the path ($.…)
-        raise ValueError(f"--config-json: {e}") from None
+    return parse_config(text, RobotProcessConfig)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -164,12 +162,7 @@ def add_robot_args(ap: argparse.ArgumentParser, several: bool = False) -> None:
         metavar="S",
         help="bound on the wait for --wait-for tokens (s)",
     )
-    ap.add_argument(
-        "--config-json",
-        default=None,
-        metavar="JSON",
-        help="the whole config as one JSON object (what the launcher gives)",
-    )
+    add_config_json(ap)
 
 
 def expected_selects(values: list[str], robot: str) -> int:

@@ -181,6 +181,7 @@ def _explain(text: str, doc: Any, tp: Any) -> ConfigError:
         kind = _KINDS.get(m.group(1), m.group(1))
         return ConfigError(path, f"expected {kind} of {most} {m.group(3)}{got}")
     if what.startswith("Invalid enum value"):
+        t = t.type if isinstance(t, mi.Metadata) else t  # a described field
         lit = t.types if isinstance(t, mi.UnionType) else (t,)
         lit = tuple(x.type if isinstance(x, mi.Metadata) else x for x in lit)  # described
         values = [v for x in lit if isinstance(x, mi.LiteralType) for v in x.values]

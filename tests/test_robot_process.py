@@ -56,8 +56,8 @@ def test_every_field_is_described() -> None:
 @pytest.mark.parametrize(
     "argv, says",
     [
-        (["--config-json", "{}"], "`session`"),  # a required field missing: named
-        (["--config-json", '{"session": {}, "robots": ["a"], "timing": "fast"}'], "$.timing"),
+        (["--config-json", "{}"], "config.session: missing"),  # a required field missing: named
+        (["--config-json", '{"session": {}, "robots": ["a"], "timing": "fast"}'], "config.timing: one of ('lockstep', 'realtime')"),
         (["--config-json", '{"session": {}, "robots": ["a"]}', "--robot", "b"], "--robot"),
         (["--config-json", '{"session": {}, "robots": ["a"], "component": "bridge"}'], "bridge"),
         (["--expect-selects", "a=x"], "--expect-selects"),
