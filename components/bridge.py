@@ -41,6 +41,7 @@ import zenoh
 
 from zentrack.components.backend import Backend
 from zentrack.components.robot_process import add_robot_args, main_of
+from zentrack.components.ros2_node import RclpyLink
 from zentrack.components.tick_loop import Outputs, Robot
 from zentrack.config.backends import BUILTIN, backends
 from zentrack.config.bridge_options import (
@@ -257,8 +258,6 @@ def make_backend(
     def make(session: zenoh.Session, out: Outputs) -> Backend:
         be = RosRobot(r, out, opts, log)
         if opts.transport == "rclpy":
-            from zentrack.components.ros2_node import RclpyLink
-
             name = opts.node_name or f"zentrack_{r.name.replace('-', '_')}"
             be.link = RclpyLink(opts, name, be.on_odom, be.on_reject)
         else:

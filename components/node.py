@@ -29,7 +29,27 @@ from typing import Any, TypeVar
 
 import zenoh
 
-from zentrack.components.common import SessionConfig
+from zentrack.components.common import (
+    Rejections,
+    SeqPublisher,
+    SessionConfig,
+    StopSignal,
+    decode_or_reject,
+    open_session,
+    print_summary,
+    zenoh_config,
+)
+from zentrack.messages.wire import (
+    EVENT_DONE,
+    TOPIC_CMD,
+    TOPIC_STATE,
+    Event,
+    check_name,
+    event_source,
+    every_robot,
+    logger_sync_all,
+    robot_of,
+)
 
 __all__ = [
     "ByRobot",
@@ -49,8 +69,6 @@ __all__ = [
 def robot_names(text: str) -> list[str]:
     """``--robot r1`` or ``--robot r1,r2,r3`` (a process serving several robots, each with its
     own keys, token and summary): the names, checked, in order, without repeats."""
-    from zentrack.messages.wire import check_name
-
     names = [check_name(n.strip(), "robot name") for n in text.split(",")]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
@@ -62,6 +80,7 @@ def add_scenario_args(ap: Any) -> None:
     ap.add_argument(
         "--scenario", default=None, metavar="FILE", help="scenario file (.toml, or .json)"
     )
+    # imported here, not at the top: numpy only when this runs
     from zentrack.config.scenario import add_set_flag
 
     add_set_flag(ap, "a scenario field", "duration=10")
@@ -84,6 +103,7 @@ def load_scenario_arg(path: str | Path, overrides: Iterable[str] = ()) -> Any:
 
 @functools.lru_cache(maxsize=8)
 def _load_scenario(path: str, overrides: tuple[str, ...], stamp: tuple[int, int]) -> Any:
+    # imported here, not at the top: numpy only when this runs
     from zentrack.config.scenario import ScenarioError, load_scenario
 
     p = Path(path)
@@ -214,8 +234,6 @@ class ByRobot:
         key_expr: str,
         handlers: Mapping[str, Callable[[Any], None]],
     ) -> None:
-        from zentrack.messages.wire import robot_of
-
         self._robot_of = robot_of
         self.prefix = prefix
         self.handlers = dict(handlers)
@@ -320,8 +338,6 @@ class RobotNode(Node):
     syncs_loggers = True
 
     def __init__(self, session: zenoh.Session, keys: Any, name: str, stop: Any, log: Any) -> None:
-        from zentrack.components.common import Rejections, SeqPublisher
-
         super().__init__(name, stop, log)
         self.keys = keys
         self.robot: str = keys.robot
@@ -358,8 +374,6 @@ class RobotNode(Node):
         """What a callback does first: count the sample, skip it while stopping (a backlog is
         not answered: the session is closing), decode it strictly (malformed: dropped and
         counted).  The message, or None."""
-        from zentrack.components.common import decode_or_reject
-
         self.received.add(str(sample.key_expr))
         if self.stop.is_set():
             return None
@@ -367,8 +381,6 @@ class RobotNode(Node):
 
     def put_event(self, stamp: float, kind: str, detail: str) -> None:
         """An Event of this node on its robot's ``event`` key."""
-        from zentrack.messages.wire import Event, event_source
-
         self.ev_pub.put(
             Event(
                 stamp=stamp,
@@ -380,14 +392,10 @@ class RobotNode(Node):
         )
 
     def last_words(self) -> None:
-        from zentrack.messages.wire import EVENT_DONE
-
         with self.lock:  # the very last message: the logger's drain waits for it
             self.put_event(self.last_stamp, EVENT_DONE, self.done_detail())
 
     def summary(self) -> None:
-        from zentrack.components.common import print_summary
-
         print_summary(
             self.component,
             self.name,
@@ -402,8 +410,6 @@ class RobotNode(Node):
 
 def topic_key(keys: Any, topic: str) -> str:
     """The key of one robot's topic (``cmd``/``state``: every controller's, ``…/cmd/*``)."""
-    from zentrack.messages.wire import TOPIC_CMD, TOPIC_STATE
-
     if topic == TOPIC_STATE:
         return str(keys.state_any)
     return str(keys.cmd_any if topic == TOPIC_CMD else keys.of(topic))
@@ -411,8 +417,6 @@ def topic_key(keys: Any, topic: str) -> str:
 
 def every_robot_key(prefix: str, topic: str) -> str:
     """The key of a topic of every robot (``cmd``/``state``: every controller's, ``…/*/cmd/*``)."""
-    from zentrack.messages.wire import TOPIC_CMD, TOPIC_STATE, every_robot
-
     return every_robot(prefix, topic, "*" if topic in (TOPIC_CMD, TOPIC_STATE) else None)
 
 
@@ -429,8 +433,6 @@ def serve_nodes(
     :class:`~zentrack.components.common.SessionConfig`: ``common.session_config(args)`` in
     ``main``), a stop signal (default: :class:`StopSignal` with its watchdog), then
     :func:`serve`."""
-    from zentrack.components.common import StopSignal, open_session, zenoh_config
-
     stop = StopSignal() if stop is None else stop
     return serve(open_session(zenoh_config(session)), session.prefix, log, make, stop)
 
@@ -495,8 +497,6 @@ def sync_loggers(session: Any, prefix: str, log: Any = None, timeout: float = SY
     control priority and would otherwise overtake data still queued on the way to a logger,
     which then ends its drain and loses that data uncounted.  Bounded by ``timeout``.  The
     number of loggers that answered."""
-    from zentrack.messages.wire import logger_sync_all
-
     n = 0
     try:
         replies = session.get(
