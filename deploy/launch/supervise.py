@@ -13,6 +13,14 @@ Stopping is an escalation, waited on exit events (no polling): SIGINT → grace 
 grace → SIGUSR1 (every component dumps its threads' stacks from C, without the GIL — so the
 log shows where a process that ignored both signals is stuck) → SIGKILL;
 :meth:`Supervisor.sweep` kills any process group still there at the end.
+
+The lifecycle exists once, here, for every process zentrack starts and stops — the launcher's
+children (:class:`Supervisor`), certify's controller commands (deploy/tools/certify.py), the
+sweeps' launchers (deploy/experiments/sweep/launches.py) and the benchmarks' processes
+(bench/_common.py): :func:`spawn` (stdin closed, its own process group, the parent-death
+signal), :func:`escalate` (each step a signal and a grace period, waited on exits), and
+:func:`kill_groups` (the final sweep of process groups).  The restart policy and the hung
+watchdog the launcher applies are in deploy/launch/policy.py.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from zentrack.components.common import SUMMARY_TAG, StopSignal, parse_summaries
 from zentrack.components.router import READY_TAG
@@ -41,24 +49,119 @@ DUMP_WAIT = 1.0
 #: the first line of a faulthandler dump ("Thread 0x…" / "Current thread 0x…")
 _DUMP_HEAD = ("Thread 0x", "Current thread 0x")
 PR_SET_PDEATHSIG = 1
+P = TypeVar("P")
+#: SIGINT → grace → SIGTERM → grace → SIGKILL: how every process zentrack started is stopped
+ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
 
 
-def _pdeathsig_preexec() -> Callable[[], None] | None:
-    """preexec_fn: SIGTERM the child if the launcher dies (Linux); None elsewhere."""
+def _load_prctl() -> Any:
+    """libc's prctl, loaded here once (no dlopen between fork and exec); None off Linux."""
     if not sys.platform.startswith("linux"):
         return None
     try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
+        return ctypes.CDLL(None, use_errno=True).prctl
     except (OSError, AttributeError):
         return None
 
+
+_PRCTL = _load_prctl()
+
+
+def _preexec(deathsig: int | None, default_sigint: bool) -> Callable[[], None] | None:
+    """preexec_fn: ``deathsig`` to the child when the thread that started it dies (Linux
+    ``PR_SET_PDEATHSIG``), and SIGINT's default disposition (``default_sigint``: a parent that
+    ignores SIGINT must not pass that on to a child that stops on it); None: nothing to do."""
+    prctl = _PRCTL if deathsig is not None else None
+    if prctl is None and not default_sigint:
+        return None
+
     def preexec() -> None:
-        prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        if default_sigint:
+            signal.signal(signal.SIGINT, signal.SIG_DFL)
+        if prctl is not None:
+            prctl(PR_SET_PDEATHSIG, int(deathsig or 0), 0, 0, 0)
 
     return preexec
 
 
-_PREEXEC = _pdeathsig_preexec()
+def spawn(
+    argv: list[str],
+    *,
+    stdout: Any,
+    stderr: Any,
+    env: dict[str, str] | None = None,
+    cwd: Path | str | None = None,
+    deathsig: int | None = signal.SIGTERM,
+    default_sigint: bool = False,
+    text: bool = False,
+) -> subprocess.Popen[Any]:
+    """Start ``argv`` the one way zentrack starts a process: stdin closed, unbuffered Python
+    output, its own session and process group (a signal to ours does not reach it; it is
+    stopped with everything it started), and ``deathsig`` when the thread that started it dies
+    (None: none).  Raises OSError when it cannot be started."""
+    env = {**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        argv,
+        stdin=subprocess.DEVNULL,
+        stdout=stdout,
+        stderr=stderr,
+        env=env,
+        cwd=cwd,
+        text=text,
+        bufsize=1 if text else -1,
+        start_new_session=True,
+        preexec_fn=_preexec(deathsig, default_sigint),
+    )
+
+
+def escalate(
+    live: Callable[[], list[P]],
+    send: Callable[[P, int], None],
+    wait: Callable[[list[P], float], None],
+    steps: tuple[tuple[int | None, float], ...],
+    before: Callable[[int, list[P]], None] | None = None,
+) -> list[P]:
+    """Stop processes by escalation: per step, ``send`` its signal to each ``live()`` one
+    (``None``: no signal, only wait) and ``wait`` at most its grace for them to exit, until
+    none is left.  ``before(sig, alive)`` runs before a step's signal goes out.  Returns those
+    that were still running after the first step (they needed more than it)."""
+    needed: list[P] = []
+    for i, (sig, grace) in enumerate(steps):
+        alive = live()
+        if not alive:
+            break
+        if i:
+            needed += [p for p in alive if p not in needed]
+        if sig is not None:
+            if before is not None:
+                before(sig, alive)
+            for p in alive:
+                send(p, sig)
+        wait(alive, grace)
+    return needed
+
+
+def steps_of(grace: float, first: int | None = signal.SIGINT) -> tuple[tuple[int | None, float], ...]:
+    """The escalation with one grace for every step: ``first`` (SIGINT; None: only wait), then
+    SIGTERM, then SIGKILL."""
+    return ((first, grace), (signal.SIGTERM, grace), (signal.SIGKILL, grace))
+
+
+def signal_group(pgid: int, sig: int) -> None:
+    """``sig`` to process group ``pgid`` (gone or not ours: nothing)."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pgid, sig)
+
+
+def kill_groups(pgids: list[int]) -> list[int]:
+    """SIGKILL every process group of ``pgids`` still there (a group outlives its leader when
+    the leader died first or backgrounded a child): the ones that were."""
+    swept = []
+    for pgid in pgids:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
+            swept.append(pgid)
+    return swept
 
 
 @dataclass
@@ -247,17 +350,10 @@ class Supervisor:
         c.rc = None
         c.signalled = False
         c.ready.clear()
-        proc = subprocess.Popen(
-            [*self.program, *c.argv],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            bufsize=1,
-            env={**self.env, "PYTHONUNBUFFERED": "1"},
-            start_new_session=True,
-            preexec_fn=_PREEXEC,
-        )
+        proc = spawn(
+            [*self.program, *c.argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            env=self.env, text=True,
+        )  # fmt: skip
         c.proc = proc
         c.pgids.append(proc.pid)
         self.say(f"started {c.label} (pid {proc.pid}): zentrack {' '.join(c.argv)}", detail=True)
@@ -375,15 +471,13 @@ class Supervisor:
     ) -> list[str]:
         """SIGINT → grace → SIGTERM → grace → SIGKILL, waiting on exit events (no polling).
         Returns what went wrong (a child that needed more than SIGINT)."""
-        failures: list[str] = []
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            alive = [c for c in children if c.running]
-            if not alive:
-                break
-            if sig != signal.SIGINT:
-                self.say(f"{signal.Signals(sig).name} to {[c.label for c in alive]}")
-                for c in alive:
-                    c.failed = c.failed or f"{c.label} did not stop on SIGINT"
+
+        def before(sig: int, alive: list[Child]) -> None:
+            if sig == signal.SIGINT:
+                return
+            self.say(f"{signal.Signals(sig).name} to {[c.label for c in alive]}")
+            for c in alive:
+                c.failed = c.failed or f"{c.label} did not stop on SIGINT"
             if sig == signal.SIGKILL:
                 self.say(f"stacks of {[c.label for c in alive]} (SIGUSR1) before SIGKILL:")
                 for c in alive:
@@ -393,14 +487,16 @@ class Supervisor:
                     return c.running and not c.dumped.is_set()
 
                 self._wait_exits(alive, DUMP_WAIT, on_exit, on_other, dumping)
-                alive = [c for c in alive if c.running]
-            for c in alive:
-                self.signal_child(c, sig)
-            self._wait_exits(alive, 0.5 if self.signals > 1 else grace, on_exit, on_other)
-        for c in children:
-            if c.failed:
-                failures.append(c.failed)
-        return failures
+
+        escalate(
+            lambda: [c for c in children if c.running],
+            self.signal_child,
+            lambda alive, g: self._wait_exits(alive, 0.5 if self.signals > 1 else g, on_exit,
+                                              on_other),
+            steps_of(grace),
+            before,
+        )  # fmt: skip
+        return [c.failed for c in children if c.failed]
 
     def _wait_exits(
         self,
@@ -427,16 +523,15 @@ class Supervisor:
     def sweep(self) -> None:
         """Kill any process group of ours that is still there."""
         for c in self.children:
-            for pgid in c.pgids:
-                with contextlib.suppress(ProcessLookupError, PermissionError):
-                    os.killpg(pgid, signal.SIGKILL)
-                    self.say(f"swept process group {pgid} ({c.label})")
+            for pgid in kill_groups(c.pgids):
+                self.say(f"swept process group {pgid} ({c.label})")
             if c.proc is not None and c.proc.poll() is None:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     c.proc.wait(timeout=2)
 
 
 __all__ = [
+    "ESCALATION",
     "Alive",
     "Child",
     "Exited",
@@ -450,4 +545,9 @@ __all__ = [
     "Signalled",
     "StartDue",
     "Supervisor",
+    "escalate",
+    "kill_groups",
+    "signal_group",
+    "spawn",
+    "steps_of",
 ]
