@@ -56,6 +56,7 @@ from zentrack.control.plant import plant_init
 from zentrack.control.robot import RobotState, end_tick, start_tick
 from zentrack.control.spec import RobotSpec, initial_pose, n_ticks
 from zentrack.control.trajectories import default_trajectory, sample, shapes
+from zentrack.deploy.launch.supervise import escalate, kill_groups, signal_group, spawn, steps_of
 from zentrack.messages.build import pose_message, reference_message
 from zentrack.messages.wire import (
     DEFAULT_PREFIX,
@@ -210,15 +211,8 @@ class Child:
 def start_child(
     argv: list[str], robots: list[str], env: dict[str, str], out: IO[bytes], notify: Any
 ) -> Child:
-    try:
-        proc = subprocess.Popen(
-            argv,
-            stdin=subprocess.DEVNULL,
-            stdout=out,
-            stderr=subprocess.PIPE,
-            env=env,
-            start_new_session=True,  # its own group: stopped with everything it started
-        )
+    try:  # its own group (stopped with everything it started), SIGTERM if certify dies
+        proc = spawn(argv, stdout=out, stderr=subprocess.PIPE, env=env)
     except OSError as e:
         raise HarnessError(f"cannot start {shlex.join(argv)}: {e}") from None
     child = Child(argv, robots, proc)
@@ -250,22 +244,23 @@ def start_child(
 
 
 def stop_children(children: list[Child]) -> None:
-    """SIGINT each process group, then SIGTERM, then SIGKILL, waiting on exits."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        live = [c for c in children if c.rc is None]
-        for c in live:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(c.proc.pid, sig)
-        deadline = time.monotonic() + STOP_GRACE
+    """SIGINT each process group, then SIGTERM, then SIGKILL, waiting on exits
+    (deploy/launch/supervise.py's escalation)."""
+
+    def wait(live: list[Child], grace: float) -> None:
+        deadline = time.monotonic() + grace
         for c in live:
             c.exited.wait(max(0.0, deadline - time.monotonic()))
-        if all(c.rc is not None for c in children):
-            break
+
+    escalate(
+        lambda: [c for c in children if c.rc is None],
+        lambda c, sig: signal_group(c.proc.pid, sig),
+        wait,
+        steps_of(STOP_GRACE),
+    )
     # a group outlives its leader when the command backgrounds its controller (``sh -c
     # 'ctrl &'``) or the leader died first: nothing of any group may stay behind
-    for c in children:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(c.proc.pid, signal.SIGKILL)
+    kill_groups([c.proc.pid for c in children])
     # their stderr read to the end (a process that left the group may still hold it: bounded)
     deadline = time.monotonic() + STOP_GRACE
     for c in children:
@@ -541,111 +536,128 @@ def open_router(port: int) -> Any:
         raise HarnessError(f"cannot open the harness's router on port {port}: {e}") from None
 
 
+@dataclass
+class Certification:
+    """One certification's harness side: the runs, their robots, the processes to start and,
+    once driven, the records, the controller names and the phases' times."""
+
+    args: argparse.Namespace
+    cmd: list[str]
+    endpoint: str
+    T: float = T_DEFAULT
+    prefix: str = DEFAULT_PREFIX
+    runs: list[tuple[str, ck.RunKind]] = field(default_factory=list)
+    robots: list[str] = field(default_factory=list)
+    children: list[Child] = field(default_factory=list)
+    records: dict[tuple[str, str], ck.RunRecord] = field(default_factory=dict)
+    names: dict[str, str] = field(default_factory=dict)
+    #: start, ready, runs done, stop asked, stopped (time.monotonic())
+    times: dict[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.runs = [(path, kind) for path in self.args.paths for kind in ck.RUNS]
+        self.robots = [ck.run_robot(path, kind.name) for path, kind in self.runs]
+
+    @property
+    def ticks(self) -> int:
+        return n_ticks(self.args.duration, self.T)
+
+    def serving(self) -> dict[str, Child]:
+        """robot -> the process serving it."""
+        return {r: c for c in self.children for r in c.robots}
+
+    def start(self, out: IO[bytes], harness: Harness) -> None:
+        """The controller's processes, one per entry of :func:`plan_commands`."""
+        plan = plan_commands(self.cmd, self.endpoint, self.prefix, self.robots)
+        env = {**os.environ, "ZENTRACK_ENDPOINT": self.endpoint, "ZENTRACK_PREFIX": self.prefix,
+               "ZENTRACK_ROBOTS": ",".join(self.robots)}  # fmt: skip
+        for argv, served in plan:
+            one = {"ZENTRACK_ROBOT": served[0]} if len(plan) > 1 else {}
+            self.children.append(start_child(argv, served, {**env, **one}, out, harness.notify))
+
+    def drive(self, harness: Harness) -> None:
+        """Wait for every robot's controller token, then drive each run in turn."""
+        self.names = harness.wait_alive(self.robots, self.children, self.args.start_timeout)
+        self.times["ready"] = time.monotonic()
+        of = self.serving()
+        for (path, kind), robot in zip(self.runs, self.robots, strict=True):
+            spec = RobotSpec(name=robot, trajectory=default_trajectory(path))
+            rec = self.records[path, kind.name] = ck.RunRecord(path, kind.name, robot, self.ticks)
+            harness.drive(kind, rec, spec, self.names[robot], of[robot], self.T,
+                          self.args.tick_timeout)  # fmt: skip
+        self.times["runs"] = time.monotonic()
+
+    def checks(self) -> list[ck.Check]:
+        a, limits = self.args, LimitParams()
+        out: list[ck.Check] = []
+        for path in a.paths:
+            by_run = {run: rec for (p, run), rec in self.records.items() if p == path}
+            out += ck.path_checks(path, by_run, a.latency_bound, limits, a.rtol, a.atol,
+                                  a.strict_rotation)  # fmt: skip
+        of = self.serving()
+        for rec in self.records.values():
+            if rec.crash is not None:
+                rec.crash.stderr = ck.tail_lines(of[rec.robot].tail)
+        return out
+
+    def print_report(self, checks: list[ck.Check]) -> None:
+        t, n = self.times, len(self.children)
+        controllers = sorted(set(self.names.values()))
+        print(
+            f"certify: {shlex.join(self.cmd)} — controller {', '.join(controllers)}; "
+            f"{len(self.args.paths)} paths × {len(ck.RUNS)} runs × {self.ticks} ticks; "
+            f"{n} process{'es' if n != 1 else ''} "
+            f"(ready {t['ready'] - t['start']:.2f} s, runs {t['runs'] - t['ready']:.2f} s, "
+            f"stopped {t['end'] - t['stop']:.2f} s)"
+        )
+        print(ck.render(checks))
+        crashes = ck.crash_report(self.records.values())
+        if crashes:
+            print(crashes)
+        print(ck.verdict_line(checks))
+
+    def report(self, checks: list[ck.Check], unknown: int, rc: int) -> dict[str, Any]:
+        """The JSON report (``--out``)."""
+        a = self.args
+        processes = [{"argv": c.argv, "robots": len(c.robots), "rc": c.rc,
+                      "stderr_tail": ck.tail_lines(c.tail)} for c in self.children]  # fmt: skip
+        return ck.report(
+            checks, self.records.values(), version=1, command=self.cmd, processes=processes,
+            controllers=sorted(set(self.names.values())), paths=a.paths, duration=a.duration,
+            T=self.T, ticks=self.ticks, tolerance={"rtol": a.rtol, "atol": a.atol},
+            latency_bound=a.latency_bound, tick_timeout=a.tick_timeout,
+            strict_rotation=a.strict_rotation, runs_what={k.name: k.what for k in ck.RUNS},
+            unknown_answers=unknown, exit=rc,
+        )  # fmt: skip
+
+
 def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
-    T = T_DEFAULT
-    ticks = n_ticks(args.duration, T)
-    prefix = DEFAULT_PREFIX
     from zentrack.components.common import free_port
 
     port = args.port or free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    runs = [(path, kind) for path in args.paths for kind in ck.RUNS]
-    robots = [ck.run_robot(path, kind.name) for path, kind in runs]
-    plan = plan_commands(cmd, endpoint, prefix, robots)
-    env_base = {
-        **os.environ,
-        "ZENTRACK_ENDPOINT": endpoint,
-        "ZENTRACK_PREFIX": prefix,
-        "ZENTRACK_ROBOTS": ",".join(robots),
-    }
+    cs = Certification(args, cmd, f"tcp/127.0.0.1:{port}")
     session = open_router(port)
     try:
-        harness = Harness(session, prefix)
+        harness = Harness(session, cs.prefix)
     except Exception:
         session.close()  # a declare failed: the router session must not stay open
         raise
-    children: list[Child] = []
-    t0 = time.monotonic()
+    cs.times["start"] = time.monotonic()
     try:
-        for argv, served in plan:
-            env = {**env_base, **({"ZENTRACK_ROBOT": served[0]} if len(plan) > 1 else {})}
-            children.append(start_child(argv, served, env, out, harness.notify))
-        of = {r: c for c in children for r in c.robots}
-        names = harness.wait_alive(robots, children, args.start_timeout)
-        t_ready = time.monotonic()
-        records: dict[tuple[str, str], ck.RunRecord] = {}
-        for (path, kind), robot in zip(runs, robots, strict=True):
-            spec = RobotSpec(name=robot, trajectory=default_trajectory(path))
-            rec = ck.RunRecord(path, kind.name, robot, ticks)
-            records[path, kind.name] = rec
-            harness.drive(kind, rec, spec, names[robot], of[robot], T, args.tick_timeout)
-        t_runs = time.monotonic()
+        cs.start(out, harness)
+        cs.drive(harness)
     finally:
-        t_stop = time.monotonic()
-        stop_children(children)
+        cs.times["stop"] = time.monotonic()
+        stop_children(cs.children)
         harness.close()
         with contextlib.suppress(Exception):
             session.close()
-        t_end = time.monotonic()
-    limits = LimitParams()
-    checks = []
-    for path in args.paths:
-        by_run = {run: rec for (p, run), rec in records.items() if p == path}
-        checks += ck.path_checks(
-            path,
-            by_run,
-            args.latency_bound,
-            limits,
-            args.rtol,
-            args.atol,
-            args.strict_rotation,
-        )
-    for (_path, _run), rec in records.items():
-        if rec.crash is not None:
-            rec.crash.stderr = ck.tail_lines(of[rec.robot].tail)
+        cs.times["end"] = time.monotonic()
+    checks = cs.checks()
     rc = ck.exit_status(checks)
-    controllers = sorted(set(names.values()))
-    print(
-        f"certify: {shlex.join(cmd)} — controller {', '.join(controllers)}; "
-        f"{len(args.paths)} paths × {len(ck.RUNS)} runs × {ticks} ticks; "
-        f"{len(children)} process{'es' if len(children) != 1 else ''} "
-        f"(ready {t_ready - t0:.2f} s, runs {t_runs - t_ready:.2f} s, "
-        f"stopped {t_end - t_stop:.2f} s)"
-    )
-    print(ck.render(checks))
-    crashes = ck.crash_report(records.values())
-    if crashes:
-        print(crashes)
-    print(ck.verdict_line(checks))
+    cs.print_report(checks)
     if args.out:
-        doc = ck.report(
-            checks,
-            records.values(),
-            version=1,
-            command=cmd,
-            processes=[
-                {
-                    "argv": c.argv,
-                    "robots": len(c.robots),
-                    "rc": c.rc,
-                    "stderr_tail": ck.tail_lines(c.tail),
-                }
-                for c in children
-            ],
-            controllers=controllers,
-            paths=args.paths,
-            duration=args.duration,
-            T=T,
-            ticks=ticks,
-            tolerance={"rtol": args.rtol, "atol": args.atol},
-            latency_bound=args.latency_bound,
-            tick_timeout=args.tick_timeout,
-            strict_rotation=args.strict_rotation,
-            runs_what={k.name: k.what for k in ck.RUNS},
-            unknown_answers=harness.unknown,
-            exit=rc,
-        )
-        Path(args.out).write_text(ck.dumps(doc))
+        Path(args.out).write_text(ck.dumps(cs.report(checks, harness.unknown, rc)))
     return rc
 
 
