@@ -7,7 +7,8 @@ subprocess (every component its own process over Zenoh), its outcome from the la
 again (a lost worker's tasks are rescheduled): the launcher writes into a fresh folder of its
 own (``launches/.<id>.<random>``), which replaces ``launches/<id>`` only when the launcher has
 exited; a folder left by an earlier, killed attempt is simply replaced.  The launcher is
-started with the parent-death signal set (``PR_SET_PDEATHSIG`` = SIGINT, Linux): when the
+started by the one supervisor's ``spawn`` (deploy/launch/supervise.py) with the parent-death
+signal set (``PR_SET_PDEATHSIG`` = SIGINT, Linux): when the
 worker that started it dies, the launcher stops its components in order instead of running on
 as an orphan.  A launch told to stop (``stop()``: the worker is closing, or the task was
 cancelled — ``engine.worker_closing``) interrupts its launcher and raises
@@ -18,7 +19,6 @@ cancelled — ``engine.worker_closing``) interrupts its launcher and raises
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import json
 import os
 import shutil
@@ -35,16 +35,12 @@ from typing import Any
 from zentrack.deploy.experiments.sweep.grid import Launch, scenario_doc, to_toml
 from zentrack.deploy.experiments.sweep.rows import analyze_launch, failed_row, relative
 from zentrack.deploy.experiments.sweep.spec import SweepDef
+from zentrack.deploy.launch.supervise import spawn
 
 #: the launcher's --ready-timeout: a loaded machine starts many processes slowly (s)
 READY_TIMEOUT_S = 180
 #: how often a running launch asks whether it should stop (s)
 POLL_S = 0.5
-_PR_SET_PDEATHSIG = 1
-try:  # loaded here, not in the forked child (no dlopen between fork and exec)
-    _LIBC: Any = ctypes.CDLL(None, use_errno=True)
-except OSError:
-    _LIBC = None
 
 
 class LaunchStopped(RuntimeError):
@@ -96,16 +92,6 @@ def launch_argv(scenario: Path, run_dir: Path, log_level: str) -> list[str]:
     ]
 
 
-def _child_setup() -> None:
-    """In the launcher's process before exec: its own session (signals to the worker's group
-    do not reach it), SIGINT when the worker dies, and SIGINT's default disposition (a local
-    worker ignores it, ``engine.open_client``; the launcher stops on it)."""
-    os.setsid()
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-    if _LIBC is not None:
-        _LIBC.prctl(_PR_SET_PDEATHSIG, int(signal.SIGINT), 0, 0, 0)
-
-
 def _attempt(
     scenario: Path, final: Path, log_level: str, stop: Callable[[], bool]
 ) -> tuple[int, bool]:
@@ -115,14 +101,13 @@ def _attempt(
     work = final.with_name(f".{final.name}.{uuid.uuid4().hex[:8]}")
     work.mkdir(parents=True)
     with open(work / "launcher.out", "w", encoding="utf-8") as f:
-        proc = subprocess.Popen(
-            launch_argv(scenario, work, log_level),
-            stdin=subprocess.DEVNULL,
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            preexec_fn=_child_setup,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
+        # its own session (signals to the worker's group do not reach it), SIGINT when the
+        # worker dies, and SIGINT's default disposition (a local worker ignores it,
+        # ``engine.open_client``; the launcher stops on it)
+        proc = spawn(
+            launch_argv(scenario, work, log_level), stdout=f, stderr=subprocess.STDOUT,
+            deathsig=signal.SIGINT, default_sigint=True,
+        )  # fmt: skip
         try:
             stopped = False
             while True:
