@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from zentrack.components.common import free_port  # also the benches' (bench.hop, bench.hosts)
+from zentrack.deploy.launch.supervise import escalate, spawn
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results"
@@ -196,16 +197,13 @@ class Proc:
         self.err_path = logdir / f"{name}.err"
         self._out = open(self.out_path, "wb")  # noqa: SIM115 - closed in wait()
         self._err = open(self.err_path, "wb")  # noqa: SIM115
-        full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         self.t_start = time.monotonic()
-        self.p = subprocess.Popen(
-            self.argv,
-            stdout=self._out,
-            stderr=self._err,
-            cwd=REPO,
-            env=full_env,
-            start_new_session=True,
-        )
+        # the one supervisor's start (deploy/launch/supervise.py): own process group, stdin
+        # closed, SIGTERM when the benchmark dies
+        self.p = spawn(
+            self.argv, stdout=self._out, stderr=self._err, cwd=REPO,
+            env={**os.environ, **(env or {})},
+        )  # fmt: skip
         self.pid = self.p.pid
         self.hwm_kb = 0
         self.cpu_s = 0.0
@@ -267,17 +265,16 @@ class Proc:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.pid, sig)
 
+    def _wait_for(self, timeout: float) -> None:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.p.wait(timeout)
+
     def wait(self, timeout: float) -> int:
-        """Wait (bounded); on timeout SIGTERM, then SIGKILL this process only."""
-        try:
-            rc = self.p.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.signal(_signal.SIGTERM)
-            try:
-                rc = self.p.wait(5)
-            except subprocess.TimeoutExpired:
-                self.signal(_signal.SIGKILL)
-                rc = self.p.wait(5)
+        """Wait (bounded); on timeout SIGTERM, then SIGKILL this process only (the one
+        supervisor's escalation, deploy/launch/supervise.py)."""
+        steps = ((None, timeout), (_signal.SIGTERM, 5.0), (_signal.SIGKILL, 5.0))
+        escalate(lambda: [self] if self.alive() else [], Proc.signal, lambda _, t: self._wait_for(t), steps)
+        rc = self.p.wait()
         self._poll_stop.set()
         self._out.close()
         self._err.close()
