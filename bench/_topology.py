@@ -5,10 +5,12 @@ Two ways, both measured the same way (from the MCAP log the ``zentrack logger`` 
 - :func:`launch` — ``zentrack launch SCENARIO --lockstep|--realtime --out DIR`` (the launcher,
   when it is installed; ``launcher_available()`` says so).
 - :class:`Topology` — the same processes started one by one by this module, in the topology
-  the launcher uses: one ``zentrack router`` on a free loopback port, every component a client
-  of it (explicit endpoint, scouting off), one ``zentrack logger``, per robot a
-  ``zentrack trajectory``, one ``zentrack controller`` per controller and a ``zentrack sim``
-  that waits (liveliness) for all of them before tick 0.
+  the launcher uses — its processes are the launcher's plan (``plan()``,
+  deploy/launch/planner.py: the same command lines): one ``zentrack router`` on a free
+  loopback port, every component a client of it (explicit endpoint, scouting off), one
+  ``zentrack logger``, the trajectory and controller processes and the robots' ``zentrack
+  sim``, which waits (liveliness) for all of them and for the go token (held here) before
+  tick 0.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from bench._common import Proc, Router, stop_all, zentrack_argv
+from bench._common import READY_TAG, Proc, Router, stop_all, zentrack_argv
 
 
 def launcher_available() -> bool:
@@ -80,90 +82,76 @@ class Topology:
     t_start: float = 0.0
 
     def start(self) -> Topology:
-        from zentrack.components.node import load_scenario_arg
-        from zentrack.messages.wire import Keys, run_alive
+        """Every process of the launcher's plan (deploy/launch/planner.py ``plan()``) started
+        at once on the bench's router; the robots wait (``--wait-for``) for the others'
+        tokens and for the go token, which this process declares (it is the operator)."""
+        import json
 
-        sc = load_scenario_arg(self.scenario, self.overrides)
-        self.sc = sc
+        from zentrack.components.scenario import load_scenario, scenario_to_dict
+        from zentrack.deploy.launch.planner import RunContext, plan
+
+        sc = self.sc = load_scenario(self.scenario, [*self.overrides, f"timing={self.timing}"])
         self.t_start = time.monotonic()
+        self.logdir.mkdir(parents=True, exist_ok=True)
+        resolved = scenario_to_dict(sc)
+        (self.logdir / "scenario.json").write_text(json.dumps(resolved, indent=2) + "\n")
+        meta = {"scenario": resolved, "scenario_file": str(self.scenario), "run_dir": str(self.logdir)}
+        (self.logdir / "metadata.json").write_text(json.dumps(meta, indent=2) + "\n")
         self.router = Router(self.logdir)
-        cf = self.router.client_flags()
-        sets = [a for o in self.overrides for a in ("--set", o)]
-        common = ["--scenario", str(self.scenario), *sets, *cf, "--log-level", "WARNING"]
-
         self.out = self.logdir / "run.mcap"
-        if self.logger_on:
-            self.logger = Proc(
-                "logger",
-                zentrack_argv(
-                    "logger",
-                    "--out",
-                    str(self.out),
-                    *cf,
-                    "--log-level",
-                    "WARNING",
-                    "--drain-timeout",
-                    "10",
-                ),
-                self.logdir,
-                kind="logger",
-            )
-            waits = [run_alive(sc.prefix, "logger", "logger")]
-        else:
-            from bench._common import helper_argv
-
-            self.logger = Proc(
-                "probe",
-                helper_argv("count", *cf, "--key", f"{sc.prefix}/*/pose"),
-                self.logdir,
-                kind="probe",
-            )
-            waits = [f"{sc.prefix}/@run/alive/bench/counter"]
-        for r in sc.robots:
-            k = Keys(r.name, sc.prefix)
-            self.procs.append(
-                Proc(
-                    f"{r.name}.trajectory",
-                    zentrack_argv("trajectory", "--robot", r.name, *common),
-                    self.logdir,
-                    kind="trajectory",
-                )
-            )
-            waits.append(k.alive("trajectory", r.name))
-            for c in r.controllers:
-                self.procs.append(
-                    Proc(
-                        f"{r.name}.{c.name}",
-                        zentrack_argv(
-                            "controller", "--robot", r.name, "--controller-name", c.name, *common
-                        ),
-                        self.logdir,
-                        kind="controller",
-                    )
-                )
-                waits.append(k.alive_controller(c.name))
-        for r in sc.robots:
-            k = Keys(r.name, sc.prefix)
-            mine = [w for w in waits if w.startswith(k.base + "/") or "/@run/" in w]
-            self.sims.append(
-                Proc(
-                    f"{r.name}.sim",
-                    zentrack_argv(
-                        "sim",
-                        "--robot",
-                        r.name,
-                        "--timing",
-                        self.timing,
-                        *common,
-                        *[a for w in mine for a in ("--wait-for", w)],
-                        "--wait-timeout",
-                        "120",
-                    ),
-                    self.logdir,
-                    kind="sim",
-                )
-            )
+        specs = plan(sc, "", RunContext(self.logdir, self.router.endpoint, "WARNING"))
+        for spec in specs:
+            if spec.kind == "router":
+                continue  # the bench's own (Router): ready before anything connects to it
+            name = spec.label.replace("/", ".")
+            if spec.kind == "logger" and not self.logger_on:
+                self.logger = self._probe(spec.tokens)
+                continue
+            proc = Proc(name, zentrack_argv(*spec.argv), self.logdir, kind=spec.kind)
+            if spec.kind == "logger":
+                self.logger = proc
+            else:
+                (self.sims if spec.kind in ("sim", "bridge") else self.procs).append(proc)
+        self._go = self._session().liveliness().declare_token(self._go_key())
         return self
+
+    def _session(self) -> Any:
+        """The bench's own Zenoh session, a client of its router (scouting off)."""
+        import json
+
+        import zenoh
+
+        if getattr(self, "_zenoh", None) is None:
+            conf = zenoh.Config()
+            conf.insert_json5("mode", json.dumps("client"))
+            conf.insert_json5("connect/endpoints", json.dumps([self.router.endpoint]))
+            conf.insert_json5("scouting/multicast/enabled", "false")
+            self._zenoh = zenoh.open(conf)
+        return self._zenoh
+
+    def _go_key(self) -> str:
+        from zentrack.deploy.launch.operator import LAUNCHER_NAME
+        from zentrack.messages.wire import run_alive
+
+        return run_alive(self.sc.prefix, "launcher", LAUNCHER_NAME)
+
+    def _probe(self, logger_tokens: tuple[str, ...]) -> Proc:
+        """No logger: a probe counting the poses (``bench._helpers count``), and the logger's
+        token, which the robots wait for, held by this process once the probe is subscribed."""
+        from bench._common import helper_argv
+
+        cf = self.router.client_flags()
+        probe = Proc("probe", helper_argv("count", *cf, "--key", f"{self.sc.prefix}/*/pose"),
+                     self.logdir, kind="probe")  # fmt: skip
+        probe.wait_line(READY_TAG, 60)
+        self._tokens = [self._session().liveliness().declare_token(t) for t in logger_tokens]
+        return probe
+
+    def close_session(self) -> None:
+        z = getattr(self, "_zenoh", None)
+        if z is not None:
+            z.close()
+            self._zenoh = None
 
     def all_procs(self) -> list[Proc]:
         return [self.router.proc, self.logger, *self.procs, *self.sims]
@@ -175,6 +163,7 @@ class Topology:
         for s in self.sims:
             rcs[s.name] = s.wait(max(1.0, deadline - time.monotonic()))
         rcs.update(stop_all(self.procs, 15))
+        self.close_session()  # the go token (and the probe run's logger token) gone
         rcs.update(stop_all([self.logger], 30))
         self.router.proc.sample_now()
         rcs["router"] = self.router.proc.stop()
