@@ -29,7 +29,6 @@ MARKER = "Long because:"
 RESHAPING = "being reshaped in issue 25 (h25b/h25c)"
 # "path::Qualified.name" -> why it is still over LIMIT
 PENDING: dict[str, str] = {
-    "deploy/launch/cli.py::build_parser": RESHAPING,
     "deploy/tools/select_cmd.py::main": RESHAPING,
 }
 

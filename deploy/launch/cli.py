@@ -18,7 +18,7 @@ from zentrack.deploy.launch.launcher import Launcher
 from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
-from zentrack.options import Parser, add_quiet
+from zentrack.options import Parser, add_json, add_out, add_quiet, fail
 
 # ---------------------------------------------------------------------------------------------
 # CLI
@@ -32,103 +32,72 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
-    mode = ap.add_mutually_exclusive_group()
-    mode.add_argument(
-        "--realtime",
-        dest="timing",
-        action="store_const",
-        const="realtime",
-        help="10 Hz wall clock (default: the scenario's timing)",
-    )
-    mode.add_argument(
-        "--lockstep",
-        dest="timing",
-        action="store_const",
-        const="lockstep",
-        help="the robot is the clock: deterministic, as fast as messages go",
-    )
-    ap.add_argument(
-        "--out",
-        default=None,
-        metavar="DIR",
-        help="run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/); one that holds a run "
-        "already is refused unless --force",
-    )
-    ap.add_argument(
-        "--force",
-        action="store_true",
-        help="--out holds a run already: replace it (its log, records and analysis/ are "
-        "removed first)",
-    )
-    add_set_flag(ap, "a scenario field", "duration=10")
-    ap.add_argument(
-        "--host",
-        default=None,
-        metavar="NAME",
-        help="a run across machines: which of the scenario's [hosts] this machine is (starts "
-        "its router and the components placed on it; docs/deployment.md)",
-    )
-    ap.add_argument(
-        "--site",
-        default=None,
-        metavar="DIR",
-        help="--secure across hosts: the routers' certificates and secret (zentrack site init)",
-    )
-    ap.add_argument(
-        "--port", type=int, default=None, help="router port on 127.0.0.1 (default: a free one)"
-    )
-    ap.add_argument(
-        "--timeout",
-        type=float,
-        default=None,
-        help="fail the run if the robots are not done after this many seconds",
-    )
-    ap.add_argument(
-        "--ready-timeout",
-        type=float,
-        default=60.0,
-        help="bound on each wait for components to be alive (s)",
-    )
-    ap.add_argument(
-        "--log-level",
-        default="INFO",
-        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
-        help="the children's logging level",
-    )
-    add_quiet(ap, "only the launcher's own lines on stdout (everything in launch.log)")
-    ap.add_argument(
-        "--secure",
-        action="store_true",
-        help="per-run credentials and a default-deny ACL for every process (also: secure = "
-        "true in the scenario); across hosts: --secure --site DIR (docs/security.md, "
-        "docs/deployment.md)",
-    )
-    ap.add_argument(
-        "--view",
-        type=int,
-        nargs="?",
-        const=8765,
-        default=None,
-        metavar="PORT",
-        help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
-        "(default 8765; docs/live-view.md)",
-    )
-    ap.add_argument(
-        "--view-host",
-        default="127.0.0.1",
-        metavar="ADDR",
-        help="the live view's address (default 127.0.0.1; 0.0.0.0: every interface)",
-    )
-    ap.add_argument(
-        "--plan",
-        action="store_true",
-        help="print the process graph this host would start (label, kind, host, token, inputs "
-        "-> outputs, restart, start_at) and exit 0; nothing is started or written",
-    )
-    ap.add_argument(
-        "--json", action="store_true", help="with --plan: the process specs as JSON on stdout"
-    )
+    _add_timing(ap)
+    _add_run_folder(ap)
+    _add_placement(ap)
+    _add_bounds(ap)
+    _add_output(ap)
+    _add_extras(ap)
     return ap
+
+
+def _add_timing(ap: argparse.ArgumentParser) -> None:
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--realtime", dest="timing", action="store_const", const="realtime",
+                      help="10 Hz wall clock (default: the scenario's timing)")  # fmt: skip
+    mode.add_argument("--lockstep", dest="timing", action="store_const", const="lockstep",
+                      help="the robot is the clock: deterministic, as fast as messages go")  # fmt: skip
+
+
+def _add_run_folder(ap: argparse.ArgumentParser) -> None:
+    add_out(ap, "DIR", "run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/); one that "
+            "holds a run already is refused unless --force")  # fmt: skip
+    ap.add_argument("--force", action="store_true", help="--out holds a run already: replace "
+                    "it (its log, records and analysis/ are removed first)")  # fmt: skip
+    add_set_flag(ap, "a scenario field", "duration=10")
+
+
+def _add_placement(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--host", default=None, metavar="NAME", help="a run across machines: which "
+                    "of the scenario's [hosts] this machine is (starts its router and the "
+                    "components placed on it; docs/deployment.md)")  # fmt: skip
+    ap.add_argument("--site", default=None, metavar="DIR", help="--secure across hosts: the "
+                    "routers' certificates and secret (zentrack site init)")  # fmt: skip
+    ap.add_argument("--port", type=int, default=None,
+                    help="router port on 127.0.0.1 (default: a free one)")  # fmt: skip
+
+
+def _add_bounds(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--timeout", type=float, default=None,
+                    help="fail the run if the robots are not done after this many seconds")  # fmt: skip
+    ap.add_argument("--ready-timeout", type=float, default=60.0,
+                    help="bound on each wait for components to be alive (s)")  # fmt: skip
+    ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+                    help="the children's logging level")  # fmt: skip
+
+
+def _add_output(ap: argparse.ArgumentParser) -> None:
+    """What reaches the terminal: a progress line (default), nothing but errors (``--quiet``),
+    or also every child's output (``--verbose``); launch.log has everything either way."""
+    out = ap.add_mutually_exclusive_group()
+    add_quiet(out, "nothing on stdout; errors only, on stderr (everything is in launch.log)")
+    out.add_argument("--verbose", "-v", action="store_true", help="also every child's output "
+                     "and the launcher's details on stdout (as in launch.log)")  # fmt: skip
+
+
+def _add_extras(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--secure", action="store_true", help="per-run credentials and a "
+                    "default-deny ACL for every process (also: secure = true in the scenario); "
+                    "across hosts: --secure --site DIR (docs/security.md, docs/deployment.md)")  # fmt: skip
+    ap.add_argument("--view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                    help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
+                    "(default 8765; docs/live-view.md)")  # fmt: skip
+    ap.add_argument("--view-host", default="127.0.0.1", metavar="ADDR", help="the live view's "
+                    "address (default 127.0.0.1; 0.0.0.0: every interface)")  # fmt: skip
+    ap.add_argument("--plan", action="store_true", help="print the process graph this host "
+                    "would start (label, kind, host, token, inputs -> outputs, restart, "
+                    "start_at) and exit 0; nothing is started or written")  # fmt: skip
+    add_json(ap, "the plan (with --plan) as process specs")
 
 
 def load(args: argparse.Namespace) -> Scenario:
@@ -216,12 +185,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.plan:
             return show_plan(args)
         sc, run_dir = prepare(args)
-    except ScenarioError as e:
-        print(f"zentrack launch: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"zentrack launch: {e}", file=sys.stderr)
-        return 2
+    except (ScenarioError, OSError) as e:
+        fail("zentrack launch", str(e))
     return Launcher(sc, run_dir, args, Path(args.scenario)).run()
 
 
