@@ -83,6 +83,7 @@ from zentrack.deploy.launch.children import child_of, split
 from zentrack.deploy.launch.operator import OperatorSession, RecordKeeper
 from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan
 from zentrack.deploy.launch.policy import Heartbeats, RestartPolicy
+from zentrack.deploy.launch.progress import Meter, PoseCounter, ProgressLine, meter
 from zentrack.deploy.launch.runfiles import (
     RUN_ROUTER,
     child_record,
@@ -138,7 +139,8 @@ class Launcher:
             from zentrack.components.security import scrub_env
 
             env = scrub_env(os.environ)
-        self.out = Output(run_dir / "launch.log", quiet=getattr(args, "quiet", False))
+        self.out = Output(run_dir / "launch.log", quiet=getattr(args, "quiet", False),
+                          verbose=getattr(args, "verbose", False))  # fmt: skip
         self.sup = Supervisor(self.out, env)
         self.say = self.sup.say
         self.ops: OperatorSession | None = None
@@ -171,6 +173,11 @@ class Launcher:
         self.keeper: RecordKeeper | None = None
         #: another host -> when its keeper's token went (while robots of it are not done)
         self._peer_gone: dict[str, float] = {}
+        #: the progress line, from "go" to the end of the run (deploy/launch/progress.py)
+        self.progress: ProgressLine | None = None
+        self.poses = PoseCounter(sc.prefix)
+        #: crashes, restarts and hangs seen (the progress line's faults)
+        self.faults = 0
 
     @property
     def children(self) -> list[Child]:
@@ -247,7 +254,7 @@ class Launcher:
             what += f"; not restarted again ({n} restarts in the last {self.policy.interval:g} s)"
         c.failed = what
         self.failures.append(what)
-        self.say(f"FAILED: {what}")
+        self.say(f"FAILED: {what}", error=True)
         if phase != "stop":
             self.report(c, "failed", what)
         if c.kind == "router" and phase != "stop":
@@ -377,6 +384,8 @@ class Launcher:
     def report(self, c: Child, kind: str, detail: str) -> None:
         """An Event (source ``launcher/launcher``) on the child's robot's ``event`` key, or on
         every robot's for a run-level child; kept until a logger is alive to record it."""
+        if kind in ("failed", "hung"):
+            self.faults += 1
         if self._t_go is not None and self.sc.timing == "realtime":
             stamp = max(0.0, time.monotonic() - self._t_go)
         else:
@@ -407,7 +416,7 @@ class Launcher:
                 self.failures.append(
                     f"not ready after {timeout:.0f} s: {[c.label for c in waiting]}"
                 )
-                self.say(f"FAILED: {self.failures[-1]}")
+                self.say(f"FAILED: {self.failures[-1]}", error=True)
                 return False
             # liveliness changes and child exits both post to the queue
             ev = self.sup.next_event(min(deadline, time.monotonic() + 1.0))
@@ -545,6 +554,7 @@ class Launcher:
         self.write_result()
         names = {r for c in robots for r in c.robots}
         self.say(f"go: {len(names)} robots running")
+        self.start_progress()
 
         deadline = t_go + self.run_timeout(n)
         while self.sup.stop_signum is None:
@@ -554,7 +564,7 @@ class Launcher:
             if lost is not None:
                 self.failures.append(lost)
                 self.abort = True
-                self.say(f"FAILED: {lost}")
+                self.say(f"FAILED: {lost}", error=True)
                 break
             ev = self.sup.next_event(min(deadline, self.peer_deadline()))
             if ev is None and time.monotonic() < deadline:
@@ -562,7 +572,7 @@ class Launcher:
             if ev is None:
                 self.failures.append(f"run timed out after {self.run_timeout(n):.0f} s")
                 self.abort = True
-                self.say(f"FAILED: {self.failures[-1]}")
+                self.say(f"FAILED: {self.failures[-1]}", error=True)
                 break
             self.dispatch(ev, "run")
         if self.sup.stop_signum is None and not self.abort:
@@ -622,7 +632,29 @@ class Launcher:
         )
         self.failures += [f for f in failures if f not in self.failures]
 
+    def start_progress(self) -> None:
+        """The progress line (a bar on a terminal), counting the robots' poses."""
+        assert self.ops is not None
+        self.ops.count_poses(self.poses.on_sample)
+        self.progress = ProgressLine(
+            self.measure, lambda text, show: self.out.line("launch", text, show=show),
+            enabled=not getattr(self.args, "quiet", False),
+        )  # fmt: skip
+        if self.progress.tty:
+            self.out.console = self.progress.console
+
+    def measure(self) -> Meter:
+        counts, stamps = self.poses.snapshot()
+        return meter(self.sc, counts, stamps, self.robots_done, self.faults)
+
+    def stop_progress(self) -> None:
+        if self.progress is not None:
+            self.out.console = None
+            self.progress.close()
+            self.progress = None
+
     def finish(self, others: list[Child], logger: Child | None, router: Child | None) -> int:
+        self.stop_progress()
         stop = self.sup.stop_signum
         if stop is not None:
             self.say(f"{signal.Signals(stop).name}: stopping every process")
@@ -716,7 +748,7 @@ class Launcher:
             f"{RECORD_HOLD:g} s; the last kept samples per key ({per_key}) are in "
             + (str(path) if written else f"no file ({path} could not be written)")
         )
-        self.say(f"FAILED: {self.failures[-1]}")
+        self.say(f"FAILED: {self.failures[-1]}", error=True)
 
     def wait_gone(self, c: Child, timeout: float) -> None:
         """Keep this host's router up while the logger (on another host) may still be draining

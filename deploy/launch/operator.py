@@ -39,12 +39,14 @@ from zentrack.deploy.launch.policy import Heartbeats
 from zentrack.deploy.launch.supervise import Alive, Child, LinkEvent, RobotDone, RunEvent, StartDue
 from zentrack.messages.wire import (
     EVENT_DONE,
+    TOPIC_POSE,
     Event,
     Keys,
     Pose,
     Select,
     alive_all,
     decode,
+    every_robot,
     run_alive,
     run_alive_all,
     run_record,
@@ -224,6 +226,12 @@ class OperatorSession:
             keys = Keys(robot, self.prefix)
             self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
         handlers.append(handler)
+
+    def count_poses(self, on_sample: Callable[[Any], None]) -> None:
+        """Every robot's pose samples, undecoded, to ``on_sample`` (the progress line's
+        count, deploy/launch/progress.py): one subscriber on ``<prefix>/*/pose``."""
+        key = every_robot(self.prefix, TOPIC_POSE)
+        self._subs.append(self.session.declare_subscriber(key, on_sample))
 
     # -- robots on other hosts -------------------------------------------------------------
 

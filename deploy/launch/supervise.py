@@ -291,22 +291,36 @@ RunEvent = Ready | Exited | Signalled | Alive | StartDue | RestartDue | Hung | R
 
 
 class Output:
-    """Prefixed, line-atomic output to launch.log and stdout."""
+    """Prefixed, line-atomic output: every line to launch.log; to the terminal, errors (on
+    stderr) always, ``show`` lines (the launcher's own) unless ``quiet``, every line (the
+    children's too) with ``verbose``.  ``console``: where stdout lines go instead while a
+    progress bar is drawn (deploy/launch/progress.py)."""
 
-    def __init__(self, path: Path, quiet: bool = False) -> None:
+    def __init__(self, path: Path, quiet: bool = False, verbose: bool = False) -> None:
         self._f = open(path, "a", buffering=1, encoding="utf-8")  # noqa: SIM115
         self._quiet = quiet
+        self._verbose = verbose
         self._lock = threading.Lock()
+        self.console: Callable[[str], None] | None = None
 
-    def line(self, label: str, text: str, show: bool = False) -> None:
-        """Write one line; with ``quiet``, only ``show`` lines also reach stdout."""
+    def line(self, label: str, text: str, show: bool = False, error: bool = False) -> None:
+        """Write one line to launch.log, and to the terminal as the class says."""
         s = f"[{label}] {text.rstrip()}\n"
         with self._lock:
             self._f.write(s)
-            if not self._quiet or show:
-                with contextlib.suppress(Exception):
-                    sys.stdout.write(s)
-                    sys.stdout.flush()
+            if error:
+                self._write(sys.stderr, s)
+            elif self._verbose or (show and not self._quiet):
+                if self.console is not None:
+                    self.console(s)
+                else:
+                    self._write(sys.stdout, s)
+
+    @staticmethod
+    def _write(stream: Any, s: str) -> None:
+        with contextlib.suppress(Exception):  # a closed terminal: no output, no crash
+            stream.write(s)
+            stream.flush()
 
     def close(self) -> None:
         with self._lock:
@@ -333,9 +347,10 @@ class Supervisor:
         self.stop_signum: int | None = None
         self._sig_r, self._sig_w = os.pipe()
 
-    def say(self, text: str, detail: bool = False) -> None:
-        """A launcher line; ``detail`` lines go to launch.log only when ``--quiet``."""
-        self.out.line("launch", text, show=not detail)
+    def say(self, text: str, detail: bool = False, error: bool = False) -> None:
+        """A launcher line: on stdout unless ``--quiet``, ``detail`` lines only in launch.log
+        (and with ``--verbose``), ``error`` lines also on stderr."""
+        self.out.line("launch", text, show=not detail, error=error)
 
     def post(self, ev: RunEvent) -> None:
         self.events.put(ev)
