@@ -91,8 +91,13 @@ class Procs:
         self.children: list[Child] = []
 
     def start(
-        self, argv: list[str], cwd: Path | None = None, env: dict[str, str] | None = None
+        self,
+        argv: list[str],
+        cwd: Path | None = None,
+        env: dict[str, str] | None = None,
+        log: Path | None = None,
     ) -> Child:
+        """``log``: the process is a launcher writing that launch.log (:class:`LaunchChild`)."""
         env = {**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"}
         proc = subprocess.Popen(
             argv,
@@ -105,8 +110,10 @@ class Procs:
             cwd=cwd,
             start_new_session=True,
         )
-        c = Child(proc)
+        c = Child(proc) if log is None else LaunchChild(proc, log=log)
         threading.Thread(target=c._pump, daemon=True).start()
+        if isinstance(c, LaunchChild):
+            threading.Thread(target=c._tail, daemon=True).start()
         self.children.append(c)
         return c
 
@@ -150,6 +157,61 @@ def pids_with(text: str) -> list[int]:
 
 
 @dataclass
+class LaunchChild(Child):
+    """``zentrack launch``'s output as a test reads it: launch.log (every child's lines and
+    the launcher's, the progress lines), tailed as it grows, and what the launcher wrote on
+    stdout/stderr that is not in the log (errors before the run folder, tracebacks) — the
+    ``[label] …`` lines on stdout are the log's own, read from the log."""
+
+    log: Path | None = None
+    _open: int = 2
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def _put(self, line: str) -> None:
+        with self._lock:
+            self.lines.append(line)
+        self._q.put(line)
+
+    def _end(self) -> None:
+        with self._lock:
+            self._open -= 1
+            last = self._open == 0
+        if last:
+            self._done.set()
+            self._q.put(None)
+
+    def _pump(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if not line.startswith("["):
+                self._put(line)
+        self.proc.wait()
+        self._end()
+
+    def _tail(self) -> None:
+        """launch.log's lines as they are written, until the launcher has exited."""
+        assert self.log is not None
+        pos, rest = 0, ""
+        while True:
+            exited = self.proc.poll() is not None
+            with contextlib.suppress(OSError):
+                with open(self.log, encoding="utf-8", errors="replace") as f:
+                    f.seek(pos)
+                    chunk = f.read()
+                    pos = f.tell()
+                rest += chunk
+                *whole, rest = rest.split("\n")
+                for line in whole:
+                    self._put(line + "\n")
+            if exited:
+                if rest:
+                    self._put(rest)
+                self._end()
+                return
+            time.sleep(0.02)  # polling a file's growth, not a synchronisation
+
+
+@dataclass
 class Launch:
     child: Child
     port: int
@@ -182,7 +244,7 @@ def launch(procs: Procs, tmp_path: Path) -> Iterator[Callable[..., Launch]]:
         argv = zentrack_argv(
             "launch", str(scenario), "--out", str(out), "--port", str(port), *flags
         )
-        lc = Launch(procs.start(argv, cwd=tmp_path), port, out)
+        lc = Launch(procs.start(argv, cwd=tmp_path, log=out / "launch.log"), port, out)
         started.append(lc)
         if wait_router:  # observers may connect once this line is out
             lc.child.wait_line(lambda s: "router ready on" in s, 60)
