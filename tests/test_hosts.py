@@ -53,7 +53,8 @@ def across(procs, rt, tmp_path):
         argv = rt.zentrack_argv(
             "launch", str(scenario), "--host", host, "--out", str(out), "--port", str(port)
         )
-        run = HostRun(host, procs.start(hosts.argv(host, [*argv, *flags]), cwd=tmp_path), out, port)
+        child = procs.start(hosts.argv(host, [*argv, *flags]), cwd=tmp_path, log=out / "launch.log")
+        run = HostRun(host, child, out, port)
         runs.append(run)
         return run
 

@@ -180,6 +180,7 @@ def test_a_plugin_law_and_trajectory_run_everywhere(procs, rt, tmp_path) -> None
             "launch", str(sc), "--lockstep", "--out", str(out), "--port", str(rt.free_port())
         ),
         env=env,
+        log=out / "launch.log",
     )
     assert lc.wait(120) == 0, lc.text[-4000:]
     assert "law gentle" in lc.text or "--law gentle" in lc.text, "the launcher started it"
@@ -280,6 +281,7 @@ def test_a_plugin_backend_drives_its_robot(procs, rt, tmp_path) -> None:
     lc = procs.start(
         rt.zentrack_argv("launch", str(sc), "--out", str(out), "--port", str(rt.free_port())),
         env=env,
+        log=out / "launch.log",
     )
     assert lc.wait(120) == 0, lc.text[-4000:]
     assert "[r1/bridge]" in lc.text, "the robot ran as the bridge process"
