@@ -7,7 +7,8 @@ and runs it to the end:
    ``scenario.json`` (resolved: overrides and timing applied; what every child reads),
    ``metadata.json``, ``run.mcap`` (and its pieces ``run.p001.mcap``, … with ``[logging]``
    split bounds), ``launch.log`` (every child's output, prefixed
-   ``[r1/sim] …``, also on stdout), ``summaries.json`` (the children's summary lines) and
+   ``[r1/sim] …``; on stdout only with ``--verbose``: the terminal gets the launcher's own
+   lines and a progress line, deploy/launch/progress.py), ``summaries.json`` (the children's summary lines) and
    ``result.json`` (machine-readable: status, exit code, failures, robots done, every child's
    pid/exit/restarts; rewritten at "go", as robots finish and at the end);
 2. ONE Zenoh router for the host (its own process, a free loopback port for this host's
