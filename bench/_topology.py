@@ -87,7 +87,7 @@ class Topology:
         tokens and for the go token, which this process declares (it is the operator)."""
         import json
 
-        from zentrack.components.scenario import load_scenario, scenario_to_dict
+        from zentrack.config.scenario import load_scenario, scenario_to_dict
         from zentrack.deploy.launch.planner import RunContext, plan
 
         sc = self.sc = load_scenario(self.scenario, [*self.overrides, f"timing={self.timing}"])

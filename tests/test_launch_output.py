@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from zentrack.components.scenario import load_scenario
+from zentrack.config.scenario import load_scenario
 from zentrack.deploy.launch.progress import meter, render
 from zentrack.deploy.launch.supervise import escalate, steps_of
 

@@ -25,7 +25,7 @@ from typing import Any, TextIO
 
 from tqdm import tqdm
 
-from zentrack.components.scenario import Scenario
+from zentrack.config.scenario import Scenario
 from zentrack.control.spec import n_ticks
 from zentrack.messages.wire import Pose, WireError, decode, robot_of
 
