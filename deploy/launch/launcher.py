@@ -6,9 +6,9 @@ and runs it to the end:
 1. the run folder (default ``runs/<scenario>-<YYYYmmdd-HHMMSS>/``): ``scenario.toml`` (the copy),
    ``scenario.json`` (resolved: overrides and timing applied; what every child reads),
    ``metadata.json``, ``run.mcap`` (and its pieces ``run.p001.mcap``, … with ``[logging]``
-   split bounds), ``launch.log`` (every child's output, prefixed
-   ``[r1/sim] …``; on stdout only with ``--verbose``: the terminal gets the launcher's own
-   lines and a progress line, deploy/launch/progress.py), ``summaries.json`` (the children's summary lines) and
+   split bounds), ``launch.log`` (every child's output, prefixed ``[r1/sim] …``; on
+   stdout only with ``--verbose``: the terminal gets the launcher's own lines and a progress
+   line, deploy/launch/progress.py), ``summaries.json`` (the children's summary lines) and
    ``result.json`` (machine-readable: status, exit code, failures, robots done, every child's
    pid/exit/restarts; rewritten at "go", as robots finish and at the end);
 2. ONE Zenoh router for the host (its own process, a free loopback port for this host's
@@ -447,6 +447,7 @@ class Launcher:
                 self.rc = self._run()
                 return self.rc
             finally:
+                self.stop_progress()  # (an exception before the end: the bar ends too)
                 self.sup.sweep()
                 if self.plan is not None:  # the run's credentials are useless now: delete them
                     self.plan.remove()
