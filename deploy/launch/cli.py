@@ -79,10 +79,9 @@ def _add_bounds(ap: argparse.ArgumentParser) -> None:
 def _add_output(ap: argparse.ArgumentParser) -> None:
     """What reaches the terminal: a progress line (default), nothing but errors (``--quiet``),
     or also every child's output (``--verbose``); launch.log has everything either way."""
-    out = ap.add_mutually_exclusive_group()
-    add_quiet(out, "nothing on stdout; errors only, on stderr (everything is in launch.log)")
-    out.add_argument("--verbose", "-v", action="store_true", help="also every child's output "
-                     "and the launcher's details on stdout (as in launch.log)")  # fmt: skip
+    add_quiet(ap, "nothing on stdout; errors only, on stderr (everything is in launch.log)")
+    ap.add_argument("--verbose", "-v", action="store_true", help="also every child's output "
+                    "and the launcher's details on stdout (as in launch.log)")  # fmt: skip
 
 
 def _add_extras(ap: argparse.ArgumentParser) -> None:
@@ -177,7 +176,10 @@ def show_plan(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if args.quiet and args.verbose:
+        ap.error("--quiet and --verbose: one or the other")
     args.argv = argv
     try:
         if args.json and not args.plan:
