@@ -46,7 +46,13 @@ from typing import Any
 import zenoh
 
 from zentrack.components.backend import Backend, backends
-from zentrack.components.common import StopSignal, Ticker, add_common_args, setup_logging
+from zentrack.components.common import (
+    StopSignal,
+    Ticker,
+    add_common_args,
+    session_config,
+    setup_logging,
+)
 from zentrack.components.node import (
     LivenessWatch,
     RobotNode,
@@ -319,8 +325,12 @@ def expected_selects(values: list[str], robot: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(
         prog="zentrack sim",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="The simulated robot: integrates the plant; its safety layer decides each "
+        "tick\nwhich command reaches the actuator (the selected controller's, limited, with "
+        "a\ndeadman).  Publishes Pose, Applied and Events.  Started by zentrack launch.\n"
+        "Details: docs/runtime.md, docs/control.md.",
+        epilog="examples:\n  zentrack sim --scenario deploy/hotswap.toml --robot r1 "
+        "--timing lockstep -e tcp/127.0.0.1:7447",
     )
     add_robot_args(ap, several=True)
     args = ap.parse_args(argv)
@@ -352,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         nodes[0].own_waits = waits is not None
         return nodes
 
-    return serve_nodes(args, log, make)
+    return serve_nodes(session_config(args), log, make)
 
 
 def run_robot(
@@ -361,7 +371,7 @@ def run_robot(
     """The body of a one-robot process (sim, bridge): its session and :class:`SimNode` on a
     backend (default: :func:`plant_backend`)."""
     return serve_nodes(
-        args, log, lambda session, stop: [SimNode(session, r, args, stop, log, make_backend)]
+        session_config(args), log, lambda session, stop: [SimNode(session, r, args, stop, log, make_backend)]
     )
 
 

@@ -22,6 +22,8 @@ import select
 import signal
 import sys
 
+from zentrack import __version__
+from zentrack.control.registry import PluginError
 from zentrack.options import fail
 
 #: subcommand -> (module, one-line help)
@@ -39,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("zentrack.components.sim", "robot simulator process (model, safety layer, selection)"),
     "bridge": ("zentrack.components.bridge", "robot bridge process (ROS 2), drop-in for sim"),
     "logger": ("zentrack.components.logger", "MCAP logger process"),
+    "node": ("zentrack.components.kinds", "run a registered component kind from its config"),
     "view": ("zentrack.components.view", "live view of a run in Foxglove (WebSocket server)"),
     "router": ("zentrack.components.router", "a Zenoh router process (loopback, scouting off)"),
     "analyze": ("zentrack.analysis.cli", "metrics table, paper figures and report from a log"),
@@ -76,16 +79,13 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from zentrack.control.registry import PluginError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         rc = dispatch(argv)
         sys.stdout.flush()  # here, not at exit: a closed pipe is then caught below
         return rc
     except PluginError as e:
-        print(f"zentrack {argv[0]}: {e}", file=sys.stderr)
-        return 2
+        fail(f"zentrack {argv[0]}", str(e))
     except BrokenPipeError:
         if not _stdout_closed():  # another pipe (a child's, a socket): a real error
             raise
@@ -113,8 +113,6 @@ def dispatch(argv: list[str]) -> int:
         print(usage())
         return 0
     if argv[0] == "--version":
-        from zentrack import __version__
-
         print(f"zentrack {__version__}")
         return 0
     cmd, rest = argv[0], argv[1:]

@@ -28,9 +28,7 @@ MARKER = "Long because:"
 
 RESHAPING = "being reshaped in issue 25 (h25b/h25c)"
 # "path::Qualified.name" -> why it is still over LIMIT
-PENDING: dict[str, str] = {
-    "deploy/tools/select_cmd.py::main": RESHAPING,
-}
+PENDING: dict[str, str] = {}
 
 
 def package_folders() -> list[Path]:

@@ -15,10 +15,15 @@ from pathlib import Path
 
 from zentrack.config.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
 from zentrack.deploy.launch.launcher import Launcher
-from zentrack.deploy.launch.launcher import __doc__ as LAUNCH_DOC
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
-from zentrack.options import Parser, add_json, add_out, add_quiet, fail
+from zentrack.options import Parser, add_json, add_out, add_quiet, add_renamed, examples, fail
+
+DESCRIPTION = """\
+Start every process of a scenario (a router, the logger, each robot's
+trajectory, controllers and robot) and run it to the end, in a run folder
+(run.mcap, launch.log, result.json).  Exit 0 when every component ended well,
+1 if one failed, 2 for a bad scenario or flag.  Details: docs/runtime.md."""
 
 # ---------------------------------------------------------------------------------------------
 # CLI
@@ -28,8 +33,12 @@ from zentrack.options import Parser, add_json, add_out, add_quiet, fail
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(
         prog="zentrack launch",
-        description=LAUNCH_DOC,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=DESCRIPTION,
+        epilog=examples(
+            "zentrack launch deploy/hotswap.toml --lockstep --out runs/hotswap",
+            "zentrack launch deploy/sim_circle.toml --realtime --view",
+            "zentrack launch deploy/two_hosts.toml --host ws --plan",
+        ),
     )
     ap.add_argument("scenario", help="scenario TOML file, e.g. deploy/paper_circle.toml")
     _add_timing(ap)
@@ -59,12 +68,11 @@ def _add_run_folder(ap: argparse.ArgumentParser) -> None:
 
 def _add_placement(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--host", default=None, metavar="NAME", help="a run across machines: which "
-                    "of the scenario's [hosts] this machine is (starts its router and the "
-                    "components placed on it; docs/deployment.md)")  # fmt: skip
+                    "of the scenario's [hosts] this machine is")  # fmt: skip
     ap.add_argument("--site", default=None, metavar="DIR", help="--secure across hosts: the "
                     "routers' certificates and secret (zentrack site init)")  # fmt: skip
     ap.add_argument("--port", type=int, default=None,
-                    help="router port on 127.0.0.1 (default: a free one)")  # fmt: skip
+                    help="the router's port on 127.0.0.1 (default: a free one)")  # fmt: skip
 
 
 def _add_bounds(ap: argparse.ArgumentParser) -> None:
@@ -86,17 +94,18 @@ def _add_output(ap: argparse.ArgumentParser) -> None:
 
 def _add_extras(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--secure", action="store_true", help="per-run credentials and a "
-                    "default-deny ACL for every process (also: secure = true in the scenario); "
-                    "across hosts: --secure --site DIR (docs/security.md, docs/deployment.md)")  # fmt: skip
+                    "default-deny ACL for every process (also: secure = true in the scenario; "
+                    "docs/security.md)")  # fmt: skip
     ap.add_argument("--view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                     help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
                     "(default 8765; docs/live-view.md)")  # fmt: skip
-    ap.add_argument("--view-host", default="127.0.0.1", metavar="ADDR", help="the live view's "
-                    "address (default 127.0.0.1; 0.0.0.0: every interface)")  # fmt: skip
+    ap.add_argument("--view-bind", dest="view_host", default="127.0.0.1", metavar="ADDR",
+                    help="the live view's address (default 127.0.0.1; 0.0.0.0: every "
+                    "interface)")  # fmt: skip
+    add_renamed(ap, "--view-host", "--view-bind ADDR", "view_host")  # the old spelling
     ap.add_argument("--plan", action="store_true", help="print the process graph this host "
-                    "would start (label, kind, host, token, inputs -> outputs, restart, "
-                    "start_at) and exit 0; nothing is started or written")  # fmt: skip
-    add_json(ap, "the plan (with --plan) as process specs")
+                    "would start and exit 0; nothing is started or written")  # fmt: skip
+    add_json(ap, "with --plan: the process specs")
 
 
 def load(args: argparse.Namespace) -> Scenario:
