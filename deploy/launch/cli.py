@@ -59,8 +59,7 @@ def _add_timing(ap: argparse.ArgumentParser) -> None:
 
 
 def _add_run_folder(ap: argparse.ArgumentParser) -> None:
-    add_out(ap, "DIR", "run folder (default runs/<scenario>-<YYYYmmdd-HHMMSS>/); one that "
-            "holds a run already is refused unless --force")  # fmt: skip
+    add_out(ap, "DIR", "the run folder (default runs/<scenario>-<time>/)")
     ap.add_argument("--force", action="store_true", help="--out holds a run already: replace "
                     "it (its log, records and analysis/ are removed first)")  # fmt: skip
     add_set_flag(ap, "a scenario field", "duration=10")
@@ -87,9 +86,9 @@ def _add_bounds(ap: argparse.ArgumentParser) -> None:
 def _add_output(ap: argparse.ArgumentParser) -> None:
     """What reaches the terminal: a progress line (default), nothing but errors (``--quiet``),
     or also every child's output (``--verbose``); launch.log has everything either way."""
-    add_quiet(ap, "nothing on stdout; errors only, on stderr (everything is in launch.log)")
-    ap.add_argument("--verbose", "-v", action="store_true", help="also every child's output "
-                    "and the launcher's details on stdout (as in launch.log)")  # fmt: skip
+    add_quiet(ap, "errors only, on stderr (all of it is in launch.log)")
+    ap.add_argument("--verbose", "-v", action="store_true",
+                    help="also the children's output on stdout")  # fmt: skip
 
 
 def _add_extras(ap: argparse.ArgumentParser) -> None:
