@@ -74,6 +74,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.components.common import free_port
+from zentrack.components.kinds import CONFIG_FLAG
 from zentrack.config.scenario import (
     Scenario,
     home,
@@ -120,6 +121,22 @@ RECORD_HOLD = 30.0
 HAND_OVER_TRY = 2.0
 #: a robot on another host is given up this long (s) after that host's keeper token went
 PEER_LOST = 15.0
+
+
+def logger_out(argv: list[str], out: str) -> tuple[str, list[str]]:
+    """(the file it wrote, its command line writing ``out`` instead) of a logger's command
+    line: its config's ``out`` field (``--config-json``, what the planner gives) or its
+    ``--out`` flag."""
+    argv = list(argv)
+    if CONFIG_FLAG in argv:
+        i = argv.index(CONFIG_FLAG) + 1
+        cfg = json.loads(argv[i])
+        old, cfg["out"] = cfg["out"], out
+        argv[i] = json.dumps(cfg, separators=(",", ":"))
+        return old, argv
+    i = argv.index("--out") + 1
+    old, argv[i] = argv[i], out
+    return old, argv
 
 
 class Launcher:
@@ -240,11 +257,10 @@ class Launcher:
             self.say(f"{what}; restarting ({c.restarts}/{burst}) in {delay:.2f} s")
             self.report(c, "failed", what)
             if c.kind == "logger":  # never overwrite what the killed one recorded
-                i = c.argv.index("--out") + 1
-                cut = c.argv[i]
-                c.argv[i] = str(self.run_dir / f"run.{c.restarts}.mcap")
+                new = str(self.run_dir / f"run.{c.restarts}.mcap")
+                cut, c.argv = logger_out(c.argv, new)
                 self.say(
-                    f"logger: recording goes on in {c.argv[i]}; {cut} was cut short "
+                    f"logger: recording goes on in {new}; {cut} was cut short "
                     f"(zentrack recover {cut} fixed.mcap)"
                 )
             c.restart_log.append((now, now + delay))  # the start time is set at the start
