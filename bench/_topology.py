@@ -15,6 +15,7 @@ Two ways, both measured the same way (from the MCAP log the ``zentrack logger`` 
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import time
 from collections import defaultdict
@@ -191,6 +192,15 @@ def _label(cmdline: list[str]) -> tuple[str, str]:
 
     robot = opt("--robot")
     name = opt("--controller-name") or opt("--name") or kind
+    config = opt("--config-json")  # a launched child's one config argument
+    if config is not None:
+        import json
+
+        with contextlib.suppress(ValueError, TypeError, AttributeError):
+            cfg = json.loads(config)
+            robots = [r["robot"] for r in cfg.get("robots", [])]
+            robot = "+".join(robots) if robots else None
+            name = cfg.get("name") or kind
     label = (
         f"{robot}/{kind}"
         if robot and kind in ("sim", "trajectory")
