@@ -28,7 +28,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import msgspec
 import zenoh
@@ -131,7 +131,9 @@ def add_common_args(
     )
 
 
-class SessionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class SessionConfig(
+    msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, omit_defaults=True
+):
     """A process's Zenoh session and key prefix, resolved once in ``main`` from the flags of
     :func:`add_common_args` (:func:`session_config`); what :func:`zenoh_config` and
     :func:`~zentrack.components.node.serve_nodes` take (no Namespace below ``main``).  A
@@ -141,7 +143,7 @@ class SessionConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
         DEFAULT_PREFIX
     )
     mode: Annotated[
-        str | None,
+        Literal["client", "peer", "router"] | None,
         msgspec.Meta(
             description="Zenoh mode: client, peer or router (None: client with connect, else "
             "the zenoh_config file's mode, else peer)"

@@ -12,6 +12,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
 from zentrack.config.scenario import Scenario, home, load_scenario
 from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
 from zentrack.messages.wire import Keys, run_alive
@@ -44,6 +45,11 @@ start_at = 2.0
 """
 
 
+def robot_config(s: ProcessSpec) -> RobotProcessConfig:
+    """A robot process's config: the one argument after ``--config-json``."""
+    return decode_config(s.argv[s.argv.index("--config-json") + 1])
+
+
 def config_of(spec: ProcessSpec) -> dict:
     """A launched component's config: the one ``--config-json JSON`` argument after its kind."""
     assert spec.argv[1] == "--config-json" and len(spec.argv) == 3, spec.argv
@@ -51,11 +57,10 @@ def config_of(spec: ProcessSpec) -> dict:
 
 
 def served(spec: ProcessSpec) -> list[str]:
-    """The robots a local spec's process serves, from its command line (its config, or the
-    ``--robot`` flag of a robot process)."""
+    """The robots a local spec's process serves, from its command line (its config)."""
     if spec.kind in ("trajectory", "controller"):
         return [r["robot"] for r in config_of(spec)["robots"]]
-    return spec.argv[spec.argv.index("--robot") + 1].split(",")
+    return list(robot_config(spec).robots)
 
 
 def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
@@ -76,6 +81,11 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
         assert (s.argv == ()) == s.remote, s.label
         if not s.remote:
             assert s.argv[0] == s.kind, s.label
+            if s.kind in ROBOT_KINDS:  # one argument: the robot process's whole config
+                cfg = robot_config(s)
+                assert cfg.component == s.kind, s.label
+                assert s.argv[1:] == ((s.kind != "sim") * (cfg.backend,) + (
+                    "--config-json", config_json(cfg))), s.label  # fmt: skip
             if s.kind not in ("router", "logger", "view"):
                 assert served(s) == list(s.robots), s.label
     for r in sc.robots:
@@ -102,7 +112,7 @@ def check_plan(sc: Scenario, host: str, specs: list[ProcessSpec]) -> None:
             assert s.start_at == c.start_at and s.restart == c.restart
             assert s.host == (home(sc, c.host) if host else None)
             if s.start_at is None and not robot.remote:  # the robot waits for it
-                assert s.tokens[j] in robot.argv
+                assert s.tokens[j] in robot_config(robot).wait_for
             if not s.remote:
                 cfg = config_of(s)
                 assert cfg["name"] == c.name
@@ -124,10 +134,10 @@ def test_plan_of_hotswap_expects_its_switches_in_lockstep() -> None:
     """hotswap.toml is realtime (no --expect-selects); in lockstep the sim expects both."""
     sc = load_scenario(DEPLOY / "hotswap.toml")
     (sim,) = [s for s in plan(sc, "") if s.kind == "sim"]
-    assert "--expect-selects" not in sim.argv
+    assert robot_config(sim).expect_selects == {}
     sc = load_scenario(DEPLOY / "hotswap.toml", ["timing=lockstep"])
     (sim,) = [s for s in plan(sc, "") if s.kind == "sim"]
-    assert sim.argv[sim.argv.index("--expect-selects") + 1] == "2"
+    assert robot_config(sim).expect_selects == {"r1": 2}
 
 
 def test_plan_across_two_hosts() -> None:

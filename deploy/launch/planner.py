@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import msgspec
 
@@ -31,6 +31,7 @@ from zentrack.components.common import SessionConfig
 from zentrack.components.controller import controller_config
 from zentrack.components.kinds import config_argv, kinds
 from zentrack.components.logger import LoggerConfig
+from zentrack.components.robot_process import RobotProcessConfig, config_json
 from zentrack.components.trajectory import trajectory_config
 from zentrack.config.backends import backends
 from zentrack.config.scenario import RobotScenario, Scenario, home, router_connect
@@ -222,19 +223,27 @@ class _Planner:
         )  # fmt: skip
 
     def robot(self, group: list[RobotScenario], wait_for: list[str]) -> None:
+        """The group's robot process: ``sim`` for a backend that can step (sim, mujoco, a
+        physics plugin), else ``bridge <backend>`` — started with its whole config as one
+        argument, ``--config-json`` (components/robot_process.py)."""
         names = [r.name for r in group]
-        waits = [a for k in wait_for for a in ("--wait-for", k)]
-        if self.sc.timing == "lockstep":  # pre-stamped switches, see operator.arm_schedule
-            for r in group:
-                if r.switches:
-                    n_sw = str(len(r.switches))
-                    waits += ["--expect-selects", f"{r.name}={n_sw}" if len(group) > 1 else n_sw]
         r = group[0]
-        # a backend that can step (sim, mujoco, a physics plugin) runs in the sim process
-        kind = "sim" if backends()[r.backend].steppable else "bridge"
+        kind: Literal["sim", "bridge"] = "sim" if backends()[r.backend].steppable else "bridge"
+        # lockstep: the pre-stamped switches it waits for (see operator.arm_schedule)
+        lockstep = self.sc.timing == "lockstep"
+        cfg = RobotProcessConfig(
+            session=self.session("robot", r.name),
+            robots=tuple(names),
+            component=kind,
+            backend=None if kind == "sim" else r.backend,
+            name=r.name,
+            scenario=self.scen,
+            timing=self.sc.timing,
+            wait_for=tuple(wait_for),
+            expect_selects={x.name: len(x.switches) for x in group if lockstep and x.switches},
+        )
         argv = [kind] if kind == "sim" else [kind, r.backend]
-        argv += ["--scenario", self.scen, *self.common(",".join(names), r.name)]
-        argv += [*self.auth("robot", r.name), *waits]
+        argv += ["--config-json", config_json(cfg)]
         self.add(
             r.host, kind, f"{_label(group)}/{kind}", argv, robots=tuple(names),
             tokens=tuple(Keys(n, self.prefix).alive(kind, n) for n in names),

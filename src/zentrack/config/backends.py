@@ -45,6 +45,10 @@ class Lazy:
         return getattr(importlib.import_module(module), name)(*args)
 
 
+#: the realtime backend of a kind that only gives a plant: the plant under the realtime loop
+_PLANT_BACKEND = Lazy("zentrack.components.tick_loop:make_plant_backend")
+
+
 @dataclass(frozen=True)
 class BackendKind:
     """A robot backend as data.  ``make(session, outputs, robot, options, log)`` builds the
@@ -53,18 +57,30 @@ class BackendKind:
     go); ``options(backend_options)`` checks the scenario's ``[robots.backend_options]`` (raise
     ``ValueError("field: why")``) and returns what ``make`` gets.  ``plant(options, robot)``, when
     given, is the robot's :class:`~zentrack.control.plant.Plant` (``options``: what ``options``
-    returned): the backend can step, so it runs lockstep too (:attr:`steppable`)."""
+    returned): the backend can step, so it runs lockstep too (:attr:`steppable`), and without a
+    ``make`` of its own its realtime backend is that plant under the realtime loop
+    (``PlantBackend``).  ``preflight(options)``: run once by the robot process before its
+    session opens (a missing optional dependency: raise ``ValueError`` saying what to install)."""
 
     name: str
-    make: Callable[..., Any]
+    make: Callable[..., Any] | None = None
     options: Callable[[Mapping[str, Any] | None], Any] = _options_as_dict
     description: str = ""
     plant: Callable[[Any, Any], Plant] | None = None
+    preflight: Callable[[Any], None] | None = None
 
     @property
     def steppable(self) -> bool:
         """The robot tick can step this backend's plant: lockstep, ``zentrack sim``, simulate."""
         return self.plant is not None
+
+    def build(self, session: Any, out: Any, robot: Any, options: Any, log: Any) -> Any:
+        """The backend of one robot: ``make``'s, or (a kind that only steps) its plant under
+        the realtime loop."""
+        make = self.make if self.make is not None else _PLANT_BACKEND if self.plant else None
+        if make is None:
+            raise ValueError(f"backend {self.name!r}: a BackendKind needs a make or a plant")
+        return make(session, out, robot, options, log)
 
 
 def _ros2_options(options: Mapping[str, Any] | None) -> Any:
@@ -92,19 +108,14 @@ def _mujoco_plant(options: Any, robot: Any) -> Plant:
     return MujocoPlant(options)
 
 
-_PLANT_BACKEND = Lazy("zentrack.components.tick_loop:make_plant_backend")
-
 #: the built-in backends: the simulator (lockstep too), a MuJoCo robot (the same process and
 #: modes: zentrack.physics) and a ROS 2 robot (with its transport flags)
 BUILTIN: dict[str, BackendKind] = {
-    "sim": BackendKind(
-        "sim", _PLANT_BACKEND, description="the simulated plant (control/plant.py)", plant=_sim_plant
-    ),
+    "sim": BackendKind("sim", description="the simulated plant (control/plant.py)", plant=_sim_plant),
     "mujoco": BackendKind(
         "mujoco",
-        _PLANT_BACKEND,
-        _mujoco_options,
-        "a MuJoCo robot model (zentrack.physics; docs/physics.md)",
+        options=_mujoco_options,
+        description="a MuJoCo robot model (zentrack.physics; docs/physics.md)",
         plant=_mujoco_plant,
     ),
     "ros2": BackendKind(
@@ -112,6 +123,7 @@ BUILTIN: dict[str, BackendKind] = {
         Lazy("zentrack.components.bridge:make_ros2_backend"),
         _ros2_options,
         "a ROS 2 robot: Odometry in, Twist out",
+        preflight=Lazy("zentrack.components.bridge:ros2_preflight"),
     ),
 }
 
