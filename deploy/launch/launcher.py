@@ -6,8 +6,9 @@ and runs it to the end:
 1. the run folder (default ``runs/<scenario>-<YYYYmmdd-HHMMSS>/``): ``scenario.toml`` (the copy),
    ``scenario.json`` (resolved: overrides and timing applied; what every child reads),
    ``metadata.json``, ``run.mcap`` (and its pieces ``run.p001.mcap``, … with ``[logging]``
-   split bounds), ``launch.log`` (every child's output, prefixed
-   ``[r1/sim] …``, also on stdout), ``summaries.json`` (the children's summary lines) and
+   split bounds), ``launch.log`` (every child's output, prefixed ``[r1/sim] …``; on
+   stdout only with ``--verbose``: the terminal gets the launcher's own lines and a progress
+   line, deploy/launch/progress.py), ``summaries.json`` (the children's summary lines) and
    ``result.json`` (machine-readable: status, exit code, failures, robots done, every child's
    pid/exit/restarts; rewritten at "go", as robots finish and at the end);
 2. ONE Zenoh router for the host (its own process, a free loopback port for this host's
@@ -73,6 +74,7 @@ from pathlib import Path
 from typing import Any
 
 from zentrack.components.common import free_port
+from zentrack.components.kinds import CONFIG_FLAG
 from zentrack.config.scenario import (
     Scenario,
     home,
@@ -83,6 +85,7 @@ from zentrack.deploy.launch.children import child_of, split
 from zentrack.deploy.launch.operator import OperatorSession, RecordKeeper
 from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan
 from zentrack.deploy.launch.policy import Heartbeats, RestartPolicy
+from zentrack.deploy.launch.progress import Meter, PoseCounter, ProgressLine, meter
 from zentrack.deploy.launch.runfiles import (
     RUN_ROUTER,
     child_record,
@@ -120,6 +123,22 @@ HAND_OVER_TRY = 2.0
 PEER_LOST = 15.0
 
 
+def logger_out(argv: list[str], out: str) -> tuple[str, list[str]]:
+    """(the file it wrote, its command line writing ``out`` instead) of a logger's command
+    line: its config's ``out`` field (``--config-json``, what the planner gives) or its
+    ``--out`` flag."""
+    argv = list(argv)
+    if CONFIG_FLAG in argv:
+        i = argv.index(CONFIG_FLAG) + 1
+        cfg = json.loads(argv[i])
+        old, cfg["out"] = cfg["out"], out
+        argv[i] = json.dumps(cfg, separators=(",", ":"))
+        return old, argv
+    i = argv.index("--out") + 1
+    old, argv[i] = argv[i], out
+    return old, argv
+
+
 class Launcher:
     def __init__(
         self, sc: Scenario, run_dir: Path, args: argparse.Namespace, source: Path | None
@@ -138,7 +157,8 @@ class Launcher:
             from zentrack.components.security import scrub_env
 
             env = scrub_env(os.environ)
-        self.out = Output(run_dir / "launch.log", quiet=getattr(args, "quiet", False))
+        self.out = Output(run_dir / "launch.log", quiet=getattr(args, "quiet", False),
+                          verbose=getattr(args, "verbose", False))  # fmt: skip
         self.sup = Supervisor(self.out, env)
         self.say = self.sup.say
         self.ops: OperatorSession | None = None
@@ -171,6 +191,11 @@ class Launcher:
         self.keeper: RecordKeeper | None = None
         #: another host -> when its keeper's token went (while robots of it are not done)
         self._peer_gone: dict[str, float] = {}
+        #: the progress line, from "go" to the end of the run (deploy/launch/progress.py)
+        self.progress: ProgressLine | None = None
+        self.poses = PoseCounter(sc.prefix)
+        #: crashes, restarts and hangs seen (the progress line's faults)
+        self.faults = 0
 
     @property
     def children(self) -> list[Child]:
@@ -232,11 +257,10 @@ class Launcher:
             self.say(f"{what}; restarting ({c.restarts}/{burst}) in {delay:.2f} s")
             self.report(c, "failed", what)
             if c.kind == "logger":  # never overwrite what the killed one recorded
-                i = c.argv.index("--out") + 1
-                cut = c.argv[i]
-                c.argv[i] = str(self.run_dir / f"run.{c.restarts}.mcap")
+                new = str(self.run_dir / f"run.{c.restarts}.mcap")
+                cut, c.argv = logger_out(c.argv, new)
                 self.say(
-                    f"logger: recording goes on in {c.argv[i]}; {cut} was cut short "
+                    f"logger: recording goes on in {new}; {cut} was cut short "
                     f"(zentrack recover {cut} fixed.mcap)"
                 )
             c.restart_log.append((now, now + delay))  # the start time is set at the start
@@ -247,7 +271,7 @@ class Launcher:
             what += f"; not restarted again ({n} restarts in the last {self.policy.interval:g} s)"
         c.failed = what
         self.failures.append(what)
-        self.say(f"FAILED: {what}")
+        self.say(f"FAILED: {what}", error=True)
         if phase != "stop":
             self.report(c, "failed", what)
         if c.kind == "router" and phase != "stop":
@@ -377,6 +401,8 @@ class Launcher:
     def report(self, c: Child, kind: str, detail: str) -> None:
         """An Event (source ``launcher/launcher``) on the child's robot's ``event`` key, or on
         every robot's for a run-level child; kept until a logger is alive to record it."""
+        if kind in ("failed", "hung"):
+            self.faults += 1
         if self._t_go is not None and self.sc.timing == "realtime":
             stamp = max(0.0, time.monotonic() - self._t_go)
         else:
@@ -407,7 +433,7 @@ class Launcher:
                 self.failures.append(
                     f"not ready after {timeout:.0f} s: {[c.label for c in waiting]}"
                 )
-                self.say(f"FAILED: {self.failures[-1]}")
+                self.say(f"FAILED: {self.failures[-1]}", error=True)
                 return False
             # liveliness changes and child exits both post to the queue
             ev = self.sup.next_event(min(deadline, time.monotonic() + 1.0))
@@ -437,6 +463,7 @@ class Launcher:
                 self.rc = self._run()
                 return self.rc
             finally:
+                self.stop_progress()  # (an exception before the end: the bar ends too)
                 self.sup.sweep()
                 if self.plan is not None:  # the run's credentials are useless now: delete them
                     self.plan.remove()
@@ -545,6 +572,7 @@ class Launcher:
         self.write_result()
         names = {r for c in robots for r in c.robots}
         self.say(f"go: {len(names)} robots running")
+        self.start_progress()
 
         deadline = t_go + self.run_timeout(n)
         while self.sup.stop_signum is None:
@@ -554,7 +582,7 @@ class Launcher:
             if lost is not None:
                 self.failures.append(lost)
                 self.abort = True
-                self.say(f"FAILED: {lost}")
+                self.say(f"FAILED: {lost}", error=True)
                 break
             ev = self.sup.next_event(min(deadline, self.peer_deadline()))
             if ev is None and time.monotonic() < deadline:
@@ -562,7 +590,7 @@ class Launcher:
             if ev is None:
                 self.failures.append(f"run timed out after {self.run_timeout(n):.0f} s")
                 self.abort = True
-                self.say(f"FAILED: {self.failures[-1]}")
+                self.say(f"FAILED: {self.failures[-1]}", error=True)
                 break
             self.dispatch(ev, "run")
         if self.sup.stop_signum is None and not self.abort:
@@ -622,7 +650,29 @@ class Launcher:
         )
         self.failures += [f for f in failures if f not in self.failures]
 
+    def start_progress(self) -> None:
+        """The progress line (a bar on a terminal), counting the robots' poses."""
+        assert self.ops is not None
+        self.ops.count_poses(self.poses.on_sample)
+        self.progress = ProgressLine(
+            self.measure, lambda text, show: self.out.line("launch", text, show=show),
+            enabled=not getattr(self.args, "quiet", False),
+        )  # fmt: skip
+        if self.progress.tty:
+            self.out.console = self.progress.console
+
+    def measure(self) -> Meter:
+        counts, stamps = self.poses.snapshot()
+        return meter(self.sc, counts, stamps, self.robots_done, self.faults)
+
+    def stop_progress(self) -> None:
+        if self.progress is not None:
+            self.out.console = None
+            self.progress.close()
+            self.progress = None
+
     def finish(self, others: list[Child], logger: Child | None, router: Child | None) -> int:
+        self.stop_progress()
         stop = self.sup.stop_signum
         if stop is not None:
             self.say(f"{signal.Signals(stop).name}: stopping every process")
@@ -716,7 +766,7 @@ class Launcher:
             f"{RECORD_HOLD:g} s; the last kept samples per key ({per_key}) are in "
             + (str(path) if written else f"no file ({path} could not be written)")
         )
-        self.say(f"FAILED: {self.failures[-1]}")
+        self.say(f"FAILED: {self.failures[-1]}", error=True)
 
     def wait_gone(self, c: Child, timeout: float) -> None:
         """Keep this host's router up while the logger (on another host) may still be draining
