@@ -37,7 +37,7 @@ def package_folders() -> list[Path]:
     return [ROOT / d for d in dirs.values()]
 
 
-def has_reason(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> bool:
+def has_reason(fn: ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) -> bool:
     doc = ast.get_docstring(fn)
     if not doc:
         return False
@@ -104,3 +104,37 @@ def test_pending_list_only_shrinks() -> None:
     found = offenders()
     stale = sorted(k for k in PENDING if k not in found)
     assert not stale, f"no longer over {LIMIT} lines, remove from PENDING: {stale}"
+
+
+#: a class may run to about this many lines (its methods each under LIMIT) before it needs a
+#: reason at its top (the same ``Long because:`` line in its docstring's first paragraph)
+CLASS_LIMIT = 300
+
+
+def long_classes(path: Path) -> list[tuple[str, int]]:
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef):
+            assert node.end_lineno is not None
+            n = node.end_lineno - node.lineno + 1
+            if n > CLASS_LIMIT and not has_reason(node):
+                found.append((node.name, n))
+    return found
+
+
+def test_no_class_over_the_limit_without_a_reason(tmp_path: Path) -> None:
+    body = "\n".join(f"    def m{i}(self):\n        return {i}\n" for i in range(CLASS_LIMIT // 3 + 1))
+    f = tmp_path / "c.py"
+    f.write_text(f'class Big:\n    """Doc."""\n{body}\nclass Said:\n    """Doc.\n    {MARKER} one.\n    """\n{body}')
+    assert [name for name, _ in long_classes(f)] == ["Big"]  # the check itself can fail
+    found = {
+        f"{path.relative_to(ROOT).as_posix()}::{name}": n
+        for folder in package_folders()
+        for path in sorted(folder.rglob("*.py"))
+        for name, n in long_classes(path)
+    }
+    assert not found, (
+        f"classes over {CLASS_LIMIT} lines without a '{MARKER}' line in their docstring's first "
+        f"paragraph (split them, or state the reason): {found}"
+    )

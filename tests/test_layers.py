@@ -9,6 +9,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -67,3 +68,50 @@ def test_bench_does_not_import_the_tests():
         mods = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         mods |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         assert not any(m.split(".")[0] in ("tests", "pytest", "conftest") for m in mods), path
+
+
+def function_level_imports(path: Path) -> list[int]:
+    """Lines of imports of zentrack modules inside a function with no comment saying why (on
+    the statement or the line above): such an import hides a dependency from the module's top."""
+    src = path.read_text(encoding="utf-8")
+    lines = src.splitlines()
+    bare = []
+    for fn in ast.walk(ast.parse(src)):
+        if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        for s in ast.walk(fn):
+            if isinstance(s, ast.ImportFrom):
+                mods = [s.module or ""]
+            elif isinstance(s, ast.Import):
+                mods = [a.name for a in s.names]
+            else:
+                continue
+            if not any(m.split(".")[0] == "zentrack" for m in mods):
+                continue
+            said = "#" in " ".join(lines[s.lineno - 1 : s.end_lineno]) or (
+                s.lineno > 1 and lines[s.lineno - 2].strip().startswith("#")
+            )
+            if not said:
+                bare.append(s.lineno)
+    return bare
+
+
+def test_a_function_level_import_says_why(tmp_path: Path) -> None:
+    """Imports of zentrack modules are at the top; one inside a function says why (an optional
+    or heavy library only when it runs, start-up time, a cycle it would make)."""
+    f = tmp_path / "m.py"
+    f.write_text(
+        "def a():\n    from zentrack.control import laws\n"
+        "def b():\n    # mujoco only when it runs\n    from zentrack.physics import mujoco_plant\n"
+        "def c():\n    import json\n"
+    )
+    assert function_level_imports(f) == [2]  # the check itself can fail
+    with open(ROOT / "pyproject.toml", "rb") as fh:
+        dirs = tomllib.load(fh)["tool"]["setuptools"]["package-dir"].values()
+    bare = {
+        f"{path.relative_to(ROOT).as_posix()}:{n}"
+        for d in dirs
+        for path in sorted((ROOT / d).rglob("*.py"))
+        for n in function_level_imports(path)
+    }
+    assert not bare, f"function-level imports of zentrack modules without a reason: {sorted(bare)}"

@@ -362,11 +362,9 @@ def test_a_killed_sweep_resumes_to_the_same_table(cluster, engine_file, referenc
     with open(out / journal.JOURNAL, "a") as jf:
         jf.write('{"kind":"cells","id":"torn"')  # as if killed in the middle of a line
 
-    # another definition into the same folder is refused, naming why
-    assert (
+    # another definition into the same folder is refused, naming why (one line, exit 2)
+    with pytest.raises(SystemExit, match="^2$"):
         sweep_main([*cli(engine_file, out, cluster), "--set", "duration=5", "--resume", str(out)])
-        == 2
-    )
     assert sweep_main([*cli(engine_file, out, cluster), "--resume", str(out)]) == 0
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["engine"]["resumed"] and meta["engine"]["tasks_journaled_before"] == k

@@ -13,10 +13,12 @@ import sys
 from datetime import datetime
 from pathlib import Path
 
+from zentrack.components.kinds import default_of
 from zentrack.config.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
-from zentrack.deploy.launch.launcher import Launcher
+from zentrack.deploy.launch.launcher import Launcher, LaunchOptions
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
+from zentrack.deploy.launch.site import SiteError, check_secure_hosts, load_site
 from zentrack.options import Parser, add_json, add_out, add_quiet, add_renamed, examples, fail
 
 DESCRIPTION = """\
@@ -77,9 +79,11 @@ def _add_placement(ap: argparse.ArgumentParser) -> None:
 def _add_bounds(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--timeout", type=float, default=None,
                     help="fail the run if the robots are not done after this many seconds")  # fmt: skip
-    ap.add_argument("--ready-timeout", type=float, default=60.0,
+    ap.add_argument("--ready-timeout", type=float,
+                    default=default_of(LaunchOptions, "ready_timeout"),
                     help="bound on each wait for components to be alive (s)")  # fmt: skip
-    ap.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+    ap.add_argument("--log-level", default=default_of(LaunchOptions, "log_level"),
+                    choices=("DEBUG", "INFO", "WARNING", "ERROR"),
                     help="the children's logging level")  # fmt: skip
 
 
@@ -98,7 +102,8 @@ def _add_extras(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                     help="also start the live view (zentrack view): Foxglove WebSocket on PORT "
                     "(default 8765; docs/live-view.md)")  # fmt: skip
-    ap.add_argument("--view-bind", dest="view_host", default="127.0.0.1", metavar="ADDR",
+    ap.add_argument("--view-bind", dest="view_host", metavar="ADDR",
+                    default=default_of(LaunchOptions, "view_host"),
                     help="the live view's address (default 127.0.0.1; 0.0.0.0: every "
                     "interface)")  # fmt: skip
     add_renamed(ap, "--view-host", "--view-bind ADDR", "view_host")  # the old spelling
@@ -127,8 +132,6 @@ def load(args: argparse.Namespace) -> Scenario:
         known = sorted(sc.hosts) if sc.hosts else "none: the scenario has no [hosts] table"
         raise ScenarioError(f"--host {args.host}: not a host of the scenario (hosts: {known})")
     if sc.hosts and sc.secure:
-        from zentrack.deploy.launch.site import SiteError, check_secure_hosts, load_site
-
         check_secure_hosts(sc)
         if not args.site:
             raise ScenarioError("--site: a secure run across hosts needs the site folder "
@@ -197,7 +200,17 @@ def main(argv: list[str] | None = None) -> int:
         sc, run_dir = prepare(args)
     except (ScenarioError, OSError) as e:
         fail("zentrack launch", str(e))
-    return Launcher(sc, run_dir, args, Path(args.scenario)).run()
+    return Launcher(sc, run_dir, launch_options(args), Path(args.scenario)).run()
+
+
+def launch_options(args: argparse.Namespace) -> LaunchOptions:
+    """The launcher's options from launch's flags (here, once: the launcher sees no flags)."""
+    return LaunchOptions(
+        host=args.host or "", quiet=args.quiet, verbose=args.verbose, log_level=args.log_level,
+        view=args.view, view_host=args.view_host, ready_timeout=args.ready_timeout,
+        port=args.port, site=args.site, timeout=args.timeout,
+        overrides=tuple(args.overrides), argv=tuple(args.argv),
+    )  # fmt: skip
 
 
 __all__ = ["build_parser", "load", "main", "prepare", "show_plan"]

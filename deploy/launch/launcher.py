@@ -63,7 +63,6 @@ interrupted.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -73,8 +72,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from zentrack.components.common import free_port
 from zentrack.components.kinds import CONFIG_FLAG
+from zentrack.components.security import SecurityPlan, scrub_env
 from zentrack.config.scenario import (
     Scenario,
     home,
@@ -95,6 +97,7 @@ from zentrack.deploy.launch.runfiles import (
     write_json,
     write_record,
 )
+from zentrack.deploy.launch.site import load_site
 from zentrack.deploy.launch.supervise import (
     Alive,
     Child,
@@ -139,26 +142,61 @@ def logger_out(argv: list[str], out: str) -> tuple[str, list[str]]:
     return old, argv
 
 
+class LaunchOptions(msgspec.Struct, frozen=True, kw_only=True):
+    """How one ``zentrack launch`` was asked to run (its flags, resolved once in
+    ``launch/cli.py``'s ``main``; the scenario itself is the :class:`Scenario`)."""
+
+    #: this machine's name in the scenario's [hosts] ("" on a one-host run)
+    host: str = ""
+    #: print only errors (the progress line off)
+    quiet: bool = False
+    #: also show the children's output (it always goes to launch.log)
+    verbose: bool = False
+    #: the children's log level
+    log_level: str = "INFO"
+    #: the live view's WebSocket port (None: no view)
+    view: int | None = None
+    #: the live view's bind address
+    view_host: str = "127.0.0.1"
+    #: bound on each readiness wait (s)
+    ready_timeout: float = 60.0
+    #: the router's port on 127.0.0.1 (None: a free one)
+    port: int | None = None
+    #: --secure across hosts: the site folder (routers' TLS)
+    site: str | None = None
+    #: bound on the whole run (s; None: from the scenario's duration)
+    timeout: float | None = None
+    #: the --set overrides, as given (for metadata.json)
+    overrides: tuple[str, ...] = ()
+    #: the command line, as given (for metadata.json)
+    argv: tuple[str, ...] = ()
+
+
 class Launcher:
+    """One run on this host: its plan started phase by phase, watched, stopped and recorded.
+    Long because: the run's lifecycle (start, exits and restarts, peers, hand-over, the run
+    folder's files) shares one state — children, peers, the operator session, the event queue —
+    across ~40 short methods; split by phase, that state would be passed between objects.
+    """
+
     def __init__(
-        self, sc: Scenario, run_dir: Path, args: argparse.Namespace, source: Path | None
+        self, sc: Scenario, run_dir: Path, opts: LaunchOptions, source: Path | None
     ) -> None:
         self.sc = sc
         self.run_dir = run_dir
-        self.args = args
+        self.opts = opts
         self.source = source
         self.prefix = sc.prefix
         #: this machine's name in the scenario's [hosts] ("" on a one-host run)
-        self.host: str = getattr(args, "host", None) or ""
+        self.host: str = opts.host
         self.operator = home(sc, sc.operator_host) == self.host
         self.secure = sc.secure  # --secure is the scenario's secure = true (launch_cmd.prepare)
         env = dict(os.environ)
         if self.secure:  # no RUST_LOG (Zenoh would print its config, password included)
-            from zentrack.components.security import scrub_env
 
             env = scrub_env(os.environ)
-        self.out = Output(run_dir / "launch.log", quiet=getattr(args, "quiet", False),
-                          verbose=getattr(args, "verbose", False))  # fmt: skip
+        self.out = Output(run_dir / "launch.log", quiet=opts.quiet,
+                          verbose=opts.verbose)  # fmt: skip
         self.sup = Supervisor(self.out, env)
         self.say = self.sup.say
         self.ops: OperatorSession | None = None
@@ -207,9 +245,9 @@ class Launcher:
     def run_context(self) -> RunContext:
         """Where this host's processes meet, once the router's endpoint is known."""
         return RunContext(
-            self.run_dir, self.endpoint, self.args.log_level, self.plan,
-            view=getattr(self.args, "view", None),
-            view_host=getattr(self.args, "view_host", None) or "127.0.0.1",
+            self.run_dir, self.endpoint, self.opts.log_level, self.plan,
+            view=self.opts.view,
+            view_host=self.opts.view_host,
         )  # fmt: skip
 
     def make_specs(self) -> list[ProcessSpec]:
@@ -453,7 +491,7 @@ class Launcher:
         remote = [c.label for c in children if c.remote]
         if remote:
             self.say(f"waiting for {what} on other hosts: {remote}", detail=True)
-        return self.wait_ready(children, self.args.ready_timeout)
+        return self.wait_ready(children, self.opts.ready_timeout)
 
     # -- the run -----------------------------------------------------------------------------
 
@@ -475,16 +513,16 @@ class Launcher:
                 self.out.close()
 
     def _start_router(self) -> Child | None:
-        tries = 1 if self.args.port else 3
+        tries = 1 if self.opts.port else 3
         for _ in range(tries):
-            port = self.args.port or free_port()
+            port = self.opts.port or free_port()
             self.endpoint = f"tcp/127.0.0.1:{port}"
             if self.secure:
                 self.make_plan()
             (router,) = [child_of(s) for s in self.make_specs() if s.kind == "router"]
             n_failures = len(self.failures)
             self.sup.spawn(router)
-            if self.wait_ready([router], self.args.ready_timeout):
+            if self.wait_ready([router], self.opts.ready_timeout):
                 where = [self.endpoint, *(self.sc.hosts[self.host].listen if self.host else ())]
                 self.say(f"router ready on {', '.join(where)}")
                 write_json(self.run_dir / RUN_ROUTER, router_record(where[0], where[1:], self.secure))
@@ -502,14 +540,12 @@ class Launcher:
     def make_plan(self) -> None:
         """Fresh credentials and ACL for this endpoint, in ``<run>/security`` (0700/0600);
         across hosts also the site's router certificate and shared secret (deploy/launch/site.py)."""
-        from zentrack.components.security import SecurityPlan
-        from zentrack.deploy.launch.site import load_site
-
         if self.plan is not None:
             self.plan.remove()
         robots = {r.name: [c.name for c in r.controllers] for r in self.sc.robots}
         if self.host:
-            site = load_site(self.args.site, self.sc, self.host)
+            assert self.opts.site is not None  # checked by launch's prepare, before the run
+            site = load_site(self.opts.site, self.sc, self.host)
             listen = [self.endpoint, *self.sc.hosts[self.host].listen]
             self.plan = SecurityPlan.for_scenario(
                 self.prefix, robots, self.endpoint, self.run_dir,
@@ -635,11 +671,11 @@ class Launcher:
         """A host that is not the operator's: wait for the operator's go token."""
         assert self.ops is not None
         go = Child("operator", "operator", [], token=self.ops.go_key, remote=True)
-        return self.wait_ready([go], self.args.ready_timeout)
+        return self.wait_ready([go], self.opts.ready_timeout)
 
     def run_timeout(self, n: int) -> float:
-        if self.args.timeout is not None:
-            return float(self.args.timeout)
+        if self.opts.timeout is not None:
+            return float(self.opts.timeout)
         if self.sc.timing == "realtime":
             return self.sc.duration + 60.0
         return n * self.sc.lockstep_timeout + 60.0
@@ -656,7 +692,7 @@ class Launcher:
         self.ops.count_poses(self.poses.on_sample)
         self.progress = ProgressLine(
             self.measure, lambda text, show: self.out.line("launch", text, show=show),
-            enabled=not getattr(self.args, "quiet", False),
+            enabled=not self.opts.quiet,
         )  # fmt: skip
         if self.progress.tty:
             self.out.console = self.progress.console
@@ -787,7 +823,7 @@ class Launcher:
             shutil.copyfile(self.source, rd / "scenario.toml")
         resolved = scenario_to_dict(self.sc)
         (rd / "scenario.json").write_text(json.dumps(resolved, indent=2) + "\n")
-        write_json(rd / "metadata.json", metadata(resolved, self.source, self.args, self.host, rd))
+        write_json(rd / "metadata.json", metadata(resolved, self.source, self.opts, self.host, rd))
 
     def write_summaries(self) -> None:
         write_json(self.run_dir / "summaries.json", summary_rows(self.children))

@@ -33,6 +33,7 @@ from collections.abc import Callable
 from typing import Any
 
 from zentrack.components.common import SeqPublisher
+from zentrack.components.logger import pack_record
 from zentrack.components.node import LivenessWatch
 from zentrack.config.scenario import Scenario
 from zentrack.deploy.launch.policy import Heartbeats
@@ -374,8 +375,6 @@ class OperatorSession:
 
     def hand_over(self, host: str, samples: list[tuple[str, bytes]], timeout: float) -> bool:
         """One try: ``samples`` to the logger (a query); True once it acknowledged them."""
-        from zentrack.components.logger import pack_record
-
         try:
             replies = self.session.get(
                 run_record(self.prefix), payload=pack_record(host, samples), timeout=timeout

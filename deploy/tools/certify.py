@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from zentrack.analysis import certify as ck
+from zentrack.components.common import free_port, zenoh_config
 from zentrack.control import supervisor as sup
 from zentrack.control.kinematics import T_DEFAULT, BasePose
 from zentrack.control.laws import RefIn
@@ -524,7 +525,6 @@ def classify(payload: bytes) -> tuple[int, float, float, bool] | None:
 def open_router(port: int) -> Any:
     import zenoh
 
-    from zentrack.components.common import zenoh_config
 
     ns = argparse.Namespace(
         zenoh_config=None,
@@ -635,8 +635,6 @@ class Certification:
 
 
 def certify(args: argparse.Namespace, cmd: list[str], out: IO[bytes]) -> int:
-    from zentrack.components.common import free_port
-
     port = args.port or free_port()
     cs = Certification(args, cmd, f"tcp/127.0.0.1:{port}")
     session = open_router(port)
