@@ -81,7 +81,7 @@ def add_common_args(
             "--robot",
             default="robot",
             help="robot name ([A-Za-z0-9_-]+)"
-            + (", or several separated by commas (this process serves each)" if several else ""),
+            + (", or several: r1,r2 (each served)" if several else ""),
         )
     if prefix:
         ap.add_argument("--prefix", default=DEFAULT_PREFIX, help="key-expression prefix")
@@ -109,25 +109,27 @@ def add_common_args(
         "-c",
         default=None,
         metavar="FILE",
-        help="a Zenoh JSON5 configuration file; the flags above override it",
+        help="a Zenoh JSON5 config file (the flags above override it)",
     )
     z.add_argument(
         "--scouting",
         action="store_true",
-        help="enable multicast scouting (off by default: explicit endpoints)",
+        help="multicast scouting (off by default: explicit endpoints)",
     )
     if timing:
         ap.add_argument(
             "--timing",
             choices=TIMING_MODES,
             default="realtime",
-            help="lockstep: the robot is the clock; realtime: 10 Hz wall clock",
+            metavar="MODE",
+            help="lockstep (the robot is the clock) or realtime (10 Hz)",
         )
     ap.add_argument(
         "--log-level",
         default=LOG_LEVEL,
         choices=LOG_LEVELS,
-        help="logging level",
+        metavar="LEVEL",
+        help=f"{', '.join(LOG_LEVELS)} (default %(default)s)",
     )
 
 

@@ -75,7 +75,7 @@ def add_config_json(ap: argparse.ArgumentParser) -> None:
     """``--config-json JSON`` in the help (it is taken before the flags: :func:`config_or_args`)."""
     ap.add_argument(
         CONFIG_FLAG, metavar="JSON", default=None,
-        help="the whole config as one JSON object (what the launcher gives; no other flag)",
+        help="the config as one JSON object, alone (as launched)",
     )  # fmt: skip
 
 

@@ -430,68 +430,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_config_json(ap)
     ap.add_argument("--out", required=True, metavar="FILE.mcap", help="MCAP file to write")
-    ap.add_argument(
-        "--metadata-json",
-        metavar="FILE",
-        help="JSON file with the run's scenario, stored in the zentrack.run metadata",
-    )
-    ap.add_argument(
-        "--queue-size", type=int, default=_d("queue_size"), help="receive queue capacity (samples)"
-    )
-    ap.add_argument(
-        "--drain-timeout",
-        type=float,
-        default=_d("drain_timeout"),
-        help="at stop, wait at most this long (s) for the other components' tokens to go",
-    )
-    ap.add_argument(
-        "--drain-grace",
-        type=float,
-        default=_d("drain_grace"),
-        help="at stop, how long (s) to wait after a component's token went for its 'done' "
-        "marker (data still in flight) when it did not send one",
-    )
-    ap.add_argument(
-        "--drain-ignore",
-        action="append",
-        default=None,
-        metavar="COMPONENT",
-        help="component kinds whose tokens the drain does not wait for "
-        "(default: launcher, logger — they wait for us)",
-    )
-    ap.add_argument(
-        "--flush-interval",
-        type=float,
-        default=_d("flush_interval"),
-        help="close the chunk and flush the file this often (s); bounds what a kill loses",
-    )
-    ap.add_argument(
-        "--chunk-size",
-        type=int,
-        default=_d("chunk_size"),
-        help="uncompressed chunk size (bytes); the open chunk is held in memory",
-    )
-    ap.add_argument(
-        "--split-size",
-        type=_positive,
-        metavar="MB",
-        help="go on in the next file (FILE.p001.mcap, …) once a file holds this many MB "
-        "(10^6 bytes; at a chunk boundary, so a file exceeds it by less than one chunk)",
-    )
-    ap.add_argument(
-        "--split-duration",
-        type=_positive,
-        metavar="S",
-        help="go on in the next file once a file spans this long (s, by log time)",
-    )
-    ap.add_argument(
-        "--write-delay",
-        type=float,
-        default=_d("write_delay"),
-        help="sleep this long (s) after writing each message: slows the writer to exercise "
-        "the queue-overflow accounting",
-    )
-    add_common_args(ap, robot=False)
+    ap.add_argument("--metadata-json", metavar="FILE",
+                    help="the run's scenario (JSON) for the zentrack.run record")
+    g = ap.add_argument_group("tuning (docs/logging.md)")
+    g.add_argument("--queue-size", type=int, default=_d("queue_size"), metavar="N",
+                   help="receive queue (samples; full: drops and counts)")
+    g.add_argument("--drain-timeout", type=float, default=_d("drain_timeout"), metavar="S",
+                   help="at stop, wait up to S for the others' tokens to go")
+    g.add_argument("--drain-grace", type=float, default=_d("drain_grace"), metavar="S",
+                   help="a token gone without 'done': wait S for its data")
+    g.add_argument("--drain-ignore", action="append", default=None, metavar="KIND",
+                   help="kinds not waited for (default: launcher, logger)")
+    g.add_argument("--flush-interval", type=float, default=_d("flush_interval"), metavar="S",
+                   help="flush the file every S (bounds what a kill loses)")
+    g.add_argument("--chunk-size", type=int, default=_d("chunk_size"), metavar="BYTES",
+                   help="uncompressed chunk size (held in memory till full)")
+    g.add_argument("--split-size", type=_positive, metavar="MB",
+                   help="next file (FILE.p001.mcap, …) after MB (10^6 B)")
+    g.add_argument("--split-duration", type=_positive, metavar="S",
+                   help="next file once a file spans S of log time")
+    g.add_argument("--write-delay", type=float, default=_d("write_delay"), metavar="S",
+                   help="sleep S after each write (tests overflow counts)")
+    add_common_args(ap, robot=False, timing=False)  # the logger records either mode
     return ap
 
 

@@ -197,14 +197,14 @@ def build_parser() -> Parser:
         "with a\nReference sampled at the pose's stamp.  The curve from flags or from "
         "--scenario.\nStarted by zentrack launch.  Details: docs/runtime.md.",
         epilog="examples:\n  zentrack trajectory --robot r1 --shape circle -e "
-        "tcp/127.0.0.1:7447\n  zentrack trajectory --scenario deploy/hotswap.toml --robot r1 "
-        "-e tcp/127.0.0.1:7447",
+        "tcp/127.0.0.1:7447\n  zentrack trajectory --scenario deploy/hotswap.toml --robot r1",
     )
     add_config_json(ap)
     add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument(
-        "--shape", choices=sorted(shapes()), default=None, help="curve (default circle)"
+        "--shape", choices=sorted(shapes()), default=None, metavar="SHAPE",
+        help=f"{', '.join(sorted(shapes()))} (default circle)"
     )
     for name, tp in _NUM_FIELDS.items():
         ap.add_argument(
@@ -220,8 +220,8 @@ def build_parser() -> Parser:
         type=int,
         default=None,
         metavar="N",
-        help="on pose k also publish the references of ticks up to k+N (default: the "
-        "scenario's trajectory_lookahead, else 1 in lockstep, 0 in realtime)",
+        help="also publish the references up to tick k+N (default: the scenario's; "
+        "lockstep 1, realtime 0)",
     )
     return ap
 

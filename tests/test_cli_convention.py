@@ -39,9 +39,8 @@ OUT_METAVAR = re.compile(r"^(DIR|[A-Z]+\.[a-z0-9]+)$")
 SCREEN_ROWS, SCREEN_COLS = 50, 80
 #: commands whose help is longer than a screen, each with why (the list only shrinks)
 LONG_HELP: dict[str, str] = {
-    "logger": "its tuning flags (queue, drain, chunks, split) become LoggerConfig fields (h25g)",
-    "trajectory": "its curve flags become TrajectoryConfig fields (h25g)",
-    "bridge ros2": "the robot's and the ROS 2 flags become RobotProcessConfig fields (h25f)",
+    "bridge ros2": "the ROS 2 link's 14 flags (topics, message types, QoS, domain, frames): "
+    "each is also a [robots.backend_options] field, the way a scenario sets them",
 }
 #: reST markup and internal paths a help text must not show
 MARKUP = re.compile(

@@ -467,10 +467,10 @@ def start_system(procs: Any, rt: Any, tmp: Path) -> dict[str, Any]:
     scen = rt.write_scenario(tmp / "fuzz.toml", SCENARIO)
     router = procs.start(rt.zentrack_argv("router", "--listen", ep))
     router.wait_line(lambda s: s.startswith("ZENTRACK_READY"), 60)
-    common = ["--connect", ep, "--mode", "client", "--timing", "realtime"]
+    common = ["--connect", ep, "--mode", "client", "--timing", "realtime"]  # no timing: logger
     mcap = tmp / "fuzz.mcap"
     children = {
-        "logger": procs.start(rt.zentrack_argv("logger", "--out", str(mcap), *common)),
+        "logger": procs.start(rt.zentrack_argv("logger", "--out", str(mcap), *common[:4])),
         "trajectory/r1": procs.start(
             rt.zentrack_argv("trajectory", "--robot", "r1", "--scenario", str(scen), *common)
         ),

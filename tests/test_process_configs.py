@@ -82,8 +82,9 @@ def test_launched_children_get_one_config_and_flags_give_the_same(tmp_path: Path
             assert controller.config_of_args(controller.build_parser().parse_args(argv)) == (
                 got[f"{r.name}/{c.name}"]
             )
+    # the logger records either timing mode: it takes no --timing
     argv = ["--out", str(tmp_path / "run.mcap"), "--metadata-json", str(tmp_path / "metadata.json"),
-            "--name", "logger", *common]  # fmt: skip
+            "--name", "logger", *flags("--log-level", "INFO")]  # fmt: skip
     assert logger.config_of_args(logger.build_parser().parse_args(argv)) == got["logger"]
 
 

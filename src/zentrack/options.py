@@ -149,7 +149,7 @@ def add_connect(ap: argparse.ArgumentParser | Any) -> None:
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help="connect to ENDPOINT (repeatable; e.g. tcp/127.0.0.1:7447)",
     )
 
 

@@ -245,7 +245,7 @@ def add_set_flag(ap: Any, what: str = "a scenario field", example: str = "durati
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help=f"override {what} (repeatable), e.g. {example}",
+        help=f"set {what} (repeatable), e.g. {example}",
     )
 
 
