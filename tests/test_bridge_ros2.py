@@ -168,7 +168,8 @@ def drive(out: Path, duration: float, kill_at: float, cmd_vel_type: str) -> int:
         port = s.getsockname()[1]
     argv = [sys.executable, "-m", "zentrack", "launch", str(BRIDGE_CIRCLE), "--out",
             str(out / "run"), "--port", str(port), "--set", f"duration={duration}",
-            "--set", f"robots.r1.backend_options.cmd_vel_type={cmd_vel_type}"]  # fmt: skip
+            "--set", f"robots.r1.backend_options.cmd_vel_type={cmd_vel_type}",
+            "--verbose"]  # fmt: skip  (--verbose: the children's "started … (pid N)" lines on stdout too)
     t_start = time.monotonic()
     lc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
