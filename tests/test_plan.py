@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import msgspec
@@ -229,3 +230,19 @@ def test_runtime_page_shows_the_current_plan() -> None:
     sc = load_scenario(DEPLOY / "paper_circle.toml")
     page = (DEPLOY.parent / "docs" / "runtime.md").read_text()
     assert plan_table(plan(sc, ""), sc.prefix) + "\n```" in page
+
+
+def test_a_plan_piped_into_a_reader_that_stops_early_is_no_error(tmp_path: Path) -> None:
+    """``zentrack launch X --plan | head -n 1``: the closed pipe ends it quietly, exit 0
+    (it printed 'zentrack launch: [Errno 32] Broken pipe' and exited 2).  400 robots: a plan
+    larger than the pipe's buffer, so the write meets the closed pipe."""
+    robots = "".join(
+        f'[[robots]]\nname = "r{i}"\n[[robots.controllers]]\nname = "c"\nlaw = "fixed"\n'
+        for i in range(400)
+    )
+    (tmp_path / "fleet.toml").write_text(f'name = "fleet"\n{robots}')
+    cmd = (f"{sys.executable} -m zentrack launch {tmp_path / 'fleet.toml'} --plan"
+           " | head -n 1; exit ${PIPESTATUS[0]}")  # fmt: skip
+    p = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60)
+    assert p.stdout.startswith("scenario fleet, lockstep: 1202 processes"), p.stdout[:200]
+    assert (p.returncode, p.stderr) == (0, ""), (p.returncode, p.stderr[-500:])

@@ -1,6 +1,6 @@
 """``secure = true`` in a scenario behaves exactly as ``zentrack launch --secure``.
 
-The flag is the scenario's field (``launch_cmd.prepare`` adds ``secure=true`` to the
+The flag is the scenario's field (``deploy/launch/cli.py``'s ``prepare`` adds ``secure=true`` to the
 overrides), so both are checked by one set of rules and run by one launcher path:
 
 - with ``robots_per_process = 2`` both are accepted (the launcher gives each robot of a secure

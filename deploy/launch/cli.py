@@ -8,6 +8,7 @@ one also ``--site``), makes the run folder and hands over to :class:`Launcher`. 
 from __future__ import annotations
 
 import argparse
+import os
 import math
 import sys
 from datetime import datetime
@@ -198,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.plan:
             return show_plan(args)
         sc, run_dir = prepare(args)
+    except BrokenPipeError:  # --plan | head: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+        return 0
     except (ScenarioError, OSError) as e:
         fail("zentrack launch", str(e))
     return Launcher(sc, run_dir, launch_options(args), Path(args.scenario)).run()

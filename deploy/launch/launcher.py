@@ -190,7 +190,7 @@ class Launcher:
         #: this machine's name in the scenario's [hosts] ("" on a one-host run)
         self.host: str = opts.host
         self.operator = home(sc, sc.operator_host) == self.host
-        self.secure = sc.secure  # --secure is the scenario's secure = true (launch_cmd.prepare)
+        self.secure = sc.secure  # --secure is the scenario's secure = true (launch/cli.py prepare)
         env = dict(os.environ)
         if self.secure:  # no RUST_LOG (Zenoh would print its config, password included)
 
