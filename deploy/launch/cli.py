@@ -8,8 +8,8 @@ one also ``--site``), makes the run folder and hands over to :class:`Launcher`. 
 from __future__ import annotations
 
 import argparse
-import os
 import math
+import os
 import sys
 from datetime import datetime
 from pathlib import Path
