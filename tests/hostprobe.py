@@ -10,6 +10,7 @@ closes its session on SIGINT/SIGTERM.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import threading
@@ -21,6 +22,8 @@ from zentrack.messages.wire import Applied, Keys, WireError, decode
 
 #: a lost link is retried every 10 ms
 PROBE_RETRY = {"period_init_ms": 10, "period_max_ms": 10, "period_increase_factor": 1}
+#: how long the probe's session close may take at exit (s)
+CLOSE_BOUND = 5.0
 
 
 def main(endpoint: str, prefix: str, robot: str) -> int:
@@ -43,12 +46,21 @@ def main(endpoint: str, prefix: str, robot: str) -> int:
         cs = "-" if a.cmd_seq is None else a.cmd_seq
         print(f"A {t:.6f} {a.pose_seq} {a.controller} {cs} {a.v:.6f} {a.w:.6f}", flush=True)
 
-    with zenoh.open(conf) as session:
-        sub = session.declare_subscriber(Keys(robot, prefix).applied, on_applied)
-        print("READY", flush=True)
-        while not stop.wait(0.2):
-            pass
-        sub.undeclare()
+    session = zenoh.open(conf)
+    sub = session.declare_subscriber(Keys(robot, prefix).applied, on_applied)
+    print("READY", flush=True)
+    while not stop.wait(0.2):
+        pass
+    sub.undeclare()
+    # At the end of a run the router this probe dialled is gone, and the lost link is retried
+    # every 10 ms: zenoh-python's close can then block (seen once in ~20 fresh-clone runs: the
+    # probe outlived the test).  The close is bounded; the probe's lines are all printed by now.
+    closer = threading.Thread(target=session.close, daemon=True)
+    closer.start()
+    closer.join(CLOSE_BOUND)
+    if closer.is_alive():
+        print(f"hostprobe: the session did not close within {CLOSE_BOUND} s", file=sys.stderr, flush=True)
+        os._exit(0)
     return 0
 
 
