@@ -46,6 +46,8 @@ LOG_LEVEL = "INFO"
 #: L s after the link was lost is found ≤ min(L + 0.05, 0.2) s after it listens
 #: (docs/reliability.md "Router restart").  A component's first connection is not retried.
 CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 200, "period_increase_factor": 2}
+#: bound on a process's wait for its peer links (:func:`await_peers`, s)
+PEER_LINK_BOUND = 5.0
 log = logging.getLogger("zentrack")
 
 
@@ -157,6 +159,14 @@ class SessionConfig(
     listen: Annotated[
         tuple[str, ...], msgspec.Meta(description="Zenoh endpoints to listen on (--listen)")
     ] = ()
+    peers: Annotated[
+        tuple[str, ...],
+        msgspec.Meta(
+            description="peer links (zentrack launch --links peer): the endpoints of the run's "
+            "processes this peer links to directly besides connect; it is ready once linked "
+            "to each"
+        ),
+    ] = ()
     zenoh_config: Annotated[
         str | None,
         msgspec.Meta(description="a Zenoh JSON5 configuration file; the fields above override it"),
@@ -205,11 +215,17 @@ def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
     file_mode = json.loads(conf.get_json("mode")) if args.zenoh_config else None
     mode = args.mode or ("client" if args.connect else file_mode or "peer")
     conf.insert_json5("mode", json.dumps(mode))
-    for flag, endpoints in (("connect", args.connect), ("listen", args.listen)):
+    for flag, endpoints in (("connect", (*args.connect, *args.peers)), ("listen", args.listen)):
         if endpoints:
             _insert_endpoints(conf, flag, list(endpoints))
     if not args.scouting:
         conf.insert_json5("scouting/multicast/enabled", "false")
+    if args.peers:
+        # the mesh is explicit: no peer learnt by gossip (a fleet would link every process to
+        # every other), and no wait at open for scouting (Zenoh's 0.5 s): the links are
+        # waited for by await_peers
+        conf.insert_json5("scouting/gossip/enabled", "false")
+        conf.insert_json5("scouting/delay", "0")
     if json.loads(conf.get_json("connect/retry")) is None:
         conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     return conf
@@ -258,6 +274,20 @@ def open_session(conf: zenoh.Config) -> Iterator[zenoh.Session]:
     finally:
         with contextlib.suppress(Exception):
             session.close()
+
+
+def await_peers(session: zenoh.Session, n: int, bound: float = PEER_LINK_BOUND) -> bool:
+    """Wait (bounded) until ``session`` has a direct link to ``n`` peers: a process with peer
+    links (:attr:`SessionConfig.peers`) is ready once its samples take them, not the router
+    (which brokers between peers that are not linked, so a link still missing at ``bound``
+    costs a hop, not a sample).  Zenoh has no link event: the peer list is polled, every
+    millisecond (links to listening peers come up in ~2 ms).  Returns whether all came up."""
+    deadline = time.monotonic() + bound
+    while len(list(session.info.peers_zid())) < n:
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.001)
+    return True
 
 
 # ---------------------------------------------------------------------------------------------

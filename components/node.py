@@ -22,7 +22,7 @@ import json
 import os
 import threading
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any, TypeVar
@@ -30,10 +30,12 @@ from typing import Any, TypeVar
 import zenoh
 
 from zentrack.components.common import (
+    PEER_LINK_BOUND,
     Rejections,
     SeqPublisher,
     SessionConfig,
     StopSignal,
+    await_peers,
     decode_or_reject,
     open_session,
     print_summary,
@@ -434,7 +436,18 @@ def serve_nodes(
     ``main``), a stop signal (default: :class:`StopSignal` with its watchdog), then
     :func:`serve`."""
     stop = StopSignal() if stop is None else stop
-    return serve(open_session(zenoh_config(session)), session.prefix, log, make, stop)
+    return serve(linked_session(session, log), session.prefix, log, make, stop)
+
+
+@contextlib.contextmanager
+def linked_session(session: SessionConfig, log: Any) -> Iterator[zenoh.Session]:
+    """:func:`open_session` of ``session``; with peer links, once they are up
+    (:func:`await_peers`: the process is ready, and declares its token, after that)."""
+    with open_session(zenoh_config(session)) as s:
+        if session.peers and not await_peers(s, len(session.peers)):
+            log.warning("not every peer link is up after %.0f s (%s): the router relays",
+                        PEER_LINK_BOUND, ", ".join(session.peers))  # fmt: skip
+        yield s
 
 
 def serve(

@@ -174,6 +174,41 @@ def test_plan_of_a_fleet(tmp_path: Path) -> None:
     assert all(late_mit.tokens[0] not in s.argv for s in specs)
 
 
+def session_of(spec: ProcessSpec) -> dict:
+    """The session of a launched child (the config JSON after ``--config-json``)."""
+    return json.loads(spec.argv[spec.argv.index("--config-json") + 1])["session"]
+
+
+def test_peer_links_mesh_each_group_with_the_logger(tmp_path: Path) -> None:
+    """Peer links: every child but the router is a peer on a socket of its own in the links
+    folder, linked to the logger and to each process of its group started before it (a
+    mid-run start to all of them); no link between two groups; every one still connects to
+    the router (the launcher and tools).  Without the folder: clients of the router only."""
+    path = tmp_path / "fleet.toml"
+    path.write_text(FLEET)
+    sc = load_scenario(path)
+    links = "/tmp/zentrack-links-abcdefgh"
+    specs = [s for s in plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7", links=links))
+             if s.kind != "router"]  # fmt: skip
+    sessions = {s.label: session_of(s) for s in specs}
+    socks = {label: ss["listen"][0] for label, ss in sessions.items()}
+    assert len(set(socks.values())) == len(socks), "one socket each"
+    assert all(v.startswith(f"unixsock-stream/{links}/") and len(v) < 100 for v in socks.values())
+    assert all(ss["mode"] == "peer" and ss["connect"] == ["tcp/127.0.0.1:7"]
+               for ss in sessions.values())  # fmt: skip
+    logger = socks["logger"]
+    assert "peers" not in sessions["logger"]
+    groups = [["r0+1/trajectory", "r0+1/fixed", "r0+1/sim"],
+              ["r2+1/trajectory", "r2+1/fixed", "r2+1/sim", "late/mit"]]  # fmt: skip
+    for g in groups:
+        for i, label in enumerate(g):
+            assert sessions[label]["peers"] == [logger, *(socks[x] for x in g[:i])], label
+    assert all(s.start_at is None for s in specs if s.label != "late/mit")
+    plain = [s for s in plan(sc, "") if s.kind != "router"]
+    assert all(session_of(s) == {"mode": "client", "connect": ["tcp/127.0.0.1:PORT"]}
+               for s in plain)  # fmt: skip
+
+
 def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
     """``--plan``: the table (every label, its token and keys), ``--plan --json``: the specs,
     the same as the planner's; exit 0 and nothing written."""
@@ -185,16 +220,17 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
     lines = run.stdout.splitlines()
     assert lines[0].startswith("scenario paper_circle, lockstep: 11 processes")
     assert lines[1].split()[:4] == ["label", "kind", "host", "token"]
-    rows = {ln.split()[0]: ln for ln in lines[2:]}
-    expected = plan(sc, "")
+    rows = {ln.split()[0]: ln for ln in lines[2:] if not ln.startswith("links:")}
+    expected = plan(sc, "", RunContext(links="LINKS"))
     assert list(rows) == [s.label for s in expected]
+    assert lines[-1].startswith("links: peer"), "a lockstep run links its processes directly"
     assert "paper/pose,paper/reference -> paper/cmd/paper" in rows["paper/paper"]
     assert "paper/alive/sim/paper" in rows["paper/sim"]
     run = subprocess.run(rt.zentrack_argv("launch", str(scenario), "--plan", "--json", "--port", "7999"),
                          cwd=tmp_path, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     got = msgspec.json.decode(run.stdout, type=list[ProcessSpec])
-    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999"))
+    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS"))
     assert json.loads(run.stdout)[0]["kind"] == "router"
     assert list(tmp_path.iterdir()) == []  # no run folder
     run = subprocess.run(rt.zentrack_argv("launch", str(scenario), "--json"), cwd=tmp_path,
@@ -205,18 +241,30 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
 STARTED = re.compile(r"^\[launch\] started (\S+) \(pid \d+\): zentrack (.*)$")
 
 
+PEER_LINKS = re.compile(r"peer links: the run's processes link directly \((\S+)\)")
+
+
 @pytest.mark.integration
-def test_launch_starts_the_plan(launch, tmp_path: Path) -> None:
+@pytest.mark.parametrize("links", ["auto", "router"])
+def test_launch_starts_the_plan(launch, tmp_path: Path, links: str) -> None:
     """A real (short, lockstep) launch starts each planned process once, with the planned
-    command line, and its result lists exactly the planned children."""
+    command line — with peer links (a lockstep run's default) each on its socket, linked to
+    the ones started before it, the folder removed at the end — and its result lists exactly
+    the planned children."""
     scenario = DEPLOY / "paper_circle.toml"
-    lc = launch(scenario, "--set", "duration=2")
+    lc = launch(scenario, "--set", "duration=2", "--links", links)
     rc = lc.child.wait(120)
     assert rc == 0, lc.child.text[-4000:]
-    sc = load_scenario(scenario, ["duration=2"])
-    specs = plan(sc, "", RunContext(lc.out, lc.endpoint))
-    started = [m.groups() for ln in (lc.out / "launch.log").read_text().splitlines()
-               if (m := STARTED.match(ln))]  # fmt: skip
+    sc = load_scenario(scenario, ["duration=2", f"links={links}"])
+    text = (lc.out / "launch.log").read_text()
+    found = PEER_LINKS.search(text)
+    assert (found is not None) == (links == "auto")
+    folder = found.group(1) if found else None
+    assert folder is None or not Path(folder).exists(), "the sockets' folder is removed"
+    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder))
+    modes = {json.loads(s.argv[-1])["session"]["mode"] for s in specs if s.kind not in ("router",)}
+    assert modes == ({"peer"} if folder else {"client"})
+    started = [m.groups() for ln in text.splitlines() if (m := STARTED.match(ln))]
     # started in phases (router, logger, workers, robots), each planned process once
     assert sorted(started) == sorted((s.label, " ".join(s.argv)) for s in specs)
     result = json.loads((lc.out / "result.json").read_text())

@@ -30,13 +30,15 @@ def finished(lc, timeout: float = 120.0) -> None:
     assert rc == 0, lc.child.text[-6000:]
 
 
-def test_launched_circle_equals_simulate_twice(launch, rt) -> None:
+def test_launched_circle_equals_simulate_on_both_link_kinds(launch, rt) -> None:
+    """Twice, with peer links (lockstep's default) and through the router: each run equals
+    ``zentrack simulate``, and the two are the same bit for bit."""
     scenario = rt.DEPLOY / "paper_circle.toml"
     sc = load_scenario(scenario)
     assert sc.timing == "lockstep"
     runs = []
-    for i in range(2):
-        lc = launch(scenario, name=f"circle{i}")
+    for i, links in enumerate(("peer", "router")):
+        lc = launch(scenario, "--links", links, name=f"circle{i}")
         finished(lc)
         for f in ("scenario.toml", "scenario.json", "metadata.json", "launch.log"):
             assert (lc.out / f).is_file(), f

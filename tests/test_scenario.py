@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from zentrack.config.scenario import ScenarioError, load_scenario, scenario_to_dict
+from zentrack.config.scenario import ScenarioError, load_scenario, peer_links, scenario_to_dict
 from zentrack.deploy.experiments.simulate_cmd import result_metrics, simulate_scenario
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
@@ -217,3 +217,21 @@ def test_simulate_cli_bad_override_fails_with_the_field():
         timeout=60,
     )
     assert out.returncode == 2 and "robots[0].trajectory" in out.stderr
+
+
+def test_links_peer_only_on_one_host_without_secure() -> None:
+    """``links``: auto means peer links in lockstep only; a --secure run and a run across
+    hosts keep every link through the routers (asking for peer there names the field)."""
+    circle = DEPLOY / "paper_circle.toml"
+    assert peer_links(load_scenario(circle))  # lockstep
+    assert not peer_links(load_scenario(circle, ["timing=realtime"]))
+    assert peer_links(load_scenario(circle, ["timing=realtime", "links=peer"]))
+    assert not peer_links(load_scenario(circle, ["links=router"]))
+    assert not peer_links(load_scenario(circle, ["secure=true"]))
+    assert not peer_links(load_scenario(DEPLOY / "two_hosts.toml"))
+    with pytest.raises(ScenarioError, match=r'^links: "peer" is for one host without --secure; a --secure run'):
+        load_scenario(circle, ["secure=true", "links=peer"])
+    with pytest.raises(ScenarioError, match=r'^links: "peer" .* a run across hosts'):
+        load_scenario(DEPLOY / "two_hosts.toml", ["links=peer"])
+    with pytest.raises(ScenarioError, match=r"^links: "):
+        load_scenario(circle, ["links=mesh"])

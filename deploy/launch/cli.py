@@ -15,7 +15,13 @@ from datetime import datetime
 from pathlib import Path
 
 from zentrack.components.kinds import default_of
-from zentrack.config.scenario import Scenario, ScenarioError, add_set_flag, load_scenario
+from zentrack.config.scenario import (
+    Scenario,
+    ScenarioError,
+    add_set_flag,
+    load_scenario,
+    peer_links,
+)
 from zentrack.deploy.launch.launcher import Launcher, LaunchOptions
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
 from zentrack.deploy.launch.runfiles import clear_run, previous_run
@@ -75,6 +81,10 @@ def _add_placement(ap: argparse.ArgumentParser) -> None:
                     "routers' certificates and secret (zentrack site init)")  # fmt: skip
     ap.add_argument("--port", type=int, default=None,
                     help="the router's port on 127.0.0.1 (default: a free one)")  # fmt: skip
+    ap.add_argument("--links", choices=("auto", "router", "peer"), default=None,
+                    help="peer: the processes link directly (unix sockets), the router only "
+                    "for the launcher and tools; router: all through it (default: the "
+                    "scenario's links, auto: peer in lockstep)")  # fmt: skip
 
 
 def _add_bounds(ap: argparse.ArgumentParser) -> None:
@@ -123,6 +133,8 @@ def load(args: argparse.Namespace) -> Scenario:
         overrides.append(f"timing={args.timing}")
     if args.secure:  # one path: the flag is the scenario's field, checked and run as such
         overrides.append("secure=true")
+    if args.links:
+        overrides.append(f"links={args.links}")
     sc = load_scenario(args.scenario, overrides)
     if sc.hosts and not args.host:
         raise ScenarioError(
@@ -166,13 +178,15 @@ def prepare(args: argparse.Namespace) -> tuple[Scenario, Path]:
 def show_plan(args: argparse.Namespace) -> int:
     """``--plan``: the process graph of this host (deploy/launch/planner.py) on stdout.  The router's
     port (unless ``--port``) and the run folder (unless ``--out``) are chosen when a run
-    starts: ``PORT`` and ``RUN`` stand for them; a ``--secure`` run's identities are made
-    then too, so its command lines here lack their ``--zenoh-config``."""
+    starts: ``PORT``, ``RUN`` and ``LINKS`` (the peer links' folder) stand for them; a
+    ``--secure`` run's identities are made then too, so its command lines here lack their
+    ``--zenoh-config``."""
     sc = load(args)
     port = str(args.port) if args.port else "PORT"
     ctx = RunContext(
         Path(args.out) if args.out else RunContext.run_dir, f"tcp/127.0.0.1:{port}",
         args.log_level, view=args.view, view_host=args.view_host,
+        links="LINKS" if peer_links(sc) else None,
     )  # fmt: skip
     specs = plan(sc, args.host or "", ctx)
     if args.json:
@@ -181,6 +195,9 @@ def show_plan(args: argparse.Namespace) -> int:
     where = f" (host {args.host})" if args.host else ""
     print(f"scenario {sc.name}{where}, {sc.timing}: {len(specs)} processes; keys under {sc.prefix}/")
     print(plan_table(specs, sc.prefix))
+    if peer_links(sc):
+        print("links: peer — each robot's processes and the logger link directly (unix sockets "
+              "in LINKS); the router for the launcher and tools (--links router: all through it)")
     if sc.secure:
         print("secure: each process also gets its identity's --zenoh-config, made at the start")
     return 0

@@ -67,6 +67,7 @@ import json
 import os
 import shutil
 import signal
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -80,6 +81,7 @@ from zentrack.components.security import SecurityPlan, scrub_env
 from zentrack.config.scenario import (
     Scenario,
     home,
+    peer_links,
     scenario_to_dict,
 )
 from zentrack.control.spec import n_ticks
@@ -222,6 +224,9 @@ class Launcher:
         #: ends the link watch (deploy/launch/operator.py) when the run ends
         self._links_stop = threading.Event()
         self.t0 = time.monotonic()
+        #: peer links (config/scenario.py ``peer_links``): the folder of the children's unix
+        #: sockets, made when the run starts, removed at its end (None: through the router)
+        self.links: str | None = None
         #: ``[supervision]``: restart backoff, and (realtime, ``hung_after`` > 0) the watchdog
         self.policy = RestartPolicy.of(sc.supervision)
         self.beats: Heartbeats | None = None
@@ -248,6 +253,7 @@ class Launcher:
             self.run_dir, self.endpoint, self.opts.log_level, self.plan,
             view=self.opts.view,
             view_host=self.opts.view_host,
+            links=self.links,
         )  # fmt: skip
 
     def make_specs(self) -> list[ProcessSpec]:
@@ -506,6 +512,8 @@ class Launcher:
                 if self.plan is not None:  # the run's credentials are useless now: delete them
                     self.plan.remove()
                     self.say(f"secure: removed {self.plan.directory}", detail=True)
+                if self.links is not None:
+                    shutil.rmtree(self.links, ignore_errors=True)
                 self.write_summaries()
                 if self.status in ("starting", "running"):
                     self.status = "failed"
@@ -571,6 +579,9 @@ class Launcher:
             f"{sc.duration:g} s ({n} ticks of {sc.T:g} s) -> {self.run_dir}"
         )
         self.write_files()
+        if peer_links(sc):  # in /tmp: a socket's path is short (at most 107 bytes)
+            self.links = tempfile.mkdtemp(prefix="zentrack-links-")
+            self.say(f"peer links: the run's processes link directly ({self.links})", detail=True)
         router = self._start_router()
         if router is None:
             return self.finish([], None, None)

@@ -71,7 +71,8 @@ class RunContext:
     """Where the planned processes meet: the run folder (``scenario.json`` the robot processes
     and the view read; the trajectory, controller and logger get ``--config-json``),
     the local router's client endpoint, the children's log level, the ``--secure`` plan (its
-    client config paths; None: not secure) and the live view (``--view PORT``; None: none).
+    client config paths; None: not secure), the live view (``--view PORT``; None: none) and
+    the peer links' folder (None: none).
     ``zentrack launch --plan`` plans with the defaults: placeholders for what is chosen when the
     run starts."""
 
@@ -81,6 +82,9 @@ class RunContext:
     security: Any = None
     view: int | None = None
     view_host: str = "127.0.0.1"
+    #: peer links (config/scenario.py ``peer_links``): the folder of the processes' unix
+    #: sockets (a short path: a socket's is at most 107 bytes); None: every link through the router
+    links: str | None = None
 
 
 def _label_names(names: list[str]) -> str:
@@ -120,6 +124,10 @@ class _Planner:
     host: str
     ctx: RunContext
     specs: list[ProcessSpec] = field(default_factory=list)
+    #: peer links: the endpoints of the processes planned so far that the next one of the
+    #: current group links to (the logger's, then the group's, in start order)
+    linked: list[str] = field(default_factory=list)
+    socks: int = 0
 
     @property
     def prefix(self) -> str:
@@ -162,18 +170,30 @@ class _Planner:
             argv += ["--zenoh-config", str(c.security.router_config_path)]
         self.specs.append(ProcessSpec("router", "router", tuple(argv), self.host or None))
 
-    def session(self, role: str, robot: str | None = None, name: str | None = None) -> SessionConfig:
+    def session(
+        self, role: str, robot: str | None = None, name: str | None = None, link: bool = False
+    ) -> SessionConfig:
         """A child's session: a client of the local router (``--secure``: its identity's
-        client config)."""
+        client config).  ``link`` with peer links (``ctx.links``): a peer of the router that
+        listens on a socket of its own and links to every process of its group started before
+        it (the group's later ones link to it)."""
         c = self.ctx
         zc = None if c.security is None else str(c.security.client_config_path(role, robot, name))
-        return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
-                             zenoh_config=zc, log_level=c.log_level)  # fmt: skip
+        if not link or c.links is None:
+            return SessionConfig(prefix=self.prefix, mode="client", connect=(c.endpoint,),
+                                 zenoh_config=zc, log_level=c.log_level)  # fmt: skip
+        sock = f"unixsock-stream/{c.links}/{self.socks}.sock"
+        self.socks += 1
+        peers = tuple(self.linked)
+        self.linked.append(sock)
+        return SessionConfig(prefix=self.prefix, mode="peer", connect=(c.endpoint,),
+                             listen=(sock,), peers=peers, zenoh_config=zc,
+                             log_level=c.log_level)  # fmt: skip
 
     def logger(self) -> ProcessSpec:
         rd, lg = self.ctx.run_dir, self.sc.logging
         cfg = LoggerConfig(
-            session=self.session("logger"), out=str(rd / "run.mcap"), name=LOGGER_NAME,
+            session=self.session("logger", link=True), out=str(rd / "run.mcap"), name=LOGGER_NAME,
             metadata_json=str(rd / "metadata.json"), split_size=lg.split_size_mb,
             split_duration=lg.split_duration_s,  # [logging] roll-over bounds (none: one file)
         )  # fmt: skip
@@ -193,8 +213,8 @@ class _Planner:
     def trajectory(self, rs: list[RobotScenario], where: str, restart: bool) -> ProcessSpec:
         keys = [Keys(r.name, self.prefix) for r in rs]
         names = [r.name for r in rs]
-        cfg = trajectory_config(self.session("trajectory", names[0]), self.sc, names, names,
-                                self.sc.timing)  # fmt: skip
+        cfg = trajectory_config(self.session("trajectory", names[0], link=True), self.sc, names,
+                                names, self.sc.timing)  # fmt: skip
         return self.add(
             where, "trajectory", f"{_label(rs)}/trajectory", config_argv("trajectory", cfg),
             robots=tuple(names),
@@ -213,8 +233,8 @@ class _Planner:
         start_at: float | None = None,
     ) -> ProcessSpec:  # fmt: skip
         keys = [Keys(r, self.prefix) for r in robots]
-        cfg = controller_config(self.session("controller", robots[0], name), self.sc, robots,
-                                name, law, self.sc.timing)  # fmt: skip
+        cfg = controller_config(self.session("controller", robots[0], name, link=True), self.sc,
+                                robots, name, law, self.sc.timing)  # fmt: skip
         return self.add(
             where, "controller", f"{_label_names(robots)}/{name}", config_argv("controller", cfg),
             robots=tuple(robots), tokens=tuple(k.alive_controller(name) for k in keys),
@@ -232,7 +252,7 @@ class _Planner:
         # lockstep: the pre-stamped switches it waits for (see operator.arm_schedule)
         lockstep = self.sc.timing == "lockstep"
         cfg = RobotProcessConfig(
-            session=self.session("robot", r.name),
+            session=self.session("robot", r.name, link=True),
             robots=tuple(names),
             component=kind,
             backend=None if kind == "sim" else r.backend,
@@ -252,7 +272,10 @@ class _Planner:
 
     def group(self, group: list[RobotScenario], logger: ProcessSpec) -> None:
         """A group's trajectory and controller processes, then its robot process, which
-        waits for the logger's, the launcher's and their tokens (not a mid-run start's)."""
+        waits for the logger's, the launcher's and their tokens (not a mid-run start's).
+        Peer links: each links to the logger and the group's processes started before it —
+        the mid-run starts, planned last, to all of them."""
+        self.linked = self.linked[:1]  # the logger's (peer links; else empty)
         wait_for = [*logger.tokens, run_alive(self.prefix, "launcher", LAUNCHER_NAME)]
         # one trajectory process per (host, restart) of the group's generators
         by_traj: dict[tuple[str, bool], list[RobotScenario]] = {}
@@ -268,11 +291,13 @@ class _Planner:
                 if c.start_at is None:
                     key = (c.name, c.law, home(self.sc, c.host), c.restart)
                     by_ctrl.setdefault(key, []).append(r.name)
-                else:
-                    self.controller([r.name], c.name, c.law, c.host, c.restart, c.start_at)
         for (cname, law, where, restart), rnames in by_ctrl.items():
             wait_for += self.controller(rnames, cname, law, where, restart).tokens
         self.robot(group, wait_for)
+        for r in group:
+            for c in r.controllers:
+                if c.start_at is not None:
+                    self.controller([r.name], c.name, c.law, c.host, c.restart, c.start_at)
 
 
 def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:

@@ -144,6 +144,12 @@ class Scenario:
     robots_per_process: Annotated[int, msgspec.Meta(ge=1)] = 1
     #: ``zentrack launch --secure``: per-run credentials and a default-deny ACL (docs/security.md)
     secure: bool = False
+    #: how the launched processes of a one-host run reach each other (``zentrack launch
+    #: --links``): ``peer``, a direct link (a unix socket) between the processes of each robot
+    #: group and the logger, the router only for the launcher and tools; ``router``, every
+    #: process a client of the router; ``auto``: peer for a lockstep run, router otherwise
+    #: (a --secure run and a run across hosts always go through the routers: the ACL)
+    links: Literal["auto", "router", "peer"] = "auto"
     #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
     hosts: dict[str, HostScenario] = field(default_factory=dict)
     #: where a component without its own ``host`` runs (empty: the first of ``hosts``)
@@ -349,6 +355,13 @@ def _validate_hosts(sc: Scenario) -> None:
             raise ScenarioError(f"{path}: {value!r} is not a host of the scenario (hosts: {known})")
 
 
+def peer_links(sc: Scenario) -> bool:
+    """Whether a launch of ``sc`` links its processes directly (:attr:`Scenario.links`)."""
+    if sc.secure or sc.hosts:
+        return False
+    return sc.links == "peer" or (sc.links == "auto" and sc.timing == "lockstep")
+
+
 def validate(sc: Scenario) -> Scenario:
     """The rules across fields of a typed scenario (the types are the dataclasses')."""
     try:
@@ -356,6 +369,10 @@ def validate(sc: Scenario) -> Scenario:
     except WireError as e:
         raise ScenarioError(f"prefix: {e}") from None
     _validate_hosts(sc)
+    if sc.links == "peer" and (sc.secure or sc.hosts):
+        why = "a --secure run" if sc.secure else "a run across hosts"
+        raise ScenarioError(f'links: "peer" is for one host without --secure; {why} keeps every '
+                            'link through the routers (their ACL and the hosts\' links)')  # fmt: skip
     if not sc.robots:
         raise ScenarioError("robots: a scenario needs at least one [[robots]] table")
     sup = sc.supervision
