@@ -217,14 +217,22 @@ def _sources(
 
 
 def late_answers(r: RobotLog, ticks: np.ndarray, ai: np.ndarray, selected: list[str]) -> int:
-    """Ticks whose selected controller's answer was missing, or logged after the robot's
-    decision (its Applied): deadline misses as seen by the logger."""
+    """Ticks whose selected controller's answer the robot did not have for its decision:
+    from the robot's own record when it has one (``Applied.cmd_seq``: the tick the applied
+    command answered — late unless it is this tick's answer from the selected controller),
+    else (a log from before cmd_seq) an answer missing or logged after the robot's Applied.
+    The record is exact on any links; the logger's clock orders two processes' samples only
+    when both pass one router (with peer links each comes on its own socket)."""
     if r.applied is None:
         return 0
     has = ai >= 0
-    a_time = r.applied.times()
     sel = np.asarray(selected, dtype=object)[has]
     tk = ticks[has]
+    cmd_seq = r.applied.col("cmd_seq", np.int64, -1)
+    if np.any(cmd_seq >= 0):
+        used = r.applied.col("controller", object, "")[ai[has]]
+        return int(np.count_nonzero((cmd_seq[ai[has]] != tk) | (used != sel)))
+    a_time = r.applied.times()
     at = a_time[ai[has]]
     late = 0
     for c in set(selected):
