@@ -160,13 +160,13 @@ class SessionConfig(
         tuple[str, ...], msgspec.Meta(description="Zenoh endpoints to listen on (--listen)")
     ] = ()
     peers: Annotated[
-        tuple[str, ...],
+        tuple[str, ...] | None,
         msgspec.Meta(
             description="peer links (zentrack launch --links peer): the endpoints of the run's "
-            "processes this peer links to directly besides connect; it is ready once linked "
-            "to each"
+            "processes this peer links to directly besides connect (it is ready once linked "
+            "to each; none: the first of the mesh); None: not in a mesh"
         ),
-    ] = ()
+    ] = None
     zenoh_config: Annotated[
         str | None,
         msgspec.Meta(description="a Zenoh JSON5 configuration file; the fields above override it"),
@@ -215,12 +215,12 @@ def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
     file_mode = json.loads(conf.get_json("mode")) if args.zenoh_config else None
     mode = args.mode or ("client" if args.connect else file_mode or "peer")
     conf.insert_json5("mode", json.dumps(mode))
-    for flag, endpoints in (("connect", (*args.connect, *args.peers)), ("listen", args.listen)):
+    for flag, endpoints in (("connect", (*args.connect, *(args.peers or ()))), ("listen", args.listen)):
         if endpoints:
             _insert_endpoints(conf, flag, list(endpoints))
     if not args.scouting:
         conf.insert_json5("scouting/multicast/enabled", "false")
-    if args.peers:
+    if args.peers is not None:
         # the mesh is explicit: no peer learnt by gossip (a fleet would link every process to
         # every other), and no wait at open for scouting (Zenoh's 0.5 s): the links are
         # waited for by await_peers

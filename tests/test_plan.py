@@ -15,7 +15,14 @@ import pytest
 
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
 from zentrack.config.scenario import Scenario, home, load_scenario
-from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan, plan_table
+from zentrack.deploy.launch.planner import (
+    ROBOT_KINDS,
+    ProcessSpec,
+    RunContext,
+    launcher_link,
+    plan,
+    plan_table,
+)
 from zentrack.messages.wire import Keys, run_alive
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
@@ -181,7 +188,7 @@ def session_of(spec: ProcessSpec) -> dict:
 
 def test_peer_links_mesh_each_group_with_the_logger(tmp_path: Path) -> None:
     """Peer links: every child but the router is a peer on a socket of its own in the links
-    folder, linked to the logger and to each process of its group started before it (a
+    folder, linked to the launcher's, the logger and to each process of its group started before it (a
     mid-run start to all of them); no link between two groups; every one still connects to
     the router (the launcher and tools).  Without the folder: clients of the router only."""
     path = tmp_path / "fleet.toml"
@@ -196,13 +203,13 @@ def test_peer_links_mesh_each_group_with_the_logger(tmp_path: Path) -> None:
     assert all(v.startswith(f"unixsock-stream/{links}/") and len(v) < 100 for v in socks.values())
     assert all(ss["mode"] == "peer" and ss["connect"] == ["tcp/127.0.0.1:7"]
                for ss in sessions.values())  # fmt: skip
-    logger = socks["logger"]
-    assert "peers" not in sessions["logger"]
+    launcher, logger = launcher_link(links), socks["logger"]
+    assert sessions["logger"]["peers"] == [launcher]
     groups = [["r0+1/trajectory", "r0+1/fixed", "r0+1/sim"],
               ["r2+1/trajectory", "r2+1/fixed", "r2+1/sim", "late/mit"]]  # fmt: skip
     for g in groups:
         for i, label in enumerate(g):
-            assert sessions[label]["peers"] == [logger, *(socks[x] for x in g[:i])], label
+            assert sessions[label]["peers"] == [launcher, logger, *(socks[x] for x in g[:i])]
     assert all(s.start_at is None for s in specs if s.label != "late/mit")
     plain = [s for s in plan(sc, "") if s.kind != "router"]
     assert all(session_of(s) == {"mode": "client", "connect": ["tcp/127.0.0.1:PORT"]}

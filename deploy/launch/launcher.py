@@ -87,7 +87,13 @@ from zentrack.config.scenario import (
 from zentrack.control.spec import n_ticks
 from zentrack.deploy.launch.children import child_of, split
 from zentrack.deploy.launch.operator import OperatorSession, RecordKeeper
-from zentrack.deploy.launch.planner import ROBOT_KINDS, ProcessSpec, RunContext, plan
+from zentrack.deploy.launch.planner import (
+    ROBOT_KINDS,
+    ProcessSpec,
+    RunContext,
+    launcher_link,
+    plan,
+)
 from zentrack.deploy.launch.policy import Heartbeats, RestartPolicy
 from zentrack.deploy.launch.progress import Meter, PoseCounter, ProgressLine, meter
 from zentrack.deploy.launch.runfiles import (
@@ -568,7 +574,8 @@ class Launcher:
         conf = None
         if self.plan is not None:  # the launcher is the run's operator
             conf = str(self.plan.client_config_path("operator"))
-        self.ops = OperatorSession(self.sc, self.endpoint, self.sup.post, conf)
+        listen = None if self.links is None else launcher_link(self.links)
+        self.ops = OperatorSession(self.sc, self.endpoint, self.sup.post, conf, listen=listen)
 
     def _run(self) -> int:
         sc = self.sc

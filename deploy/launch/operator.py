@@ -26,13 +26,12 @@ from __future__ import annotations
 import collections
 import contextlib
 import functools
-import json
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-from zentrack.components.common import SeqPublisher
+from zentrack.components.common import SeqPublisher, SessionConfig, zenoh_config
 from zentrack.components.logger import pack_record
 from zentrack.components.node import LivenessWatch
 from zentrack.config.scenario import Scenario
@@ -164,18 +163,21 @@ class OperatorSession:
         post: Callable[[RunEvent], None],
         config_file: str | None = None,
         name: str = LAUNCHER_NAME,
+        listen: str | None = None,
     ) -> None:
-        import zenoh
-
+        """A client of the router at ``endpoint``; ``listen`` (peer links,
+        planner.launcher_link): a peer listening there too, the children link to it."""
         self.sc = sc
         self.prefix = sc.prefix
         self.name = name
         self._post = post
-        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-        conf.insert_json5("mode", json.dumps("client"))
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        self.session = zenoh.open(conf)
+        import zenoh
+
+        self.session = zenoh.open(zenoh_config(SessionConfig(
+            mode="peer" if listen else "client", connect=(endpoint,),
+            listen=(listen,) if listen else (), peers=() if listen else None,
+            zenoh_config=config_file,
+        )))  # fmt: skip
         self.logger_key = run_alive(self.prefix, "logger", LOGGER_NAME)
         self.go_key = run_alive(self.prefix, "launcher", LAUNCHER_NAME)
         self.watch = LivenessWatch(

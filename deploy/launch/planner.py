@@ -125,9 +125,13 @@ class _Planner:
     ctx: RunContext
     specs: list[ProcessSpec] = field(default_factory=list)
     #: peer links: the endpoints of the processes planned so far that the next one of the
-    #: current group links to (the logger's, then the group's, in start order)
+    #: current group links to (the launcher's, the logger's, then the group's, in start order)
     linked: list[str] = field(default_factory=list)
     socks: int = 0
+
+    def __post_init__(self) -> None:
+        if self.ctx.links is not None:
+            self.linked = [launcher_link(self.ctx.links)]
 
     @property
     def prefix(self) -> str:
@@ -275,7 +279,7 @@ class _Planner:
         waits for the logger's, the launcher's and their tokens (not a mid-run start's).
         Peer links: each links to the logger and the group's processes started before it —
         the mid-run starts, planned last, to all of them."""
-        self.linked = self.linked[:1]  # the logger's (peer links; else empty)
+        self.linked = self.linked[:2]  # the launcher's and the logger's (peer links; else none)
         wait_for = [*logger.tokens, run_alive(self.prefix, "launcher", LAUNCHER_NAME)]
         # one trajectory process per (host, restart) of the group's generators
         by_traj: dict[tuple[str, bool], list[RobotScenario]] = {}
@@ -298,6 +302,13 @@ class _Planner:
             for c in r.controllers:
                 if c.start_at is not None:
                     self.controller([r.name], c.name, c.law, c.host, c.restart, c.start_at)
+
+
+def launcher_link(links: str) -> str:
+    """Peer links: the launcher's socket in the links folder ``links`` (its session listens
+    there before any child starts; each child links to it, so the poses the launcher counts
+    and the Selects it puts take no router hop)."""
+    return f"unixsock-stream/{links}/launcher.sock"
 
 
 def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:
