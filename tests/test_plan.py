@@ -14,7 +14,7 @@ import msgspec
 import pytest
 
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
-from zentrack.config.scenario import Scenario, home, load_scenario
+from zentrack.config.scenario import Scenario, home, load_scenario, spinners
 from zentrack.deploy.launch.planner import (
     ROBOT_KINDS,
     ProcessSpec,
@@ -301,3 +301,22 @@ def test_a_plan_piped_into_a_reader_that_stops_early_is_no_error(tmp_path: Path)
     p = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60)
     assert p.stdout.startswith("scenario fleet, lockstep: 1202 processes"), p.stdout[:200]
     assert (p.returncode, p.stderr) == (0, ""), (p.returncode, p.stderr[-500:])
+
+
+def test_spinners_are_planned_for_lockstep_only(tmp_path: Path) -> None:
+    """``spin``: auto plans the context's spinners (one per CPU, the launcher's count) for a
+    lockstep run, none for realtime or ``spin = "off"``; ``on`` in realtime too.  Each is
+    ``zentrack spin`` with no session, ready on its line, no robot, no restart."""
+    scenario = DEPLOY / "paper_circle.toml"
+    ctx = RunContext(spinners=2)
+    for over, n in (([], 2), (["timing=realtime"], 0), (["spin=off"], 0),
+                    (["timing=realtime", "spin=on"], 2)):  # fmt: skip
+        sc = load_scenario(scenario, over)
+        n_here = 2 if spinners(sc) else 0
+        specs = [s for s in plan(sc, "", RunContext(spinners=n_here)) if s.kind == "spin"]
+        assert len(specs) == n, over
+        assert [s.label for s in specs] == [f"spin/{i}" for i in range(n)]
+        assert all(s.argv == ("spin",) and not s.tokens and not s.robots and not s.restart
+                   for s in specs)  # fmt: skip
+    assert [s.kind for s in plan(load_scenario(scenario), "", ctx)][:4] == [
+        "router", "logger", "spin", "spin"]  # fmt: skip

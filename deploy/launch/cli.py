@@ -21,6 +21,7 @@ from zentrack.config.scenario import (
     add_set_flag,
     load_scenario,
     peer_links,
+    spinners,
 )
 from zentrack.deploy.launch.launcher import Launcher, LaunchOptions
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
@@ -81,10 +82,8 @@ def _add_placement(ap: argparse.ArgumentParser) -> None:
                     "routers' certificates and secret (zentrack site init)")  # fmt: skip
     ap.add_argument("--port", type=int, default=None,
                     help="the router's port on 127.0.0.1 (default: a free one)")  # fmt: skip
-    ap.add_argument("--links", choices=("auto", "router", "peer"), default=None,
-                    help="peer: the processes link directly (unix sockets), the router only "
-                    "for the launcher and tools; router: all through it (default: the "
-                    "scenario's links, auto: peer in lockstep)")  # fmt: skip
+    ap.add_argument("--links", choices=("auto", "router", "peer"), default=None, metavar="KIND",
+                    help="peer, router (all through it) or auto (peer in lockstep)")  # fmt: skip
 
 
 def _add_bounds(ap: argparse.ArgumentParser) -> None:
@@ -187,6 +186,7 @@ def show_plan(args: argparse.Namespace) -> int:
         Path(args.out) if args.out else RunContext.run_dir, f"tcp/127.0.0.1:{port}",
         args.log_level, view=args.view, view_host=args.view_host,
         links="LINKS" if peer_links(sc) else None,
+        spinners=(os.cpu_count() or 1) if spinners(sc) else 0,
     )  # fmt: skip
     specs = plan(sc, args.host or "", ctx)
     if args.json:
