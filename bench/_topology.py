@@ -240,7 +240,7 @@ class Descendants:
                 ppid = int(stat.rsplit(")", 1)[1].split()[1])
             except (OSError, ValueError, IndexError):
                 continue
-            if ppid != self.pid:
+            if ppid != self.pid and pid != self.pid:  # its children, and itself
                 continue
             rec = self.info.get(pid)
             if rec is None or rec["kind"] == "launch":  # a fork not yet exec'ed: look again
@@ -276,8 +276,9 @@ class Descendants:
         out: dict[str, float] = {}
         for r in self.info.values():
             h = [x for x in r.get("cpu_hist", []) if t0 <= x[0] <= t1]
-            if len(h) >= 2 and r["kind"] != "launch":
-                out[r["kind"]] = round(out.get(r["kind"], 0.0) + h[-1][1] - h[0][1], 3)
+            if len(h) >= 2:  # the launcher too: it counts the poses
+                kind = "launcher" if r["kind"] == "launch" else r["kind"]
+                out[kind] = round(out.get(kind, 0.0) + h[-1][1] - h[0][1], 3)
         return out
 
 

@@ -18,11 +18,21 @@
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from bench._common import REPO, Proc, Router, clean_run, helper_argv, run_helper, stop_all
+from bench._common import (
+    REPO,
+    Proc,
+    Router,
+    clean_run,
+    helper_argv,
+    run_helper,
+    stop_all,
+    zentrack_argv,
+)
 from bench._topology import (
     Topology,
     launch,
@@ -36,7 +46,8 @@ NAME = "lockstep"
 TARGET = "≥ 250× real time for one robot and ≥ 0.7 of the bare bound"
 #: the rows this benchmark measures, in order (older results may hold rows since removed:
 #: table() and bench/report.py show only these)
-ROWS = ("one_robot", "paper_circle", "one_robot_manual", "one_robot_no_logger")
+ROWS = ("one_robot", "one_robot_router", "one_robot_no_spin", "paper_circle",
+        "one_robot_no_logger")
 
 
 def lockstep_run(
@@ -85,12 +96,14 @@ def lockstep_run(
     cpu: dict[str, Any] = {}
     if lr is not None and lr.watch is not None:
         by_kind = lr.watch.cpu_between(first / 1e9, last / 1e9)
+        spin = by_kind.pop("spin", 0.0)  # idle time the spinners took: no work of the tick
         n = max(1, sum(r["ticks"] for r in per_robot))
         cpu = {
             "cpu_s_by_kind": by_kind,
             "cpu_us_per_tick_by_kind": {k: round(1e6 * v / n, 1) for k, v in by_kind.items()},
             "cpu_us_per_tick": round(1e6 * sum(by_kind.values()) / n, 1),
             "cores_used": round(sum(by_kind.values()) / wall, 3) if wall > 0 else None,
+            "spin_cores": round(spin / wall, 3) if wall > 0 else None,
         }
     return {
         **cpu,
@@ -130,27 +143,63 @@ def no_logger_run(scenario: Path, logdir: Path) -> dict[str, Any]:
     }
 
 
+def _variant(logdir: Path, name: str, duration: float, top: str = "") -> Path:
+    """The one-robot scenario, with top-level fields ``top`` (e.g. ``links = "router"``)."""
+    path = logdir / f"{name}.toml"
+    path.write_text(top + scenario_toml(name, 1, duration, timing="lockstep"))
+    return path
+
+
+def _bare_bound(logdir: Path, links: str, spin: bool) -> dict[str, Any]:
+    """One bare zenoh-python round trip per tick: through the router (``router``: two
+    clients of it, tcp) or on one peer link (``peer``: a unix socket, as a lockstep run's
+    processes link), with or without a spinner per CPU (as the run has them)."""
+    spinners = [Proc(f"spin{i}", zentrack_argv("spin"), logdir, kind="spin")
+                for i in range(os.cpu_count() or 1)] if spin else []  # fmt: skip
+    for sp in spinners:
+        sp.wait_line("ZENTRACK_READY", 30)
+    try:
+        if links == "router":
+            with Router(logdir) as r:
+                return _ping_pong(logdir, r.client_flags(), r.client_flags(), links)
+        sock = f"unixsock-stream/{tempfile.mkdtemp(prefix='zt-bench-')}/pong.sock"
+        return _ping_pong(logdir, ["--listen", sock, "--mode", "peer"],
+                          ["--connect", sock, "--mode", "peer"], links)  # fmt: skip
+    finally:
+        stop_all(spinners)
+
+
+def _ping_pong(logdir: Path, pong_flags: list[str], ping_flags: list[str], tag: str) -> Any:
+    pong = Proc(f"pong_{tag}", helper_argv("pong", *pong_flags), logdir)
+    pong.wait_line("BENCH_READY", 30)
+    try:
+        return run_helper(f"ping_{tag}", ["ping", *ping_flags, "--n", "5000"], logdir, 300)
+    finally:
+        stop_all([pong])
+
+
 def run(opts: argparse.Namespace) -> dict[str, Any]:
     logdir = Path(tempfile.mkdtemp(prefix="bench-lockstep-"))
     duration = 25.0 if opts.quick else 250.0
     over = [f"duration={duration}"]
     paper = REPO / "deploy" / "paper_circle.toml"
-    one = logdir / "one_robot.toml"
-    one.write_text(scenario_toml("one_robot", 1, duration, timing="lockstep"))
+    one = _variant(logdir, "one_robot", duration)  # the defaults: peer links, spinners
+    router = _variant(logdir, "one_robot_router", duration, 'links = "router"\n')
+    no_spin = _variant(logdir, "one_robot_no_spin", duration, 'spin = "off"\n')
     via = launcher_available()
     rows = {
-        "one_robot": clean_run(
-            lambda: lockstep_run("one_robot", one, [], logdir, via), "one_robot"
-        ),
-        "paper_circle": clean_run(
-            lambda: lockstep_run("paper_circle", paper, over, logdir, via), "paper"
-        ),
+        name: clean_run(lambda n=name, sc=sc: lockstep_run(n, sc, [], logdir, via), name)
+        for name, sc in (
+            ("one_robot", one),
+            ("one_robot_router", router),
+            ("one_robot_no_spin", no_spin),
+        )
     }
-    # attribution: the same run in the same topology started by bench/_topology.py, with the
-    # logger, and without it (a probe subscribed to the poses only measures the speed)
-    rows["one_robot_manual"] = clean_run(
-        lambda: lockstep_run("one_robot_manual", one, [], logdir, False), "manual"
+    rows["paper_circle"] = clean_run(
+        lambda: lockstep_run("paper_circle", paper, over, logdir, via), "paper"
     )
+    # attribution: the topology started by bench/_topology.py (router links, no spinners)
+    # without the logger (a probe subscribed to the poses only measures the speed)
     rows["one_robot_no_logger"] = clean_run(lambda: no_logger_run(one, logdir), "no logger")
     sim = {
         "one_robot": run_helper("simulate_one", ["simulate", str(one)], logdir, 600),
@@ -158,23 +207,26 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
             "simulate_paper", ["simulate", str(paper), "--set", over[0]], logdir, 600
         ),
     }
-    with Router(logdir) as r:
-        pong = Proc("pong", helper_argv("pong", *r.client_flags()), logdir)
-        pong.wait_line("BENCH_READY", 30)
-        bare = run_helper("ping", ["ping", *r.client_flags(), "--n", "5000"], logdir, 300)
-        stop_all([pong])
-    rtt_mean_s = bare["latency_us"]["mean"] / 1e6
-    bound = round(0.1 / rtt_mean_s, 1)
+    bounds: dict[str, Any] = {}
+    for key, links, spin in (("router", "router", False), ("peer", "peer", False),
+                             ("peer_spin", "peer", True)):  # fmt: skip
+        bare = clean_run(lambda x=links, y=spin: _bare_bound(logdir, x, y), f"bare {key}")
+        rtt = bare["latency_us"]
+        bounds[key] = {"round_trip_us": rtt, "speed_x": round(0.1 / (rtt["mean"] / 1e6), 1)}
+    # the run's own conditions: peer links and a spinner per CPU
+    bound = bounds["peer_spin"]["speed_x"]
     return {
         "target": TARGET,
         "duration_s": duration,
         "rows": rows,
         "simulate": sim,
-        "bare_round_trip_us": bare["latency_us"],
+        "bounds": bounds,
+        "bare_round_trip_us": bounds["peer_spin"]["round_trip_us"],
         "bare_bound_speed_x": bound,
         "bare_bound_three_hops_x": round(bound * 2 / 3, 1),
         "target_met": rows["one_robot"]["speed_x"] >= 250
         and rows["one_robot"]["speed_x"] >= 0.7 * bound,
+        "paper_circle_target_met": rows["paper_circle"]["speed_x"] >= 100,
         "logs": str(logdir),
         "scenario_one_robot": one.read_text(),
     }

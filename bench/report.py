@@ -94,6 +94,29 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 _ok(o["speed_x"] >= 250 and o["speed_x"] / ls["bare_bound_speed_x"] >= 0.7),
             ]
         )
+        pc, bounds = ls["rows"].get("paper_circle"), ls.get("bounds")
+        if pc and bounds:
+            rows.append(
+                [
+                    "3b lockstep, paper_circle (3 robots)",
+                    f"{pc['speed_x']}× real time",
+                    f"simulate {ls['simulate']['paper_circle']['speed_x_scenario']}×",
+                    "—",
+                    "≥ 100×",
+                    _ok(pc["speed_x"] >= 100),
+                ]
+            )
+            rows.append(
+                [
+                    "3c bare bound, peer link vs router",
+                    f"peer {bounds['peer']['speed_x']}× (with spinners "
+                    f"{bounds['peer_spin']['speed_x']}×)",
+                    f"router {bounds['router']['speed_x']}×",
+                    f"{round(bounds['peer']['speed_x'] / bounds['router']['speed_x'], 2)}×",
+                    "lower bound (faster)",
+                    _ok(bounds["peer"]["speed_x"] > bounds["router"]["speed_x"]),
+                ]
+            )
     lg = res.get("logger")
     if lg:
         rows.append(
@@ -318,14 +341,25 @@ def lockstep(r: dict[str, Any]) -> list[str]:
         ],
         rows,
     )
-    out += [
-        "",
-        f"Bare bound: one zenoh-python round trip per tick through the router, mean "
-        f"{r['bare_round_trip_us']['mean']} µs → {r['bare_bound_speed_x']}× real time "
-        f"(with references ahead a tick is one pose and one command through the router — this "
-        f"round trip; the three sequential hops of answering each pose would bound it at "
-        f"{r['bare_bound_three_hops_x']}×).",
-    ]
+    bounds = r.get("bounds")
+    if bounds:  # measured both ways, and with the run's spinners
+        names = {"router": "through the router (two tcp clients)",
+                 "peer": "on one peer link (a unix socket, as the run's processes link)",
+                 "peer_spin": "on one peer link with a spinner per CPU (the run's conditions)"}
+        out += ["", "Bare bounds, one zenoh-python round trip per tick (mean → × real time): "
+                + "; ".join(f"{names.get(k, k)} {v['round_trip_us']['mean']} µs → "
+                            f"{v['speed_x']}×" for k, v in bounds.items())
+                + f". The one-robot run is judged on the last ({r['bare_bound_speed_x']}×): with "
+                "references ahead a tick is one pose and one command, this round trip."]
+    else:
+        out += [
+            "",
+            f"Bare bound: one zenoh-python round trip per tick through the router, mean "
+            f"{r['bare_round_trip_us']['mean']} µs → {r['bare_bound_speed_x']}× real time "
+            f"(with references ahead a tick is one pose and one command through the router — "
+            f"this round trip; the three sequential hops of answering each pose would bound "
+            f"it at {r['bare_bound_three_hops_x']}×).",
+        ]
     one = dict(_rows(r, ("one_robot",))).get("one_robot") or {}
     if one.get("cpu_us_per_tick_by_kind"):
         parts = sorted(one["cpu_us_per_tick_by_kind"].items(), key=lambda kv: -kv[1])
