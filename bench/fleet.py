@@ -33,20 +33,32 @@ from bench._topology import (
 )
 
 NAME = "fleet"
-#: robots_per_process -> steps of N: a process per component per robot, then every robot in
-#: one sim, one trajectory and one controller process (robots_per_process = 100)
-SERIES: dict[int, tuple[int, ...]] = {1: (1, 5, 10, 20, 30), 100: (20, 40, 60, 80, 100)}
-STEPS = tuple(sorted({n for steps in SERIES.values() for n in steps}))
+#: series -> (robots_per_process, links, steps of N): a process per component per robot, then
+#: every robot in one sim, one trajectory and one controller process (robots_per_process =
+#: 100) through the router (a realtime run's default links), then the same with peer links
+#: (scenario ``links = "peer"``: the five processes linked directly, no router hop)
+SERIES: dict[str, tuple[int, str, tuple[int, ...]]] = {
+    "1": (1, "router", (10, 20, 30)),
+    "100": (100, "router", (60, 80, 100)),
+    "100 peer": (100, "peer", (80, 100, 120, 140)),
+}
+STEPS = tuple(sorted({n for _, _, steps in SERIES.values() for n in steps}))
 
 
 def fleet_run(
-    n: int, duration: float, logdir: Path, via_launcher: bool, per_process: int = 1
+    n: int,
+    duration: float,
+    logdir: Path,
+    via_launcher: bool,
+    per_process: int = 1,
+    links: str = "router",
 ) -> dict[str, Any]:
-    d = logdir / f"fleet_{n}_{per_process}"
+    d = logdir / f"fleet_{n}_{per_process}_{links}"
     d.mkdir(parents=True, exist_ok=True)
     sc = d / f"fleet_{n}.toml"
     sc.write_text(
-        scenario_toml(f"fleet_{n}", n, duration, timing="realtime", robots_per_process=per_process)
+        f'links = "{links}"\n'
+        + scenario_toml(f"fleet_{n}", n, duration, timing="realtime", robots_per_process=per_process)
     )
     mon = StallMonitor(d)
     if via_launcher:
@@ -100,6 +112,7 @@ def fleet_run(
     return {
         "robots": n,
         "robots_per_process": per_process,
+        "links": links,
         "processes": sum(k["n"] for k in by_kind.values()),
         "duration_s": duration,
         "how": how,
@@ -119,6 +132,8 @@ def fleet_run(
         "logger": {k: lg.get(k) for k in ("received", "dropped", "messages", "queue_high_water")},
         "cpu_by_kind": by_kind,
         "cores_used_while_running": steady,
+        # every process of the run, the launcher's too, per robot and tick (10 Hz)
+        "cpu_us_per_robot_tick": round(steady * 1e6 * 0.1 / n, 1) if steady else None,
         "command": cmd,
         "log": str(out),
     }
@@ -146,12 +161,12 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     via = launcher_available()
     runs = []
     series: dict[str, dict[str, Any]] = {}
-    for per, steps in SERIES.items():
+    for label, (per, links, steps) in SERIES.items():
         mine = []
         for n in steps:
             r = clean_run(
-                lambda n=n, per=per: fleet_run(n, duration, logdir, via, per),
-                f"N={n} per process {per}",
+                lambda n=n, per=per, links=links: fleet_run(n, duration, logdir, via, per, links),
+                f"N={n} per process {per}, {links} links",
             )
             mine.append(r)
             a = r["attribution"]
@@ -168,7 +183,9 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
             if a["unexplained"] or r["rc"] != 0 or r["logger"]["dropped"]:
                 break
         strict, loose = _largest(mine)
-        series[str(per)] = {
+        series[label] = {
+            "robots_per_process": per,
+            "links": links,
             "steps": list(steps),
             "largest_n_zero_miss": strict,
             "largest_n_zero_unexplained_miss": loose,

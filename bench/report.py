@@ -471,6 +471,7 @@ def fleet(r: dict[str, Any]) -> list[str]:
             [
                 x["robots"],
                 x.get("robots_per_process", 1),
+                x.get("links", "router"),
                 x.get("processes"),
                 x["misses"],
                 x["missed_ticks"],
@@ -482,12 +483,14 @@ def fleet(r: dict[str, Any]) -> list[str]:
                 x["pose_to_cmd_us"].get("p99"),
                 x["logger"]["dropped"],
                 x.get("cores_used_while_running"),
+                x.get("cpu_us_per_robot_tick", "—"),
             ]
         )
     out += _table(
         [
             "N",
             "robots per process",
+            "links",
             "processes",
             "misses",
             "skipped ticks",
@@ -499,6 +502,7 @@ def fleet(r: dict[str, Any]) -> list[str]:
             "p99 µs",
             "logger drops",
             "cores used",
+            "CPU µs per robot-tick",
         ],
         rows,
     )
