@@ -17,9 +17,10 @@ exits 0.
 from __future__ import annotations
 
 import os
+import sys
 
 from zentrack.components.common import StopSignal
-from zentrack.options import Parser, examples, fail
+from zentrack.options import Parser, examples
 
 READY_TAG = "ZENTRACK_READY"
 
@@ -39,11 +40,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="zentrack spin", description=DESCRIPTION,
                 epilog=examples("zentrack spin"))  # fmt: skip
     ap.parse_args(argv)
+    stop = StopSignal()
     try:
         idle_priority()
-    except (AttributeError, OSError) as e:  # not Linux
-        fail(ap.prog, f"cannot run at idle priority here: {e}")
-    stop = StopSignal()
+    except (AttributeError, OSError) as e:  # not Linux, or refused: never spin at normal priority
+        print(f"zentrack spin: cannot run at idle priority here ({e}): not spinning",
+              file=sys.stderr)  # fmt: skip
+        print(f"{READY_TAG} spin {os.getpid()} idle", flush=True)
+        stop.wait()
+        return 0
     print(f"{READY_TAG} spin {os.getpid()}", flush=True)
     while not stop.is_set():
         pass
