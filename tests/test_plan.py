@@ -5,6 +5,7 @@ the planned processes with the planned command lines."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -225,10 +226,11 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     lines = run.stdout.splitlines()
-    assert lines[0].startswith("scenario paper_circle, lockstep: 11 processes")
+    cpus = os.cpu_count() or 1  # a lockstep run's spinners, one per CPU
+    assert lines[0].startswith(f"scenario paper_circle, lockstep: {11 + cpus} processes")
     assert lines[1].split()[:4] == ["label", "kind", "host", "token"]
     rows = {ln.split()[0]: ln for ln in lines[2:] if not ln.startswith("links:")}
-    expected = plan(sc, "", RunContext(links="LINKS"))
+    expected = plan(sc, "", RunContext(links="LINKS", spinners=cpus))
     assert list(rows) == [s.label for s in expected]
     assert lines[-1].startswith("links: peer"), "a lockstep run links its processes directly"
     assert "paper/pose,paper/reference -> paper/cmd/paper" in rows["paper/paper"]
@@ -237,7 +239,8 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
                          cwd=tmp_path, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     got = msgspec.json.decode(run.stdout, type=list[ProcessSpec])
-    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS"))
+    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS",
+                                          spinners=cpus))  # fmt: skip
     assert json.loads(run.stdout)[0]["kind"] == "router"
     assert list(tmp_path.iterdir()) == []  # no run folder
     run = subprocess.run(rt.zentrack_argv("launch", str(scenario), "--json"), cwd=tmp_path,
@@ -268,8 +271,10 @@ def test_launch_starts_the_plan(launch, tmp_path: Path, links: str) -> None:
     assert (found is not None) == (links == "auto")
     folder = found.group(1) if found else None
     assert folder is None or not Path(folder).exists(), "the sockets' folder is removed"
-    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder))
-    modes = {json.loads(s.argv[-1])["session"]["mode"] for s in specs if s.kind not in ("router",)}
+    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder,
+                                    spinners=os.cpu_count() or 1))  # fmt: skip
+    modes = {json.loads(s.argv[-1])["session"]["mode"] for s in specs
+             if s.kind not in ("router", "spin")}  # fmt: skip
     assert modes == ({"peer"} if folder else {"client"})
     started = [m.groups() for ln in text.splitlines() if (m := STARTED.match(ln))]
     # started in phases (router, logger, workers, robots), each planned process once
@@ -299,7 +304,8 @@ def test_a_plan_piped_into_a_reader_that_stops_early_is_no_error(tmp_path: Path)
     cmd = (f"{sys.executable} -m zentrack launch {tmp_path / 'fleet.toml'} --plan"
            " | head -n 1; exit ${PIPESTATUS[0]}")  # fmt: skip
     p = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60)
-    assert p.stdout.startswith("scenario fleet, lockstep: 1202 processes"), p.stdout[:200]
+    n = 1202 + (os.cpu_count() or 1)  # and a spinner per CPU
+    assert p.stdout.startswith(f"scenario fleet, lockstep: {n} processes"), p.stdout[:200]
     assert (p.returncode, p.stderr) == (0, ""), (p.returncode, p.stderr[-500:])
 
 
