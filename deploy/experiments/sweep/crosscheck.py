@@ -18,6 +18,7 @@ from typing import Any
 
 from zentrack.deploy.experiments.sweep.grid import Case, Launch, pack
 from zentrack.deploy.experiments.sweep.rows import INPROC_TOLERANCE, METRICS, max_deviation
+from zentrack.deploy.experiments.sweep.spec import SweepDef
 
 #: the seed of the sample's choice
 SEED = 0
@@ -42,17 +43,28 @@ def sample(cases: list[Case], fraction: float) -> list[Case]:
     return [c for c in cases if c.run in chosen]
 
 
-def launches(cases: list[Case], per_launch: int) -> list[Launch]:
+def launches(cases: list[Case], per_launch: int, shared: bool = False) -> list[Launch]:
     """The sample packed into launches of the launcher (per seed, ids ``x-s<seed>…``); the
-    cases are copies naming their cross-check launch."""
+    cases are copies naming their cross-check launch.  ``shared``: each launch's robots share
+    their processes (``robots_per_process`` = its robots: one sim, one trajectory and one
+    controller process per controller name, every message still over Zenoh between them)."""
     by_seed: dict[int, list[Case]] = {}
     for c in cases:
         by_seed.setdefault(c.seed, []).append(c)
     out: list[Launch] = []
     for seed, cs in sorted(by_seed.items()):
         for lc in pack([replace(c) for c in cs], seed, per_launch, f"x-s{seed}"):
+            lc.robots_per_process = lc.n if shared else None
             out.append(lc)
     return out
+
+
+def check_launches(sw: SweepDef, cases: list[Case], fraction: float) -> list[Launch]:
+    """The cross-check launches of a sweep's ``cases``: the :func:`sample` of ``fraction``
+    packed by :func:`launches`, each launch's robots sharing their processes unless the
+    sweep's ``[scenario]`` sets ``robots_per_process`` itself (then that holds)."""
+    shared = "robots_per_process" not in sw.scenario
+    return launches(sample(cases, fraction), sw.robots_per_launch, shared)
 
 
 def compare(
@@ -123,6 +135,7 @@ def compare_tables(
 __all__ = [
     "CHECKED",
     "SEED",
+    "check_launches",
     "compare",
     "compare_tables",
     "launches",

@@ -50,6 +50,10 @@ DRAIN_S = 60
 #: the resource a local worker has one of: a task that computes takes it, a cross-check
 #: launch (which mostly waits on its subprocess while that starts its processes) does not
 CPU = "cpu"
+#: the other resource a local worker has one of: a task that waits on a subprocess (a
+#: cross-check launch) takes it, so a worker runs at most one launch beside its computing
+#: task and a launch never takes the thread a batch of cells would run on
+LAUNCH = "launch"
 
 
 @contextlib.contextmanager
@@ -57,9 +61,9 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
     """A Dask client: of the running cluster at ``cluster`` (``tcp://host:port``; with
     ``workers``, once that many workers are connected), or of a local cluster of ``workers``
     process workers (default: the core count), closed at the end.  A local worker has two
-    threads and one :data:`CPU`: one computing task at a time, and beside it a task that
-    waits on a subprocess (a cross-check launch), so the core is not idle while the
-    launcher starts its processes.  A running cluster's workers are used as they are.
+    threads, one :data:`CPU` and one :data:`LAUNCH`: one computing task at a time, and beside
+    it one task that waits on a subprocess (a cross-check launch), so the cells go on while
+    the launcher starts its processes.  A running cluster's workers are used as they are.
 
     A local cluster's workers are started with multiprocessing's *spawn*: a script that opens
     one needs the usual ``if __name__ == "__main__":`` guard (``zentrack`` has it).  They
@@ -83,7 +87,7 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
         lc = LocalCluster(
             n_workers=n,
             threads_per_worker=2,
-            resources={CPU: 1},
+            resources={CPU: 1, LAUNCH: 1},
             processes=True,
             dashboard_address=None,
             # a task's error comes back through its future; what the workers log themselves is
@@ -209,6 +213,12 @@ def compute_resources(client: Client) -> dict[str, float] | None:
     return {CPU: 1} if client.cluster is not None else None
 
 
+def wait_resources(client: Client) -> dict[str, float] | None:
+    """What a task that waits on a subprocess asks of a worker: one :data:`LAUNCH` on a local
+    cluster (its second thread), nothing on a running cluster."""
+    return {LAUNCH: 1} if client.cluster is not None else None
+
+
 def _erred_on(key: str, dask_scheduler: Any = None) -> list[str]:
     """(On the scheduler) the workers a task raised on."""
     ts = dask_scheduler.tasks.get(key)
@@ -254,7 +264,7 @@ def run_tasks(
     from distributed import Future, as_completed
 
     run = uuid.uuid4().hex[:8]
-    cpu = compute_resources(client)
+    cpu, wait = compute_resources(client), wait_resources(client)
     futures: dict[Future, Task] = {}
     handed: set[Future] = set()
     held = sorted((t for t in tasks if t.after > 0), key=lambda t: t.after)
@@ -266,7 +276,7 @@ def run_tasks(
             key=f"zentrack-{t.kind}-{t.id}-{run}",
             pure=False,
             priority=t.priority,
-            resources=cpu if t.computes else None,
+            resources=cpu if t.computes else wait,
         )
         futures[fut] = t
         return fut
@@ -323,6 +333,7 @@ __all__ = [
     "open_client",
     "run_tasks",
     "running_keys",
+    "wait_resources",
     "worker_address",
     "worker_count",
 ]

@@ -54,6 +54,9 @@ class Launch:
     id: str
     seed: int
     cases: list[Case]
+    #: robots that share a sim, a trajectory and a controller process (the scenario's
+    #: ``robots_per_process``); None: the sweep's ``[scenario]`` says (default 1)
+    robots_per_process: int | None = None
 
     @property
     def n(self) -> int:
@@ -127,6 +130,8 @@ def scenario_doc(sw: SweepDef, launch: Launch) -> dict[str, Any]:
         "lockstep_timeout": sw.lockstep_timeout,
         **copy.deepcopy(sw.scenario),
     }
+    if launch.robots_per_process is not None:
+        doc["robots_per_process"] = launch.robots_per_process
     doc["robots"] = [robot_table(sw, c) for c in launch.cases]
     return doc
 

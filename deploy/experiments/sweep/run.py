@@ -94,11 +94,11 @@ def _tasks(
             tasks.append(
                 Task("cells", f"{lc.id}-r{chunk[0].run}", chunk, cells_task, args, drain=True)
             )
-    # the in-process cells first: the cross-check launches are submitted once all but the
-    # last batch per worker have ended (the start-up of a launch's processes takes the cores
-    # for seconds: started first, it starved the cells, and a Ctrl-C then kept few of them)
-    after = max(0, len(tasks) - workers)
-    checks = crosscheck.launches(crosscheck.sample(cases, cross_check), sw.robots_per_launch)
+    # the cross-check launches beside the in-process cells from the start, at most one per
+    # worker (engine.LAUNCH) and each on the worker's second thread, so the cells go on
+    # meanwhile: submitted after the cells, they were the sweep's last ~20 s on idle-ish
+    # cores; before the cells on every thread, they starved them (and a Ctrl-C kept few)
+    checks = crosscheck.check_launches(sw, cases, cross_check)
     tasks += [
         Task(
             "check",
@@ -107,7 +107,7 @@ def _tasks(
             launch_task,
             (sw, lc, outs, False, retries),
             computes=False,
-            after=after,
+            priority=1,
         )
         for lc in checks
         if lc.id not in done["check"]
@@ -400,7 +400,7 @@ def _assemble(
     compared: dict[int, dict[str, Any]] = {}
     n_sampled = 0
     if not through_processes:
-        sample = crosscheck.launches(crosscheck.sample(cases, cross_check), sw.robots_per_launch)
+        sample = crosscheck.check_launches(sw, cases, cross_check)
         n_sampled = sum(xl.n for xl in sample)
         for xl in sample:
             for c in xl.cases:
