@@ -224,6 +224,53 @@ def test_the_cross_check_sample_covers_every_controller_and_trajectory():
 REPO_SWEEPS = Path(__file__).resolve().parent.parent / "deploy" / "sweeps"
 
 
+def test_the_cross_check_launches_start_beside_the_cells_and_share_their_processes():
+    """The paper sweep's tasks: its 3 cross-check launches are submitted at the start (not
+    held until the cells are nearly done), ahead of the cells, on a worker's waiting thread
+    (no CPU slot); each launch's robots share their processes, unless the sweep's
+    ``[scenario]`` sets ``robots_per_process`` itself; the cells' tasks and their order are
+    the plan's."""
+    from zentrack.deploy.experiments.sweep import run as sweep_run
+
+    d, _ = sw.load_sweep(REPO_SWEEPS / "paper.toml")
+    launches = sw.plan(d)
+    done: dict[str, set[str]] = {"cells": set(), "check": set(), "launch": set()}
+    tasks = sweep_run._tasks(
+        d, launches, Path("OUT"), done, through_processes=False, cross_check=0.05,
+        logs=False, verify=False, retries=1, workers=2,
+    )  # fmt: skip
+    cells = [t for t in tasks if t.kind == "cells"]
+    checks = [t for t in tasks if t.kind == "check"]
+    assert [c.run for t in cells for c in t.cases] == list(range(540))  # plan order, each once
+    assert [t.id for t in checks] == ["x-s0", "x-s1", "x-s2"]
+    assert all(t.after == 0 and not t.computes for t in checks)
+    assert min(t.priority for t in checks) > max(t.priority for t in cells)
+    for t in checks:
+        lc = t.args[1]
+        assert lc.robots_per_process == lc.n
+        assert sw.scenario_doc(d, lc)["robots_per_process"] == lc.n
+    own, _ = sw.load_sweep(REPO_SWEEPS / "paper.toml", ["scenario.robots_per_process=1"])
+    (xl, *_) = crosscheck.check_launches(own, [c for lc in launches for c in lc.cases], 0.05)
+    assert xl.robots_per_process is None and sw.scenario_doc(own, xl)["robots_per_process"] == 1
+
+
+def test_a_local_cluster_runs_a_cross_check_launch_beside_the_cells(tmp_path):
+    """On a local cluster (one worker: its CPU slot and its LAUNCH slot): a cross-check launch
+    of 2 robots runs in one sim and one trajectory process (a controller process per
+    controller name), and its rows equal the in-process ones; the table is in run order."""
+    doc = tomllib.loads(ENGINE)
+    d, _ = sw.load_sweep(doc, ["duration=4.0", "seeds=[0]", "offsets=[{label='0'}]"])
+    res = sw.run_sweep(d, tmp_path, workers=1, progress=False, cross_check=0.05)
+    assert res.meta["cross_check"]["cells"] == 2 and res.meta["cross_check"]["mismatches"] == []
+    assert [r["run"] for r in res.rows] == list(range(d.n_runs))
+    checked = [r for r in res.rows if not math.isnan(r["inproc_dev"])]
+    assert len(checked) == 2 and all(r["inproc_dev"] <= 1e-6 for r in checked)
+    result = json.loads((tmp_path / "launches" / "x-s0" / "result.json").read_text())
+    kinds = [c["kind"] for c in result["children"]]
+    assert (kinds.count("sim"), kinds.count("trajectory"), kinds.count("controller")) == (1, 1, 2)
+    assert sorted(result["robots_done"]) == sorted(r["robot"] for r in checked)
+
+
 def test_the_journal_refuses_another_definition_and_drops_a_torn_line(tmp_path):
     d, _ = sw.load_sweep(tomllib.loads(ENGINE))
     mode = {"through_processes": False, "cross_check": 0.05, "logs": False}
