@@ -27,6 +27,7 @@ BENCHMARKS = {
     "memory": "bench.memory",
     "hosts": "bench.hosts",
     "mujoco": "bench.mujoco",
+    "sweep": "bench.sweep_time",
 }
 
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from bench import hop as _hop
 from bench import lockstep as _lockstep
+from bench import sweep_time as _sweep
 from bench._common import REPO, RESULTS
 from zentrack.analysis.table import left_of, markdown
 
@@ -157,6 +158,19 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"{round(top[1]['max_mb'] / floor, 2)}×",
                 "≤ 1.3× bare",
                 _ok(top[1]["max_mb"] / floor <= 1.3),
+            ]
+        )
+    sw = res.get("sweep")
+    if sw:
+        alone = sw["cross_check_0"]
+        rows.append(
+            [
+                "8 paper sweep (540 cells), with its cross-check",
+                " / ".join(f"{r['wall_s']} s" for r in sw["runs"]),
+                f"--cross-check 0: {alone['wall_s']} s",
+                "—",
+                _sweep.TARGET,
+                _ok(sw["target_met"]),
             ]
         )
     out += _table(["benchmark", "zentrack", "limit (same run)", "ratio", "target", "met"], rows)
@@ -481,6 +495,24 @@ def memory(r: dict[str, Any]) -> list[str]:
     return [*out, ""]
 
 
+def sweep(r: dict[str, Any]) -> list[str]:
+    out = ["### 8. The paper sweep", "", _itf(r), ""]
+    _title, header, rows = _sweep.table(r)
+    out += _table(header, rows)
+    t = r["tables"]
+    launches = [
+        ", ".join(f"{x['id']} {x['robots']} robots {x['wall_s']} s" for x in run_["launches"])
+        for run_ in (run["cross_check"] for run in r["runs"])
+    ]
+    out += [
+        "",
+        "Every run's table against the first's: largest metric difference "
+        f"{t['largest_difference']}, {t['n_disagree']} cells disagree.  Cross-check launches "
+        "per run: " + "; ".join(launches) + ".",
+    ]
+    return [*out, ""]
+
+
 def machine(res: dict[str, dict[str, Any] | None]) -> list[str]:
     r = next((x for x in res.values() if x), None)
     if not r:
@@ -499,7 +531,7 @@ def machine(res: dict[str, dict[str, Any] | None]) -> list[str]:
 
 
 def main() -> int:
-    names = ("hop", "loop", "lockstep", "logger", "analysis", "fleet", "memory")
+    names = ("hop", "loop", "lockstep", "logger", "analysis", "fleet", "memory", "sweep")
     res = {n: _load(n) for n in names}
     lines = [BEGIN, "", *machine(res), *summary(res)]
     for n in names:
