@@ -14,14 +14,16 @@ By default each cell runs in process on a worker (``control.simulate``: the cont
 the scenario table the launcher would get, so the in-process cell and a launched robot cannot
 differ) and a sample of the cells — ``--cross-check F`` of them (default 0.05), at least one
 per controller × trajectory, chosen by a fixed seed — is also run through the real launcher
-(``zentrack launch --lockstep``, every component its own process over Zenoh, the sample packed
-``robots_per_launch`` to a launch).  Each cross-checked row must equal its in-process row
+(``zentrack launch --lockstep``: the sample packed per seed, ``robots_per_launch`` to a
+launch, a launch's robots sharing one sim, one trajectory and one process per controller name
+— ``robots_per_process``, unless the sweep's ``[scenario]`` sets it — every message over Zenoh).  Each cross-checked row must equal its in-process row
 (status, and every metric within 1e-6): a mismatch makes the row failed, is listed in
 ``results.md`` and ``sweep.json`` and makes the exit status 1.  ``--through-processes`` runs
 every cell through the launcher instead (the grid packed into launches of at most
 ``robots_per_launch`` robots sharing a seed; each launch is also run in process unless
-``--no-verify``: the ``inproc_dev`` column).  The in-process cells are scheduled first, the
-cross-check launches once the last batches of cells are running.  A progress bar goes to
+``--no-verify``: the ``inproc_dev`` column).  The cross-check launches run beside the
+in-process cells from the start (on a local cluster at most one per worker, on its second
+thread: the cells go on meanwhile).  A progress bar goes to
 stderr (in a log, not a terminal: a line each 10 % of the runs or 30 s; ``--verbose``: a
 line per finished task and its worker).
 
