@@ -106,7 +106,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
         "cross-checked",
         "mismatches",
         "other processes, cores",
-        "load avg",
+        "load avg (1 min, all)",
     ]
     rows = []
     for i, r in enumerate([*res["runs"], res["cross_check_0"]]):
