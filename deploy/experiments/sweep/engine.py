@@ -200,8 +200,6 @@ class Task:
     priority: int = 0
     #: takes a worker's CPU (on a local cluster; see open_client)
     computes: bool = True
-    #: submitted only once this many other tasks have ended (0: at the start)
-    after: int = 0
     #: short: if it is running when the sweep is interrupted, it is let finish (and journaled)
     drain: bool = False
 
@@ -254,8 +252,8 @@ def run_tasks(
     drain_s: float = DRAIN_S,
 ) -> None:
     """Run ``tasks`` on the cluster; ``on_done(task, result, error)`` as each one ends (in
-    the caller's thread; an error names the worker it raised on).  A task with ``after`` is
-    submitted once that many tasks have ended.
+    the caller's thread; an error names the worker it raised on).  Every task is submitted
+    at the start (``priority`` orders them, the resources bound what runs at once).
 
     A KeyboardInterrupt: every task that had ended is handed over; the ``drain`` tasks that
     are running are let finish (at most ``drain_s``; ``say`` tells it) and handed over too;
@@ -267,7 +265,6 @@ def run_tasks(
     cpu, wait = compute_resources(client), wait_resources(client)
     futures: dict[Future, Task] = {}
     handed: set[Future] = set()
-    held = sorted((t for t in tasks if t.after > 0), key=lambda t: t.after)
 
     def submit(t: Task) -> Future:
         fut = client.submit(
@@ -291,15 +288,11 @@ def run_tasks(
         else:
             on_done(t, res, None)
 
-    first = [t for t in tasks if t.after <= 0] or held  # none to wait for: all at once
-    held = [] if first is held else held
-    ac = as_completed([submit(t) for t in first])
+    ac = as_completed([submit(t) for t in tasks])
     try:
         try:
             for fut in ac:
                 hand(fut)
-                while held and (held[0].after <= len(handed) or len(handed) == len(futures)):
-                    ac.add(submit(held.pop(0)))
         except KeyboardInterrupt:
             for fut in [f for f in futures if f.done() and f not in handed]:
                 if fut.status in ("finished", "error"):
