@@ -16,16 +16,17 @@ differ) and a sample of the cells — ``--cross-check F`` of them (default 0.05)
 per controller × trajectory, chosen by a fixed seed — is also run through the real launcher
 (``zentrack launch --lockstep``: the sample packed per seed, ``robots_per_launch`` to a
 launch, a launch's robots sharing one sim, one trajectory and one process per controller name
-— ``robots_per_process``, unless the sweep's ``[scenario]`` sets it — every message over Zenoh).  Each cross-checked row must equal its in-process row
-(status, and every metric within 1e-6): a mismatch makes the row failed, is listed in
+— ``robots_per_process``, unless the sweep's ``[scenario]`` sets it — every message over
+Zenoh).  Each cross-checked row must equal its in-process row (status, and every metric
+within 1e-6): a mismatch makes the row failed, is listed in
 ``results.md`` and ``sweep.json`` and makes the exit status 1.  ``--through-processes`` runs
 every cell through the launcher instead (the grid packed into launches of at most
 ``robots_per_launch`` robots sharing a seed; each launch is also run in process unless
 ``--no-verify``: the ``inproc_dev`` column).  The cross-check launches run beside the
 in-process cells from the start (on a local cluster at most one per worker, on its second
-thread: the cells go on meanwhile).  A progress bar goes to
-stderr (in a log, not a terminal: a line each 10 % of the runs or 30 s; ``--verbose``: a
-line per finished task and its worker).
+thread: the cells go on meanwhile; on a running cluster they are given threads first).  A
+progress bar goes to stderr (in a log, not a terminal: a line each 10 % of the runs or 30 s;
+``--verbose``: a line per finished task and its worker).
 
 Every finished task's rows are journaled (``journal.jsonl``, fsync'd line by line) as they
 arrive; ``--resume OUT`` goes on with a sweep killed at any point (the same sweep file and

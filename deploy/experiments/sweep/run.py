@@ -97,7 +97,9 @@ def _tasks(
     # the cross-check launches beside the in-process cells from the start, at most one per
     # worker (engine.LAUNCH) and each on the worker's second thread, so the cells go on
     # meanwhile: submitted after the cells, they were the sweep's last ~20 s on idle-ish
-    # cores; before the cells on every thread, they starved them (and a Ctrl-C kept few)
+    # cores; before the cells on every thread, they starved them (and a Ctrl-C kept few).
+    # Their priority is needed: at the cells' priority the scheduler queues them behind
+    # every batch of cells (measured: they then ran last)
     checks = crosscheck.check_launches(sw, cases, cross_check)
     tasks += [
         Task(
