@@ -1,6 +1,8 @@
-"""The paper sweep's wall time: ``zentrack sweep deploy/sweeps/paper.toml`` (540 cells in
-process, the 5 % cross-check through the launcher) timed ``REPEAT`` times, and once with
-``--cross-check 0`` (the in-process cells alone).
+"""The paper sweep's wall time, with its cross-check (3 runs) and without (1 run).
+
+``zentrack sweep deploy/sweeps/paper.toml`` (540 cells in process, the 5 % cross-check through
+the launcher) timed ``REPEAT`` times, and once with ``--cross-check 0`` (the in-process cells
+alone).
 
 Each run is the whole command (``python -m zentrack sweep …``, interpreter start-up, the local
 Dask cluster, the figures and tables included), timed from outside; beside it the sweep's own
