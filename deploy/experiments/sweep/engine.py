@@ -50,6 +50,10 @@ DRAIN_S = 60
 #: the resource a local worker has one of: a task that computes takes it, a cross-check
 #: launch (which mostly waits on its subprocess while that starts its processes) does not
 CPU = "cpu"
+#: the other resource a local worker has one of: a task that waits on a subprocess (a
+#: cross-check launch) takes it, so a worker runs at most one launch beside its computing
+#: task and a launch never takes the thread a batch of cells would run on
+LAUNCH = "launch"
 
 
 @contextlib.contextmanager
@@ -57,9 +61,9 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
     """A Dask client: of the running cluster at ``cluster`` (``tcp://host:port``; with
     ``workers``, once that many workers are connected), or of a local cluster of ``workers``
     process workers (default: the core count), closed at the end.  A local worker has two
-    threads and one :data:`CPU`: one computing task at a time, and beside it a task that
-    waits on a subprocess (a cross-check launch), so the core is not idle while the
-    launcher starts its processes.  A running cluster's workers are used as they are.
+    threads, one :data:`CPU` and one :data:`LAUNCH`: one computing task at a time, and beside
+    it one task that waits on a subprocess (a cross-check launch), so the cells go on while
+    the launcher starts its processes.  A running cluster's workers are used as they are.
 
     A local cluster's workers are started with multiprocessing's *spawn*: a script that opens
     one needs the usual ``if __name__ == "__main__":`` guard (``zentrack`` has it).  They
@@ -83,7 +87,7 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
         lc = LocalCluster(
             n_workers=n,
             threads_per_worker=2,
-            resources={CPU: 1},
+            resources={CPU: 1, LAUNCH: 1},
             processes=True,
             dashboard_address=None,
             # a task's error comes back through its future; what the workers log themselves is
@@ -196,8 +200,6 @@ class Task:
     priority: int = 0
     #: takes a worker's CPU (on a local cluster; see open_client)
     computes: bool = True
-    #: submitted only once this many other tasks have ended (0: at the start)
-    after: int = 0
     #: short: if it is running when the sweep is interrupted, it is let finish (and journaled)
     drain: bool = False
 
@@ -207,6 +209,12 @@ def compute_resources(client: Client) -> dict[str, float] | None:
     :func:`open_client` (whose workers have a second thread for waiting tasks), nothing on a
     running cluster (its workers are used as they are)."""
     return {CPU: 1} if client.cluster is not None else None
+
+
+def wait_resources(client: Client) -> dict[str, float] | None:
+    """What a task that waits on a subprocess asks of a worker: one :data:`LAUNCH` on a local
+    cluster (its second thread), nothing on a running cluster."""
+    return {LAUNCH: 1} if client.cluster is not None else None
 
 
 def _erred_on(key: str, dask_scheduler: Any = None) -> list[str]:
@@ -244,8 +252,8 @@ def run_tasks(
     drain_s: float = DRAIN_S,
 ) -> None:
     """Run ``tasks`` on the cluster; ``on_done(task, result, error)`` as each one ends (in
-    the caller's thread; an error names the worker it raised on).  A task with ``after`` is
-    submitted once that many tasks have ended.
+    the caller's thread; an error names the worker it raised on).  Every task is submitted
+    at the start (``priority`` orders them, the resources bound what runs at once).
 
     A KeyboardInterrupt: every task that had ended is handed over; the ``drain`` tasks that
     are running are let finish (at most ``drain_s``; ``say`` tells it) and handed over too;
@@ -254,10 +262,9 @@ def run_tasks(
     from distributed import Future, as_completed
 
     run = uuid.uuid4().hex[:8]
-    cpu = compute_resources(client)
+    cpu, wait = compute_resources(client), wait_resources(client)
     futures: dict[Future, Task] = {}
     handed: set[Future] = set()
-    held = sorted((t for t in tasks if t.after > 0), key=lambda t: t.after)
 
     def submit(t: Task) -> Future:
         fut = client.submit(
@@ -266,7 +273,7 @@ def run_tasks(
             key=f"zentrack-{t.kind}-{t.id}-{run}",
             pure=False,
             priority=t.priority,
-            resources=cpu if t.computes else None,
+            resources=cpu if t.computes else wait,
         )
         futures[fut] = t
         return fut
@@ -281,15 +288,11 @@ def run_tasks(
         else:
             on_done(t, res, None)
 
-    first = [t for t in tasks if t.after <= 0] or held  # none to wait for: all at once
-    held = [] if first is held else held
-    ac = as_completed([submit(t) for t in first])
+    ac = as_completed([submit(t) for t in tasks])
     try:
         try:
             for fut in ac:
                 hand(fut)
-                while held and (held[0].after <= len(handed) or len(handed) == len(futures)):
-                    ac.add(submit(held.pop(0)))
         except KeyboardInterrupt:
             for fut in [f for f in futures if f.done() and f not in handed]:
                 if fut.status in ("finished", "error"):
@@ -323,6 +326,7 @@ __all__ = [
     "open_client",
     "run_tasks",
     "running_keys",
+    "wait_resources",
     "worker_address",
     "worker_count",
 ]
