@@ -1,8 +1,9 @@
 """``zentrack logger --out RUN.mcap``: record every sample under ``<prefix>/**`` into MCAP.
 
-Receive path and disk are decoupled: the Zenoh subscriber callback only stamps the sample with
-the wall clock and appends ``(receive_ns, key, payload)`` to a bounded buffer; a writer thread
-takes what has accumulated in batches and writes it into :class:`McapLog`.  A full buffer never
+Receive path and disk are decoupled: a drain thread takes the samples from the subscriber's
+Zenoh FIFO channel in batches, stamps each with the wall clock and appends ``(receive_ns, key,
+payload)`` to a bounded buffer; a writer thread takes what has accumulated in batches and
+writes it into :class:`McapLog`.  A full buffer never
 blocks the receive path: the sample is dropped, counted per key and logged (rate-limited) —
 never silent.
 
@@ -88,13 +89,25 @@ BATCH_WAIT = 0.001
 #: far larger than itself), so a writer that kept the GIL for a long batch would grow the
 #: process' memory by several MB under a burst
 BATCH_MAX = 256
-#: with more samples than this waiting, the receive callback lets go of the GIL once per
-#: sample: the writer, waiting for it, gets the next slice (up to BATCH_MAX samples).  Two
-#: busy Python threads otherwise share the GIL unevenly — the cheap callback outruns the writer
-#: until the buffer is full and samples are dropped, where the writer could have kept up.  A
-#: writer stuck on the disk holds no GIL, so the yield returns at once: it never blocks the
-#: receive path, and a full buffer still drops and counts.
+#: with more samples than this waiting, the drain thread lets go of the GIL once per batch
+#: it hands over: the writer, waiting for it, gets the next slice (up to BATCH_MAX samples).
+#: Two busy Python threads otherwise share the GIL unevenly — the cheap receive path outruns
+#: the writer until the buffer is full and samples are dropped, where the writer could have
+#: kept up.  A writer stuck on the disk holds no GIL, so the yield returns at once: it never
+#: blocks the receive path, and a full buffer still drops and counts.
 YIELD_AT = 1024
+#: the Zenoh FIFO channel between Zenoh's receive thread and the drain thread (samples).  The
+#: drain thread waits for nothing but the GIL (never for the writer or the disk), so the FIFO
+#: only has to cover a GIL slice of the writer (BATCH_MAX writes, well under 1 ms)
+FIFO_CAPACITY = 16384
+#: a drain that found this many samples waiting means samples queue up: the drain thread then
+#: lets BATCH_WAIT pass before the next one, so each takes a batch (one GIL round, one lock,
+#: one hand-over for ~100 samples at 100 k msg/s, where a callback per sample costs a GIL
+#: round each: ~35 % of a bare subscriber's CPU).  Below it (every run at 10 Hz, lockstep
+#: bursts) every sample is stamped as it arrives.
+DRAIN_BATCH_MIN = 32
+#: at stop, longest wait (s) for the drain thread to hand over the FIFO's last samples
+DRAIN_JOIN_S = 5.0
 
 
 class _Hurry(Exception):
@@ -104,11 +117,14 @@ class _Hurry(Exception):
 class Recorder:
     """Receive path + writer thread around one :class:`McapLog`.
 
-    The receive callback does the least it can per sample under one uncontended lock: read
-    the clock, the key and the payload bytes, append ``(receive_ns, key, payload)`` to a deque
-    (or, when ``queue_size`` samples are waiting, drop and count it).  The writer thread takes
-    what has accumulated in one go and writes it — no per-sample hand-off between the threads
-    (a ``queue.Queue`` costs a Condition round per put and per get); it is woken through an
+    The receive path does the least it can per sample: read the clock, the key and the
+    payload bytes, and append ``(receive_ns, key, payload)`` to a deque under one uncontended
+    lock (or, when ``queue_size`` samples are waiting, drop and count it).  In the process it
+    is a *drain thread* (:meth:`drain_from`): it takes the samples from a Zenoh FIFO channel
+    in batches and hands each batch over under one lock acquisition (:meth:`take`);
+    :meth:`on_sample` is the same for one sample.  The writer thread takes what has
+    accumulated in one go and writes it — no per-sample hand-off between the threads (a
+    ``queue.Queue`` costs a Condition round per put and per get); it is woken through an
     Event only when the buffer goes from empty to non-empty."""
 
     def __init__(self, log: McapLog, queue_size: int, write_delay: float, logger: Any) -> None:
@@ -128,34 +144,79 @@ class Recorder:
         self.on_event: Any = None
         self._event_suffix = "/" + TOPIC_EVENT
         self._full_reason = f"logger queue full (--queue-size {queue_size})"
+        self._drain: threading.Thread | None = None
         self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
         self._thread.start()
 
-    # Zenoh callback thread: never blocks on the disk (only, at shutdown, on stop()'s lock)
     def on_sample(self, sample: Any) -> None:
-        now = time.time_ns()
-        key = str(sample.key_expr)
-        payload = sample.payload.to_bytes()
+        """One sample, as the drain thread takes each (tests, and any callback subscriber)."""
+        self.take([(time.time_ns(), str(sample.key_expr), sample.payload.to_bytes())])
+
+    def drain_from(self, handler: Any) -> None:
+        """Start the drain thread on a Zenoh FIFO channel (``Subscriber.handler``); it ends
+        when the subscriber is undeclared and the channel is empty."""
+        self._drain = threading.Thread(
+            target=self._drain_loop, args=(handler,), name="zenoh-drain", daemon=True
+        )
+        self._drain.start()
+
+    def _drain_loop(self, handler: Any) -> None:
+        recv, try_recv, clock, take = handler.recv, handler.try_recv, time.time_ns, self.take
+        while True:
+            try:
+                s = recv()  # the GIL is free while it waits
+            except Exception:  # ZError: undeclared and empty
+                return
+            items = [(clock(), str(s.key_expr), s.payload.to_bytes())]
+            closed = False
+            while len(items) < BATCH_MAX:
+                try:
+                    s = try_recv()
+                except Exception:
+                    closed = True
+                    break
+                if s is None:
+                    break
+                items.append((clock(), str(s.key_expr), s.payload.to_bytes()))
+            take(items)
+            if closed:
+                return
+            if len(items) >= DRAIN_BATCH_MIN:
+                time.sleep(BATCH_WAIT)  # samples queue up: let the next batch build (see there)
+
+    # the drain thread: never blocks on the disk (only, at shutdown, on stop()'s lock)
+    def take(self, items: list[tuple[int, str, bytes]]) -> None:
+        """Queue ``(receive_ns, key, payload)`` samples in order; past ``queue_size`` waiting
+        (or after :meth:`stop`, or once the writer failed) each is dropped and counted under
+        its key."""
         buf = self.buf
+        k = len(items)
         with self._lock:  # accepting + append are atomic w.r.t. stop(): nothing slips past it
-            self.received += 1
+            self.received += k
             if not self.accepting:  # after the drain: not in the file, so counted
-                self.drops.reject(key, "arrived after the logger stopped recording")
+                for it in items:
+                    self.drops.reject(it[1], "arrived after the logger stopped recording")
                 return
             if self.error is not None:
-                self.drops.reject(key, f"writer failed: {self.error}")
-            elif len(buf) < self.queue_size:
-                buf.append((now, key, payload))
-                if len(buf) == 1:
-                    self._wake.set()
+                for it in items:
+                    self.drops.reject(it[1], f"writer failed: {self.error}")
             else:
-                self.drops.reject(key, self._full_reason)
+                room = max(self.queue_size - len(buf), 0)
+                taken = items if room >= k else items[:room]
+                for it in items[room:]:
+                    self.drops.reject(it[1], self._full_reason)
+                if taken:
+                    buf.extend(taken)
+                    if len(buf) <= len(taken):  # it was empty (or the writer is emptying it)
+                        self._wake.set()
         if len(buf) > YIELD_AT:
             time.sleep(0)  # behind: hand the GIL to the writer (see YIELD_AT)
         # a done marker counts only once the sample itself is queued (or counted as dropped)
-        if self.on_event is not None and key.endswith(self._event_suffix):
-            robot = key[len(self.log.prefix) + 1 : -len(self._event_suffix)]
-            self.on_event(robot, payload)
+        on_event, suffix = self.on_event, self._event_suffix
+        if on_event is not None:
+            for _, key, payload in items:
+                if key.endswith(suffix):
+                    on_event(key[len(self.log.prefix) + 1 : -len(suffix)], payload)
 
     def _run(self) -> None:
         log, buf, wake = self.log, self.buf, self._wake
@@ -188,7 +249,7 @@ class Recorder:
                     time.sleep(0)  # let the receive thread take what Zenoh holds (see BATCH_MAX)
         except BaseException as e:  # disk full, ...: keep counting what is lost
             self.logger.error("MCAP writer failed: %s: %s", type(e).__name__, e)
-            with self._lock:  # from now on on_sample counts drops; count what is queued too
+            with self._lock:  # from now on take() counts drops; count what is queued too
                 self.error = e
                 if item is not None:  # the message being written when it failed
                     self.drops.reject(item[1], f"writer failed: {e}")
@@ -196,8 +257,15 @@ class Recorder:
                     self.drops.reject(buf.popleft()[1], f"writer failed: {e}")
 
     def stop(self) -> None:
-        """Stop accepting samples, write what is buffered, end the thread."""
-        with self._lock:  # after this no callback appends anything
+        """Stop accepting samples, write what is buffered, end the thread.  The drain thread
+        (if any) first hands over what its FIFO still holds: it ends once the subscriber is
+        undeclared (:meth:`Node.close` undeclares it before the last words) or the session
+        closed."""
+        if self._drain is not None:
+            self._drain.join(DRAIN_JOIN_S)
+            if self._drain.is_alive():  # pragma: no cover - the subscriber was never undeclared
+                self.logger.warning("the drain thread did not end in %.0f s", DRAIN_JOIN_S)
+        with self._lock:  # after this no sample is appended
             self.accepting = False
         self._wake.set()
         self._thread.join()
@@ -486,9 +554,9 @@ def split_of(cfg: LoggerConfig) -> Split:
 
 
 class LoggerNode(Node):
-    """The logger on the Node context: its callback (:meth:`Recorder.on_sample`: every data
-    sample), its liveliness watch (declared before the token, like any subscriber) and its
-    core, the recorder and the drain.  It runs until SIGINT/SIGTERM, then drains (see the
+    """The logger on the Node context: its data subscriber (a FIFO channel, drained by
+    :meth:`Recorder.drain_from`: every data sample), its liveliness watch (declared before the
+    token, like any subscriber) and its core, the recorder and the drain.  It runs until SIGINT/SIGTERM, then drains (see the
     module's docstring); its last words: the recorder writes what is buffered, before the
     token goes.  Its summary finishes the MCAP file."""
 
@@ -528,8 +596,16 @@ class LoggerNode(Node):
     def token_key(self) -> str:
         return self.own_key
 
-    def subscriptions(self) -> list[tuple[str, Any]]:
-        return [(all_keys(self.prefix), self.rec.on_sample)]
+    def subscribe(self, session: Any) -> None:
+        # a FIFO channel drained in batches by the recorder's drain thread, not a callback
+        # per sample (see DRAIN_BATCH_MIN)
+        import zenoh
+
+        sub = session.declare_subscriber(
+            all_keys(self.prefix), zenoh.handlers.FifoChannel(FIFO_CAPACITY)
+        )
+        self.subs = [sub]
+        self.rec.drain_from(sub.handler)
 
     def announce(self, session: Any) -> None:
         # the sync queryable (see node.sync_loggers): declared after the data subscriber, so
