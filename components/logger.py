@@ -256,15 +256,19 @@ class Recorder:
                 while buf:
                     self.drops.reject(buf.popleft()[1], f"writer failed: {e}")
 
-    def stop(self) -> None:
-        """Stop accepting samples, write what is buffered, end the thread.  The drain thread
-        (if any) first hands over what its FIFO still holds: it ends once the subscriber is
-        undeclared (:meth:`Node.close` undeclares it before the last words) or the session
-        closed."""
+    def stop_drain(self) -> None:
+        """Wait until the drain thread (if any) has handed over what its FIFO still held: it
+        ends once the subscriber is undeclared or the session closed."""
         if self._drain is not None:
             self._drain.join(DRAIN_JOIN_S)
             if self._drain.is_alive():  # pragma: no cover - the subscriber was never undeclared
                 self.logger.warning("the drain thread did not end in %.0f s", DRAIN_JOIN_S)
+
+    def stop(self) -> None:
+        """Stop accepting samples, write what is buffered, end the thread; first the drain
+        thread hands over what its FIFO still holds (:meth:`stop_drain`: :meth:`Node.close`
+        undeclares the subscriber before the last words)."""
+        self.stop_drain()
         with self._lock:  # after this no sample is appended
             self.accepting = False
         self._wake.set()

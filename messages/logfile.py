@@ -15,7 +15,7 @@ summary, CRCs) are ``messages/mcapwriter.py``; the reader side is ``analysis/mca
 
 from __future__ import annotations
 
-import hashlib
+import importlib
 import json
 import math
 import os
@@ -262,9 +262,21 @@ def run_id(run: Mapping[str, str]) -> str:
     of its own (host, prefix, logger name, start time)."""
     text = run.get("scenario")
     if text:
-        return "scenario:" + hashlib.sha256(text.encode()).hexdigest()[:16]
+        return "scenario:" + _sha256(text.encode()).hexdigest()[:16]
     parts = (run.get(k, "") for k in ("host", "prefix", "logger", "start_time_ns"))
     return "logger:" + "/".join(parts)
+
+
+def _sha256(data: bytes) -> Any:
+    """SHA-256 of ``data`` (``hashlib.sha256``'s digest), from CPython's built-in module where
+    there is one: ``hashlib`` loads OpenSSL's libcrypto, +3.6 MB of resident memory in the
+    logger (docs/performance.md 7), for one digest per file."""
+    for name in ("_sha256", "_sha2", "hashlib"):  # CPython 3.11, 3.12+, any other Python
+        try:
+            return importlib.import_module(name).sha256(data)
+        except (ImportError, AttributeError):  # pragma: no cover - not this Python's
+            continue
+    raise ImportError("no sha256")  # pragma: no cover
 
 
 @dataclass

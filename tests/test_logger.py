@@ -551,6 +551,62 @@ def test_recorder_event_samples_reach_the_watch_after_queueing() -> None:
     assert len(log.items) == 2
 
 
+def test_drain_thread_takes_a_zenoh_fifo_and_counts_drops_per_key() -> None:
+    """The logger's receive path on a real Zenoh session: a FIFO channel drained by the
+    recorder's drain thread.  With the writer stuck, queue_size samples are taken and every
+    further one is dropped and counted under its key; undeclaring the subscriber ends the
+    drain once the FIFO is empty, and stop() writes what is queued, in order."""
+    import logging
+
+    import zenoh
+
+    from zentrack.components.logger import FIFO_CAPACITY, Recorder
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{_free_port()}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    log = _GatedLog()
+    rec = Recorder(log, queue_size=5, write_delay=0.0, logger=logging.getLogger("t"))
+    a, b = Keys("r1").pose, Keys("r2").pose
+    with zenoh.open(conf) as s:
+        sub = s.declare_subscriber("zentrack/**", zenoh.handlers.FifoChannel(FIFO_CAPACITY))
+        rec.drain_from(sub.handler)
+        pa, pb = s.declare_publisher(a), s.declare_publisher(b)
+        pa.put(_pose(0))
+        assert log.entered.wait(60)  # the writer holds sample 0, stuck in write()
+        for i in range(1, 6):
+            pa.put(_pose(i))
+        for i in range(3):
+            pb.put(_pose(i))
+        pa.put(_pose(6))  # local delivery: every sample is in the FIFO when put() returns
+        sub.undeclare()
+        rec.stop_drain()
+        assert rec.drops.counts == {b: 3, a: 1}
+        log.gate.set()
+        rec.stop()
+    assert [i[1] for i in log.items] == [a] * 6
+    assert [stamp_seq(i[2])[1] for i in log.items] == list(range(6))
+    assert rec.received == 10 == len(log.items) + rec.drops.total
+
+
+def test_logger_process_does_not_load_openssl_for_its_run_id() -> None:
+    """hashlib loads OpenSSL's libcrypto (+3.6 MB resident): the run id's SHA-256 comes from
+    the built-in module, the same digest."""
+    import hashlib
+
+    code = (
+        "import io, sys, zentrack.components.logger\n"
+        "from zentrack.messages.logfile import McapLog, run_id, run_metadata\n"
+        "McapLog(io.BytesIO(), metadata=run_metadata('zentrack', 'logger', '{}', []))\n"
+        "print(sorted({'hashlib', '_hashlib'} & set(sys.modules)), run_id({'scenario': 'x'}))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.split() == ["[]", "scenario:" + hashlib.sha256(b"x").hexdigest()[:16]]
+
+
 # ---------------------------------------------------------------------------------------------
 # real processes
 # ---------------------------------------------------------------------------------------------
