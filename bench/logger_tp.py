@@ -11,8 +11,10 @@ at an offered rate for ``D`` s, through the router.  Receivers, one at a time:
 Logger rates are messages over the recorded file's log_time span.  A rate *passes* when the publisher achieved ≥ 98 % of the offered rate (BLOCK congestion
 control turns a slow receiver into a slow publisher instead of losses), the receiver got every
 message sent, and (logger) nothing was dropped and every message is in the file.  Offered rates
-step up until both fail; then one unpaced run ("as fast as the publisher can") gives each
-receiver's saturated rate.
+step up until both fail — coarse to 50 k msg/s, then 10 k apart up to 150 k (so a 0.9 ratio
+is resolvable near a 100 k bare rate), then coarse again; then one unpaced run ("as fast as the
+publisher can") gives each receiver's saturated rate.  A step is 5 s of load (the interference
+retry waits at most 20 s for a quiet machine), so the whole benchmark takes ~6–8 min.
 """
 
 from __future__ import annotations
@@ -26,7 +28,13 @@ from typing import Any
 from bench._common import Proc, Router, clean_run, helper_argv, run_helper, zentrack_argv
 
 NAME = "logger"
-TARGET = "≥ 80 % of bare"
+TARGET = "≥ 0.9 of bare"
+#: the offered rates (msg/s), in order
+RATES = [10_000, 30_000, 50_000, *range(60_000, 150_001, 10_000), 175_000, 200_000, 300_000]
+#: seconds of load per step (quick: 2)
+STEP_S = 5.0
+#: an interference retry waits at most this long (s) for a quiet machine
+QUIET_WAIT_S = 20.0
 TOKEN_BARE = "zentrack/@run/alive/bench/counter"
 TOKEN_LOGGER = "zentrack/@run/alive/logger/logger"
 
@@ -136,9 +144,10 @@ def one(
 
 
 def run(opts: argparse.Namespace) -> dict[str, Any]:
+    t_start = time.monotonic()
     logdir = Path(tempfile.mkdtemp(prefix="bench-logger-"))
-    duration = 3.0 if opts.quick else 15.0
-    rates = [5000, 10_000, 20_000, 30_000, 50_000, 75_000, 100_000, 150_000, 200_000, 300_000]
+    duration = 2.0 if opts.quick else STEP_S
+    rates = RATES
     steps: list[dict[str, Any]] = []
     best = {"bare": 0.0, "logger": 0.0}
     alive = {"bare": True, "logger": True}
@@ -147,7 +156,9 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
             if not alive[kind]:
                 continue
             r = clean_run(
-                lambda k=kind, x=rate: one(k, x, duration, logdir, f"{k}_{x}"), f"{kind} {rate}"
+                lambda k=kind, x=rate: one(k, x, duration, logdir, f"{k}_{x}"),
+                f"{kind} {rate}",
+                quiet_wait=QUIET_WAIT_S,
             )
             steps.append(r)
             if r["passed"]:
@@ -158,7 +169,11 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
             break
     n_sat = 200_000 if opts.quick else 1_000_000
     sat = {
-        k: clean_run(lambda k=k: one(k, 0, 0, logdir, f"{k}_saturated", count=n_sat), k)
+        k: clean_run(
+            lambda k=k: one(k, 0, 0, logdir, f"{k}_saturated", count=n_sat),
+            k,
+            quiet_wait=QUIET_WAIT_S,
+        )
         for k in ("bare", "logger")
     }
     writer = run_helper("writer", ["writer", "--n", str(n_sat // 2)], logdir, 600)
@@ -174,7 +189,8 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "saturated": sat,
         "ratio_saturated": ratio_sat,
         "mcaplog_write_in_process": writer,
-        "target_met": ratio is not None and ratio >= 0.8,
+        "target_met": ratio is not None and ratio >= 0.9,
+        "wall_s": round(time.monotonic() - t_start, 1),
         "steps": steps,
         "publisher_command": "python -m bench._helpers blast --connect <router> --mode client "
         "--rate R --duration D --wait-token <receiver token>",

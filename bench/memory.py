@@ -5,21 +5,55 @@ each process ends) of each component kind, in
   250 s (growth with run length), and
 - a realtime one-robot run (30 s),
 
-all through ``zentrack launch``.  Plus the bare helpers of the other benchmarks (a zenoh-python
-process doing nothing but one subscriber) as the floor.
+all through ``zentrack launch``.  The floor, each process on the same router with the same
+session config (client, explicit endpoint, scouting off), one subscriber on ``zentrack/**`` and
+a liveliness token, idle for 1 s:
+
+- ``bare zenoh-python subscriber``: ``import zenoh`` and nothing else (:data:`BARE`) — the
+  "bare process" of the target (``≤ 1.3× bare``, the largest component of the 250 s run);
+- ``zenoh + zentrack session layer``: the same plus ``zentrack.components.common`` (msgspec,
+  the wire types, the session helpers every component imports);
+- ``bench._helpers count``: the other benchmarks' bare counter (it imports the scenario
+  module, and with it numpy, since the config floor moved: no longer a bare process).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
-from bench._common import REPO, Proc, Router, helper_argv, stop_all
+from bench._common import PY, REPO, Proc, Router, helper_argv, stop_all
 from bench._topology import Topology, launch, launcher_available, scenario_toml
 
 NAME = "memory"
+TARGET = "≤ 1.3× bare"
+
+#: a bare zenoh-python subscriber: ``python -c BARE CONFIG_JSON PREFIX [MODULE]`` (MODULE:
+#: imported first, for the floor with zentrack's session layer)
+BARE = """
+import json, signal, sys, threading
+if len(sys.argv) > 3:
+    __import__(sys.argv[3])
+import zenoh
+conf = zenoh.Config()
+for k, v in json.loads(sys.argv[1]).items():
+    conf.insert_json5(k, v)
+stop = threading.Event()
+for sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(sig, lambda *_: stop.set())
+with zenoh.open(conf) as s:
+    sub = s.declare_subscriber(sys.argv[2] + "/**", lambda _s: None)
+    tok = s.liveliness().declare_token(sys.argv[2] + "/@run/alive/bench/bare")
+    print("BENCH_READY", flush=True)
+    while not stop.wait(0.5):
+        pass
+    tok.undeclare()
+    sub.undeclare()
+"""
 
 
 def _kinds(children: list[dict[str, Any]], launcher_kb: int | None) -> dict[str, Any]:
@@ -67,6 +101,7 @@ def one(name: str, scenario: Path, timing: str, overrides: list[str], logdir: Pa
 
 
 def run(opts: argparse.Namespace) -> dict[str, Any]:
+    t_start = time.monotonic()
     logdir = Path(tempfile.mkdtemp(prefix="bench-memory-"))
     paper = REPO / "deploy" / "paper_circle.toml"
     one_rt = logdir / "one_rt.toml"
@@ -77,19 +112,53 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         "realtime_one_robot": one("rt", one_rt, "realtime", [], logdir),
     }
     with Router(logdir) as r:
-        bare = Proc("bare_count", helper_argv("count", *r.client_flags()), logdir)
-        bare.wait_line("BENCH_READY", 30)
-        import time
-
-        time.sleep(1.0)
-        stop_all([bare])
+        conf = json.dumps(_session_keys(r.endpoint))
+        floors = {
+            "bare zenoh-python subscriber": [PY, "-c", BARE, conf, "zentrack"],
+            "zenoh + zentrack session layer": [
+                PY, "-c", BARE, conf, "zentrack", "zentrack.components.common"
+            ],
+            "bench._helpers count (imports numpy)": helper_argv("count", *r.client_flags()),
+        }  # fmt: skip
+        floor: dict[str, float] = {}
+        for label, argv in floors.items():  # one at a time: each alone on the router
+            p = Proc(label.split(" ")[0] + "_floor", argv, logdir)
+            p.wait_line("BENCH_READY", 30)
+            time.sleep(1.0)  # idle: what the process holds once its session is up
+            stop_all([p])
+            floor[label] = round(p.hwm_kb / 1024, 1)
         r.proc.sample_now()
-        router_kb = r.proc.hwm_kb
-    floor = {
-        "bare zenoh-python subscriber (bench._helpers count)": round(bare.hwm_kb / 1024, 1),
-        "router (bench)": round(router_kb / 1024, 1),
+        floor["router (bench)"] = round(r.proc.hwm_kb / 1024, 1)
+    run250 = runs["lockstep_paper_circle_250s"]["by_kind"]
+    top = max(run250.items(), key=lambda kv: kv[1]["max_mb"])
+    bare = floor["bare zenoh-python subscriber"]
+    layer = floor["zenoh + zentrack session layer"]
+    return {
+        "target": TARGET,
+        "runs": runs,
+        "floor_mb": floor,
+        "largest": {"kind": top[0], "max_mb": top[1]["max_mb"]},
+        "ratio_largest_over_bare": round(top[1]["max_mb"] / bare, 3),
+        "ratio_largest_over_session_layer": round(top[1]["max_mb"] / layer, 3),
+        "logger_over_bare": {
+            n: round(r["by_kind"]["logger"]["max_mb"] / bare, 3)
+            for n, r in runs.items()
+            if "logger" in r["by_kind"]
+        },
+        "target_met": top[1]["max_mb"] / bare <= 1.3,
+        "wall_s": round(time.monotonic() - t_start, 1),
+        "logs": str(logdir),
     }
-    return {"runs": runs, "floor_mb": floor, "logs": str(logdir)}
+
+
+def _session_keys(endpoint: str) -> dict[str, str]:
+    """The Zenoh config keys the components set for a client of ``endpoint`` (their own
+    ``zenoh_config``), as JSON5 values for :data:`BARE`."""
+    from zentrack.components.common import SessionConfig, zenoh_config
+
+    conf = zenoh_config(SessionConfig(connect=(endpoint,), mode="client"))
+    keys = ("mode", "connect/endpoints", "scouting/multicast/enabled", "connect/retry")
+    return {k: conf.get_json(k) for k in keys}
 
 
 def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
@@ -101,4 +170,11 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
         rows.append([k, *[res["runs"][n]["by_kind"].get(k, {}).get("max_mb") for n in names]])
     for k, v in res["floor_mb"].items():
         rows.append([k, v, "", ""])
-    return "memory: peak RSS (VmHWM) per component kind", header, rows
+    title = "memory: peak RSS (VmHWM) per component kind"
+    if "ratio_largest_over_bare" in res:
+        title += (
+            f" (target {TARGET}); largest {res['largest']['kind']} "
+            f"{res['ratio_largest_over_bare']}× bare zenoh-python, "
+            f"{res['ratio_largest_over_session_layer']}× zenoh + session layer"
+        )
+    return title, header, rows

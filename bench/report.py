@@ -102,9 +102,9 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 f"{lg['max_zero_drop_rate']['logger']} msg/s",
                 f"bare subscriber {lg['max_zero_drop_rate']['bare']} msg/s",
                 f"{lg['ratio_logger_over_bare']}",
-                "≥ 0.8",
+                "≥ 0.9",
                 _ok(
-                    lg["ratio_logger_over_bare"] is not None and lg["ratio_logger_over_bare"] >= 0.8
+                    lg["ratio_logger_over_bare"] is not None and lg["ratio_logger_over_bare"] >= 0.9
                 ),
             ]
         )
