@@ -98,8 +98,12 @@ BATCH_MAX = 256
 YIELD_AT = 1024
 #: the Zenoh FIFO channel between Zenoh's receive thread and the drain thread (samples).  The
 #: drain thread waits for nothing but the GIL (never for the writer or the disk), so the FIFO
-#: only has to cover a GIL slice of the writer (BATCH_MAX writes, well under 1 ms)
-FIFO_CAPACITY = 16384
+#: only has to cover a GIL slice of the writer (BATCH_MAX writes, well under 1 ms) and the
+#: batch wait (~100 samples at 100 k msg/s).  Not more: a sample waiting in it pins Zenoh's
+#: receive buffer (~10 kB each, measured: 16,384 let the logger reach 163 MB at 60 k msg/s on
+#: a loaded machine, 1,024 stays at the callback path's ~47 MB).  When it is full Zenoh waits
+#: for the drain thread (BLOCK back-pressure, no loss); a full *queue* still drops and counts.
+FIFO_CAPACITY = 1024
 #: a drain that found this many samples waiting means samples queue up: the drain thread then
 #: lets BATCH_WAIT pass before the next one, so each takes a batch (one GIL round, one lock,
 #: one hand-over for ~100 samples at 100 k msg/s, where a callback per sample costs a GIL
