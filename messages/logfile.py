@@ -262,7 +262,8 @@ def run_id(run: Mapping[str, str]) -> str:
     of its own (host, prefix, logger name, start time)."""
     text = run.get("scenario")
     if text:
-        return "scenario:" + _sha256(text.encode()).hexdigest()[:16]
+        digest: str = _sha256(text.encode()).hexdigest()
+        return "scenario:" + digest[:16]
     parts = (run.get(k, "") for k in ("host", "prefix", "logger", "start_time_ns"))
     return "logger:" + "/".join(parts)
 
