@@ -36,12 +36,31 @@ LOG = logging.getLogger("test_node")
 PREFIX = "zt"
 
 
+class _Channel:
+    """A subscriber's FIFO channel (``Subscriber.handler``) that never receives: recv waits
+    until the subscriber is undeclared, then raises as Zenoh's closed channel does."""
+
+    def __init__(self) -> None:
+        self.closed = threading.Event()
+
+    def recv(self) -> Any:
+        self.closed.wait()
+        raise RuntimeError("channel is empty and closed")
+
+    def try_recv(self) -> Any:
+        if self.closed.is_set():
+            raise RuntimeError("channel is empty and closed")
+        return None
+
+
 class _Handle:
     def __init__(self, record: list[tuple[str, ...]], what: str, key: str) -> None:
         self.record, self.what, self.key = record, what, key
+        self.handler = _Channel()
 
     def undeclare(self) -> None:
         self.record.append((self.what, self.key))
+        self.handler.closed.set()
 
 
 class _Publisher:
