@@ -2,23 +2,24 @@
 
 - ``paper_circle``: deploy/paper_circle.toml (3 robots, one controller each) in lockstep;
   ``one_robot``: a one-robot variant (robot ``r0``, law ``fixed``).  Both through
-  ``zentrack launch --lockstep`` when the launcher is installed, otherwise in the same
-  topology started by bench/_topology.py (the JSON says which).  Speed = simulated time of
-  the poses logged / (last − first pose ``log_time``), so process start-up is excluded.
+  ``zentrack launch --lockstep`` with its defaults (peer links: docs/runtime.md "Links").
+  Speed = simulated time of the poses logged / (last − first pose ``log_time``), so process
+  start-up is excluded.  The CPU each kind of process used meanwhile (the launcher's too),
+  per tick.
+- ``one_robot_router``: the same with ``links = "router"`` (every process a client of it).
 - ``simulate``: the in-process run of the same scenario (``zentrack simulate``'s core, timed
   inside the process, best of 3).
-- ``one_robot_manual`` / ``one_robot_no_logger`` (attribution): the same topology started by
-  bench/_topology.py, with and without the logger.
-- ``bare bound``: one bare zenoh-python round trip per tick (same payload, same config, through
-  the router): T / mean RTT.  With references ahead (``trajectory --lookahead 1``, the lockstep
-  default) a tick is one pose and one command through the router, i.e. this round trip;
-  answering each pose would take three sequential hops (2/3 of it).
+- ``one_robot_no_logger`` (attribution): the topology started by bench/_topology.py (router
+  links) without the logger.
+- ``bounds``: one bare zenoh-python round trip per tick (same payload, same config): through
+  the router (two tcp clients) and on one peer link (a unix socket); T / mean RTT.  With
+  references ahead (``trajectory --lookahead 1``, the lockstep default) a tick is one pose and
+  one command, i.e. this round trip; ``one_robot`` is judged on the peer link's.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,6 @@ from bench._common import (
     helper_argv,
     run_helper,
     stop_all,
-    zentrack_argv,
 )
 from bench._topology import (
     Topology,
@@ -46,8 +46,7 @@ NAME = "lockstep"
 TARGET = "≥ 250× real time for one robot and ≥ 0.7 of the bare bound"
 #: the rows this benchmark measures, in order (older results may hold rows since removed:
 #: table() and bench/report.py show only these)
-ROWS = ("one_robot", "one_robot_router", "one_robot_no_spin", "paper_circle",
-        "one_robot_no_logger")
+ROWS = ("one_robot", "one_robot_router", "paper_circle", "one_robot_no_logger")
 
 
 def lockstep_run(
@@ -96,14 +95,12 @@ def lockstep_run(
     cpu: dict[str, Any] = {}
     if lr is not None and lr.watch is not None:
         by_kind = lr.watch.cpu_between(first / 1e9, last / 1e9)
-        spin = by_kind.pop("spin", 0.0)  # idle time the spinners took: no work of the tick
         n = max(1, sum(r["ticks"] for r in per_robot))
         cpu = {
             "cpu_s_by_kind": by_kind,
             "cpu_us_per_tick_by_kind": {k: round(1e6 * v / n, 1) for k, v in by_kind.items()},
             "cpu_us_per_tick": round(1e6 * sum(by_kind.values()) / n, 1),
             "cores_used": round(sum(by_kind.values()) / wall, 3) if wall > 0 else None,
-            "spin_cores": round(spin / wall, 3) if wall > 0 else None,
         }
     return {
         **cpu,
@@ -150,23 +147,16 @@ def _variant(logdir: Path, name: str, duration: float, top: str = "") -> Path:
     return path
 
 
-def _bare_bound(logdir: Path, links: str, spin: bool) -> dict[str, Any]:
+def _bare_bound(logdir: Path, links: str) -> dict[str, Any]:
     """One bare zenoh-python round trip per tick: through the router (``router``: two
     clients of it, tcp) or on one peer link (``peer``: a unix socket, as a lockstep run's
-    processes link), with or without a spinner per CPU (as the run has them)."""
-    spinners = [Proc(f"spin{i}", zentrack_argv("spin"), logdir, kind="spin")
-                for i in range(os.cpu_count() or 1)] if spin else []  # fmt: skip
-    for sp in spinners:
-        sp.wait_line("ZENTRACK_READY", 30)
-    try:
-        if links == "router":
-            with Router(logdir) as r:
-                return _ping_pong(logdir, r.client_flags(), r.client_flags(), links)
-        sock = f"unixsock-stream/{tempfile.mkdtemp(prefix='zt-bench-')}/pong.sock"
-        return _ping_pong(logdir, ["--listen", sock, "--mode", "peer"],
-                          ["--connect", sock, "--mode", "peer"], links)  # fmt: skip
-    finally:
-        stop_all(spinners)
+    processes link)."""
+    if links == "router":
+        with Router(logdir) as r:
+            return _ping_pong(logdir, r.client_flags(), r.client_flags(), links)
+    sock = f"unixsock-stream/{tempfile.mkdtemp(prefix='zt-bench-')}/pong.sock"
+    return _ping_pong(logdir, ["--listen", sock, "--mode", "peer"],
+                      ["--connect", sock, "--mode", "peer"], links)  # fmt: skip
 
 
 def _ping_pong(logdir: Path, pong_flags: list[str], ping_flags: list[str], tag: str) -> Any:
@@ -183,22 +173,20 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     duration = 25.0 if opts.quick else 250.0
     over = [f"duration={duration}"]
     paper = REPO / "deploy" / "paper_circle.toml"
-    one = _variant(logdir, "one_robot", duration)  # the defaults: peer links, spinners
+    one = _variant(logdir, "one_robot", duration)  # the defaults: peer links
     router = _variant(logdir, "one_robot_router", duration, 'links = "router"\n')
-    no_spin = _variant(logdir, "one_robot_no_spin", duration, 'spin = "off"\n')
     via = launcher_available()
     rows = {
         name: clean_run(lambda n=name, sc=sc: lockstep_run(n, sc, [], logdir, via), name)
         for name, sc in (
             ("one_robot", one),
             ("one_robot_router", router),
-            ("one_robot_no_spin", no_spin),
         )
     }
     rows["paper_circle"] = clean_run(
         lambda: lockstep_run("paper_circle", paper, over, logdir, via), "paper"
     )
-    # attribution: the topology started by bench/_topology.py (router links, no spinners)
+    # attribution: the topology started by bench/_topology.py (router links)
     # without the logger (a probe subscribed to the poses only measures the speed)
     rows["one_robot_no_logger"] = clean_run(lambda: no_logger_run(one, logdir), "no logger")
     sim = {
@@ -208,20 +196,18 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
         ),
     }
     bounds: dict[str, Any] = {}
-    for key, links, spin in (("router", "router", False), ("peer", "peer", False),
-                             ("peer_spin", "peer", True)):  # fmt: skip
-        bare = clean_run(lambda x=links, y=spin: _bare_bound(logdir, x, y), f"bare {key}")
+    for links in ("router", "peer"):
+        bare = clean_run(lambda x=links: _bare_bound(logdir, x), f"bare {links}")
         rtt = bare["latency_us"]
-        bounds[key] = {"round_trip_us": rtt, "speed_x": round(0.1 / (rtt["mean"] / 1e6), 1)}
-    # the run's own conditions: peer links and a spinner per CPU
-    bound = bounds["peer_spin"]["speed_x"]
+        bounds[links] = {"round_trip_us": rtt, "speed_x": round(0.1 / (rtt["mean"] / 1e6), 1)}
+    bound = bounds["peer"]["speed_x"]  # the run's own links
     return {
         "target": TARGET,
         "duration_s": duration,
         "rows": rows,
         "simulate": sim,
         "bounds": bounds,
-        "bare_round_trip_us": bounds["peer_spin"]["round_trip_us"],
+        "bare_round_trip_us": bounds["peer"]["round_trip_us"],
         "bare_bound_speed_x": bound,
         "bare_bound_three_hops_x": round(bound * 2 / 3, 1),
         "target_met": rows["one_robot"]["speed_x"] >= 250

@@ -110,8 +110,7 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
             rows.append(
                 [
                     "3c bare bound, peer link vs router",
-                    f"peer {bounds['peer']['speed_x']}× (with spinners "
-                    f"{bounds['peer_spin']['speed_x']}×)",
+                    f"peer {bounds['peer']['speed_x']}×",
                     f"router {bounds['router']['speed_x']}×",
                     f"{round(bounds['peer']['speed_x'] / bounds['router']['speed_x'], 2)}×",
                     "lower bound (faster)",
@@ -356,10 +355,9 @@ def lockstep(r: dict[str, Any]) -> list[str]:
         rows,
     )
     bounds = r.get("bounds")
-    if bounds:  # measured both ways, and with the run's spinners
+    if bounds:  # measured both ways
         names = {"router": "through the router (two tcp clients)",
-                 "peer": "on one peer link (a unix socket, as the run's processes link)",
-                 "peer_spin": "on one peer link with a spinner per CPU (the run's conditions)"}
+                 "peer": "on one peer link (a unix socket, as the run's processes link)"}
         out += ["", "Bare bounds, one zenoh-python round trip per tick (mean → × real time): "
                 + "; ".join(f"{names.get(k, k)} {v['round_trip_us']['mean']} µs → "
                             f"{v['speed_x']}×" for k, v in bounds.items())

@@ -44,7 +44,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "node": ("zentrack.components.kinds", "run a registered component kind from its config"),
     "view": ("zentrack.components.view", "live view of a run in Foxglove (WebSocket server)"),
     "router": ("zentrack.components.router", "a Zenoh router process (loopback, scouting off)"),
-    "spin": ("zentrack.components.spin", "keep a CPU awake at idle priority (a lockstep run's)"),
     "analyze": ("zentrack.analysis.cli", "metrics table, paper figures and report from a log"),
     "compare": ("zentrack.analysis.compare", "metrics of several logs side by side"),
     "replay": ("zentrack.deploy.tools.replay_cmd", "replay a log through a law: diff, what-if, re-sim"),

@@ -127,10 +127,9 @@ def test_two_hosts_lockstep_equals_simulate_with_hot_swap(across, rt) -> None:
     assert len(got["x"]) == 201
     applied = log.msgs("zentrack/r1/applied")
     assert {a.controller for a in applied} == {"mit", "fl"}, "the switch crossed hosts"
-    spinners = {f"spin/{i}" for i in range(os.cpu_count() or 1)}  # a lockstep run's, per host
     for run, mine in (
-        (robot, {"router", "r1/sim", "r1/fl", *spinners}),
-        (ws, {"router", "logger", "r1/trajectory", "r1/mit", *spinners}),
+        (robot, {"router", "r1/sim", "r1/fl"}),
+        (ws, {"router", "logger", "r1/trajectory", "r1/mit"}),
     ):
         res = run.result()
         assert res["status"] == "finished" and res["rc"] == 0 and res["failures"] == []

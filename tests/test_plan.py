@@ -5,7 +5,6 @@ the planned processes with the planned command lines."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -15,7 +14,7 @@ import msgspec
 import pytest
 
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
-from zentrack.config.scenario import Scenario, home, load_scenario, spinners
+from zentrack.config.scenario import Scenario, home, load_scenario
 from zentrack.deploy.launch.planner import (
     ROBOT_KINDS,
     ProcessSpec,
@@ -226,11 +225,10 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     lines = run.stdout.splitlines()
-    cpus = os.cpu_count() or 1  # a lockstep run's spinners, one per CPU
-    assert lines[0].startswith(f"scenario paper_circle, lockstep: {11 + cpus} processes")
+    assert lines[0].startswith("scenario paper_circle, lockstep: 11 processes")
     assert lines[1].split()[:4] == ["label", "kind", "host", "token"]
     rows = {ln.split()[0]: ln for ln in lines[2:] if not ln.startswith("links:")}
-    expected = plan(sc, "", RunContext(links="LINKS", spinners=cpus))
+    expected = plan(sc, "", RunContext(links="LINKS"))
     assert list(rows) == [s.label for s in expected]
     assert lines[-1].startswith("links: peer"), "a lockstep run links its processes directly"
     assert "paper/pose,paper/reference -> paper/cmd/paper" in rows["paper/paper"]
@@ -239,8 +237,7 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
                          cwd=tmp_path, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     got = msgspec.json.decode(run.stdout, type=list[ProcessSpec])
-    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS",
-                                          spinners=cpus))  # fmt: skip
+    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS"))
     assert json.loads(run.stdout)[0]["kind"] == "router"
     assert list(tmp_path.iterdir()) == []  # no run folder
     run = subprocess.run(rt.zentrack_argv("launch", str(scenario), "--json"), cwd=tmp_path,
@@ -271,10 +268,9 @@ def test_launch_starts_the_plan(launch, tmp_path: Path, links: str) -> None:
     assert (found is not None) == (links == "auto")
     folder = found.group(1) if found else None
     assert folder is None or not Path(folder).exists(), "the sockets' folder is removed"
-    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder,
-                                    spinners=os.cpu_count() or 1))  # fmt: skip
+    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder))
     modes = {json.loads(s.argv[-1])["session"]["mode"] for s in specs
-             if s.kind not in ("router", "spin")}  # fmt: skip
+             if s.kind != "router"}  # fmt: skip
     assert modes == ({"peer"} if folder else {"client"})
     started = [m.groups() for ln in text.splitlines() if (m := STARTED.match(ln))]
     # started in phases (router, logger, workers, robots), each planned process once
@@ -304,25 +300,6 @@ def test_a_plan_piped_into_a_reader_that_stops_early_is_no_error(tmp_path: Path)
     cmd = (f"{sys.executable} -m zentrack launch {tmp_path / 'fleet.toml'} --plan"
            " | head -n 1; exit ${PIPESTATUS[0]}")  # fmt: skip
     p = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60)
-    n = 1202 + (os.cpu_count() or 1)  # and a spinner per CPU
-    assert p.stdout.startswith(f"scenario fleet, lockstep: {n} processes"), p.stdout[:200]
+    assert p.stdout.startswith("scenario fleet, lockstep: 1202 processes"), p.stdout[:200]
     assert (p.returncode, p.stderr) == (0, ""), (p.returncode, p.stderr[-500:])
 
-
-def test_spinners_are_planned_for_lockstep_only(tmp_path: Path) -> None:
-    """``spin``: auto plans the context's spinners (one per CPU, the launcher's count) for a
-    lockstep run, none for realtime or ``spin = "off"``; ``on`` in realtime too.  Each is
-    ``zentrack spin`` with no session, ready on its line, no robot, no restart."""
-    scenario = DEPLOY / "paper_circle.toml"
-    ctx = RunContext(spinners=2)
-    for over, n in (([], 2), (["timing=realtime"], 0), (["spin=off"], 0),
-                    (["timing=realtime", "spin=on"], 2)):  # fmt: skip
-        sc = load_scenario(scenario, over)
-        n_here = 2 if spinners(sc) else 0
-        specs = [s for s in plan(sc, "", RunContext(spinners=n_here)) if s.kind == "spin"]
-        assert len(specs) == n, over
-        assert [s.label for s in specs] == [f"spin/{i}" for i in range(n)]
-        assert all(s.argv == ("spin",) and not s.tokens and not s.robots and not s.restart
-                   for s in specs)  # fmt: skip
-    assert [s.kind for s in plan(load_scenario(scenario), "", ctx)][:4] == [
-        "router", "logger", "spin", "spin"]  # fmt: skip

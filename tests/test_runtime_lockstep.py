@@ -219,20 +219,6 @@ def test_router_prints_ready_and_stops_on_sigterm(procs, rt) -> None:
     assert [s["component"] for s in parse_summaries(r.text)] == ["router"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_spin_runs_at_idle_priority_and_stops_on_a_signal(procs, rt, sig) -> None:
-    """``zentrack spin`` (a lockstep run's CPU keeper): ready once at ``SCHED_IDLE`` — the
-    kernel's policy for it, read from outside — and it exits 0 on SIGINT or SIGTERM."""
-    import os
-
-    s = procs.start(rt.zentrack_argv("spin"))
-    line = s.wait_line(lambda x: x.startswith("ZENTRACK_READY spin"), 20)
-    assert line.split()[2] == str(s.proc.pid)
-    assert os.sched_getscheduler(s.proc.pid) == os.SCHED_IDLE
-    s.proc.send_signal(sig)
-    assert s.wait(10) == 0
-
-
 def test_components_by_hand_from_flags(procs, rt) -> None:
     """Each component is its own ``zentrack <component>``: started by hand from flags only (no
     scenario file), they run a lockstep robot equal to the in-process run of the same setup."""

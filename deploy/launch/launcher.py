@@ -83,7 +83,6 @@ from zentrack.config.scenario import (
     home,
     peer_links,
     scenario_to_dict,
-    spinners,
 )
 from zentrack.control.spec import n_ticks
 from zentrack.deploy.launch.children import child_of, split
@@ -261,7 +260,6 @@ class Launcher:
             view=self.opts.view,
             view_host=self.opts.view_host,
             links=self.links,
-            spinners=(os.cpu_count() or 1) if spinners(self.sc) else 0,
         )  # fmt: skip
 
     def make_specs(self) -> list[ProcessSpec]:

@@ -53,7 +53,7 @@ class ProcessSpec:
     run, nor for the logger and the view, which answer nothing); ``outputs``: the keys it puts
     on every tick — the hung-component watchdog reads both (deploy/launch/policy.py ``Heartbeats``)."""
 
-    kind: str  # router | logger | view | spin | trajectory | controller | sim | bridge
+    kind: str  # router | logger | view | trajectory | controller | sim | bridge
     label: str  # "router", "logger", "r1/trajectory", "r1/mit", "r1/sim", "r1+3/sim"
     argv: tuple[str, ...]
     host: str | None = None  # a scenario [hosts] name; None on a one-host run
@@ -85,9 +85,6 @@ class RunContext:
     #: peer links (config/scenario.py ``peer_links``): the folder of the processes' unix
     #: sockets (a short path: a socket's is at most 107 bytes); None: every link through the router
     links: str | None = None
-    #: ``zentrack spin`` processes to start with the workers (config/scenario.py ``spinners``:
-    #: one per CPU of this host; 0: none)
-    spinners: int = 0
 
 
 def _label_names(names: list[str]) -> str:
@@ -316,8 +313,7 @@ def launcher_link(links: str) -> str:
 
 def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[ProcessSpec]:
     """Every process of ``sc`` that host ``host`` ("" on a one-host run) starts or waits for,
-    in start order: the router, the logger, the view (``ctx.view``), the spinners
-    (``ctx.spinners``), then per robot group its
+    in start order: the router, the logger, the view (``ctx.view``), then per robot group its
     trajectory and controller processes and its robot process, then those of the component
     kinds with a planner entry (components/kinds.py: a plugin's, e.g. docs/extending.md's
     heartbeat)."""
@@ -326,8 +322,6 @@ def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[Pr
     logger = p.logger()
     if p.ctx.view is not None:
         p.view()
-    for i in range(p.ctx.spinners):  # ready once each printed its line; nothing waits for them
-        p.specs.append(ProcessSpec("spin", f"spin/{i}", ("spin",), host or None))
     for group in robot_groups(sc):
         p.group(group, logger)
     for kind in kinds().values():  # the kinds that plan themselves (a plugin's)

@@ -150,10 +150,6 @@ class Scenario:
     #: process a client of the router; ``auto``: peer for a lockstep run, router otherwise
     #: (a --secure run and a run across hosts always go through the routers: the ACL)
     links: Literal["auto", "router", "peer"] = "auto"
-    #: one idle-priority process per CPU that keeps it from halting while the run goes
-    #: (``zentrack spin``: a message then wakes a running CPU, not a halted one; it only takes
-    #: CPU time nothing else wants): ``on``, ``off``; ``auto``: on in lockstep
-    spin: Literal["auto", "on", "off"] = "auto"
     #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
     hosts: dict[str, HostScenario] = field(default_factory=dict)
     #: where a component without its own ``host`` runs (empty: the first of ``hosts``)
@@ -364,11 +360,6 @@ def peer_links(sc: Scenario) -> bool:
     if sc.secure or sc.hosts:
         return False
     return sc.links == "peer" or (sc.links == "auto" and sc.timing == "lockstep")
-
-
-def spinners(sc: Scenario) -> bool:
-    """Whether a launch of ``sc`` keeps its CPUs awake (:attr:`Scenario.spin`)."""
-    return sc.spin == "on" or (sc.spin == "auto" and sc.timing == "lockstep")
 
 
 def validate(sc: Scenario) -> Scenario:
