@@ -4,7 +4,8 @@ Roles (each prints one ``BENCH_RESULT {json}`` line when it is done; bounded loo
 
 - ``pong``: bare Zenoh echo — every sample on ``--in`` is put back unchanged on ``--out``.
 - ``ping``: bare Zenoh round trips with a payload of ``--size`` bytes (the size of an
-  encoded Pose) against ``pong``.
+  encoded Pose) against ``pong`` — back-to-back, or one per ``--period`` (with the wake-up
+  experiments: ``--spin`` before each deadline, ``--poll`` receive, ``--cpu`` pinning).
 - ``robot``: plays the robot against a zentrack controller process — publishes Pose
   (+ Reference with ``pose_seq``, unless ``--pose-only`` and a trajectory process answers) and
   waits for the Twist answering it; the hop latency is pose put → Twist received.
@@ -22,6 +23,7 @@ import argparse
 import itertools
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -45,6 +47,8 @@ from zentrack.messages.wire import Keys, Pose, Reference, Twist, encode
 
 RESULT_TAG = "BENCH_RESULT"
 READY_TAG = "BENCH_READY"
+#: ping --poll: after the busy-poll window, the channel is polled in naps of this (s)
+POLL_NAP = 0.0002
 
 
 def emit(result: dict[str, Any]) -> None:
@@ -97,6 +101,54 @@ def _common(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--warmup", type=int, default=500, help="round trips before measuring")
     ap.add_argument("--timeout", type=float, default=1.0, help="bound on one round trip (s)")
     ap.add_argument("--raw", action="store_true", help="also emit every latency (ns)")
+    ap.add_argument(
+        "--period",
+        type=float,
+        default=0.0,
+        help="one round trip per PERIOD s on a drift-free schedule (0: back-to-back)",
+    )
+    ap.add_argument(
+        "--spin",
+        type=float,
+        default=0.0,
+        help="with --period: sleep until SPIN s before each deadline, then busy-wait to it",
+    )
+    ap.add_argument(
+        "--cpu",
+        default=None,
+        help="pin the process (every thread) to these CPUs, e.g. 0 or 0,1 (os.sched_setaffinity)",
+    )
+
+
+def _pin(cpus: str | None) -> None:
+    """Pin this process before its session opens (Zenoh's threads inherit the mask)."""
+    if cpus:
+        os.sched_setaffinity(0, {int(c) for c in cpus.split(",")})
+
+
+class Pace:
+    """One round trip per ``period`` s on the monotonic clock, due at start + i·period (a late
+    round goes at once; the schedule does not drift).  It sleeps on an Event as the
+    components' :class:`Ticker` does, and with ``spin`` > 0 wakes ``spin`` s early and
+    busy-waits the rest (``time.sleep(0)``: the GIL is released every turn)."""
+
+    def __init__(self, period: float, spin: float) -> None:
+        self.period = period
+        self.spin = spin
+        self.start: float | None = None
+        self._ev = threading.Event()  # never set: the sleep Ticker does
+
+    def __call__(self, i: int) -> None:
+        if self.period <= 0:
+            return
+        if self.start is None:
+            self.start = time.monotonic()
+        due = self.start + i * self.period
+        left = due - self.spin - time.monotonic()
+        if left > 0:
+            self._ev.wait(left)
+        while time.monotonic() < due:
+            time.sleep(0)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -105,6 +157,7 @@ def _common(ap: argparse.ArgumentParser) -> None:
 
 
 def pong(args: argparse.Namespace) -> int:
+    _pin(args.cpu)
     stop = StopSignal()
     n = [0]
     with open_session(zenoh_config(args)) as s:
@@ -136,18 +189,20 @@ def pong(args: argparse.Namespace) -> int:
     return 0
 
 
-def _await_first(send_probe, ev: threading.Event, budget: float = 30.0) -> float:
+def _await_first(send_probe, ev: threading.Event, budget: float = 30.0, wait=None) -> float:
     """Probe until the first answer arrives (routes are up); returns the seconds it took."""
+    wait = wait or ev.wait
     t0 = time.monotonic()
     while time.monotonic() - t0 < budget:
         ev.clear()
         send_probe()
-        if ev.wait(0.2):
+        if wait(0.2):
             return time.monotonic() - t0
     raise SystemExit("no answer within 30 s: is the peer process up?")
 
 
 def ping(args: argparse.Namespace) -> int:
+    _pin(args.cpu)
     size = args.size
     ev = threading.Event()
     got: list[int] = [-1, 0]
@@ -169,7 +224,33 @@ def ping(args: argparse.Namespace) -> int:
             got[1] = t
             ev.set()
 
-        sub = s.declare_subscriber(args.inp, cb)
+        if args.poll > 0:
+            # the main thread takes the answer off Zenoh's channel itself (no callback thread
+            # to wake): try_recv in a loop for args.poll s after the put, then in 0.2 ms naps
+            fifo = s.declare_subscriber(args.inp, zenoh.handlers.FifoChannel(64))
+
+            def drain() -> bool:
+                smp = fifo.try_recv()
+                while smp is not None:
+                    cb(smp)
+                    smp = fifo.try_recv()
+                return ev.is_set()
+
+            def wait(timeout: float) -> bool:
+                t0 = time.monotonic()
+                spin_until, end = t0 + args.poll, t0 + timeout
+                while not drain():
+                    now = time.monotonic()
+                    if now >= end:
+                        return False
+                    if now >= spin_until:
+                        time.sleep(POLL_NAP)
+                return True
+
+            sub = fifo
+        else:
+            sub = s.declare_subscriber(args.inp, cb)
+            wait = ev.wait
         base = bytes(range(256)) * (size // 256 + 1)
 
         size2 = args.size2
@@ -180,10 +261,11 @@ def ping(args: argparse.Namespace) -> int:
             if args.pairs:
                 pub.put(head + base[: size2 - 8])
 
-        setup = _await_first(lambda: send(-2), ev)
-        lat, timeouts, wall = _round_trips(
-            args.warmup + args.n, send, ev, got, args.timeout, args.warmup, 0
-        )
+        setup = _await_first(lambda: send(-2), ev, wait=wait)
+        rt = _round_trips(
+            args.warmup + args.n, send, ev, got, args.timeout, args.warmup, 0,
+            pace=Pace(args.period, args.spin), wait=wait,
+        )  # fmt: skip
         sub.undeclare()
     emit(
         {
@@ -191,11 +273,8 @@ def ping(args: argparse.Namespace) -> int:
             "pairs": args.pairs,
             "payload_bytes": size,
             "setup_s": round(setup, 3),
-            "timeouts": timeouts,
-            "wall_s": round(wall, 3),
-            "latency_us": stats_us(lat),
-            "round_trips_per_s": round(len(lat) / wall, 1) if wall else None,
-            **({"raw_ns": lat} if args.raw else {}),
+            **_rt_fields(rt, args),
+            "poll_s": args.poll,
         }
     )
     return 0
@@ -207,6 +286,7 @@ def ping(args: argparse.Namespace) -> int:
 
 
 def robot(args: argparse.Namespace) -> int:
+    _pin(args.cpu)
     keys = Keys(args.robot, args.prefix)
     ev = threading.Event()
     got: list[int] = [-1, 0]
@@ -266,9 +346,10 @@ def robot(args: argparse.Namespace) -> int:
         def send(i: int) -> None:
             send_seq(off + i)
 
-        lat, timeouts, wall = _round_trips(
-            args.warmup + args.n, send, ev, got, args.timeout, args.warmup, off
-        )
+        rt = _round_trips(
+            args.warmup + args.n, send, ev, got, args.timeout, args.warmup, off,
+            pace=Pace(args.period, args.spin),
+        )  # fmt: skip
         sub.undeclare()
         pose_pub.undeclare()
         ref_pub.undeclare()
@@ -278,37 +359,70 @@ def robot(args: argparse.Namespace) -> int:
             "pose_only": args.pose_only,
             "payload_bytes": sizes["pose"],
             "setup_s": round(setup, 3),
-            "timeouts": timeouts,
-            "wall_s": round(wall, 3),
-            "latency_us": stats_us(lat),
+            **_rt_fields(rt, args),
             "rejected": rej.total,
-            "round_trips_per_s": round(len(lat) / wall, 1) if wall else None,
-            **({"raw_ns": lat} if args.raw else {}),
         }
     )
     return 0
 
 
 def _round_trips(
-    n_total: int, send, ev: threading.Event, got: list, timeout: float, warmup: int, off: int
-) -> tuple[list[int], int, float]:
-    """``send(i)`` then wait for the answer to ``off + i`` (bounded); a late answer is never
-    counted for the next round.  Returns (latencies ns, timeouts, wall s of the measured part)."""
+    n_total: int,
+    send,
+    ev: threading.Event,
+    got: list,
+    timeout: float,
+    warmup: int,
+    off: int,
+    pace=None,
+    wait=None,
+) -> tuple[list[int], int, float, float | None]:
+    """``pace(i - warmup)`` (wait for the measured round's slot), ``send(i)``, then ``wait(timeout)``
+    (default ``ev.wait``) for the answer to ``off + i``; a late answer is never counted for
+    the next round.  Returns (latencies ns, timeouts, wall s and CPU s of this process — every
+    thread, from /proc/self/stat — over the measured part)."""
+    from bench._common import proc_cpu_s
+
+    wait = wait or ev.wait
     lat: list[int] = []
     timeouts = 0
     t_begin = time.perf_counter()
+    cpu0 = proc_cpu_s(os.getpid())
     for i in range(n_total):
         if i == warmup:
             t_begin = time.perf_counter()
+            cpu0 = proc_cpu_s(os.getpid())
+        if pace is not None and i >= warmup:  # the warm-up runs back-to-back
+            pace(i - warmup)
         ev.clear()
         t0 = time.perf_counter_ns()
         send(i)
-        if not ev.wait(timeout) or got[0] != off + i:
+        if not wait(timeout) or got[0] != off + i:
             timeouts += 1
             continue
         if i >= warmup:
             lat.append(got[1] - t0)
-    return lat, timeouts, time.perf_counter() - t_begin
+    wall = time.perf_counter() - t_begin
+    cpu1 = proc_cpu_s(os.getpid())
+    cpu = None if cpu0 is None or cpu1 is None else cpu1 - cpu0
+    return lat, timeouts, wall, cpu
+
+
+def _rt_fields(rt: tuple[list[int], int, float, float | None], args: argparse.Namespace) -> dict:
+    """The result fields every round-trip role reports."""
+    lat, timeouts, wall, cpu = rt
+    return {
+        "timeouts": timeouts,
+        "wall_s": round(wall, 3),
+        "latency_us": stats_us(lat),
+        "round_trips_per_s": round(len(lat) / wall, 1) if wall else None,
+        "period_s": args.period,
+        "spin_s": args.spin,
+        "cpu": args.cpu,
+        "cpu_s": None if cpu is None else round(cpu, 3),
+        "cores": None if cpu is None or not wall else round(cpu / wall, 4),
+        **({"raw_ns": lat} if args.raw else {}),
+    }
 
 
 # ---------------------------------------------------------------------------------------------
@@ -844,6 +958,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="bench/pong")
     p.add_argument("--max-seconds", type=float, default=600.0)
     p.add_argument("--pairs", action="store_true", help="answer two samples with two")
+    p.add_argument("--cpu", default=None, help="pin to these CPUs (as ping's --cpu)")
     p = sub.add_parser("ping")
     _common(p)
     p.add_argument("--in", dest="inp", default="bench/pong")
@@ -855,6 +970,12 @@ def main(argv: list[str] | None = None) -> int:
         help="two samples per round each way (the shape of the zentrack hop)",
     )
     p.add_argument("--size2", type=int, default=138, help="size of the second (--pairs)")
+    p.add_argument(
+        "--poll",
+        type=float,
+        default=0.0,
+        help="receive by busy-polling a FIFO channel for POLL s after each put (0: callback)",
+    )
     p = sub.add_parser("robot")
     _common(p)
     p.add_argument("--robot", default="bench")
