@@ -28,8 +28,9 @@ run — the difference is the CPUs' wake-up (zenoh issue #1674) — and what was
 - ``zentrack_10hz``: the ``zentrack`` row paced the same way.
 
 Each row also reports the CPU its processes used over the measured part (``/proc/<pid>/stat``,
-cores = CPU s / wall s): ``ping_cores`` (the pinger, every thread), ``peer_cores`` (pong or
-controller, plus the router).
+cores = CPU s / wall s): ``ping_cores`` (the pinger, every thread, over its measured part),
+``peer_cores`` (pong or controller(s), plus the router, over the whole block: the pinger's
+start-up and warm-up too).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ import argparse
 import contextlib
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -93,11 +95,14 @@ def _pin_tree(pid: int, cpus: set[int]) -> None:
 def _measure(
     role_args: list[str], logdir: Path, tag: str, n: int, warmup: int, peers: tuple[int, ...] = ()
 ) -> dict[str, Any]:
-    """One block of a row; ``peers``: pids whose CPU over the block is ``peer_cpu_s``."""
+    """One block of a row; ``peers``: pids whose CPU over the block (the helper's start to its
+    exit: ``peer_wall_s``) is ``peer_cpu_s``."""
     c0 = [proc_cpu_s(p) or 0.0 for p in peers]
+    t0 = time.monotonic()
     res = run_helper(
         tag, [*role_args, "--n", str(n), "--warmup", str(warmup), "--raw"], logdir, timeout=300
     )
+    res["peer_wall_s"] = time.monotonic() - t0
     res["peer_cpu_s"] = sum((proc_cpu_s(p) or 0.0) - c for p, c in zip(peers, c0, strict=True))
     return res
 
@@ -120,13 +125,16 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
     def add(row: str, res: dict[str, Any], argv: list[str]) -> None:
         raw.setdefault(row, []).extend(res.pop("raw_ns"))
         m = meta.setdefault(
-            row, {"timeouts": 0, "round_trips_per_s": [], "_cpu": 0.0, "_peer": 0.0, "_wall": 0.0}
-        )
+            row,
+            {"timeouts": 0, "round_trips_per_s": [], "_cpu": 0.0, "_wall": 0.0, "_peer": 0.0,
+             "_peer_wall": 0.0},
+        )  # fmt: skip
         m["timeouts"] += res["timeouts"]
         m["round_trips_per_s"].append(res["round_trips_per_s"])
         m["_cpu"] += res.get("cpu_s") or 0.0
         m["_peer"] += res["peer_cpu_s"]
         m["_wall"] += res["wall_s"]
+        m["_peer_wall"] += res["peer_wall_s"]
         m["payload_bytes"] = res["payload_bytes"]
         cmds[row] = argv
 
@@ -230,12 +238,13 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
     rows: dict[str, Any] = {}
     for row, lat in raw.items():
         m = meta[row]
-        wall, cpu, peer = m.pop("_wall"), m.pop("_cpu"), m.pop("_peer")
+        wall, cpu = m.pop("_wall"), m.pop("_cpu")
+        peer, peer_wall = m.pop("_peer"), m.pop("_peer_wall")
         rows[row] = {
             "latency_us": dist_stats(lat, 1e-3, 1),
             **m,
             "ping_cores": round(cpu / wall, 4) if wall else None,
-            "peer_cores": round(peer / wall, 4) if wall else None,
+            "peer_cores": round(peer / peer_wall, 4) if peer_wall else None,
         }
     b, z = rows["bare"]["latency_us"], rows["zentrack"]["latency_us"]
     bp, zp = rows["bare_peer"]["latency_us"], rows["zentrack_peer"]["latency_us"]
@@ -274,13 +283,18 @@ def _share(paced_p50: float, b2b_p50: float) -> float:
     return round((paced_p50 - b2b_p50) / paced_p50, 3)
 
 
+def _pct(cores: float | None) -> float | None:
+    """Cores as % of one core (the page and the table show it so)."""
+    return None if cores is None else round(100 * cores, 2)
+
+
 def base_row(name: str) -> str:
     """The row a row's p50 is compared with (same transport, back-to-back, bare)."""
     return "bare_peer" if name.endswith("_peer") else "bare"
 
 
 def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
-    header = ["row", "p50 µs", "p99 µs", "max µs", "×bare p50", "timeouts", "ping cores"]
+    header = ["row", "p50 µs", "p99 µs", "max µs", "×bare p50", "timeouts", "ping % core"]
     base = {k: base_row(k) for k in res["rows"]}
     rows = []
     for name, r in res["rows"].items():
@@ -296,7 +310,7 @@ def table(res: dict[str, Any]) -> tuple[str, list[str], list[list[Any]]]:
                 lat["max"],
                 round(lat["p50"] / b["p50"], 2),
                 r["timeouts"],
-                r.get("ping_cores"),
+                _pct(r.get("ping_cores")),
             ]
         )
     return f"hop latency ({res['ticks_per_row']} ticks/row; target {TARGET})", header, rows

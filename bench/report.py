@@ -66,6 +66,20 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 _ok(h["ratio_zentrack_over_bare"]["p50"] <= 1.5),
             ]
         )
+    if h and "bare_10hz" in h["rows"]:  # results before the 10 Hz rows lack it
+        b10 = h["rows"]["bare_10hz"]["latency_us"]
+        z10 = h["rows"]["zentrack_10hz"]["latency_us"]
+        rows.append(
+            [
+                "1b hop at 10 Hz vs back-to-back, p50",
+                f"zentrack {z10['p50']} µs, bare {b10['p50']} µs",
+                f"back-to-back: bare {b['p50']} µs",
+                f"{round(b10['p50'] / b['p50'], 2)}× (wake-up share "
+                f"{h['wake_up_share']['bare_10hz']})",
+                "measured and reported",
+                "—",
+            ]
+        )
     lp = res.get("loop")
     if lp:
         t, f = lp["ticker"][0], lp["loop"][0]
@@ -179,7 +193,7 @@ def hop(r: dict[str, Any]) -> list[str]:
     rows = []
     for name, x in _rows(r, _hop.ROWS):
         lat = x["latency_us"]
-        base = r["rows"]["bare_peer" if name.endswith("_peer") else "bare"]["latency_us"]
+        base = r["rows"][_hop.base_row(name)]["latency_us"]
         rows.append(
             [
                 name,
@@ -190,11 +204,25 @@ def hop(r: dict[str, Any]) -> list[str]:
                 lat["max"],
                 round(lat["p50"] / base["p50"], 2),
                 x["timeouts"],
+                _hop._pct(x.get("ping_cores")),
+                _hop._pct(x.get("peer_cores")),
             ]
         )
-    out += _table(
-        ["row", "n", "p50 µs", "p90 µs", "p99 µs", "max µs", "p50 × bare", "timeouts"], rows
-    )
+    head = ["row", "n", "p50 µs", "p90 µs", "p99 µs", "max µs", "p50 × bare", "timeouts"]
+    out += _table([*head, "ping % core", "peers % core"], rows)
+    w = r.get("wake_up_share")
+    if w:  # absent from results before the 10 Hz rows
+        out += [
+            "",
+            f"`*_10hz` rows: one round trip per {r['period_s'] * 1e3:g} ms (the warm-up "
+            f"back-to-back), {r['ticks_per_10hz_row']} per row; spin {r['spin_s'] * 1e3:g} ms "
+            f"before each deadline, busy-poll {r['poll_s'] * 1e3:g} ms after each put.  "
+            f"Wake-up share of the 10 Hz median, (p50 10 Hz − p50 back-to-back) / p50 10 Hz: "
+            f"bare {w['bare_10hz']}, zentrack {w['zentrack_10hz']}.  `ping % core`: the "
+            f"pinging process (every thread) over the measured part, `peers % core`: pong or "
+            f"controller(s) + router over the whole block (the pinger's start-up too); CPU "
+            f"from /proc/<pid>/stat.",
+        ]
     c = r.get("codec_us") or {}
     if c:
         # v1 = the dataclass codec of tests/legacy_wire.py (absent from older results, and
