@@ -24,8 +24,10 @@ run — the difference is the CPUs' wake-up (zenoh issue #1674) — and what was
 - ``bare_10hz_poll``: the pinger receives by busy-polling a FIFO channel (``try_recv``) for
   up to ``POLL_S`` after each put, instead of a callback thread + Event.
 - ``bare_10hz_pin_same`` / ``bare_10hz_pin_split``: ping, pong and the router pinned to one
-  CPU / ping on one CPU and pong + router on the other (``os.sched_setaffinity``).
-- ``zentrack_10hz``: the ``zentrack`` row paced the same way.
+  CPU / ping on one CPU and pong + router on the other (``os.sched_setaffinity``);
+  ``bare_10hz_pin_spin``: pinned to one CPU and the spin.
+- ``zentrack_10hz``: the ``zentrack`` row paced the same way; ``zentrack_10hz_pin_same``: with
+  the robot harness, the controller and the router on one CPU.
 
 Each row also reports the CPU its processes used over the measured part (``/proc/<pid>/stat``,
 cores = CPU s / wall s): ``ping_cores`` (the pinger, every thread, over its measured part),
@@ -74,7 +76,9 @@ ROWS = (
     "bare_10hz_poll",
     "bare_10hz_pin_same",
     "bare_10hz_pin_split",
+    "bare_10hz_pin_spin",
     "zentrack_10hz",
+    "zentrack_10hz_pin_same",
 )
 #: the paced rows' period (s): the robot loop's 10 Hz
 PERIOD = 0.1
@@ -190,7 +194,15 @@ def _run(opts: argparse.Namespace) -> dict[str, Any]:
             "bare_10hz_pin_split": (
                 ["ping", *cf, *pace, "--cpu", "0"], {procs[0].pid: {1}, r.proc.pid: {1}}
             ),
+            "bare_10hz_pin_spin": (
+                ["ping", *cf, *pace, "--cpu", "0", "--spin", str(SPIN_S)],
+                {procs[0].pid: {0}, r.proc.pid: {0}},
+            ),
             "zentrack_10hz": (["robot", *cf, "--robot", "bench", *pace], {}),
+            "zentrack_10hz_pin_same": (
+                ["robot", *cf, "--robot", "bench", *pace, "--cpu", "0"],
+                {procs[2].pid: {0}, r.proc.pid: {0}},
+            ),
         }
         every = os.sched_getaffinity(0)
         for rep in range(reps_10hz):
