@@ -130,7 +130,8 @@ class Pace:
     """One round trip per ``period`` s on the monotonic clock, due at start + i·period (a late
     round goes at once; the schedule does not drift).  It sleeps on an Event as the
     components' :class:`Ticker` does, and with ``spin`` > 0 wakes ``spin`` s early and
-    busy-waits the rest (``time.sleep(0)``: the GIL is released every turn)."""
+    busy-waits the rest on the clock (holding the GIL: the answer's thread needs it only after
+    the put; CPython hands it over after ``sys.getswitchinterval()``, 5 ms, anyway)."""
 
     def __init__(self, period: float, spin: float) -> None:
         self.period = period
@@ -147,8 +148,8 @@ class Pace:
         left = due - self.spin - time.monotonic()
         if left > 0:
             self._ev.wait(left)
-        while time.monotonic() < due:
-            time.sleep(0)
+        while time.monotonic() < due:  # no sleep(0): that naps (timer slack) and the CPU idles
+            pass
 
 
 # ---------------------------------------------------------------------------------------------
