@@ -73,8 +73,9 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
             [
                 "1b hop at 10 Hz vs back-to-back, p50",
                 f"zentrack {z10['p50']} µs, bare {b10['p50']} µs",
-                f"back-to-back: bare {b['p50']} µs",
-                f"{round(b10['p50'] / b['p50'], 2)}× (wake-up share "
+                f"back-to-back: zentrack {z['p50']} µs, bare {b['p50']} µs",
+                f"{round(z10['p50'] / z['p50'], 2)}× / {round(b10['p50'] / b['p50'], 2)}× "
+                f"(wake-up share {h['wake_up_share']['zentrack_10hz']} / "
                 f"{h['wake_up_share']['bare_10hz']})",
                 "measured and reported",
                 "—",
