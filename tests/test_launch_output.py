@@ -149,3 +149,19 @@ def test_launch_shows_a_progress_line_and_keeps_the_children_in_launch_log(rt, t
     quiet = _launch(rt, tmp_path, "quiet", "--quiet")
     assert quiet.stdout == "" and quiet.stderr == ""
     assert final in (tmp_path / "quiet" / "launch.log").read_text()
+
+
+def test_spawn_places_the_child_on_its_cpus() -> None:
+    """``spawn(…, cpus=)``: the child runs on those CPUs from its first instruction (set
+    between fork and exec), read back by the child itself; empty: the parent's."""
+    import subprocess
+
+    from zentrack.deploy.launch.supervise import spawn
+
+    code = "import os; print(sorted(os.sched_getaffinity(0)))"
+    mine = sorted(os.sched_getaffinity(0))
+    for cpus, want in (((mine[-1],), [mine[-1]]), ((), mine)):
+        p = spawn([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=None, text=True,
+                  cpus=cpus)  # fmt: skip
+        out, _ = p.communicate(timeout=30)
+        assert p.returncode == 0 and out.strip() == str(want), (cpus, out)

@@ -5,6 +5,7 @@ the planned processes with the planned command lines."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -14,11 +15,12 @@ import msgspec
 import pytest
 
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
-from zentrack.config.scenario import Scenario, home, load_scenario
+from zentrack.config.scenario import Scenario, home, load_scenario, pinned
 from zentrack.deploy.launch.planner import (
     ROBOT_KINDS,
     ProcessSpec,
     RunContext,
+    launcher_cpus,
     launcher_link,
     plan,
     plan_table,
@@ -237,7 +239,9 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
                          cwd=tmp_path, capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
     got = msgspec.json.decode(run.stdout, type=list[ProcessSpec])
-    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS"))
+    placed = os.cpu_count() or 1  # a lockstep run on one host: placed on this host's CPUs
+    assert got == plan(sc, "", RunContext(endpoint="tcp/127.0.0.1:7999", links="LINKS",
+                                          cpus=placed))  # fmt: skip
     assert json.loads(run.stdout)[0]["kind"] == "router"
     assert list(tmp_path.iterdir()) == []  # no run folder
     run = subprocess.run(rt.zentrack_argv("launch", str(scenario), "--json"), cwd=tmp_path,
@@ -245,7 +249,8 @@ def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
     assert run.returncode == 2 and len(run.stderr.splitlines()) == 1, run.stderr
 
 
-STARTED = re.compile(r"^\[launch\] started (\S+) \(pid \d+\): zentrack (.*)$")
+STARTED = re.compile(r"^\[launch\] started (\S+) \(pid \d+(?: on CPU [\d,]+)?\): zentrack (.*)$")
+CPUS = re.compile(r"^\[launch\] started (\S+) \(pid \d+ on CPU ([\d,]+)\)")
 
 
 PEER_LINKS = re.compile(r"peer links: the run's processes link directly \((\S+)\)")
@@ -268,7 +273,12 @@ def test_launch_starts_the_plan(launch, tmp_path: Path, links: str) -> None:
     assert (found is not None) == (links == "auto")
     folder = found.group(1) if found else None
     assert folder is None or not Path(folder).exists(), "the sockets' folder is removed"
-    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder))
+    cpus = os.cpu_count() or 1  # a lockstep run on one host (pin_cpus auto): placed
+    specs = plan(sc, "", RunContext(lc.out, lc.endpoint, links=folder, cpus=cpus))
+    placed = {m.group(1): tuple(map(int, m.group(2).split(","))) for ln in text.splitlines()
+              if (m := CPUS.match(ln))}  # fmt: skip
+    assert placed == {s.label: s.cpus for s in specs if s.cpus}
+    assert bool(placed) == (cpus >= 2)
     modes = {json.loads(s.argv[-1])["session"]["mode"] for s in specs
              if s.kind != "router"}  # fmt: skip
     assert modes == ({"peer"} if folder else {"client"})
@@ -303,3 +313,27 @@ def test_a_plan_piped_into_a_reader_that_stops_early_is_no_error(tmp_path: Path)
     assert p.stdout.startswith("scenario fleet, lockstep: 1202 processes"), p.stdout[:200]
     assert (p.returncode, p.stderr) == (0, ""), (p.returncode, p.stderr[-500:])
 
+
+
+def test_placement_keeps_each_tick_on_one_cpu(tmp_path: Path) -> None:
+    """``pin_cpus`` auto (a lockstep run on one host): each robot group's robot process and
+    controllers on one CPU, groups round-robin; with one group every other process (and the
+    launcher) on the other CPUs, with several anywhere; fewer than 2 CPUs, a realtime run, a
+    run across hosts or ``pin_cpus = "off"``: no placement."""
+    one = load_scenario(DEPLOY / "paper_circle.toml", ["robots_per_process=3"])
+    specs = plan(one, "", RunContext(cpus=2))
+    tick = {s.label: s.cpus for s in specs if s.kind in ("sim", "controller")}
+    assert tick and set(tick.values()) == {(0,)}, tick
+    assert {s.cpus for s in specs if s.kind not in ("sim", "controller")} == {(1,)}
+    assert launcher_cpus(specs) == (1,)
+    three = plan(load_scenario(DEPLOY / "paper_circle.toml"), "", RunContext(cpus=2))
+    by_robot = {s.robots: s.cpus for s in three if s.kind in ("sim", "controller")}
+    assert by_robot == {("fixed",): (0,), ("paper",): (1,), ("fl",): (0,)}
+    assert all(s.cpus == () for s in three if s.kind not in ("sim", "controller"))
+    assert launcher_cpus(three) == ()
+    assert all(s.cpus == () for s in plan(one, "", RunContext(cpus=1)))
+    circle = DEPLOY / "paper_circle.toml"
+    assert pinned(load_scenario(circle))
+    assert not pinned(load_scenario(circle, ["timing=realtime"]))
+    assert not pinned(load_scenario(circle, ["pin_cpus=off"]))
+    assert not pinned(load_scenario(DEPLOY / "two_hosts.toml"))

@@ -23,6 +23,7 @@ def child_of(spec: ProcessSpec) -> Child:
         spec.label, spec.kind, list(spec.argv), robot=spec.robots[0] if spec.robots else None,
         restart=spec.restart, start_at=spec.start_at, host=spec.host, remote=spec.remote,
         robots=spec.robots, tokens=spec.tokens, outputs=spec.outputs, inputs=spec.inputs,
+        cpus=spec.cpus,
     )  # fmt: skip
 
 

@@ -21,6 +21,7 @@ from zentrack.config.scenario import (
     add_set_flag,
     load_scenario,
     peer_links,
+    pinned,
 )
 from zentrack.deploy.launch.launcher import Launcher, LaunchOptions
 from zentrack.deploy.launch.planner import RunContext, plan, plan_json, plan_table
@@ -185,6 +186,7 @@ def show_plan(args: argparse.Namespace) -> int:
         Path(args.out) if args.out else RunContext.run_dir, f"tcp/127.0.0.1:{port}",
         args.log_level, view=args.view, view_host=args.view_host,
         links="LINKS" if peer_links(sc) else None,
+        cpus=(os.cpu_count() or 1) if pinned(sc) else 0,
     )  # fmt: skip
     specs = plan(sc, args.host or "", ctx)
     if args.json:

@@ -63,6 +63,7 @@ interrupted.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -82,6 +83,7 @@ from zentrack.config.scenario import (
     Scenario,
     home,
     peer_links,
+    pinned,
     scenario_to_dict,
 )
 from zentrack.control.spec import n_ticks
@@ -91,6 +93,7 @@ from zentrack.deploy.launch.planner import (
     ROBOT_KINDS,
     ProcessSpec,
     RunContext,
+    launcher_cpus,
     launcher_link,
     plan,
 )
@@ -260,11 +263,17 @@ class Launcher:
             view=self.opts.view,
             view_host=self.opts.view_host,
             links=self.links,
+            cpus=(os.cpu_count() or 1) if pinned(self.sc) else 0,
         )  # fmt: skip
 
     def make_specs(self) -> list[ProcessSpec]:
-        """What this host starts and waits for (deploy/launch/planner.py), on this router endpoint."""
+        """What this host starts and waits for (deploy/launch/planner.py), on this router
+        endpoint; the launcher itself on the CPUs the plan gives it (none: any)."""
         self.specs = plan(self.sc, self.host, self.run_context())
+        cpus = launcher_cpus(self.specs)
+        if cpus:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, cpus)
         return self.specs
 
     def build(self) -> tuple[Child, list[Child], list[Child]]:

@@ -21,7 +21,7 @@ host in one sim, one trajectory process and one process per controller name
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -64,6 +64,8 @@ class ProcessSpec:
     outputs: tuple[str, ...] = ()
     restart: bool = False
     start_at: float | None = None
+    #: the CPUs it runs on (:func:`place`; empty: any)
+    cpus: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,9 @@ class RunContext:
     #: peer links (config/scenario.py ``peer_links``): the folder of the processes' unix
     #: sockets (a short path: a socket's is at most 107 bytes); None: every link through the router
     links: str | None = None
+    #: CPUs of this host to place the processes on (config/scenario.py ``pinned``; 0 or 1:
+    #: no placement)
+    cpus: int = 0
 
 
 def _label_names(names: list[str]) -> str:
@@ -327,7 +332,36 @@ def plan(sc: Scenario, host: str = "", ctx: RunContext | None = None) -> list[Pr
     for kind in kinds().values():  # the kinds that plan themselves (a plugin's)
         if kind.plan is not None:
             kind.plan(sc, p)  # each spec through p.component
-    return p.specs
+    return place(p.specs, p.ctx.cpus)
+
+
+def launcher_cpus(specs: list[ProcessSpec]) -> tuple[int, ...]:
+    """The CPUs the launcher itself runs on: with what the tick feeds (the logger's
+    placement: it counts the poses too); empty: any."""
+    return next((s.cpus for s in specs if s.kind == "logger" and not s.remote), ())
+
+
+def place(specs: list[ProcessSpec], cpus: int) -> list[ProcessSpec]:
+    """The specs on ``cpus`` CPUs (fewer than 2: as they are): each robot group's robot
+    process and its controllers on CPU ``g % cpus`` for the g-th group — the two ends of a
+    lockstep tick then wake each other on one CPU — and, with one group, every other process
+    on the remaining CPUs (the logger, the trajectory, the router, the view, a plugin's: what
+    the tick feeds, off the tick's CPU); with more groups those run anywhere."""
+    if cpus < 2:
+        return specs
+    robots = [s for s in specs if s.kind in ROBOT_KINDS and not s.remote]
+    cpu_of = {r: i % cpus for i, s in enumerate(robots) for r in s.robots}
+    others = tuple(c for c in range(cpus) if c != 0) if len(robots) == 1 else ()
+    out = []
+    for s in specs:
+        mine = {cpu_of[r] for r in s.robots if r in cpu_of}
+        if s.remote:
+            out.append(s)
+        elif s.kind in (*ROBOT_KINDS, "controller") and len(mine) == 1:
+            out.append(replace(s, cpus=(mine.pop(),)))
+        else:
+            out.append(replace(s, cpus=others))
+    return out
 
 
 # -- showing a plan (zentrack launch --plan) --------------------------------------------------
@@ -345,14 +379,16 @@ def _short(keys: Any, prefix: str) -> str:
 
 def plan_table(specs: list[ProcessSpec], prefix: str) -> str:
     """A compact table of the plan: one line per process (keys shown under ``prefix/``)."""
-    rows = [("label", "kind", "host", "token", "inputs -> outputs", "restart", "start_at")]
+    rows = [("label", "kind", "host", "token", "inputs -> outputs", "restart", "start_at",
+             "cpus")]  # fmt: skip
     for s in specs:
         ins = " + ".join(_short(g, prefix) for g in s.inputs) or "-"
         token = _short(s.tokens, prefix) if s.tokens else "(ready line)"
         host = (s.host or "-") + (" (remote)" if s.remote else "")
         start = "-" if s.start_at is None else f"{s.start_at:g} s"
+        cpus = ",".join(map(str, s.cpus)) or "any"
         rows.append((s.label, s.kind, host, token, f"{ins} -> {_short(s.outputs, prefix)}",
-                     "yes" if s.restart else "no", start))  # fmt: skip
+                     "yes" if s.restart else "no", start, cpus))  # fmt: skip
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + "  " + r[-1]
              for r in rows]  # fmt: skip

@@ -67,12 +67,15 @@ def _load_prctl() -> Any:
 _PRCTL = _load_prctl()
 
 
-def _preexec(deathsig: int | None, default_sigint: bool) -> Callable[[], None] | None:
+def _preexec(
+    deathsig: int | None, default_sigint: bool, cpus: tuple[int, ...] = ()
+) -> Callable[[], None] | None:
     """preexec_fn: ``deathsig`` to the child when the thread that started it dies (Linux
-    ``PR_SET_PDEATHSIG``), and SIGINT's default disposition (``default_sigint``: a parent that
-    ignores SIGINT must not pass that on to a child that stops on it); None: nothing to do."""
+    ``PR_SET_PDEATHSIG``), SIGINT's default disposition (``default_sigint``: a parent that
+    ignores SIGINT must not pass that on to a child that stops on it) and the CPUs it may run
+    on (``cpus``; empty: any); None: nothing to do."""
     prctl = _PRCTL if deathsig is not None else None
-    if prctl is None and not default_sigint:
+    if prctl is None and not default_sigint and not cpus:
         return None
 
     def preexec() -> None:
@@ -80,6 +83,9 @@ def _preexec(deathsig: int | None, default_sigint: bool) -> Callable[[], None] |
             signal.signal(signal.SIGINT, signal.SIG_DFL)
         if prctl is not None:
             prctl(PR_SET_PDEATHSIG, int(deathsig or 0), 0, 0, 0)
+        if cpus:
+            with contextlib.suppress(OSError):  # a CPU gone (hotplug): it runs anywhere
+                os.sched_setaffinity(0, cpus)
 
     return preexec
 
@@ -94,11 +100,12 @@ def spawn(
     deathsig: int | None = signal.SIGTERM,
     default_sigint: bool = False,
     text: bool = False,
+    cpus: tuple[int, ...] = (),
 ) -> subprocess.Popen[Any]:
     """Start ``argv`` the one way zentrack starts a process: stdin closed, unbuffered Python
     output, its own session and process group (a signal to ours does not reach it; it is
     stopped with everything it started), and ``deathsig`` when the thread that started it dies
-    (None: none).  Raises OSError when it cannot be started."""
+    (None: none), on ``cpus`` (empty: any).  Raises OSError when it cannot be started."""
     env = {**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         argv,
@@ -110,7 +117,7 @@ def spawn(
         text=text,
         bufsize=1 if text else -1,
         start_new_session=True,
-        preexec_fn=_preexec(deathsig, default_sigint),
+        preexec_fn=_preexec(deathsig, default_sigint, cpus),
     )
 
 
@@ -194,6 +201,8 @@ class Child:
     #: tokens (ready once every one is alive); else ``(robot,)`` and ``(token,)``
     robots: tuple[str, ...] = ()
     tokens: tuple[str, ...] = ()
+    #: the CPUs it runs on (planner ``place``; empty: any)
+    cpus: tuple[int, ...] = ()
     #: keys it puts on every tick of a running robot, and what it answers: per robot served,
     #: the input keys it needs together (a controller: pose and reference; a trajectory: the
     #: pose; none for a robot) — the hung-component watchdog's view (deploy/launch/policy.py
@@ -367,11 +376,13 @@ class Supervisor:
         c.ready.clear()
         proc = spawn(
             [*self.program, *c.argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            env=self.env, text=True,
+            env=self.env, text=True, cpus=c.cpus,
         )  # fmt: skip
         c.proc = proc
         c.pgids.append(proc.pid)
-        self.say(f"started {c.label} (pid {proc.pid}): zentrack {' '.join(c.argv)}", detail=True)
+        on = f" on CPU {','.join(map(str, c.cpus))}" if c.cpus else ""
+        self.say(f"started {c.label} (pid {proc.pid}{on}): zentrack {' '.join(c.argv)}",
+                 detail=True)  # fmt: skip
         threading.Thread(
             target=self._pump, args=(c, proc, c.generation), daemon=True, name=f"pump-{c.label}"
         ).start()

@@ -150,6 +150,11 @@ class Scenario:
     #: process a client of the router; ``auto``: peer for a lockstep run, router otherwise
     #: (a --secure run and a run across hosts always go through the routers: the ACL)
     links: Literal["auto", "router", "peer"] = "auto"
+    #: ``auto``: a lockstep run on one host places its processes on CPUs — each robot group's
+    #: robot process and controllers together on one (its pose → command → pose wake-ups stay
+    #: on that CPU: a wake-up across CPUs is several times dearer on a VM), the others on the
+    #: rest when there is one group; ``off``: the kernel places them
+    pin_cpus: Literal["auto", "off"] = "auto"
     #: machines of a run across hosts (empty: one host, as ``zentrack launch`` without --host)
     hosts: dict[str, HostScenario] = field(default_factory=dict)
     #: where a component without its own ``host`` runs (empty: the first of ``hosts``)
@@ -360,6 +365,11 @@ def peer_links(sc: Scenario) -> bool:
     if sc.secure or sc.hosts:
         return False
     return sc.links == "peer" or (sc.links == "auto" and sc.timing == "lockstep")
+
+
+def pinned(sc: Scenario) -> bool:
+    """Whether a launch of ``sc`` places its processes on CPUs (:attr:`Scenario.pin_cpus`)."""
+    return sc.pin_cpus == "auto" and sc.timing == "lockstep" and not sc.hosts
 
 
 def validate(sc: Scenario) -> Scenario:
