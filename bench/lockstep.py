@@ -2,11 +2,13 @@
 
 - ``paper_circle``: deploy/paper_circle.toml (3 robots, one controller each) in lockstep;
   ``one_robot``: a one-robot variant (robot ``r0``, law ``fixed``).  Both through
-  ``zentrack launch --lockstep`` with its defaults (peer links: docs/runtime.md "Links").
+  ``zentrack launch --lockstep`` with its defaults (peer links and CPU placement:
+  docs/runtime.md "Links").
   Speed = simulated time of the poses logged / (last − first pose ``log_time``), so process
   start-up is excluded.  The CPU each kind of process used meanwhile (the launcher's too),
   per tick.
-- ``one_robot_router``: the same with ``links = "router"`` (every process a client of it).
+- ``one_robot_router``: the same with ``links = "router"`` (every process a client of it);
+  ``one_robot_unplaced``: with ``pin_cpus = "off"`` (the kernel places the processes).
 - ``simulate``: the in-process run of the same scenario (``zentrack simulate``'s core, timed
   inside the process, best of 3).
 - ``one_robot_no_logger`` (attribution): the topology started by bench/_topology.py (router
@@ -46,7 +48,8 @@ NAME = "lockstep"
 TARGET = "≥ 250× real time for one robot and ≥ 0.7 of the bare bound"
 #: the rows this benchmark measures, in order (older results may hold rows since removed:
 #: table() and bench/report.py show only these)
-ROWS = ("one_robot", "one_robot_router", "paper_circle", "one_robot_no_logger")
+ROWS = ("one_robot", "one_robot_router", "one_robot_unplaced", "paper_circle",
+        "one_robot_no_logger")
 
 
 def lockstep_run(
@@ -173,14 +176,16 @@ def run(opts: argparse.Namespace) -> dict[str, Any]:
     duration = 25.0 if opts.quick else 250.0
     over = [f"duration={duration}"]
     paper = REPO / "deploy" / "paper_circle.toml"
-    one = _variant(logdir, "one_robot", duration)  # the defaults: peer links
+    one = _variant(logdir, "one_robot", duration)  # the defaults: peer links, CPU placement
     router = _variant(logdir, "one_robot_router", duration, 'links = "router"\n')
+    unplaced = _variant(logdir, "one_robot_unplaced", duration, 'pin_cpus = "off"\n')
     via = launcher_available()
     rows = {
         name: clean_run(lambda n=name, sc=sc: lockstep_run(n, sc, [], logdir, via), name)
         for name, sc in (
             ("one_robot", one),
             ("one_robot_router", router),
+            ("one_robot_unplaced", unplaced),
         )
     }
     rows["paper_circle"] = clean_run(

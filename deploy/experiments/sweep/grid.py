@@ -132,6 +132,9 @@ def scenario_doc(sw: SweepDef, launch: Launch) -> dict[str, Any]:
     }
     if launch.robots_per_process is not None:
         doc["robots_per_process"] = launch.robots_per_process
+    # launches run beside each other and the in-process cells: no CPU placement (each
+    # would put its tick on CPU 0) unless the sweep's [scenario] asks for it
+    doc.setdefault("pin_cpus", "off")
     doc["robots"] = [robot_table(sw, c) for c in launch.cases]
     return doc
 
