@@ -50,7 +50,7 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
     out = [
         "### Summary",
         "",
-        "Targets: the speed issue's (issue 11), judged here from each run's stored numbers.",
+        "Targets: the speed issues' (issue 11, then issue 27), judged here from each run's stored numbers.",
         "",
     ]
     rows = []
@@ -178,8 +178,8 @@ def summary(res: dict[str, dict[str, Any] | None]) -> list[str]:
                 ),
                 "steps " + ", ".join(map(str, fl["steps"])),
                 "—",
-                "≥ 60 (misses not at a VM pause)",
-                _ok(fl["largest_n_zero_unexplained_miss"] >= 60),
+                "≥ 100 (misses not at a VM pause)",
+                _ok(fl["largest_n_zero_unexplained_miss"] >= 100),
             ]
         )
     mem = res.get("memory")
