@@ -22,13 +22,13 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Annotated, Any, NamedTuple
 
 import msgspec
-import numpy as np
 
 from zentrack.control.config import convert
 from zentrack.control.kinematics import A_DEFAULT, T_DEFAULT, BasePose, point_h, wrap_angle
@@ -621,7 +621,8 @@ def finite_state(state: Any) -> bool:
         return math.isfinite(state)
     if isinstance(state, (int, str, bytes)) or state is None:
         return True
-    if isinstance(state, np.ndarray):
+    np = sys.modules.get("numpy")  # an array exists only where numpy is loaded: no import here
+    if np is not None and isinstance(state, np.ndarray):
         return state.dtype.kind not in "fc" or bool(np.isfinite(state).all())
     if is_dataclass(state) and not isinstance(state, type):
         return all(finite_state(getattr(state, f.name)) for f in fields(state))
