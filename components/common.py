@@ -48,6 +48,12 @@ LOG_LEVEL = "INFO"
 CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 200, "period_increase_factor": 2}
 #: bound on a process's wait for its peer links (:func:`await_peers`, s)
 PEER_LINK_BOUND = 5.0
+#: the batch size (bytes) of a peer-link mesh member's links, where Zenoh's default is 65,535:
+#: every link holds its batches, and a logger linked to the ten processes of paper_circle
+#: reached 52–57 MB peak RSS with the default, 43–45 MB with this (lockstep speed the same:
+#: one robot 162/173/162× default vs 191/164/200×, alternated); a message larger than a
+#: batch is fragmented by Zenoh, as any is past 65,535
+MESH_BATCH_SIZE = 16384
 log = logging.getLogger("zentrack")
 
 
@@ -226,6 +232,7 @@ def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
         # waited for by await_peers
         conf.insert_json5("scouting/gossip/enabled", "false")
         conf.insert_json5("scouting/delay", "0")
+        conf.insert_json5("transport/link/tx/batch_size", str(MESH_BATCH_SIZE))
     if json.loads(conf.get_json("connect/retry")) is None:
         conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
     return conf

@@ -14,6 +14,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from zentrack.components.common import MESH_BATCH_SIZE, SessionConfig, zenoh_config
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
 from zentrack.config.scenario import Scenario, home, load_scenario, pinned
 from zentrack.deploy.launch.planner import (
@@ -216,6 +217,19 @@ def test_peer_links_mesh_each_group_with_the_logger(tmp_path: Path) -> None:
     plain = [s for s in plan(sc, "") if s.kind != "router"]
     assert all(session_of(s) == {"mode": "client", "connect": ["tcp/127.0.0.1:PORT"]}
                for s in plain)  # fmt: skip
+
+
+def test_a_mesh_members_zenoh_config_links_only_what_it_is_given() -> None:
+    """A session with peer links: gossip and scouting's wait off, and its links' batches
+    MESH_BATCH_SIZE (a process holds batches per link: memory); a session outside a mesh keeps
+    Zenoh's defaults."""
+    mesh = zenoh_config(SessionConfig(mode="peer", connect=("tcp/127.0.0.1:7",), peers=()))
+    plain = zenoh_config(SessionConfig(connect=("tcp/127.0.0.1:7",)))
+    assert json.loads(mesh.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(mesh.get_json("scouting/delay")) == 0
+    assert json.loads(mesh.get_json("transport/link/tx/batch_size")) == MESH_BATCH_SIZE
+    assert json.loads(plain.get_json("transport/link/tx/batch_size")) > MESH_BATCH_SIZE
+    assert json.loads(plain.get_json("scouting/gossip/enabled")) is not False
 
 
 def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:
