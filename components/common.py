@@ -25,7 +25,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -256,6 +256,13 @@ def _insert_endpoints(conf: zenoh.Config, flag: str, endpoints: list[str]) -> No
         why = str(e).split(" at /")[0]
         print(f"--{flag} {' '.join(endpoints)}: not a Zenoh endpoint: {why}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+def robots_label(robots: Iterable[str]) -> str:
+    """The name of what serves ``robots`` in labels and log lines: the robot, or ``first+N``
+    for a process serving N+1 robots (``r0+99``: not a 100-name list on every line)."""
+    names = list(robots)
+    return names[0] if len(names) == 1 else f"{names[0]}+{len(names) - 1}"
 
 
 def setup_logging(level: str, name: str) -> logging.Logger:

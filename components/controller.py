@@ -43,6 +43,7 @@ from zentrack.components.common import (
     SessionConfig,
     StopSignal,
     add_common_args,
+    robots_label,
     session_config,
     setup_logging,
 )
@@ -319,7 +320,7 @@ def run(cfg: ControllerConfig) -> int:
     """The process of ``cfg``: every robot's controller built (its configuration checked)
     before anything starts, then one :class:`ControllerNode` each."""
     log = setup_logging(
-        cfg.session.log_level, f"{','.join(r.robot for r in cfg.robots)}/{cfg.name}"
+        cfg.session.log_level, f"{robots_label(r.robot for r in cfg.robots)}/{cfg.name}"
     )
     try:
         built = [(r, Controller(get_law(r.law), make_params(r.law, r.params))) for r in cfg.robots]

@@ -36,6 +36,7 @@ from zentrack.components.common import (
     StopSignal,
     Ticker,
     add_common_args,
+    robots_label,
     session_config,
     setup_logging,
 )
@@ -494,8 +495,8 @@ class SimNode(RobotNode):
 def run(cfg: RobotProcessConfig, log: Any = None) -> int:
     """The robot process: its robots and their backends (a bad one: its one-line error, exit
     2, before any session opens), then its nodes on one session (:func:`serve_nodes`)."""
-    label = cfg.robots[0] if len(cfg.robots) == 1 else ",".join(cfg.robots)
-    log = setup_logging(cfg.session.log_level, f"{label}/{cfg.component}") if log is None else log
+    label = f"{robots_label(cfg.robots)}/{cfg.component}"
+    log = setup_logging(cfg.session.log_level, label) if log is None else log
     try:
         robots = robots_of(cfg, log)
         makers = [robot_backend(r, cfg, log) for r in robots]

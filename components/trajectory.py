@@ -32,6 +32,7 @@ from zentrack.components.common import (
     SessionConfig,
     StopSignal,
     add_common_args,
+    robots_label,
     session_config,
     setup_logging,
 )
@@ -253,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 def run(cfg: TrajectoryConfig) -> int:
     """The process of ``cfg``: one :class:`TrajectoryNode` per robot."""
     log = setup_logging(
-        cfg.session.log_level, f"{','.join(r.robot for r in cfg.robots)}/trajectory"
+        cfg.session.log_level, f"{robots_label(r.robot for r in cfg.robots)}/trajectory"
     )
     try:
         for r in cfg.robots:  # the names and the prefix, before anything starts

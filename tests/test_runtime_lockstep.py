@@ -173,6 +173,10 @@ def test_three_robots_three_controllers_hot_swap(launch, rt, tmp_path, per_proce
     )
     assert {k: kinds[k] for k in expected} == expected, kinds
     assert sorted(result["robots_done"]) == ["r1", "r2", "r3"]
+    if per_process == 3:  # a group's log lines name it as its label does, not by every robot
+        lines = (lc.out / "launch.log").read_text().splitlines()
+        assert any("r1+2/sim: " in ln for ln in lines), lines[:20]
+        assert not any("r1,r2" in ln for ln in lines)
     summaries = parse_summaries(lc.child.text)
     sims = [s for s in summaries if s["component"] == "sim"]
     assert sorted(s["robot"] for s in sims) == ["r1", "r2", "r3"]

@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import msgspec
 
-from zentrack.components.common import SessionConfig
+from zentrack.components.common import SessionConfig, robots_label
 from zentrack.components.controller import controller_config
 from zentrack.components.kinds import config_argv, kinds
 from zentrack.components.logger import LoggerConfig
@@ -92,13 +92,8 @@ class RunContext:
     cpus: int = 0
 
 
-def _label_names(names: list[str]) -> str:
-    """A process's label prefix: the robot, or ``first+N`` for a process serving N+1 robots."""
-    return names[0] if len(names) == 1 else f"{names[0]}+{len(names) - 1}"
-
-
 def _label(robots: list[RobotScenario]) -> str:
-    return _label_names([r.name for r in robots])
+    return robots_label([r.name for r in robots])
 
 
 def robot_groups(sc: Scenario) -> list[list[RobotScenario]]:
@@ -245,7 +240,7 @@ class _Planner:
         cfg = controller_config(self.session("controller", robots[0], name, link=True), self.sc,
                                 robots, name, law, self.sc.timing)  # fmt: skip
         return self.add(
-            where, "controller", f"{_label_names(robots)}/{name}", config_argv("controller", cfg),
+            where, "controller", f"{robots_label(robots)}/{name}", config_argv("controller", cfg),
             robots=tuple(robots), tokens=tuple(k.alive_controller(name) for k in keys),
             inputs=tuple((k.pose, k.reference) for k in keys),
             outputs=tuple(k.cmd(name) for k in keys), restart=restart, start_at=start_at,
