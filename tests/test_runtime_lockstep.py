@@ -57,13 +57,14 @@ def test_launched_circle_equals_simulate_on_both_link_kinds(launch, rt) -> None:
             assert np.array_equal(runs[0][name][f], runs[1][name][f]), "runs differ"
 
 
+@pytest.mark.parametrize("links", ["peer", "router"])
 @pytest.mark.parametrize("name", ["paper_lemniscate", "paper_lissajous"])
-def test_the_other_paper_scenarios_equal_simulate(launch, rt, name) -> None:
-    """Every paper scenario through processes equals ``zentrack simulate`` (the circle: above),
-    the printed law's blow-up on the Lissajous path included."""
+def test_the_other_paper_scenarios_equal_simulate(launch, rt, name, links) -> None:
+    """Every paper scenario through processes, on either link kind, equals ``zentrack
+    simulate`` (the circle: above), the printed law's blow-up on the Lissajous path included."""
     scenario = rt.DEPLOY / f"{name}.toml"
     sc = load_scenario(scenario)
-    lc = launch(scenario, name=name)
+    lc = launch(scenario, "--links", links, name=f"{name}-{links}")
     finished(lc)
     log = rt.read_log(lc.mcap)
     for r in sc.robots:
