@@ -249,6 +249,8 @@ class Descendants:
                 except OSError:
                     continue
                 label, kind = _label([c.decode(errors="replace") for c in cmd if c])
+                if pid == self.pid:  # the launcher, even scanned before its exec (the bench's
+                    label, kind = "launch", "launch"  # own command line then: never re-read)
                 if rec is None or kind != rec["kind"]:
                     rec = self.info[pid] = {"label": label, "kind": kind, "hwm_kb": 0, "cpu_s": 0.0}
             h, c = vm_hwm_kb(pid), proc_cpu_s(pid)
@@ -275,10 +277,16 @@ class Descendants:
         nearest to them; start-up and shutdown left out)."""
         out: dict[str, float] = {}
         for r in self.info.values():
-            h = [x for x in r.get("cpu_hist", []) if t0 <= x[0] <= t1]
-            if len(h) >= 2:  # the launcher too: it counts the poses
+            h = r.get("cpu_hist", [])
+            if not h:
+                continue
+            # the scans nearest each end, either side (a window shorter than a few scans — a
+            # 1.4 s run — may hold fewer than two of a process's samples)
+            a = min(h, key=lambda x: abs(x[0] - t0))
+            b = min(h, key=lambda x: abs(x[0] - t1))
+            if b[0] > a[0]:  # the launcher too: it counts the poses
                 kind = "launcher" if r["kind"] == "launch" else r["kind"]
-                out[kind] = round(out.get(kind, 0.0) + h[-1][1] - h[0][1], 3)
+                out[kind] = round(out.get(kind, 0.0) + b[1] - a[1], 3)
         return out
 
 
