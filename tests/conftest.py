@@ -140,8 +140,13 @@ def procs() -> Iterator[Procs]:
         p.close()
 
 
-def pids_with(text: str) -> list[int]:
-    """PIDs of live (non-zombie) processes whose command line contains ``text``."""
+def pids_with(text: str, same_netns: bool | None = None) -> list[int]:
+    """PIDs of live (non-zombie) processes whose command line contains ``text``; with
+    ``same_netns`` only those in this process's network namespace (True) or in another (False).
+    A port number is unique per namespace only: a run inside a test's namespace and one on
+    this host's loopback can both hold ``127.0.0.1:<port>`` (a port free here was free there),
+    so a teardown that kills by port must look in its own run's namespace only."""
+    mine = os.stat("/proc/self/ns/net").st_ino
     out = []
     for d in Path("/proc").iterdir():
         if not d.name.isdigit() or int(d.name) == os.getpid():
@@ -149,9 +154,10 @@ def pids_with(text: str) -> list[int]:
         try:
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
             stat = (d / "stat").read_text()
+            here = os.stat(d / "ns" / "net").st_ino == mine
         except OSError:
             continue
-        if text in cmd and ") Z" not in stat:
+        if text in cmd and ") Z" not in stat and same_netns in (None, here):
             out.append(int(d.name))
     return out
 
@@ -226,7 +232,7 @@ class Launch:
         return self.out / "run.mcap"
 
     def leftovers(self) -> list[int]:
-        return pids_with(f"127.0.0.1:{self.port}")
+        return pids_with(f"127.0.0.1:{self.port}", same_netns=True)
 
 
 @pytest.fixture

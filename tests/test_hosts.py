@@ -68,7 +68,9 @@ def across(procs, rt, tmp_path):
                     os.killpg(r.child.proc.pid, signal.SIGTERM)
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     r.child.proc.wait(timeout=40)
-            left += rt.pids_with(str(r.out)) + rt.pids_with(f"127.0.0.1:{r.port}")
+            # by port only inside the hosts' namespaces: a run of another test on this host's
+            # loopback may hold the same port number (it was killed here once, in CI)
+            left += rt.pids_with(str(r.out)) + rt.pids_with(f"127.0.0.1:{r.port}", same_netns=False)
         for pid in left:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
