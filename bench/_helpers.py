@@ -15,6 +15,11 @@ Roles (each prints one ``BENCH_RESULT {json}`` line when it is done; bounded loo
 
 All sessions are built by :func:`zentrack.components.common.zenoh_config` from the same flags
 the components take (client of the router, explicit endpoints, multicast scouting off).
+
+Long functions (bench/ is outside tests/test_function_length.py's packages, but the reason is
+owed): ``genlog`` writes one synthetic log in the order its records go into the file, and
+``main`` is the one argument parser of every role; split, each piece would pass a dozen
+locals along.
 """
 
 from __future__ import annotations

@@ -12,6 +12,10 @@ sleeps 5 ms in a loop and records every oversleep > 25 ms): on this VM the whole
 pauses for 20–160 ms several times a minute (both vCPUs at once), which no code inside can
 avoid.  Latency = pose → the
 answering command, both receive times at the logger.  Logger drops from its summary.
+
+Long function: ``fleet_run`` is one step read top to bottom — start, wait, read the log,
+attribute each miss to a machine pause or not, count CPU — and its pieces share the run's
+log and stall record.
 """
 
 from __future__ import annotations

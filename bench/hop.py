@@ -33,6 +33,9 @@ Each row also reports the CPU its processes used over the measured part (``/proc
 cores = CPU s / wall s): ``ping_cores`` (the pinger, every thread, over its measured part),
 ``peer_cores`` (pong or controller(s), plus the router, over the whole block: the pinger's
 start-up and warm-up too).
+
+Long function: ``_run`` measures every row in one interleaved order (so the rows of a run
+see the same machine), and the rows share its helpers, blocks and CPU accounting.
 """
 
 from __future__ import annotations

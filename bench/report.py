@@ -1,6 +1,9 @@
 """``python -m bench.report``: rewrite the generated part of docs/performance.md (between the
 ``<!-- bench:begin -->`` and ``<!-- bench:end -->`` markers) from bench/results/*.json, so
 that every number in the document is one a benchmark wrote.  No measurement happens here.
+
+Long function: ``summary`` is one table, a row per benchmark in the page's order; each
+row's few lines read that benchmark's JSON.
 """
 
 from __future__ import annotations
