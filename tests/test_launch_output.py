@@ -6,6 +6,7 @@ progress line, the children's output in launch.log only (``--verbose``: also on 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -26,15 +27,16 @@ HOTSWAP = REPO / "deploy" / "hotswap.toml"
 def _gone(pid: int, timeout: float) -> bool:
     """Whether process ``pid`` is gone (or a zombie) within ``timeout`` (bounded poll)."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while True:  # looked at once at least (timeout 0: is it gone now?)
         try:
             stat = Path(f"/proc/{pid}/stat").read_text()
         except OSError:
             return True
         if stat.rsplit(")", 1)[1].split()[0] == "Z":
             return True
+        if time.monotonic() >= deadline:
+            return False
         time.sleep(0.05)
-    return False
 
 
 def test_the_meter_counts_robots_time_ticks_switches_and_faults() -> None:
@@ -118,7 +120,8 @@ def test_a_controller_command_does_not_outlive_a_killed_certify(tmp_path) -> Non
         cert.kill()
         cert.wait(10)
         if pid is not None and not _gone(pid, 0):
-            os.kill(pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):  # gone since the look
+                os.kill(pid, signal.SIGKILL)
 
 
 def _launch(rt, tmp_path: Path, name: str, *flags: str) -> subprocess.CompletedProcess[str]:
