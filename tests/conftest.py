@@ -26,8 +26,16 @@ from typing import Any
 
 import pytest
 
+from zentrack.deploy.bytecode import compile_own
+
 REPO = Path(__file__).resolve().parent.parent
 DEPLOY = REPO / "deploy"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """zentrack's modules byte-compiled before any test starts a process that imports them, as
+    the launcher does before its children (deploy/bytecode.py); a no-op once they are."""
+    compile_own()
 
 
 def free_port(host: str = "127.0.0.1") -> int:

@@ -41,6 +41,7 @@ from typing import Any, TypeVar
 
 from zentrack.components.common import SUMMARY_TAG, StopSignal, parse_summaries
 from zentrack.components.router import READY_TAG
+from zentrack.deploy.bytecode import compile_own
 
 #: longest the main thread blocks at once (see next_event)
 SLICE = 0.2
@@ -105,7 +106,9 @@ def spawn(
     """Start ``argv`` the one way zentrack starts a process: stdin closed, unbuffered Python
     output, its own session and process group (a signal to ours does not reach it; it is
     stopped with everything it started), and ``deathsig`` when the thread that started it dies
-    (None: none), on ``cpus`` (empty: any).  Raises OSError when it cannot be started."""
+    (None: none), on ``cpus`` (empty: any).  zentrack's modules are byte-compiled first, once
+    per process (deploy/bytecode.py).  Raises OSError when it cannot be started."""
+    compile_own()
     env = {**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         argv,

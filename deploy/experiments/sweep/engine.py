@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from zentrack.deploy.bytecode import compile_own
 from zentrack.deploy.experiments.sweep.cells import run_cells
 from zentrack.deploy.experiments.sweep.grid import Case, Launch
 from zentrack.deploy.experiments.sweep.launches import run_launch
@@ -83,6 +84,7 @@ def open_client(cluster: str | None = None, workers: int | None = None) -> Itera
             yield client
         return
     n = workers or os.cpu_count() or 1
+    compile_own()  # before the workers import zentrack (deploy/bytecode.py)
     with _sigint_ignored():  # inherited by the workers (and their nanny's restarts)
         lc = LocalCluster(
             n_workers=n,
