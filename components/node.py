@@ -11,7 +11,7 @@ share beyond :mod:`zentrack.components.common`.
   tokens present and lets a thread wait, bounded, until given tokens are there.
 - :class:`Counts`: thread-safe per-key counters for the summary line.
 - :func:`robot_names`: the robots of ``--robot r1[,r2…]``; :class:`ByRobot`: one subscriber
-  per topic for all of them.
+  per topic for all of them (beyond :data:`OWN_KEYS_UP_TO` robots).
 """
 
 from __future__ import annotations
@@ -223,7 +223,8 @@ class LivenessWatch:
 
 
 class ByRobot:
-    """One subscriber for a topic of the robots a process serves (``--robot r1,r2,…``):
+    """One subscriber for a topic of the robots a process serves (``--robot r1,r2,…``, more
+    than :data:`OWN_KEYS_UP_TO` of them):
     ``<prefix>/*/<topic>``, each sample handed to its robot's callback; samples of robots
     served elsewhere are ignored (counted).  One Python callback thread per topic instead of
     one per robot and topic: with tens of robots in a process, fewer threads take turns on the
@@ -329,7 +330,8 @@ class Node:
 class RobotNode(Node):
     """A :class:`Node` for one robot (trajectory, controller, sim): its subscriptions are
     per-robot topics (:meth:`topics`), on its own keys — or, with several robots in a
-    process, one :class:`ByRobot` subscriber per topic for all of them — and its last word is
+    process (more than :data:`OWN_KEYS_UP_TO`), one :class:`ByRobot` subscriber per topic for
+    all of them — and its last word is
     the ``done`` Event on the robot's ``event`` key.
 
     A subclass sets ``component`` and ``name``, lists its topics in :meth:`topics` and says
@@ -527,11 +529,20 @@ def sync_loggers(session: Any, prefix: str, log: Any = None, timeout: float = SY
     return n
 
 
+#: a process serving at most this many robots subscribes to each one's own keys; one serving
+#: more shares one :class:`ByRobot` per topic.  Each subscriber is a Python thread, so many
+#: robots want the shared one; but a wildcard brings every robot's samples, and a process
+#: serving a few of many robots (a controller of a sweep's launch: 1-3 of 7-12) then took
+#: each one of them to drop it (docs/performance.md, "Own keys").
+OWN_KEYS_UP_TO = 4
+
+
 def _subscribe(session: Any, prefix: str, nodes: Sequence[Node]) -> list[ByRobot]:
-    """Every node's subscribers; robot nodes of a process serving several robots share one
-    :class:`ByRobot` per topic.  The shared subscribers (to undeclare first)."""
+    """Every node's subscribers; the robot nodes of a process serving more than
+    :data:`OWN_KEYS_UP_TO` robots share one :class:`ByRobot` per topic.  The shared
+    subscribers (to undeclare first)."""
     robots = [n for n in nodes if isinstance(n, RobotNode)]
-    if len(robots) < 2:
+    if len(robots) <= OWN_KEYS_UP_TO:
         robots = []
     for n in nodes:
         if n not in robots:

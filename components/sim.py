@@ -31,7 +31,8 @@ are in components/tick_loop.py; the process — :class:`SimNode`, one robot on t
 components/robot_process.py.
 
 ``--robot r1,r2,…``: one process simulates each robot (a thread per robot's tick loop, one
-session, one subscriber per topic routed by key: :class:`~zentrack.components.node.ByRobot`),
+session; beyond a few robots one subscriber per topic routed by key:
+:class:`~zentrack.components.node.ByRobot`),
 each with its own keys, token, Events and summary line, as if alone.
 """
 

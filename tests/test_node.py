@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 
 from zentrack.components.common import parse_summaries
-from zentrack.components.node import Node, RobotNode, serve
+from zentrack.components.node import OWN_KEYS_UP_TO, Node, RobotNode, serve
 from zentrack.messages.wire import (
     EVENT_DONE,
     TOPIC_CMD,
@@ -184,14 +184,32 @@ def test_one_robot_node_subscribes_then_announces_and_says_done_last(capsys) -> 
     assert summ["component"] == "trajectory" and summ["published"] == {k.event: 1}
 
 
-def test_several_robots_share_one_subscriber_per_topic_before_any_token() -> None:
+def test_a_few_robots_subscribe_each_to_its_own_keys() -> None:
+    """Up to OWN_KEYS_UP_TO robots in a process: no wildcard (it would bring every other
+    robot's samples too, to be dropped)."""
     session = FakeSession()
-    topics = [TOPIC_REFERENCE, TOPIC_CMD]
+    names = [f"r{i}" for i in range(1, OWN_KEYS_UP_TO + 1)]
     rc = serve(
         opened(session),
         PREFIX,
         LOG,
-        lambda s, stop: [Answerer(s, r, stop, topics=topics) for r in ("r1", "r2")],
+        lambda s, stop: [Answerer(s, r, stop, topics=[TOPIC_CMD]) for r in names],
+        FakeStop(),
+    )
+    assert rc == 0
+    subs = [x[1] for x in session.record if x[0] == "sub"]
+    assert subs == [k for r in names for k in (f"zt/{r}/pose", f"zt/{r}/cmd/*")]
+
+
+def test_many_robots_share_one_subscriber_per_topic_before_any_token() -> None:
+    session = FakeSession()
+    topics = [TOPIC_REFERENCE, TOPIC_CMD]
+    names = [f"r{i}" for i in range(1, OWN_KEYS_UP_TO + 2)]
+    rc = serve(
+        opened(session),
+        PREFIX,
+        LOG,
+        lambda s, stop: [Answerer(s, r, stop, topics=topics) for r in names],
         FakeStop(),
     )
     assert rc == 0
@@ -200,7 +218,7 @@ def test_several_robots_share_one_subscriber_per_topic_before_any_token() -> Non
     assert subs == [("sub", "zt/*/pose"), ("sub", "zt/*/reference"), ("sub", "zt/*/cmd/*")]
     first_token = next(i for i, x in enumerate(rec) if x[0] == "token")
     assert all(rec.index(s) < first_token for s in subs)
-    for r in ("r1", "r2"):
+    for r in names:
         k = Keys(r, PREFIX)
         done = rec.index(("put", k.event, EVENT_DONE))
         assert (
