@@ -458,17 +458,28 @@ def test_two_tables_compare_cell_by_cell():
 # ---------------------------------------------------------------------------------------------
 
 
-def test_a_ctrl_c_keeps_every_finished_cell_and_reports_the_rest_not_run(engine_file, tmp_path):
+def _sigint_ignored_in_child() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_a_ctrl_c_keeps_every_finished_cell_and_reports_the_rest_not_run(
+    engine_file, tmp_path, inherited
+):
     """SIGINT to the sweep's process group (a Ctrl-C on its terminal, which also reaches the
     local cluster's workers) once cells are journaled: exit 130, the cells that ran are the
     journal's, the others ``not run`` — neither failed nor cross-check mismatches — and the
-    summary says how many ran, were cross-checked, did not run; no worker traceback."""
+    summary says how many ran, were cross-checked, did not run; no worker traceback.
+    ``ignored``: the sweep started with SIGINT ignored, as a shell starts a background job
+    (``zentrack sweep … &`` in a script; a suite started that way failed here): it still
+    stops on the signal."""
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "zentrack", "sweep", str(engine_file), "--out", str(out)]
     flags = ["--workers", "2", "--set", "seeds=[0, 1, 2, 3, 4, 5]", "--no-progress"]
+    pre = _sigint_ignored_in_child if inherited == "ignored" else None
     p = subprocess.Popen(
         [*argv, *flags], stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-        start_new_session=True, text=True,
+        start_new_session=True, text=True, preexec_fn=pre,
     )  # fmt: skip
     try:
         wait_until(lambda: len(task_records(out)) >= 1 or p.poll() is not None, 90, "cells")

@@ -277,7 +277,11 @@ def _run_journaled(
         def on_term(signum: int, frame: Any) -> None:
             raise KeyboardInterrupt
 
-        old = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term)}
+        # SIGINT too, whatever was inherited: a sweep started in the background by a script
+        # (``zentrack sweep … &``: the shell ignores SIGINT for it, and Python then installs
+        # no handler) still stops cleanly on ``kill -INT``, as every component does
+        # (components/common.py's StopSignal)
+        old = {s: signal.signal(s, on_term) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         with open_client(cluster, workers) as client:
             ran.workers = worker_count(client)
