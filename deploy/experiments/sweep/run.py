@@ -277,10 +277,7 @@ def _run_journaled(
         def on_term(signum: int, frame: Any) -> None:
             raise KeyboardInterrupt
 
-        # SIGINT too, whatever was inherited: a sweep started in the background by a script
-        # (``zentrack sweep … &``: the shell ignores SIGINT for it, and Python then installs
-        # no handler) still stops cleanly on ``kill -INT``, as every component does
-        # (components/common.py's StopSignal)
+        # SIGINT too: a script's background job (``zentrack sweep … &``) inherits it ignored
         old = {s: signal.signal(s, on_term) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         with open_client(cluster, workers) as client:
