@@ -4,8 +4,8 @@ A regular ``pip install`` byte-compiles a package at install time; an editable o
 (``pip install -e .``, the README's) does not, and leaves it to each interpreter's first
 import.  Where ``PYTHONDONTWRITEBYTECODE`` is set (this machine, most Docker images) no
 interpreter ever writes them, so every child process of a run recompiled zentrack's ~130
-modules: 0.08 s of CPU per process start here, ~a fifth of a lockstep test's CPU and of a
-sweep's cross-check (docs/performance.md, "Start-up").  :func:`compile_own` writes them where
+modules: ~0.08 s of CPU per process start here, ~a fifth of a lockstep test subset's CPU
+(docs/performance.md, "Start-up").  :func:`compile_own` writes them where
 an install would (``__pycache__`` beside each source), with the standard library's
 ``compileall``: when they are current it only compares times (~5 ms), and a folder this user
 cannot write is left alone (each process then compiles in memory, as before).
