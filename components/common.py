@@ -54,6 +54,14 @@ PEER_LINK_BOUND = 5.0
 #: one robot 162/173/162× default vs 191/164/200×, alternated); a message larger than a
 #: batch is fragmented by Zenoh, as any is past 65,535
 MESH_BATCH_SIZE = 16384
+#: Zenoh's runtime threads in a lockstep run's processes on peer links (``ZENOH_RUNTIME``, RON;
+#: zenoh-runtime's ``handover``): the receive and transmit tasks run on the one ``net``
+#: worker instead of two ``rx`` and one ``tx`` threads of their own, so a message in or out
+#: wakes one Zenoh thread, not two or three.  One robot in lockstep, alternated: 252.5× median
+#: of 6 against 225.5× with Zenoh's threads, and 255 against 200 in 5 more (docs/performance.md
+#: "Zenoh's threads").  Not for the router or a client: a router's receive task forwards to
+#: other links, and blocked on a full one it would hold up the transmit task that empties it.
+MESH_RUNTIME = "(rx: (handover: net), tx: (handover: net))"
 log = logging.getLogger("zentrack")
 
 
@@ -177,6 +185,13 @@ class SessionConfig(
         str | None,
         msgspec.Meta(description="a Zenoh JSON5 configuration file; the fields above override it"),
     ] = None
+    runtime: Annotated[
+        str | None,
+        msgspec.Meta(
+            description="Zenoh's runtime threads (ZENOH_RUNTIME, RON) unless the environment "
+            "sets them; None: Zenoh's default"
+        ),
+    ] = None
     scouting: Annotated[
         bool, msgspec.Meta(description="multicast scouting (off: explicit endpoints)")
     ] = False
@@ -235,6 +250,9 @@ def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
         conf.insert_json5("transport/link/tx/batch_size", str(MESH_BATCH_SIZE))
     if json.loads(conf.get_json("connect/retry")) is None:
         conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
+    if args.runtime and not os.environ.get("ZENOH_RUNTIME"):
+        # read by Zenoh once, when the process's first session opens (after this)
+        os.environ["ZENOH_RUNTIME"] = args.runtime
     return conf
 
 

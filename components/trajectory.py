@@ -50,7 +50,8 @@ from zentrack.components.node import (
 )
 from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
-from zentrack.control.lookahead import Ahead, plan
+from zentrack.control.lookahead import DEFAULT_BURST, DEFAULT_LOOKAHEAD, Ahead, check, plan
+from zentrack.control.pairing import PAIR_WINDOW
 from zentrack.control.spec import n_ticks
 from zentrack.control.trajectories import TrajectoryParams, sample, shapes
 from zentrack.messages.build import reference_message
@@ -84,6 +85,12 @@ class TrajectoryRobot(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     lookahead: Annotated[
         int, msgspec.Meta(ge=0, description="on pose k also the references up to tick k+N")
     ]
+    burst: Annotated[
+        int,
+        msgspec.Meta(
+            ge=1, le=PAIR_WINDOW, description="references published at once (1 in B poses)"
+        ),
+    ]
 
 
 class TrajectoryConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -99,16 +106,19 @@ class TrajectoryConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 def trajectory_robot(
     sc: Any, robot: str, name: str, timing: str, T: float | None = None,
     flags: dict[str, Any] | None = None, lookahead: int | None = None,
+    burst: int | None = None,
 ) -> tuple[TrajectoryRobot, float]:  # fmt: skip
     """Scenario's trajectory of ``robot`` (``sc``: a Scenario, or None), then the spec default
     of the shape, then ``flags`` (``shape`` and the numbers of TrajectoryParams given).  ``T``:
-    the given one, else the scenario's, else the default period; lookahead: the given one,
-    else the scenario's ``trajectory_lookahead``, else the timing's default.  (config, T)."""
+    the given one, else the scenario's, else the default period; lookahead and burst: the
+    given one, else the scenario's ``trajectory_lookahead`` / ``trajectory_burst``, else the
+    timing's default (control/lookahead.py).  (config, T)."""
     flags = flags or {}
-    last_tick = scenario_lookahead = None
+    last_tick = scenario_lookahead = scenario_burst = None
     if sc is not None:
         base = sc.robot(robot).trajectory
         scenario_lookahead = sc.robot(robot).trajectory_lookahead
+        scenario_burst = sc.robot(robot).trajectory_burst
         T = sc.T if T is None else T
         last_tick = n_ticks(sc.duration, sc.T) - 1  # no reference beyond the run
         values = dataclasses.asdict(base)
@@ -122,23 +132,28 @@ def trajectory_robot(
     if shape and shape != values["shape"]:
         values = {"shape": shape, **_defaults(shape)}
     values.update({k: v for k, v in flags.items() if k != "shape" and v is not None})
-    if lookahead is None:
-        lookahead = scenario_lookahead
-    if lookahead is None:
-        lookahead = 1 if timing == "lockstep" else 0
-    if lookahead < 0:
-        raise ValueError(f"--lookahead: must be >= 0, got {lookahead}")
+    lookahead = _first(lookahead, scenario_lookahead, DEFAULT_LOOKAHEAD[timing])
+    burst = _first(burst, scenario_burst, DEFAULT_BURST[timing])
+    try:
+        check(lookahead, burst, PAIR_WINDOW)
+    except ValueError as e:
+        raise ValueError(f"--{e}") from None
     params = convert(values, TrajectoryParams, at="trajectory")  # a flag's range: its annotation
-    return TrajectoryRobot(robot, name, params, last_tick, lookahead), T
+    return TrajectoryRobot(robot, name, params, last_tick, lookahead, burst), T
+
+
+def _first(*values: int | None) -> int:
+    return next(v for v in values if v is not None)
 
 
 def trajectory_config(
     session: SessionConfig, sc: Any, robots: list[str], names: list[str], timing: str,
     T: float | None = None, flags: dict[str, Any] | None = None, lookahead: int | None = None,
+    burst: int | None = None,
 ) -> TrajectoryConfig:  # fmt: skip
     """The config of a trajectory process serving ``robots`` (named ``names``): the
     launcher's planner and the flags both build it here."""
-    out = [trajectory_robot(sc, r, n, timing, T, flags, lookahead)
+    out = [trajectory_robot(sc, r, n, timing, T, flags, lookahead, burst)
            for r, n in zip(robots, names, strict=True)]  # fmt: skip
     return TrajectoryConfig(session, out[0][1], tuple(r for r, _ in out))
 
@@ -183,7 +198,7 @@ class TrajectoryNode(RobotNode):
         cfg = self.cfg
         with self.lock:
             self.last_stamp = pose.stamp
-            self.ahead, ticks = plan(self.ahead, pose.seq, cfg.lookahead)
+            self.ahead, ticks = plan(self.ahead, pose.seq, cfg.lookahead, cfg.burst)
             for j in ticks:  # tick j's stamp is j·T; the pose's own tick: its stamp
                 if j != pose.seq and cfg.last_tick is not None and j > cfg.last_tick:
                     break
@@ -204,8 +219,11 @@ def build_parser() -> Parser:
     add_common_args(ap, several=True)
     add_scenario_args(ap)
     ap.add_argument(
-        "--shape", choices=sorted(shapes()), default=None, metavar="SHAPE",
-        help=f"{', '.join(sorted(shapes()))} (default circle)"
+        "--shape",
+        choices=sorted(shapes()),
+        default=None,
+        metavar="SHAPE",
+        help=f"{', '.join(sorted(shapes()))} (default circle)",
     )
     for name, tp in _NUM_FIELDS.items():
         ap.add_argument(
@@ -224,6 +242,14 @@ def build_parser() -> Parser:
         help="also publish the references up to tick k+N (default: the scenario's; "
         "lockstep 1, realtime 0)",
     )
+    ap.add_argument(
+        "--burst",
+        type=int,
+        default=None,
+        metavar="B",
+        help="publish the references B at a time, on 1 pose in B (default: the scenario's; "
+        "lockstep 32, realtime 1)",
+    )
     return ap
 
 
@@ -235,7 +261,15 @@ def config_of_args(args: argparse.Namespace) -> TrajectoryConfig:
     sc = load_scenario_arg(args.scenario, args.overrides) if args.scenario else None
     flags = {"shape": args.shape, **{n: getattr(args, n) for n in _NUM_FIELDS}}
     return trajectory_config(
-        session_config(args), sc, robots, names, args.timing, args.T, flags, args.lookahead
+        session_config(args),
+        sc,
+        robots,
+        names,
+        args.timing,
+        args.T,
+        flags,
+        args.lookahead,
+        args.burst,
     )
 
 

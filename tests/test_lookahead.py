@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from zentrack.control.lookahead import Ahead, plan
+from zentrack.control.lookahead import Ahead, check, plan
 
 
 def run(seqs: list[int], n: int) -> list[list[int]]:
@@ -52,4 +52,56 @@ def test_every_pose_has_its_tick_published_by_then(seqs: list[int], n: int) -> N
         s, r = plan(s, k, n)
         since |= set(r)
         assert set(range(k, k + n + 1)) <= since
+        last = k
+
+
+def runb(seqs: list[int], n: int, b: int) -> list[list[int]]:
+    s, out = Ahead(), []
+    for k in seqs:
+        s, r = plan(s, k, n, b)
+        out.append(list(r))
+    return out
+
+
+def test_a_burst_of_one_is_the_plain_lookahead() -> None:
+    seqs = [0, 1, 2, 3, 3, 0, 1, 7, 8, 9]
+    for n in range(4):
+        assert runb(seqs, n, 1) == run(seqs, n)
+
+
+def test_a_burst_goes_out_on_one_pose_in_b() -> None:
+    # lookahead 1, burst 4: pose 0 publishes 0..4; poses 1-3 find tick k+1 out; pose 4 needs 5
+    assert runb(list(range(10)), 1, 4) == [
+        [0, 1, 2, 3, 4], [], [], [], [5, 6, 7, 8], [], [], [], [9, 10, 11, 12], [],
+    ]  # fmt: skip
+
+
+def test_a_burst_keeps_the_lookahead_across_a_slow_link() -> None:
+    # lookahead 3: every pose finds ticks k..k+3 out, a burst adds to that, never replaces it
+    assert runb(list(range(6)), 3, 2) == [[0, 1, 2, 3, 4], [], [5, 6], [], [7, 8], []]
+
+
+def test_bad_burst_and_a_burst_past_what_a_controller_holds() -> None:
+    with pytest.raises(ValueError, match="burst: must be >= 1"):
+        plan(Ahead(), 0, 1, 0)
+    check(1, 255, 256)
+    with pytest.raises(ValueError, match=r"lookahead \+ burst: must be <= 256"):
+        check(1, 256, 256)
+
+
+@given(st.lists(st.integers(0, 30), max_size=60), st.integers(0, 4), st.integers(1, 6))
+def test_with_bursts_every_pose_still_finds_its_ticks_published(
+    seqs: list[int], n: int, b: int
+) -> None:
+    """The same guarantee as without bursts, and never more than n + b - 1 ticks ahead."""
+    s = Ahead()
+    since: set[int] = set()
+    last = None
+    for k in seqs:
+        if last is not None and k <= last:
+            since = set()
+        s, r = plan(s, k, n, b)
+        since |= set(r)
+        assert set(range(k, k + n + 1)) <= since
+        assert s.next_tick <= k + n + b
         last = k

@@ -14,7 +14,7 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from zentrack.components.common import MESH_BATCH_SIZE, SessionConfig, zenoh_config
+from zentrack.components.common import MESH_BATCH_SIZE, MESH_RUNTIME, SessionConfig, zenoh_config
 from zentrack.components.robot_process import RobotProcessConfig, config_json, decode_config
 from zentrack.config.scenario import Scenario, home, load_scenario, pinned
 from zentrack.deploy.launch.planner import (
@@ -214,6 +214,7 @@ def test_peer_links_mesh_each_group_with_the_logger(tmp_path: Path) -> None:
         for i, label in enumerate(g):
             assert sessions[label]["peers"] == [launcher, logger, *(socks[x] for x in g[:i])]
     assert all(s.start_at is None for s in specs if s.label != "late/mit")
+    assert all(ss["runtime"] == MESH_RUNTIME for ss in sessions.values())
     plain = [s for s in plan(sc, "") if s.kind != "router"]
     assert all(session_of(s) == {"mode": "client", "connect": ["tcp/127.0.0.1:PORT"]}
                for s in plain)  # fmt: skip
@@ -230,6 +231,50 @@ def test_a_mesh_members_zenoh_config_links_only_what_it_is_given() -> None:
     assert json.loads(mesh.get_json("transport/link/tx/batch_size")) == MESH_BATCH_SIZE
     assert json.loads(plain.get_json("transport/link/tx/batch_size")) > MESH_BATCH_SIZE
     assert json.loads(plain.get_json("scouting/gossip/enabled")) is not False
+
+
+_THREADS = """
+import os, sys, zenoh
+from zentrack.components.common import MESH_RUNTIME, SessionConfig, zenoh_config
+sock = sys.argv[1]
+a = zenoh.open(zenoh_config(SessionConfig(mode="peer", listen=(sock,), peers=(),
+                                          runtime=MESH_RUNTIME)))
+b = zenoh.open(zenoh_config(SessionConfig(mode="peer", peers=(sock,))))
+got = []
+sub = a.declare_subscriber("t/**", got.append)
+pub = b.declare_publisher("t/x")
+while not pub.matching_status.matching:  # the link and the subscription are up (bounded: the
+    pass                                 # test's timeout)
+pub.put(b"1")
+while not got:
+    pass
+names = sorted(open(f"/proc/self/task/{t}/comm").read().strip() for t in os.listdir("/proc/self/task"))
+print(os.environ["ZENOH_RUNTIME"], "|", " ".join(names))
+b.close(); a.close()
+"""
+
+
+@pytest.mark.parametrize("preset", [None, "(rx: (worker_threads: 1))"])
+def test_a_mesh_member_runs_zenohs_tasks_on_one_thread_unless_told_otherwise(
+    tmp_path: Path, preset: str | None
+) -> None:
+    """A real process with ``runtime`` (the planner gives MESH_RUNTIME to every peer-link
+    child) has no ``rx``/``tx`` threads of Zenoh's once linked; a ZENOH_RUNTIME the user set
+    wins (here: one rx thread of its own)."""
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    if preset:
+        env["ZENOH_RUNTIME"] = preset
+    out = subprocess.run([sys.executable, "-c", _THREADS, f"unixsock-stream/{tmp_path}/a.sock"],
+                         env=env, capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    runtime, _, threads = out.stdout.strip().partition(" | ")
+    names = threads.split()
+    assert runtime == (preset or MESH_RUNTIME)
+    if preset:
+        assert "rx-0" in names and "rx-1" not in names, names
+    else:
+        assert not [n for n in names if n.startswith(("rx-", "tx-"))], names
+        assert "net-0" in names
 
 
 def test_launch_plan_prints_the_graph(tmp_path: Path, rt) -> None:

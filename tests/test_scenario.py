@@ -92,6 +92,15 @@ def test_bad_fields_are_named(override, field):
         ("robots.0.trajectory=3", "robots[0].trajectory: expected a table, got 3"),
         ("robots.0.plant.theta=[1, 2, 'x']", "robots[0].plant.theta[2]: expected a number"),
         ("robots.0.trajectory_lookahead=-1", "robots[0].trajectory_lookahead: must be >= 0"),
+        ("robots.0.trajectory_burst=0", "robots[0].trajectory_burst: must be >= 1"),
+        (
+            "robots.0.trajectory_burst=256",
+            "robots[0].trajectory_burst: lookahead + burst: must be <= 256",
+        ),
+        (
+            "robots.0.trajectory_lookahead=250",
+            "robots[0].trajectory_lookahead: lookahead + burst: must be <= 256",
+        ),
         ("robots.0.safety.cmd_timeout=0", "robots[0].safety.cmd_timeout: must be > 0, got 0"),
         ("robots.0.safety.limits.v_max=0", "robots[0].safety.limits.v_max: must be > 0, got 0"),
         ("robots.0.safety.limits.mode=round", "robots[0].safety.limits.mode: one of ('clip',"),

@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import msgspec
 
-from zentrack.components.common import SessionConfig, robots_label
+from zentrack.components.common import MESH_RUNTIME, SessionConfig, robots_label
 from zentrack.components.controller import controller_config
 from zentrack.components.kinds import config_argv, kinds
 from zentrack.components.logger import LoggerConfig
@@ -192,7 +192,7 @@ class _Planner:
         self.linked.append(sock)
         return SessionConfig(prefix=self.prefix, mode="peer", connect=(c.endpoint,),
                              listen=(sock,), peers=peers, zenoh_config=zc,
-                             log_level=c.log_level)  # fmt: skip
+                             log_level=c.log_level, runtime=MESH_RUNTIME)  # fmt: skip
 
     def logger(self) -> ProcessSpec:
         rd, lg = self.ctx.run_dir, self.sc.logging

@@ -20,10 +20,11 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from zentrack.config.backends import backends
-from zentrack.control import fallback
+from zentrack.control import fallback, lookahead
 from zentrack.control.config import ConfigError, convert
 from zentrack.control.kinematics import T_DEFAULT
 from zentrack.control.laws import make_params
+from zentrack.control.pairing import PAIR_WINDOW
 from zentrack.control.plant import PlantParams
 from zentrack.control.spec import ControllerSpec, RobotSpec, law_params, n_ticks
 from zentrack.control.trajectories import shapes
@@ -76,6 +77,10 @@ class RobotScenario(RobotSpec):
     #: lockstep, 0 in realtime); across a slow link, controllers beside the robot need N ≥ the
     #: round trip in ticks (docs/deployment.md)
     trajectory_lookahead: Annotated[int, msgspec.Meta(ge=0)] | None = None
+    #: the generator publishes its references B at a time, on one pose in B (default: 32 in
+    #: lockstep, 1 in realtime): fewer wake-ups of every subscriber, and up to N + B − 1 ticks
+    #: ahead (control/lookahead.py)
+    trajectory_burst: Annotated[int, msgspec.Meta(ge=1)] | None = None
 
 
 @dataclass(frozen=True)
@@ -410,6 +415,7 @@ def validate(sc: Scenario) -> Scenario:
                 fallback.check(r.fallback, sc.T, names)
             except fallback.RuleError as e:
                 raise ScenarioError(f"{p}.fallback.{e}") from None
+        _validate_ahead(r, p, sc.timing)
         first = [c.name for c in r.controllers if c.start_at is None]
         sel = r.selected or (first[0] if first else "")
         if not first or sel not in first:
@@ -428,6 +434,21 @@ def validate(sc: Scenario) -> Scenario:
                     f"(t = {end:g} s, duration {sc.duration:g} s): it would never happen"
                 )
     return sc
+
+
+def _validate_ahead(r: RobotScenario, p: str, timing: str) -> None:
+    """The references published ahead fit in what a controller holds per robot."""
+    n = (
+        lookahead.DEFAULT_LOOKAHEAD[timing]
+        if r.trajectory_lookahead is None
+        else r.trajectory_lookahead
+    )
+    b = lookahead.DEFAULT_BURST[timing] if r.trajectory_burst is None else r.trajectory_burst
+    try:
+        lookahead.check(n, b, PAIR_WINDOW)
+    except ValueError as e:
+        field_ = "trajectory_burst" if r.trajectory_burst is not None else "trajectory_lookahead"
+        raise ScenarioError(f"{p}.{field_}: {e}") from None
 
 
 def _validate_backend(r: RobotScenario, p: str, timing: str) -> None:
