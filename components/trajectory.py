@@ -209,9 +209,9 @@ class TrajectoryNode(RobotNode):
 def build_parser() -> Parser:
     ap = Parser(
         prog="zentrack trajectory",
-        description="The trajectory generator of one robot (or several): answers every Pose "
-        "with a\nReference sampled at the pose's stamp.  The curve from flags or from "
-        "--scenario.\nStarted by zentrack launch.  Details: docs/runtime.md.",
+        description="The trajectory generator of one robot (or several), started by zentrack "
+        "launch:\nanswers every Pose with a Reference at its stamp (curve: flags or "
+        "--scenario).",
         epilog="examples:\n  zentrack trajectory --robot r1 --shape circle -e "
         "tcp/127.0.0.1:7447\n  zentrack trajectory --scenario deploy/hotswap.toml --robot r1",
     )
@@ -239,16 +239,14 @@ def build_parser() -> Parser:
         type=int,
         default=None,
         metavar="N",
-        help="also publish the references up to tick k+N (default: the scenario's; "
-        "lockstep 1, realtime 0)",
+        help="on pose k, also ticks up to k+N (lockstep 1, realtime 0)",
     )
     ap.add_argument(
         "--burst",
         type=int,
         default=None,
         metavar="B",
-        help="publish the references B at a time, on 1 pose in B (default: the scenario's; "
-        "lockstep 32, realtime 1)",
+        help="publish them B at a time (lockstep 32, realtime 1)",
     )
     return ap
 

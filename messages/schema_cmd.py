@@ -78,7 +78,8 @@ def _key_rows() -> list[str]:
             k.reference,
             "Reference",
             "trajectory generator",
-            "answers each Pose; in lockstep one tick ahead (`--lookahead`)",
+            "answers each Pose; in lockstep one tick ahead (`--lookahead`), "
+            "published 32 at a time (`--burst`)",
         ),
         (k.cmd("CONTROLLER"), "Twist", "each controller", "answers each Pose (+ its Reference)"),
         (k.state("CONTROLLER"), "ControllerState", "each controller", "with each Twist"),

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -168,3 +169,39 @@ def test_spawn_places_the_child_on_its_cpus() -> None:
                   cpus=cpus)  # fmt: skip
         out, _ = p.communicate(timeout=30)
         assert p.returncode == 0 and out.strip() == str(want), (cpus, out)
+
+
+class _Fifo:
+    """A Zenoh FIFO handler's two calls over a list (raising once empty and undeclared)."""
+
+    def __init__(self, samples: list[Any]) -> None:
+        self.samples = samples
+
+    def recv(self) -> Any:
+        if not self.samples:
+            raise RuntimeError("undeclared")
+        return self.samples.pop(0)
+
+    def try_recv(self) -> Any:
+        if not self.samples:
+            raise RuntimeError("undeclared")
+        return self.samples.pop(0) if len(self.samples) % 3 else None  # a pass ends now and then
+
+
+def test_the_pose_counter_drains_every_sample_until_the_subscriber_is_undeclared() -> None:
+    from types import SimpleNamespace
+
+    from zentrack.deploy.launch.progress import PoseCounter
+    from zentrack.messages.wire import Pose, encode
+
+    def sample(robot: str, k: int) -> Any:
+        data = encode(Pose(stamp=k * 0.1, seq=k, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
+        return SimpleNamespace(
+            key_expr=f"zentrack/{robot}/pose", payload=SimpleNamespace(to_bytes=lambda: data)
+        )
+
+    pc = PoseCounter("zentrack")
+    pc.drain(_Fifo([sample("r1", k) for k in range(40)] + [sample("r2", k) for k in range(7)]), 0)
+    counts, stamps = pc.snapshot()
+    assert counts == {"r1": 40, "r2": 7}
+    assert stamps == {"r1": pytest.approx(3.9), "r2": pytest.approx(0.6)}

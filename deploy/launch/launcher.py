@@ -716,7 +716,7 @@ class Launcher:
     def start_progress(self) -> None:
         """The progress line (a bar on a terminal), counting the robots' poses."""
         assert self.ops is not None
-        self.ops.count_poses(self.poses.on_sample)
+        self.ops.count_poses(self.poses)
         self.progress = ProgressLine(
             self.measure, lambda text, show: self.out.line("launch", text, show=show),
             enabled=not self.opts.quiet,

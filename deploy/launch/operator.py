@@ -36,6 +36,7 @@ from zentrack.components.logger import pack_record
 from zentrack.components.node import LivenessWatch
 from zentrack.config.scenario import Scenario
 from zentrack.deploy.launch.policy import Heartbeats
+from zentrack.deploy.launch.progress import COUNT_FIFO, PoseCounter
 from zentrack.deploy.launch.supervise import Alive, Child, LinkEvent, RobotDone, RunEvent, StartDue
 from zentrack.messages.wire import (
     EVENT_DONE,
@@ -230,11 +231,18 @@ class OperatorSession:
             self._subs.append(self.session.declare_subscriber(keys.pose, on_pose))
         handlers.append(handler)
 
-    def count_poses(self, on_sample: Callable[[Any], None]) -> None:
-        """Every robot's pose samples, undecoded, to ``on_sample`` (the progress line's
-        count, deploy/launch/progress.py): one subscriber on ``<prefix>/*/pose``."""
+    def count_poses(self, counter: PoseCounter) -> None:
+        """Every robot's pose samples, undecoded, to ``counter`` (the progress line's count,
+        deploy/launch/progress.py): one subscriber on ``<prefix>/*/pose``, a FIFO its thread
+        drains in batches (ends when :meth:`close` undeclares it)."""
+        import zenoh
+
         key = every_robot(self.prefix, TOPIC_POSE)
-        self._subs.append(self.session.declare_subscriber(key, on_sample))
+        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(COUNT_FIFO))
+        self._subs.append(sub)
+        threading.Thread(
+            target=counter.drain, args=(sub.handler,), daemon=True, name="pose-count"
+        ).start()
 
     # -- robots on other hosts -------------------------------------------------------------
 

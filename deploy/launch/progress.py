@@ -19,6 +19,7 @@ import contextlib
 import os
 import sys
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TextIO
@@ -83,9 +84,19 @@ def render(m: Meter) -> str:
     )
 
 
+#: the launcher's pose subscriber is a Zenoh FIFO of this many samples, drained by
+#: :meth:`PoseCounter.drain`; full, it holds Zenoh's receive task until the drain comes back
+COUNT_FIFO = 1024
+#: after each pass over the FIFO the drain lets this long (s) pass: a lockstep run's poses
+#: (hundreds a second per robot) are then counted a batch at a time, one wake-up of the
+#: launcher per batch instead of one per pose; at 10 Hz every pose is still counted as it
+#: comes (docs/performance.md "The launcher's count")
+COUNT_BATCH_WAIT = 0.02
+
+
 class PoseCounter:
-    """Every robot's poses as they arrive (Zenoh's threads): a count and the last payload per
-    robot; the last ones are decoded only when :meth:`stamps` is asked."""
+    """Every robot's poses as they arrive (Zenoh's threads, or :meth:`drain`): a count and the
+    last payload per robot; the last ones are decoded only when :meth:`stamps` is asked."""
 
     def __init__(self, prefix: str) -> None:
         self.prefix = prefix
@@ -99,6 +110,30 @@ class PoseCounter:
         with self._lock:
             self.counts[robot] = self.counts.get(robot, 0) + 1
             self._last[robot] = payload
+
+    def drain(self, handler: Any, wait: float = COUNT_BATCH_WAIT) -> None:
+        """Count what a Zenoh FIFO channel (``Subscriber.handler``) brings, until the
+        subscriber is undeclared: block for a sample, take what else is there, let ``wait``
+        pass."""
+        while True:
+            try:
+                batch = [handler.recv()]  # the GIL is free while it waits
+            except Exception:  # ZError: undeclared and empty
+                return
+            closed = False
+            while not closed:
+                try:
+                    s = handler.try_recv()
+                except Exception:
+                    s, closed = None, True
+                if s is None:
+                    break
+                batch.append(s)
+            for s in batch:
+                self.on_sample(s)
+            if closed:
+                return
+            time.sleep(wait)
 
     def snapshot(self) -> tuple[dict[str, int], dict[str, float]]:
         """(pose count, last stamp) per robot; a malformed last pose is skipped."""
