@@ -232,17 +232,13 @@ class OperatorSession:
         handlers.append(handler)
 
     def count_poses(self, counter: PoseCounter) -> None:
-        """Every robot's pose samples, undecoded, to ``counter`` (the progress line's count,
-        deploy/launch/progress.py): one subscriber on ``<prefix>/*/pose``, a FIFO its thread
-        drains in batches (ends when :meth:`close` undeclares it)."""
+        """Every robot's pose samples to ``counter`` (the progress line's count): one FIFO
+        subscriber on ``<prefix>/*/pose`` that it drains (until :meth:`close`)."""
         import zenoh
 
-        key = every_robot(self.prefix, TOPIC_POSE)
-        sub = self.session.declare_subscriber(key, zenoh.handlers.FifoChannel(COUNT_FIFO))
-        self._subs.append(sub)
-        threading.Thread(
-            target=counter.drain, args=(sub.handler,), daemon=True, name="pose-count"
-        ).start()
+        key, fifo = every_robot(self.prefix, TOPIC_POSE), zenoh.handlers.FifoChannel(COUNT_FIFO)
+        self._subs.append(sub := self.session.declare_subscriber(key, fifo))
+        counter.start(sub.handler)
 
     # -- robots on other hosts -------------------------------------------------------------
 

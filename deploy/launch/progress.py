@@ -111,6 +111,10 @@ class PoseCounter:
             self.counts[robot] = self.counts.get(robot, 0) + 1
             self._last[robot] = payload
 
+    def start(self, handler: Any) -> None:
+        """:meth:`drain` ``handler`` on a thread of its own."""
+        threading.Thread(target=self.drain, args=(handler,), daemon=True, name="pose-count").start()
+
     def drain(self, handler: Any, wait: float = COUNT_BATCH_WAIT) -> None:
         """Count what a Zenoh FIFO channel (``Subscriber.handler``) brings, until the
         subscriber is undeclared: block for a sample, take what else is there, let ``wait``
