@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 import time
 import traceback
@@ -55,9 +57,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     opts = ap.parse_args(argv)
     if opts.list:
-        for name, mod in BENCHMARKS.items():
-            doc = (importlib.import_module(mod).__doc__ or "").strip().splitlines()[0]
-            print(f"{name:10s} {doc}")
+        try:
+            for name, mod in BENCHMARKS.items():
+                doc = (importlib.import_module(mod).__doc__ or "").strip().splitlines()[0]
+                print(f"{name:10s} {doc}")
+            sys.stdout.flush()
+        except BrokenPipeError:  # --list | head: the reader has what it wanted
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 128 + signal.SIGPIPE
         return 0
     names = opts.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]

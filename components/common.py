@@ -54,13 +54,14 @@ PEER_LINK_BOUND = 5.0
 #: one robot 162/173/162× default vs 191/164/200×, alternated); a message larger than a
 #: batch is fragmented by Zenoh, as any is past 65,535
 MESH_BATCH_SIZE = 16384
-#: Zenoh's runtime threads in a lockstep run's processes on peer links (``ZENOH_RUNTIME``, RON;
+#: Zenoh's runtime threads in the processes of a run on peer links (``ZENOH_RUNTIME``, RON;
 #: zenoh-runtime's ``handover``): the receive and transmit tasks run on the one ``net``
 #: worker instead of two ``rx`` and one ``tx`` threads of their own, so a message in or out
 #: wakes one Zenoh thread, not two or three.  One robot in lockstep, alternated: 252.5× median
 #: of 6 against 225.5× with Zenoh's threads, and 255 against 200 in 5 more (docs/performance.md
-#: "Zenoh's threads").  Not for the router or a client: a router's receive task forwards to
-#: other links, and blocked on a full one it would hold up the transmit task that empties it.
+#: "Zenoh's threads").  Given to a run's children on peer links only (the planner): not to the
+#: router, whose receive task forwards to other links and, blocked on a full one, would hold
+#: up the transmit task that empties it.
 MESH_RUNTIME = "(rx: (handover: net), tx: (handover: net))"
 log = logging.getLogger("zentrack")
 
@@ -236,7 +237,10 @@ def zenoh_config(src: SessionConfig | argparse.Namespace) -> zenoh.Config:
     file_mode = json.loads(conf.get_json("mode")) if args.zenoh_config else None
     mode = args.mode or ("client" if args.connect else file_mode or "peer")
     conf.insert_json5("mode", json.dumps(mode))
-    for flag, endpoints in (("connect", (*args.connect, *(args.peers or ()))), ("listen", args.listen)):
+    for flag, endpoints in (
+        ("connect", (*args.connect, *(args.peers or ()))),
+        ("listen", args.listen),
+    ):
         if endpoints:
             _insert_endpoints(conf, flag, list(endpoints))
     if not args.scouting:

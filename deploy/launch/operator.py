@@ -236,8 +236,8 @@ class OperatorSession:
         subscriber on ``<prefix>/*/pose`` that it drains (until :meth:`close`)."""
         import zenoh
 
-        key, fifo = every_robot(self.prefix, TOPIC_POSE), zenoh.handlers.FifoChannel(COUNT_FIFO)
-        self._subs.append(sub := self.session.declare_subscriber(key, fifo))
+        fifo: zenoh.handlers.FifoChannel[Any] = zenoh.handlers.FifoChannel(COUNT_FIFO)
+        self._subs.append(sub := self.session.declare_subscriber(every_robot(self.prefix, TOPIC_POSE), fifo))
         counter.start(sub.handler)
 
     # -- robots on other hosts -------------------------------------------------------------
