@@ -50,7 +50,7 @@ from zentrack.components.node import (
 )
 from zentrack.control.config import convert
 from zentrack.control.kinematics import T_DEFAULT
-from zentrack.control.lookahead import DEFAULT_BURST, DEFAULT_LOOKAHEAD, Ahead, check, plan
+from zentrack.control.lookahead import Ahead, check, plan, resolve
 from zentrack.control.pairing import PAIR_WINDOW
 from zentrack.control.spec import n_ticks
 from zentrack.control.trajectories import TrajectoryParams, sample, shapes
@@ -132,18 +132,17 @@ def trajectory_robot(
     if shape and shape != values["shape"]:
         values = {"shape": shape, **_defaults(shape)}
     values.update({k: v for k, v in flags.items() if k != "shape" and v is not None})
-    lookahead = _first(lookahead, scenario_lookahead, DEFAULT_LOOKAHEAD[timing])
-    burst = _first(burst, scenario_burst, DEFAULT_BURST[timing])
+    lookahead, burst = resolve(
+        timing,
+        scenario_lookahead if lookahead is None else lookahead,
+        scenario_burst if burst is None else burst,
+    )
     try:
         check(lookahead, burst, PAIR_WINDOW)
     except ValueError as e:
         raise ValueError(f"--{e}") from None
     params = convert(values, TrajectoryParams, at="trajectory")  # a flag's range: its annotation
     return TrajectoryRobot(robot, name, params, last_tick, lookahead, burst), T
-
-
-def _first(*values: int | None) -> int:
-    return next(v for v in values if v is not None)
 
 
 def trajectory_config(

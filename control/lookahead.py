@@ -31,6 +31,14 @@ DEFAULT_LOOKAHEAD = {"lockstep": 1, "realtime": 0}
 DEFAULT_BURST = {"lockstep": 32, "realtime": 1}
 
 
+def resolve(timing: str, lookahead: int | None, burst: int | None) -> tuple[int, int]:
+    """(lookahead, burst): the ones given, else the timing mode's defaults."""
+    return (
+        DEFAULT_LOOKAHEAD[timing] if lookahead is None else lookahead,
+        DEFAULT_BURST[timing] if burst is None else burst,
+    )
+
+
 class Ahead(NamedTuple):
     last_pose: int | None = None  # seq of the previous pose
     next_tick: int = 0  # first tick whose reference is not published yet

@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 from zentrack.control.lookahead import Ahead, check, plan
 
 
-def run(seqs: list[int], n: int) -> list[list[int]]:
+def run(seqs: list[int], n: int, b: int = 1) -> list[list[int]]:
     s, out = Ahead(), []
     for k in seqs:
-        s, r = plan(s, k, n)
+        s, r = plan(s, k, n, b)
         out.append(list(r))
     return out
 
@@ -39,46 +39,16 @@ def test_bad_lookahead() -> None:
         plan(Ahead(), 0, -1)
 
 
-@given(st.lists(st.integers(0, 30), max_size=60), st.integers(0, 4))
-def test_every_pose_has_its_tick_published_by_then(seqs: list[int], n: int) -> None:
-    """Whatever the order of poses, by the time pose k is handled the references of ticks
-    k … k+n have been published since the pose stream last went back."""
-    s = Ahead()
-    since: set[int] = set()
-    last = None
-    for k in seqs:
-        if last is not None and k <= last:
-            since = set()
-        s, r = plan(s, k, n)
-        since |= set(r)
-        assert set(range(k, k + n + 1)) <= since
-        last = k
-
-
-def runb(seqs: list[int], n: int, b: int) -> list[list[int]]:
-    s, out = Ahead(), []
-    for k in seqs:
-        s, r = plan(s, k, n, b)
-        out.append(list(r))
-    return out
-
-
-def test_a_burst_of_one_is_the_plain_lookahead() -> None:
-    seqs = [0, 1, 2, 3, 3, 0, 1, 7, 8, 9]
-    for n in range(4):
-        assert runb(seqs, n, 1) == run(seqs, n)
-
-
 def test_a_burst_goes_out_on_one_pose_in_b() -> None:
     # lookahead 1, burst 4: pose 0 publishes 0..4; poses 1-3 find tick k+1 out; pose 4 needs 5
-    assert runb(list(range(10)), 1, 4) == [
+    assert run(list(range(10)), 1, 4) == [
         [0, 1, 2, 3, 4], [], [], [], [5, 6, 7, 8], [], [], [], [9, 10, 11, 12], [],
     ]  # fmt: skip
 
 
 def test_a_burst_keeps_the_lookahead_across_a_slow_link() -> None:
     # lookahead 3: every pose finds ticks k..k+3 out, a burst adds to that, never replaces it
-    assert runb(list(range(6)), 3, 2) == [[0, 1, 2, 3, 4], [], [5, 6], [], [7, 8], []]
+    assert run(list(range(6)), 3, 2) == [[0, 1, 2, 3, 4], [], [5, 6], [], [7, 8], []]
 
 
 def test_bad_burst_and_a_burst_past_what_a_controller_holds() -> None:
@@ -90,10 +60,10 @@ def test_bad_burst_and_a_burst_past_what_a_controller_holds() -> None:
 
 
 @given(st.lists(st.integers(0, 30), max_size=60), st.integers(0, 4), st.integers(1, 6))
-def test_with_bursts_every_pose_still_finds_its_ticks_published(
-    seqs: list[int], n: int, b: int
-) -> None:
-    """The same guarantee as without bursts, and never more than n + b - 1 ticks ahead."""
+def test_every_pose_has_its_tick_published_by_then(seqs: list[int], n: int, b: int) -> None:
+    """Whatever the order of poses, by the time pose k is handled the references of ticks
+    k … k+n have been published since the pose stream last went back — with bursts of b as
+    without (b = 1) — and never more than n + b - 1 ticks ahead of k."""
     s = Ahead()
     since: set[int] = set()
     last = None

@@ -124,15 +124,12 @@ class PoseCounter:
                 batch = [handler.recv()]  # the GIL is free while it waits
             except Exception:  # ZError: undeclared and empty
                 return
-            closed = False
-            while not closed:
-                try:
-                    s = handler.try_recv()
-                except Exception:
-                    s, closed = None, True
-                if s is None:
-                    break
-                batch.append(s)
+            try:
+                while (s := handler.try_recv()) is not None:
+                    batch.append(s)
+                closed = False
+            except Exception:  # undeclared while this pass took what was there
+                closed = True
             for s in batch:
                 self.on_sample(s)
             if closed:

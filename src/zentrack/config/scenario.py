@@ -438,14 +438,9 @@ def validate(sc: Scenario) -> Scenario:
 
 def _validate_ahead(r: RobotScenario, p: str, timing: str) -> None:
     """The references published ahead fit in what a controller holds per robot."""
-    n = (
-        lookahead.DEFAULT_LOOKAHEAD[timing]
-        if r.trajectory_lookahead is None
-        else r.trajectory_lookahead
-    )
-    b = lookahead.DEFAULT_BURST[timing] if r.trajectory_burst is None else r.trajectory_burst
     try:
-        lookahead.check(n, b, PAIR_WINDOW)
+        lookahead.check(*lookahead.resolve(timing, r.trajectory_lookahead, r.trajectory_burst),
+                        PAIR_WINDOW)  # fmt: skip
     except ValueError as e:
         field_ = "trajectory_burst" if r.trajectory_burst is not None else "trajectory_lookahead"
         raise ScenarioError(f"{p}.{field_}: {e}") from None
