@@ -188,20 +188,49 @@ class _Fifo:
         return self.samples.pop(0) if len(self.samples) % 3 else None  # a pass ends now and then
 
 
-def test_the_pose_counter_drains_every_sample_until_the_subscriber_is_undeclared() -> None:
+def _pose_sample(robot: str, k: int) -> Any:
     from types import SimpleNamespace
 
-    from zentrack.deploy.launch.progress import PoseCounter
     from zentrack.messages.wire import Pose, encode
 
-    def sample(robot: str, k: int) -> Any:
-        data = encode(Pose(stamp=k * 0.1, seq=k, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
-        return SimpleNamespace(
-            key_expr=f"zentrack/{robot}/pose", payload=SimpleNamespace(to_bytes=lambda: data)
-        )
+    data = encode(Pose(stamp=k * 0.1, seq=k, x=0.0, y=0.0, theta=0.0, v=0.0, w=0.0))
+    return SimpleNamespace(
+        key_expr=f"zentrack/{robot}/pose", payload=SimpleNamespace(to_bytes=lambda: data)
+    )
 
+
+def test_the_pose_counter_drains_every_sample_until_the_subscriber_is_undeclared() -> None:
+    from zentrack.deploy.launch.progress import PoseCounter
+
+    sample = _pose_sample
     pc = PoseCounter("zentrack")
     pc.drain(_Fifo([sample("r1", k) for k in range(40)] + [sample("r2", k) for k in range(7)]), 0)
     counts, stamps = pc.snapshot()
     assert counts == {"r1": 40, "r2": 7}
     assert stamps == {"r1": pytest.approx(3.9), "r2": pytest.approx(0.6)}
+
+
+def test_a_snapshot_counts_what_waits_for_the_drain() -> None:
+    """The drain thread is between batches (here: never gets a sample); a snapshot still
+    counts every pose already delivered, so the final progress line is not a wait behind."""
+    import threading
+
+    from zentrack.deploy.launch.progress import PoseCounter
+
+    gone = threading.Event()
+
+    class Waiting(_Fifo):
+        def recv(self) -> Any:
+            gone.wait(60)
+            raise RuntimeError("undeclared")
+
+        def try_recv(self) -> Any:
+            return self.samples.pop(0) if self.samples else None
+
+    pc = PoseCounter("zentrack")
+    try:
+        pc.start(Waiting([_pose_sample("r1", k) for k in range(5)]))
+        counts, stamps = pc.snapshot()
+    finally:
+        gone.set()
+    assert counts == {"r1": 5} and stamps == {"r1": pytest.approx(0.4)}

@@ -103,6 +103,10 @@ class PoseCounter:
         self.counts: dict[str, int] = {}
         self._last: dict[str, bytes] = {}
         self._lock = threading.Lock()
+        #: held while samples are taken from the FIFO and counted (:meth:`drain`,
+        #: :meth:`snapshot`), so each is counted in the order it was taken
+        self._taking = threading.Lock()
+        self._handler: Any = None
 
     def on_sample(self, sample: Any) -> None:
         robot = robot_of(str(sample.key_expr), self.prefix)
@@ -112,7 +116,9 @@ class PoseCounter:
             self._last[robot] = payload
 
     def start(self, handler: Any) -> None:
-        """:meth:`drain` ``handler`` on a thread of its own."""
+        """:meth:`drain` ``handler`` on a thread of its own; :meth:`snapshot` then also takes
+        what waits in it, so a count is never a batch wait behind."""
+        self._handler = handler
         threading.Thread(target=self.drain, args=(handler,), daemon=True, name="pose-count").start()
 
     def drain(self, handler: Any, wait: float = COUNT_BATCH_WAIT) -> None:
@@ -121,23 +127,30 @@ class PoseCounter:
         pass."""
         while True:
             try:
-                batch = [handler.recv()]  # the GIL is free while it waits
+                s = handler.recv()  # the GIL is free while it waits
             except Exception:  # ZError: undeclared and empty
                 return
-            try:
-                while (s := handler.try_recv()) is not None:
-                    batch.append(s)
-                closed = False
-            except Exception:  # undeclared while this pass took what was there
-                closed = True
-            for s in batch:
+            with self._taking:
                 self.on_sample(s)
+                closed = self._take_waiting(handler)
             if closed:
                 return
             time.sleep(wait)
 
+    def _take_waiting(self, handler: Any) -> bool:
+        """Count what waits in ``handler`` (with ``_taking`` held); whether it was undeclared."""
+        try:
+            while (s := handler.try_recv()) is not None:
+                self.on_sample(s)
+        except Exception:  # undeclared while this pass took what was there
+            return True
+        return False
+
     def snapshot(self) -> tuple[dict[str, int], dict[str, float]]:
         """(pose count, last stamp) per robot; a malformed last pose is skipped."""
+        if self._handler is not None:
+            with self._taking:
+                self._take_waiting(self._handler)
         with self._lock:
             counts, last = dict(self.counts), dict(self._last)
         stamps = {}
